@@ -1,0 +1,110 @@
+"""Reference policies that do not learn: a uniform random pilot and a scripted expert.
+
+### Description
+Both follow the Agent protocol of the learners so the runner, store and report treat them alike.
+
+- ``RandomAgent``: every action uniform over the 9 from the agent's own seeded generator; a
+  floor that any learner should beat.
+- ``ExpertAgent``: wraps ``soarbench.physics.expert.expert_action`` (a scripted thermalling
+  pilot that knows the thermal centre, PHYSICS.md section 6); a ceiling of sorts.
+
+### Reported per decision
+q_value, info_value and omega are NaN (not defined); decision_ms is timed; ``n_obs`` counts the
+steps taken (the state-actions a learner would have offered its GP); ``bv_size`` is 0.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+N_ACTIONS = 9
+NAN = float("nan")
+
+
+class _ReferenceAgent:
+    """Protocol plumbing shared by the reference policies; subclasses implement ``_act``."""
+
+    kind = "reference"
+    bv_size = 0
+
+    def __init__(self, rng: np.random.Generator):
+        self.rng = rng
+        self.n_obs = 0
+        self.in_episode = False
+        self.last_decision = self._record(NAN)
+
+    @staticmethod
+    def _record(decision_ms: float) -> dict:
+        return {"q_value": NAN, "info_value": NAN, "omega": NAN, "decision_ms": decision_ms,
+                "n_train": 0}
+
+    def _act(self, obs: np.ndarray, info: dict) -> int:
+        raise NotImplementedError
+
+    def _decide(self, obs: np.ndarray, info: dict) -> int:
+        t0 = time.perf_counter()
+        action = int(self._act(obs, info))
+        self.last_decision = self._record(1e3 * (time.perf_counter() - t0))
+        return action
+
+    def begin_episode(self, obs: np.ndarray, info: dict) -> int:
+        self.in_episode = True
+        return self._decide(obs, info)
+
+    def observe(
+        self, reward: float, obs: np.ndarray, info: dict, terminal: bool, truncated: bool
+    ) -> int | None:
+        if not self.in_episode:
+            raise RuntimeError("observe() called outside an episode: call begin_episode() first")
+        self.n_obs += 1
+        if terminal or truncated:
+            self.in_episode = False
+            return None
+        return self._decide(obs, info)
+
+    def state_dict(self) -> tuple[dict[str, np.ndarray], dict]:
+        meta = {"kind": self.kind, "rng": self.rng.bit_generator.state, "n_obs": self.n_obs,
+                "in_episode": self.in_episode}
+        return {}, meta
+
+    def load_state_dict(self, arrays: dict[str, np.ndarray], meta: dict) -> None:
+        if meta.get("kind") != self.kind:
+            raise ValueError(f"checkpoint of kind {meta.get('kind')!r}, agent is {self.kind!r}")
+        self.rng.bit_generator.state = meta["rng"]
+        self.n_obs = int(meta["n_obs"])
+        self.in_episode = bool(meta["in_episode"])
+
+
+class RandomAgent(_ReferenceAgent):
+    """Uniform over the 9 actions."""
+
+    kind = "random"
+
+    def _act(self, obs: np.ndarray, info: dict) -> int:
+        return int(self.rng.integers(N_ACTIONS))
+
+
+class ExpertAgent(_ReferenceAgent):
+    """The scripted thermalling pilot of ``soarbench.physics.expert``.
+
+    Parameters
+    ----------
+    centre_xy_m : the thermal centre (x east, y north) the expert steers by.
+    params : keyword constants passed to ``expert_action`` (from ``cfg.agent.params``).
+    rng : unused by the policy; kept so that every agent carries a seeded generator.
+    """
+
+    kind = "expert"
+
+    def __init__(self, centre_xy_m, params: dict, rng: np.random.Generator, **expert_kwargs):
+        super().__init__(rng)
+        from soarbench.physics.expert import expert_action
+
+        self._expert_action = expert_action
+        self.centre_xy_m = np.asarray(centre_xy_m, dtype=float)
+        self.params = dict(params) | expert_kwargs
+
+    def _act(self, obs: np.ndarray, info: dict) -> int:
+        return int(self._expert_action(info["state"], self.centre_xy_m, **self.params))
