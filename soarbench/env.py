@@ -1,0 +1,301 @@
+"""The thermal-soaring task as a Gymnasium environment (paper section 7, PHYSICS.md sections 4-5).
+
+## Description
+
+A glider starts somewhere in a 300 m cubic box holding one toroidal thermal and must gain enough
+energy to leave through the top. Each step it chooses one of nine roll-rate x flight-path-rate
+commands, held for ``dt_s`` (1 s). Importing this module registers the id
+``soarbench/ThermalSoaring-v0``, so ``gymnasium.make("soarbench/ThermalSoaring-v0")`` gives the
+paper's setting.
+
+## Action space
+
+``Discrete(9)``: ``a = 3 * roll_index + pitch_index``, each index 0, 1, 2 for -, 0, +; roll rate
++-30 deg/s, flight-path rate +-10 deg/s (PHYSICS.md section 4). Bank saturates at +-45 deg and the
+flight-path angle at +-50 deg; with ``stall_guard`` no command asks a glider below stall speed to
+climb.
+
+## Observation space
+
+``Box([0, -pi, 0], [r_max + 100 dt, pi, 100], float64)`` (r_max: distance from the centre to
+the farthest box corner; the last state may lie one step outside the box): the relative state of
+paper eq. 27, ``[r_therm_m, psi_therm_rad, airspeed_mps]``: horizontal distance to the thermal
+centre, bearing of the centre relative to the heading in (-pi, pi] (positive: the centre lies to
+the right), and airspeed. The full glider state (box frame, see
+:mod:`soarbench.physics.glider`) is in ``info["state"]``.
+
+## Rewards
+
+``r = (e_after - e_before) + stall * r_stall + crash * r_crash`` (paper eqs. 24-26), with the
+specific energy ``e = g h + V_a^2 / 2`` (J/kg), ``r_stall = -stall_penalty_frac * v_stall^2 / 2``
+(-11.38 J/kg) when ``V_a < v_stall`` at the end of the step (recoverable), and
+``r_crash = -crash_penalty_mult * E_max / m`` (-7225.56 J/kg), ``E_max / m = g box + v_max^2 / 2``.
+
+## Starting state
+
+``x, y ~ U[20, 280] m``, ``h ~ U[50, 250] m``, 15 m/s, wings level, level flight path, heading at
+the thermal centre; drawn from ``numpy.random.default_rng([seed, episode])`` alone, so every agent
+sees the same start for the same (seed, episode). ``reset(seed=s, options={"episode": k})`` gives
+episode k (1-based) of trial s; ``reset(seed=s)`` starts trial s at episode 1; ``reset()`` moves
+to the next episode of the current trial (the first trial seed, if none is given, comes from the
+env's own generator).
+
+## Episode end
+
+Checked on the state at the end of each step, first match wins: ``crash`` (h <= 0, terminated,
+r_crash applies), ``success`` (h >= box, out through the top, terminated), ``lateral`` (x or y
+outside [0, box], terminated), ``timeout`` (``max_steps`` steps, truncated).
+``info["termination"]`` names it ('' while the episode runs).
+
+## Arguments
+
+- ``thermal``: wind field (default :class:`ToroidalThermal` with the paper's values)
+- ``airframe``: :class:`Airframe` (default the SBXC of the paper's Table 3)
+- ``params``: :class:`EnvParams` (default the PHYSICS.md values)
+- ``max_steps``: step cap per episode (default 500)
+
+## Info
+
+``state`` (7,), ``energy_jpkg``, ``energy_max_jpkg``, ``alt_m``, ``box_m``, ``stall``, ``crash``,
+``termination``, ``w_up_mps``, ``r_therm_m``, ``psi_therm_rad``, ``energy_gain_jpkg`` (0.0 at
+reset).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from soarbench.physics.glider import (
+    ACTION_COMMANDS,
+    N_ACTIONS,
+    Airframe,
+    GliderModel,
+    specific_energy_jpkg,
+)
+from soarbench.physics.thermal import ToroidalThermal
+
+ENV_ID = "soarbench/ThermalSoaring-v0"
+TERMINATIONS = ("", "success", "crash", "lateral", "timeout")
+# Upper bound of the observed airspeed (m/s): the box's whole potential energy turned into speed
+# gives under 80 m/s, so no reachable state exceeds it (keeps the observation Box finite).
+OBS_AIRSPEED_MAX_MPS = 100.0
+
+
+@dataclass(frozen=True)
+class EnvParams:
+    """The soaring task's constants; fields exactly those of ``soarbench.config.EnvConfig``."""
+
+    box_m: float = 300.0  # side of the cubic flight box (x, y, altitude in [0, box_m])
+    dt_s: float = 1.0  # one RL step
+    substep_s: float = 0.05  # RK4 substep inside a step
+    roll_rate_cmd_dps: float = 30.0  # roll-rate command magnitude
+    pitch_rate_cmd_dps: float = 10.0  # flight-path-rate command magnitude
+    bank_limit_deg: float = 45.0  # bank saturation
+    gamma_limit_deg: float = 50.0  # flight-path-angle saturation
+    stall_guard: bool = True  # zero a pitch-up command while below stall speed
+    rho_kgpm3: float = 1.225  # air density, constant
+    g_mps2: float = 9.81  # gravity
+    start_xy_min_m: float = 20.0  # start x, y drawn uniformly from [min, max]
+    start_xy_max_m: float = 280.0
+    start_alt_min_m: float = 50.0  # start altitude drawn uniformly from [min, max]
+    start_alt_max_m: float = 250.0
+    start_airspeed_mps: float = 15.0  # start airspeed, wings level, heading at the centre
+    stall_penalty_frac: float = 0.25  # r_stall = -frac * v_stall^2 / 2 (paper eq. 24)
+    crash_penalty_mult: float = 2.0  # r_crash = -mult * E_max / m (paper eq. 25)
+
+
+def wrap_pi(angle_rad: np.ndarray) -> np.ndarray:
+    """Angle wrapped to (-pi, pi]."""
+    return np.pi - np.mod(np.pi - np.asarray(angle_rad, dtype=np.float64), 2.0 * np.pi)
+
+
+def relative_state(states: np.ndarray, centre_xy_m: np.ndarray) -> np.ndarray:
+    """Relative state (..., 3) ``[r_therm_m, psi_therm_rad, airspeed_mps]`` of states (..., 7)."""
+    states = np.asarray(states, dtype=np.float64)
+    east = centre_xy_m[0] - states[..., 0]
+    north = centre_xy_m[1] - states[..., 1]
+    bearing = np.arctan2(east, north)  # compass bearing of the centre, clockwise from north
+    return np.stack(
+        [np.hypot(east, north), wrap_pi(bearing - states[..., 6]), states[..., 3]], axis=-1
+    )
+
+
+class LookaheadModel:
+    """The no-wind glider model for look-ahead rollouts, with the task's relative state.
+
+    ``step(states (n, 7), actions (n,)) -> (n, 7)`` uses the same dynamics and limits as the env
+    without wind; ``relative_state`` maps full states to ``[r_therm, psi_therm, V_a]``;
+    ``action_commands`` (9, 2) holds (roll_cmd, pitch_cmd) in {-1, 0, +1} per action;
+    ``state_box()`` bounds the GP input ``[r_therm, psi_therm, V_a, roll_cmd, pitch_cmd]``.
+    """
+
+    n_actions = N_ACTIONS
+
+    def __init__(
+        self, airframe: Airframe, params: EnvParams, centre_xy_m: tuple[float, float]
+    ) -> None:
+        self.airframe = airframe
+        self.params = params
+        self.centre_xy_m = np.asarray(centre_xy_m, dtype=np.float64).reshape(2)
+        self.model = GliderModel(airframe, params, wind=None)
+        self.action_commands = ACTION_COMMANDS.copy()
+
+    def step(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """One no-wind step of states (n, 7) under actions (n,)."""
+        return self.model.step(states, actions)
+
+    def relative_state(self, states: np.ndarray) -> np.ndarray:
+        """``[r_therm_m, psi_therm_rad, airspeed_mps]`` (n, 3) of states (n, 7)."""
+        return relative_state(states, self.centre_xy_m)
+
+    def state_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo (5,), hi (5,)) of the GP input box (DESIGN.md section 1)."""
+        box = self.params.box_m
+        corners = np.array([[0.0, 0.0], [0.0, box], [box, 0.0], [box, box]])
+        r_max = float(np.max(np.hypot(*(corners - self.centre_xy_m).T)))
+        lo = np.array([0.0, -np.pi, self.airframe.stall_speed_mps, -1.0, -1.0])
+        hi = np.array([r_max, np.pi, self.airframe.max_airspeed_mps, 1.0, 1.0])
+        return lo, hi
+
+
+class SoaringEnv(gym.Env):
+    """Glider in a thermal; see the module docstring."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        thermal: Any | None = None,
+        airframe: Airframe | None = None,
+        params: EnvParams | None = None,
+        max_steps: int = 500,
+        render_mode: str | None = None,
+    ) -> None:
+        if render_mode is not None:
+            raise ValueError("SoaringEnv has no render modes")
+        if max_steps < 1:
+            raise ValueError("max_steps must be at least 1")
+        self.thermal = ToroidalThermal() if thermal is None else thermal
+        self.airframe = Airframe() if airframe is None else airframe
+        self.params = EnvParams() if params is None else params
+        self.max_steps = int(max_steps)
+        self.render_mode = None
+        self.model = GliderModel(self.airframe, self.params, wind=self.thermal)
+        self.centre_xy_m = np.asarray(self.thermal.centre_m, dtype=np.float64)[:2].copy()
+
+        p, af = self.params, self.airframe
+        self.energy_max_jpkg = p.g_mps2 * p.box_m + 0.5 * af.max_airspeed_mps**2
+        self.stall_penalty_jpkg = -p.stall_penalty_frac * 0.5 * af.stall_speed_mps**2
+        self.crash_penalty_jpkg = -p.crash_penalty_mult * self.energy_max_jpkg
+
+        self.action_space = spaces.Discrete(N_ACTIONS)
+        # The last state of an episode may lie one step's travel outside the box.
+        r_max_m = self.lookahead_model().state_box()[1][0] + OBS_AIRSPEED_MAX_MPS * p.dt_s
+        self.observation_space = spaces.Box(
+            low=np.array([0.0, -np.pi, 0.0]),
+            high=np.array([r_max_m, np.pi, OBS_AIRSPEED_MAX_MPS]),
+            dtype=np.float64,
+        )
+        self.trial_seed: int | None = None
+        self.episode = 0
+        self.steps = 0
+        self.state: np.ndarray | None = None
+        self._done = True
+
+    # ------------------------------------------------------------------ helpers
+    def lookahead_model(self) -> LookaheadModel:
+        """The no-wind model the agents roll out with."""
+        return LookaheadModel(self.airframe, self.params, tuple(self.centre_xy_m))
+
+    def start_state(self, seed: int, episode: int) -> np.ndarray:
+        """Start state (7,) of episode ``episode`` of trial ``seed``, from (seed, episode) alone."""
+        p = self.params
+        rng = np.random.default_rng([int(seed), int(episode)])
+        x_m, y_m = rng.uniform(p.start_xy_min_m, p.start_xy_max_m, size=2)
+        alt_m = rng.uniform(p.start_alt_min_m, p.start_alt_max_m)
+        heading = np.arctan2(self.centre_xy_m[0] - x_m, self.centre_xy_m[1] - y_m)
+        heading_rad = float(np.mod(heading, 2.0 * np.pi))
+        return np.array([x_m, y_m, alt_m, p.start_airspeed_mps, 0.0, 0.0, heading_rad])
+
+    def _info(self, stall: bool, crash: bool, termination: str, gain_jpkg: float) -> dict:
+        s = self.state
+        rel = relative_state(s, self.centre_xy_m)
+        return {
+            "state": s.copy(),
+            "energy_jpkg": float(specific_energy_jpkg(s, self.params.g_mps2)),
+            "energy_max_jpkg": float(self.energy_max_jpkg),
+            "alt_m": float(s[2]),
+            "box_m": float(self.params.box_m),
+            "stall": bool(stall),
+            "crash": bool(crash),
+            "termination": termination,
+            "w_up_mps": float(self.thermal.w_up(s[None, :3])[0]),
+            "r_therm_m": float(rel[0]),
+            "psi_therm_rad": float(rel[1]),
+            "energy_gain_jpkg": float(gain_jpkg),
+        }
+
+    def _obs(self) -> np.ndarray:
+        return relative_state(self.state, self.centre_xy_m)
+
+    def episode_end(self, state: np.ndarray, steps: int) -> str:
+        """Episode-end label after ``steps`` steps: crash, success, lateral, timeout or ''."""
+        box = self.params.box_m
+        if state[2] <= 0.0:
+            return "crash"
+        if state[2] >= box:
+            return "success"
+        if not (0.0 <= state[0] <= box and 0.0 <= state[1] <= box):
+            return "lateral"
+        if steps >= self.max_steps:
+            return "timeout"
+        return ""
+
+    # ------------------------------------------------------------------ Gymnasium API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if seed is not None:
+            self.trial_seed = int(seed)
+            self.episode = 0
+        elif self.trial_seed is None:
+            self.trial_seed = int(self.np_random.integers(0, 2**31 - 1))
+        options = options or {}
+        episode = int(options.get("episode", self.episode + 1))
+        if episode < 1:
+            raise ValueError("options['episode'] counts from 1")
+        self.episode = episode
+        self.steps = 0
+        self.state = self.start_state(self.trial_seed, episode)
+        self._done = False
+        return self._obs(), self._info(False, False, "", 0.0)
+
+    def step(self, action):
+        if self.state is None or self._done:
+            raise RuntimeError("call reset() before step() (the episode has ended)")
+        if not self.action_space.contains(action):
+            raise ValueError(f"action must be an int in 0..8, got {action!r}")
+        g = self.params.g_mps2
+        e_before = float(specific_energy_jpkg(self.state, g))
+        self.state = self.model.step(self.state[None, :], np.array([int(action)]))[0]
+        self.steps += 1
+        e_after = float(specific_energy_jpkg(self.state, g))
+
+        stall = bool(self.state[3] < self.airframe.stall_speed_mps)
+        termination = self.episode_end(self.state, self.steps)
+        crash = termination == "crash"
+        gain = e_after - e_before
+        reward = gain + stall * self.stall_penalty_jpkg + crash * self.crash_penalty_jpkg
+        terminated = termination in ("crash", "success", "lateral")
+        truncated = termination == "timeout"
+        self._done = terminated or truncated
+        info = self._info(stall, crash, termination, gain)
+        return self._obs(), float(reward), terminated, truncated, info
+
+
+if ENV_ID not in gym.registry:
+    gym.register(id=ENV_ID, entry_point="soarbench.env:SoaringEnv")

@@ -1,0 +1,173 @@
+"""Wind fields: the toroidal thermal of Lawrance & Sukkarieh (JGCD 2011) and still air.
+
+## Description
+
+A thermal is a torus of rising air: a core updraft surrounded by a ring of slow sink, with an
+outflow above its centre height and an inflow below it (PHYSICS.md section 2, paper section 7.1).
+With the paper's elliptical factor k = 100 the field is in effect a vertical column, so the updraft
+depends on the horizontal distance d from the core only:
+``w_up(d) = w_core sin(pi d / R) / (pi d / R)`` (3.00, 2.70, 1.91, 0.90, 0.00, -0.65, 0.00 m/s at
+d = 0, 25, 50, 75, 100, 143, 200 m).
+
+## Frame
+
+Everything here is in the box frame: position ``[x_m, y_m, alt_m]`` (x east, y north, altitude
+up) and wind ``W = [east, north, up]`` in m/s. The source equations are written in NED
+(z down); the conversion is exact: ``Z_ned = -(alt - alt_c)``, ``W_z,ned = -w_up``, and the
+radial wind is frame-independent. The Jacobian is ``J[i, j] = dW_i / dx_j`` in the same frame,
+in 1/s.
+
+## Equations (box frame, s = alt - alt_c, u = d / R, sinc(x) = sin(pi x) / (pi x))
+
+- active region: ``d^2 + (2 s / k)^2 <= (2 R)^2``; zero wind outside
+- height taper: ``T(s) = 0.5 (1 + cos(pi s / (k R)))``
+- updraft: ``w_up = w_core T(s) sinc(u)``
+- radial (outward) wind: ``W_r = -W_z,ned Z_ned / (k^2 (d - R))``
+  ``= w_core T(s) s sinc(u - 1) / (k^2 d)``; the second form divides out the removable
+  singularity at d = R.
+  At d = 0 the direction is undefined; there the horizontal wind and its horizontal derivatives are
+  set to zero (a measure-zero choice; |W_r| < 1e-3 m/s for k = 100 anyway).
+
+## Arguments
+
+- ``w_core_mps``: core updraft at the centre height (paper: 3 m/s)
+- ``radius_m``: major radius R (paper: 100 m)
+- ``k``: elliptical factor (paper: 100)
+- ``centre_m``: thermal centre ``(x_m, y_m, alt_m)`` in the box frame (default the box middle)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# Below this horizontal distance (m) the radial direction is treated as undefined.
+_AXIS_EPS_M = 1e-9
+# Below this |x| the sinc derivative uses its Taylor series (cancellation otherwise).
+_SINC_EPS = 1e-4
+
+
+def _dsinc(x: np.ndarray) -> np.ndarray:
+    """Derivative of numpy's normalised sinc, d/dx sin(pi x) / (pi x)."""
+    small = np.abs(x) < _SINC_EPS
+    safe = np.where(small, 1.0, x)
+    exact = (np.cos(np.pi * safe) - np.sinc(safe)) / safe
+    return np.where(small, -(np.pi**2) * x / 3.0, exact)
+
+
+def _as_points(pos_m: np.ndarray) -> np.ndarray:
+    pos = np.asarray(pos_m, dtype=np.float64)
+    if pos.ndim != 2 or pos.shape[1] != 3:
+        raise ValueError(f"pos_m must have shape (n, 3), got {pos.shape}")
+    return pos
+
+
+class ToroidalThermal:
+    """Toroidal thermal (PHYSICS.md section 2); see the module docstring."""
+
+    def __init__(
+        self,
+        w_core_mps: float = 3.0,
+        radius_m: float = 100.0,
+        k: float = 100.0,
+        centre_m: tuple[float, float, float] = (150.0, 150.0, 150.0),
+    ) -> None:
+        if radius_m <= 0 or k <= 0:
+            raise ValueError("radius_m and k must be positive")
+        self.w_core_mps = float(w_core_mps)
+        self.radius_m = float(radius_m)
+        self.k = float(k)
+        self.centre_m = np.asarray(centre_m, dtype=np.float64).reshape(3)
+
+    def __repr__(self) -> str:
+        c = tuple(float(v) for v in self.centre_m)
+        return (
+            f"ToroidalThermal(w_core_mps={self.w_core_mps}, radius_m={self.radius_m}, "
+            f"k={self.k}, centre_m={c})"
+        )
+
+    def _parts(self, pos_m: np.ndarray):
+        pos = _as_points(pos_m)
+        rel = pos - self.centre_m
+        dx, dy, s = rel[:, 0], rel[:, 1], rel[:, 2]
+        d = np.hypot(dx, dy)
+        active = d**2 + (2.0 * s / self.k) ** 2 <= (2.0 * self.radius_m) ** 2
+        return dx, dy, s, d, active
+
+    def w_up(self, pos_m: np.ndarray) -> np.ndarray:
+        """Updraft (m/s, positive up) at each point of ``pos_m`` (n, 3)."""
+        _, _, s, d, active = self._parts(pos_m)
+        taper = 0.5 * (1.0 + np.cos(np.pi * s / (self.k * self.radius_m)))
+        return np.where(active, self.w_core_mps * taper * np.sinc(d / self.radius_m), 0.0)
+
+    def wind(self, pos_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Wind ``W`` (n, 3) in m/s and its Jacobian ``J`` (n, 3, 3) in 1/s at ``pos_m`` (n, 3)."""
+        dx, dy, s, d, active = self._parts(pos_m)
+        big_r, k, wc = self.radius_m, self.k, self.w_core_mps
+        n = d.shape[0]
+
+        arg = np.pi * s / (k * big_r)
+        taper = 0.5 * (1.0 + np.cos(arg))
+        dtaper_ds = -0.5 * np.sin(arg) * np.pi / (k * big_r)
+        u = d / big_r
+        sinc_u, dsinc_u = np.sinc(u), _dsinc(u)
+        sinc_u1, dsinc_u1 = np.sinc(u - 1.0), _dsinc(u - 1.0)
+
+        on_axis = d < _AXIS_EPS_M
+        d_safe = np.where(on_axis, 1.0, d)
+        cos_t = np.where(on_axis, 0.0, dx / d_safe)  # radial unit vector, east
+        sin_t = np.where(on_axis, 0.0, dy / d_safe)  # radial unit vector, north
+
+        w_up = wc * taper * sinc_u
+        dwup_dd = wc * taper * dsinc_u / big_r
+        dwup_ds = wc * dtaper_ds * sinc_u
+
+        # Radial wind F(d, s) = c(s) * g(d), c = wc T s / k^2, g = sinc(u - 1) / d.
+        c = wc * taper * s / k**2
+        dc_ds = wc * (taper + s * dtaper_ds) / k**2
+        g = sinc_u1 / d_safe
+        dg_dd = dsinc_u1 / (big_r * d_safe) - sinc_u1 / d_safe**2
+        f_r = np.where(on_axis, 0.0, c * g)
+        df_dd = np.where(on_axis, 0.0, c * dg_dd)
+        df_ds = np.where(on_axis, 0.0, dc_ds * g)
+        f_over_d = np.where(on_axis, 0.0, f_r / d_safe)
+
+        wind = np.zeros((n, 3))
+        wind[:, 0] = f_r * cos_t
+        wind[:, 1] = f_r * sin_t
+        wind[:, 2] = w_up
+
+        jac = np.zeros((n, 3, 3))
+        # Horizontal block of a radial field F(d) e_r: F' e_r e_r^T + (F / d) (I - e_r e_r^T).
+        jac[:, 0, 0] = df_dd * cos_t * cos_t + f_over_d * sin_t * sin_t
+        jac[:, 0, 1] = (df_dd - f_over_d) * cos_t * sin_t
+        jac[:, 1, 0] = jac[:, 0, 1]
+        jac[:, 1, 1] = df_dd * sin_t * sin_t + f_over_d * cos_t * cos_t
+        jac[:, 0, 2] = df_ds * cos_t
+        jac[:, 1, 2] = df_ds * sin_t
+        jac[:, 2, 0] = dwup_dd * cos_t
+        jac[:, 2, 1] = dwup_dd * sin_t
+        jac[:, 2, 2] = dwup_ds
+
+        wind *= active[:, None]
+        jac *= active[:, None, None]
+        return wind, jac
+
+
+class StillAir:
+    """No wind anywhere: the same interface as :class:`ToroidalThermal`."""
+
+    def __init__(self, centre_m: tuple[float, float, float] = (150.0, 150.0, 150.0)) -> None:
+        # The centre only anchors the relative state [r_therm, psi_therm]; there is no thermal.
+        self.centre_m = np.asarray(centre_m, dtype=np.float64).reshape(3)
+
+    def __repr__(self) -> str:
+        return "StillAir()"
+
+    def w_up(self, pos_m: np.ndarray) -> np.ndarray:
+        """Zero updraft (n,)."""
+        return np.zeros(_as_points(pos_m).shape[0])
+
+    def wind(self, pos_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Zero wind (n, 3) and zero Jacobian (n, 3, 3)."""
+        n = _as_points(pos_m).shape[0]
+        return np.zeros((n, 3)), np.zeros((n, 3, 3))
