@@ -1,0 +1,202 @@
+"""``soarbench report``: finished runs -> the paper's tables and figures, with intervals.
+
+### Description
+:func:`build_report` reads a run database (DESIGN.md section 4), groups the COMPLETED runs by
+their seed-free group hash (trials of one configuration), and writes into ``out_dir``:
+
+| file | what |
+|---|---|
+| ``table1_observations.{md,csv,tex}`` | paper Table 1: observations, BV size at a trial's end |
+| ``table2_terminations.{md,csv,tex}`` | paper Table 2: terminations summed over trials, + timeout |
+| ``final_episode.{md,csv,tex}`` | last episode of each curve: mean [t] and IQM [bootstrap] |
+| ``curves_{reward,energy,cumsteps}.csv`` | exactly what Figures 4-6 draw |
+| ``figure4_reward``, ``figure5_energy``, ``figure6_cumsteps`` ``.{png,pdf}`` | paper Figures 4-6 |
+| ``figure7_value.{png,pdf}`` | paper Figure 7: max_a Q over distance and bearing, 4 airspeeds |
+| ``figure8_paths3d``, ``figure9_paths_top`` ``.{png,pdf}`` | paper Figures 8-9 |
+| ``index.md``, ``index.html`` | groups, trials, interval, config, notes; html self-contained |
+
+### Arguments
+- ``ci``: "t" (the paper's: mean over trials, 95 % Student-t) or "bootstrap" (the robustness
+  view: interquartile mean, 95 % BCa bootstrap from a fixed random state) for Figures 4-6.
+- ``skip_bad``: leave out runs whose files are corrupt (each named in the notes) instead of
+  stopping with :class:`ReportError`.
+- ``figure7_run``: run_id or run directory of the trial for Figures 7-9; default the lowest-seed
+  trial of ``egp_full`` (else of the first learner).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from soarbench.report import figures, tables
+from soarbench.report.data import ReportError, RunSet, load_config_dict, load_runset, load_steps
+from soarbench.report.html import Section, config_text, write_index
+from soarbench.report.stats import BOOTSTRAP_RESAMPLES
+from soarbench.report.value import load_value_model
+
+__all__ = ["ReportError", "ReportResult", "build_report"]
+
+TRAJECTORY_EPISODES = (1, 20, 50)  # paper Figures 8-9; 50 becomes the last episode if fewer
+FIG7_GRID = (61, 73)  # distance x bearing points of Figure 7
+
+
+@dataclass
+class ReportResult:
+    """What build_report wrote."""
+
+    out_dir: Path
+    files: list[Path] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # one line each: left out, single trial, ...
+    skipped: dict[str, str] = field(default_factory=dict)  # figure name -> reason
+
+
+def _pick_run(runset: RunSet, figure7_run: str | None):
+    """(group, run row) of the trial shown in Figures 7-9."""
+    if figure7_run is not None:
+        for g in runset.groups:
+            for r in g.runs.itertuples():
+                if figure7_run in (str(r.run_id), str(r.path)) or \
+                        Path(str(figure7_run)).resolve() == Path(r.path).resolve():
+                    return g, r
+        raise ReportError(
+            f"figure7_run {figure7_run!r} is not a COMPLETED run in {runset.runs_dir}")
+    learners = [g for g in runset.groups if not g.reference]
+    pool = [g for g in learners if g.agent == "egp_full"] or learners or runset.groups
+    g = pool[0]
+    return g, next(g.runs.itertuples())
+
+
+def _groups_table(runset: RunSet, ci: str) -> pd.DataFrame:
+    method = {"t": "mean, 95 % Student-t across trials",
+              "bootstrap": "IQM, 95 % BCa bootstrap across trials"}[ci]
+    return pd.DataFrame([{
+        "algorithm": tables.display_label(g), "group_hash": g.group_hash[:12],
+        "trials": g.n_trials, "seeds": " ".join(str(s) for s in g.runs["seed"]),
+        "episodes": g.n_episodes, "left_out": "; ".join(g.excluded),
+        "interval": method if g.n_trials > 1 else "none (single trial)",
+        "config": config_text(g.config),
+    } for g in runset.groups])
+
+
+def build_report(runs_dir="runs", out_dir="report", ci: str = "t", skip_bad: bool = False,
+                 figure7_run: str | None = None,
+                 n_resamples: int = BOOTSTRAP_RESAMPLES) -> ReportResult:
+    """Write the report of every finished run under ``runs_dir`` into ``out_dir``.
+
+    Raises ReportError (one line) on an empty or missing runs directory, no COMPLETED run, a
+    corrupt file (unless ``skip_bad``), a bad ``ci`` or an unknown ``figure7_run``.
+    """
+    if ci not in tables.CI_METHODS:
+        raise ReportError(f"ci must be one of {', '.join(tables.CI_METHODS)}; got {ci!r}")
+    runset = load_runset(runs_dir, skip_bad=skip_bad)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    res = ReportResult(out, notes=list(runset.notes))
+    sections: list[Section] = []
+
+    t1, t2 = tables.table1(runset), tables.table2(runset)
+    for df, name, title, cap in (
+        (t1, "table1_observations", "Table 1: observations and training inputs",
+         "Mean over trials of the observations (n_obs) and training-set size (bv_size) at the end "
+         "of a trial, 95 % Student-t interval, beside the paper's Table 1 (paper_*)."),
+        (t2, "table2_terminations", "Table 2: episode terminations",
+         "Terminations summed over all trials and episodes, beside the paper's Table 2 (paper_*: "
+         "10 trials x 50 episodes; the paper has no timeout column)."),
+    ):
+        files = tables.write_table(df, out, name, f"{title}. {cap}")
+        res.files += files
+        sections.append(Section(title, cap, table=df, files=tuple(files)))
+
+    for key, num, title in (("reward", 4, "Average reward"),
+                            ("energy", 5, "Average specific energy gain"),
+                            ("cumsteps", 6, "Cumulative steps")):
+        curves = tables.curve_table(runset, key, ci, n_resamples=n_resamples)
+        csv = out / f"curves_{key}.csv"
+        curves.to_csv(csv, index=False)
+        fig = figures.curve_figure(curves, tables.METRICS[key][1], f"Figure {num}: {title}")
+        files = figures.save(fig, out, f"figure{num}_{key}")
+        res.files += [csv, *files]
+        sections.append(Section(f"Figure {num}: {title}",
+                                "Intervals every 5 episodes, offset by one episode per agent, all "
+                                "at the last episode; reference policies dashed.",
+                                image=files[0], files=(*files, csv)))
+
+    fin = tables.final_table(runset, n_resamples=n_resamples)
+    files = tables.write_table(fin, out, "final_episode", "Final episode, per metric: mean with "
+                               "95 % Student-t interval, IQM with 95 % BCa bootstrap interval.")
+    res.files += files
+    sections.append(Section("Robustness: final episode",
+                            "Mean [t_lo, t_hi] (the paper's statistic) beside the interquartile "
+                            "mean [boot_lo, boot_hi] (bootstrap, fixed random state).",
+                            table=fin, files=tuple(files)))
+
+    group, run = _pick_run(runset, figure7_run)
+    who = f"{tables.display_label(group)}, seed {run.seed} ({run.run_id})"
+    cfg = load_config_dict(run.path)
+    sections += _figure7(res, out, run.path, cfg, who)
+    sections += _figures89(res, out, run, cfg, group, who, skip_bad)
+
+    res.notes += [f"{name} skipped: {why}" for name, why in res.skipped.items()]
+    res.files += list(write_index(out, f"soarbench report: {runset.runs_dir}",
+                                  _groups_table(runset, ci), res.notes, sections))
+    return res
+
+
+def _thermal_and_box(cfg: dict) -> tuple[dict, float]:
+    from dataclasses import asdict
+
+    from soarbench.config import EnvConfig, ThermalConfig
+
+    thermal = {**asdict(ThermalConfig()), **cfg.get("thermal", {})}
+    env = {**asdict(EnvConfig()), **cfg.get("env", {})}
+    return thermal, float(env["box_m"])
+
+
+def _figure7(res: ReportResult, out: Path, run_path, cfg: dict, who: str) -> list[Section]:
+    model, why = load_value_model(run_path)
+    if model is None:
+        res.skipped["Figure 7"] = why
+        return []
+    thermal, box_m = _thermal_and_box(cfg)
+    cx, cy = thermal["centre_x_m"], thermal["centre_y_m"]
+    # r_therm spans 0 to the farthest box corner (DESIGN.md 1, the GP input box)
+    r_max = max(np.hypot(cx - x, cy - y) for x in (0, box_m) for y in (0, box_m))
+    r_m = np.linspace(0.0, r_max, FIG7_GRID[0])
+    psi = np.linspace(-np.pi, np.pi, FIG7_GRID[1])
+    grids = {v: figures.value_grid(model, r_m, psi, v) for v in figures.FIG7_AIRSPEEDS_MPS}
+    fig = figures.value_figure(grids, r_m, psi,
+                               f"Figure 7: learned value at the best action, {who}")
+    files = figures.save(fig, out, "figure7_value")
+    res.files += files
+    return [Section("Figure 7: learned value function",
+                    f"max over the 9 actions of the GP posterior mean, {who}.", image=files[0],
+                    files=tuple(files))]
+
+
+def _figures89(res: ReportResult, out: Path, run, cfg: dict, group, who: str,
+               skip_bad: bool) -> list[Section]:
+    run_path = run.path
+    steps = load_steps(run_path, skip_bad=skip_bad)
+    if steps is None:
+        res.skipped["Figures 8-9"] = f"the step log of {run_path} is missing or corrupt"
+        return []
+    n = group.n_episodes
+    eps = sorted({e for e in TRAJECTORY_EPISODES[:-1] if e <= n}
+                 | {min(TRAJECTORY_EPISODES[-1], n)})
+    thermal, box_m = _thermal_and_box(cfg)
+    starts = group.episodes[group.episodes["run_id"] == run.run_id]
+    if not {"start_x_m", "start_y_m", "start_alt_m"} <= set(starts.columns):
+        starts = None
+    f8, f9 = figures.trajectory_figures(steps, eps, thermal, box_m, who, starts)
+    files8 = figures.save(f8, out, "figure8_paths3d")
+    files9 = figures.save(f9, out, "figure9_paths_top")
+    res.files += files8 + files9
+    eps_txt = ", ".join(map(str, eps))
+    return [Section("Figure 8: flight paths", f"Episodes {eps_txt} of {who}.", image=files8[0],
+                    files=tuple(files8)),
+            Section("Figure 9: top view", f"Episodes {eps_txt} of {who}.", image=files9[0],
+                    files=tuple(files9))]
