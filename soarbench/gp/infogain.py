@@ -1,0 +1,148 @@
+"""Closed-form box integrals of the squared-exponential kernel: variance volume, information gain.
+
+### Description
+The paper measures exploration by the GP variance integrated over the state-action box (eq. 9),
+``V(X) = sigma_f^2 |box| - tr(K_y^-1 W)``, where ``W_ij = int k(x, X_i) k(x, X_j) dx`` (eq. 11; the
+printed equation lost the ``erf`` of each factor). The information gain of observing a set S is
+``I(S) = V(X) - V(X u S)`` (eq. 10), which equals ``tr((C_SS + sigma_n^2 I)^-1 M_SS)`` with
+``C`` the posterior covariance and ``M_SS = int cov(x, S)^T cov(x, S) dx``. This module holds the
+per-dimension integrals; the GP (exact.py) holds the matrices.
+
+### One dimension
+Ordinary dimension, box ``[a, b]``, length scale ``l``, ``c = (u + v) / 2``::
+
+    int_a^b e^{-(x-u)^2 / 2l^2} e^{-(x-v)^2 / 2l^2} dx
+        = e^{-(u-v)^2 / 4l^2} (sqrt(pi) l / 2) [erf((b - c) / l) - erf((a - c) / l)]
+
+Periodic dimension of period P, integrated over one full period (shift invariant, so it depends
+only on ``delta = |wrap(u - v)|``): the wrapped difference ``x - v`` jumps once inside the period,
+so the integral splits into two Gaussian pieces, each closed form (exact for every length scale)::
+
+    G(s, lo, hi) = e^{-s^2 / 4l^2} (sqrt(pi) l / 2) [erf((hi - s/2) / l) - erf((lo - s/2) / l)]
+    w(delta)     = G(delta - P, -P/2, delta - P/2) + G(delta, delta - P/2, P/2)
+
+The full integral is ``sigma_f^4`` times the product of the per-dimension factors. On a periodic
+dimension the box bounds are ignored: the integral always spans one period.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.special import erf
+
+from .kernel import SquaredExponential, wrap
+
+_SQRT_PI_2 = 0.5 * np.sqrt(np.pi)
+
+
+def box_measure(kernel: SquaredExponential, box_lo, box_hi) -> float:
+    """|box|: product of the side lengths, a full period on periodic dimensions."""
+    lo = np.asarray(box_lo, dtype=np.float64)
+    hi = np.asarray(box_hi, dtype=np.float64)
+    sides = [p if p is not None else hi[m] - lo[m] for m, p in enumerate(kernel.periods)]
+    return float(np.prod(sides))
+
+
+def _gauss_piece(s, lo, hi, l):
+    """G(s, lo, hi): int_lo^hi e^{-t^2/2l^2} e^{-(t-s)^2/2l^2} dt."""
+    h = 0.5 * s
+    return np.exp(-(s * s) / (4.0 * l * l)) * (_SQRT_PI_2 * l) * (
+        erf((hi - h) / l) - erf((lo - h) / l))
+
+
+def dim_factor(kernel: SquaredExponential, m: int, u, v, lo: float, hi: float) -> np.ndarray:
+    """int k_m(x, u) k_m(x, v) dx over dimension m (unit signal variance), broadcasting u, v."""
+    l = kernel.length_scales[m]
+    p = kernel.periods[m]
+    if p is None:
+        c = 0.5 * (u + v)
+        d = u - v
+        return np.exp(-(d * d) / (4.0 * l * l)) * (_SQRT_PI_2 * l) * (
+            erf((hi - c) / l) - erf((lo - c) / l))
+    delta = np.abs(wrap(u - v, p))
+    return (_gauss_piece(delta - p, -0.5 * p, delta - 0.5 * p, l)
+            + _gauss_piece(delta, delta - 0.5 * p, 0.5 * p, l))
+
+
+def w_cross(kernel: SquaredExponential, A, B, box_lo, box_hi) -> np.ndarray:
+    """(n, m) block W(A_i, B_j) = int_box k(x, A_i) k(x, B_j) dx.
+
+    Per dimension the factor is tabulated on the distinct values of A's column and gathered, so
+    a look-ahead batch (few distinct states, three command values) costs a few memory passes.
+    """
+    A = np.atleast_2d(np.asarray(A, dtype=np.float64))
+    B = np.atleast_2d(np.asarray(B, dtype=np.float64))
+    out = None
+    for m in range(kernel.dim):
+        col = A[:, m]
+        uq, inv = np.unique(col, return_inverse=True)
+        dedupe = uq.size * 2 <= col.size
+        a = uq if dedupe else col
+        t = dim_factor(kernel, m, a[:, None], B[None, :, m], box_lo[m], box_hi[m])
+        if dedupe:
+            t = t[inv]
+        if out is None:
+            out = t
+        else:
+            out *= t
+    out *= kernel.signal_var ** 2
+    return out
+
+
+def w_elementwise(kernel: SquaredExponential, A, B, box_lo, box_hi) -> np.ndarray:
+    """W(A[..., :], B[..., :]) for broadcast-compatible arrays of points (..., d)."""
+    A = np.asarray(A, dtype=np.float64)
+    B = np.asarray(B, dtype=np.float64)
+    out = kernel.signal_var ** 2
+    for m in range(kernel.dim):
+        out = out * dim_factor(kernel, m, A[..., m], B[..., m], box_lo[m], box_hi[m])
+    return out
+
+
+def k_elementwise(kernel: SquaredExponential, A, B) -> np.ndarray:
+    """k(A[..., :], B[..., :]) for broadcast-compatible arrays of points (..., d)."""
+    A = np.asarray(A, dtype=np.float64)
+    B = np.asarray(B, dtype=np.float64)
+    D = 0.0
+    for m in range(kernel.dim):
+        t = kernel.diff(A[..., m], B[..., m], m) / kernel.length_scales[m]
+        D = D + t * t
+    return kernel.signal_var * np.exp(-0.5 * D)
+
+
+def joint_gains_from_blocks(KsT, AT, QT, WsT, Xs, set_ids, n_sets, kernel, noise_var,
+                            box_lo, box_hi) -> np.ndarray:
+    """Joint gain tr((C_SS + s_n^2 I)^-1 M_SS) of every set, from the (C, N) candidate blocks.
+
+    KsT = k(Xs, X), AT = KsT K_y^-1, QT = KsT K_y^-1 W K_y^-1, WsT = W(Xs, X), all (C, N).
+    Sets of equal size are stacked and solved as one batch.
+    """
+    set_ids = np.asarray(set_ids, dtype=np.int64)
+    gains = np.zeros(n_sets)
+    if set_ids.size == 0:
+        return gains
+    if set_ids.min() < 0 or set_ids.max() >= n_sets:
+        raise ValueError(f"set_ids must lie in [0, {n_sets}), got [{set_ids.min()}, "
+                         f"{set_ids.max()}]")
+    order = np.argsort(set_ids, kind="stable")
+    sizes = np.bincount(set_ids, minlength=n_sets)
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    for s in np.unique(sizes[sizes > 0]):
+        sets = np.flatnonzero(sizes == s)
+        idx = order[starts[sets][:, None] + np.arange(s)[None, :]]  # (g, s) candidate rows
+        XS = Xs[idx]
+        Kss = k_elementwise(kernel, XS[:, :, None, :], XS[:, None, :, :])
+        Wss = w_elementwise(kernel, XS[:, :, None, :], XS[:, None, :, :], box_lo, box_hi)
+        if KsT is not None and KsT.shape[1] > 0:
+            KS, AS, QS, WS = KsT[idx], AT[idx], QT[idx], WsT[idx]
+            ASt = AS.transpose(0, 2, 1)
+            C = Kss - KS @ ASt
+            WA = WS @ ASt
+            M = Wss - WA - WA.transpose(0, 2, 1) + KS @ QS.transpose(0, 2, 1)
+        else:
+            C, M = Kss, Wss
+        C = 0.5 * (C + C.transpose(0, 2, 1))
+        M = 0.5 * (M + M.transpose(0, 2, 1))
+        C[:, np.arange(s), np.arange(s)] += noise_var
+        gains[sets] = np.trace(np.linalg.solve(C, M), axis1=1, axis2=2)
+    return gains
