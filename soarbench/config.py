@@ -11,7 +11,9 @@ Modules never read these objects directly: the runner turns them into plain cons
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from omegaconf import MISSING
@@ -68,7 +70,7 @@ class EnvConfig:
     start_xy_max_m: float = 280.0
     start_alt_min_m: float = 50.0  # start altitude drawn uniformly from [min, max] (DECISION)
     start_alt_max_m: float = 250.0
-    start_airspeed_mps: float = 15.0  # start airspeed, wings level, heading at the centre (DECISION)
+    start_airspeed_mps: float = 15.0  # start airspeed, wings level, heading at centre (DECISION)
     stall_penalty_frac: float = 0.25  # r_stall = -frac * v_stall^2 / 2 (paper eq. 24)
     crash_penalty_mult: float = 2.0  # r_crash = -mult * E_max / m (paper eq. 25)
 
@@ -89,7 +91,7 @@ class GPConfig:
 class AgentConfig:
     """A learner or reference policy (paper sections 2, 4-6; DESIGN.md section 2)."""
 
-    name: str = MISSING  # config name: egp_full, igp_full, egp_greedy, sparse_egp, epsilon_greedy, ...
+    name: str = MISSING  # config name: egp_full, igp_full, egp_greedy, sparse_egp, epsilon_greedy
     kind: str = "gp_sarsa"  # "gp_sarsa" (Algorithm 1), "random" or "expert" (reference policies)
     selection: str = "energy"  # "energy" (w_e, eqs. 17-19), "time" (w_t, eq. 15) or "epsilon"
     rollout: str = "full"  # "full" (eq. 12), "greedy" (eq. 20) or "none"
@@ -130,3 +132,165 @@ class RunConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
     gp: GPConfig = field(default_factory=GPConfig)
     runs_dir: str = "runs"  # root of the run database
+    force: bool = False  # recompute even a COMPLETED run (runtime flag: not in the config hash)
+    blas_threads: int = 1  # BLAS threads inside the job (runtime: not in the config hash)
+
+
+# ---------------------------------------------------------------------------------------------
+# Registration and range checks
+# ---------------------------------------------------------------------------------------------
+
+CONF_DIR = str(Path(__file__).resolve().parent / "conf")  # YAML shipped as package data
+SCHEMA_NAME = "run_schema"  # name of the typed root schema in Hydra's ConfigStore
+RUNTIME_KEYS = ("runs_dir", "force", "blas_threads")  # say how to run, not what: never hashed
+
+AGENT_KINDS = ("gp_sarsa", "random", "expert")
+SELECTIONS = ("energy", "time", "epsilon")
+ROLLOUTS = ("full", "greedy", "none")
+GP_KINDS = ("exact", "sparse")
+TIME_CLOCKS = ("episode", "trial")
+LEVEL_GAINS = ("joint", "sum")
+SPARSE_SCORES = ("loo", "kl")
+THERMAL_KINDS = ("toroidal", "none")
+N_GP_INPUTS = 5  # [r_therm, psi_therm, V_a, roll_cmd, pitch_cmd]
+
+
+class ConfigError(ValueError):
+    """A config value out of range; the message is one line: what is wrong and what is allowed."""
+
+
+def register_configs() -> None:
+    """Store the typed root schema so the primary config (``conf/config.yaml``) extends it.
+
+    Every group YAML is then merged onto a typed node: an unknown key or a wrong type fails at
+    composition, before any job starts. Safe to call more than once.
+    """
+    from hydra.core.config_store import ConfigStore
+
+    ConfigStore.instance().store(name=SCHEMA_NAME, node=RunConfig)
+
+
+def as_run_config(cfg: Any) -> RunConfig:
+    """A ``RunConfig`` object from a DictConfig (with or without the ``hydra`` node) or itself."""
+    from omegaconf import DictConfig, OmegaConf
+
+    if isinstance(cfg, RunConfig):
+        return cfg
+    if isinstance(cfg, DictConfig):
+        cfg = OmegaConf.to_container(cfg, resolve=True)
+    data = {k: v for k, v in dict(cfg).items() if k != "hydra"}
+    merged = OmegaConf.merge(OmegaConf.structured(RunConfig), data)
+    return OmegaConf.to_object(merged)
+
+
+def _finite(x: float) -> bool:
+    return isinstance(x, int | float) and math.isfinite(x)
+
+
+def _check(ok: bool, key: str, value: Any, allowed: str) -> None:
+    if not ok:
+        raise ConfigError(f"{key}={value!r} is out of range: {allowed}")
+
+
+def _one_of(key: str, value: Any, options: tuple[str, ...]) -> None:
+    _check(value in options, key, value, "choose one of " + ", ".join(options))
+
+
+def _positive(key: str, value: float) -> None:
+    _check(_finite(value) and value > 0, key, value, "must be a finite number > 0")
+
+
+def _non_negative(key: str, value: float) -> None:
+    _check(_finite(value) and value >= 0, key, value, "must be a finite number >= 0")
+
+
+def _unit(key: str, value: float, lo_open: bool = False) -> None:
+    ok = _finite(value) and (0 < value if lo_open else 0 <= value) and value <= 1
+    _check(ok, key, value, "must lie in " + ("(0, 1]" if lo_open else "[0, 1]"))
+
+
+def validate(cfg: Any) -> RunConfig:
+    """Check every range the schema's types cannot express; return the config as a RunConfig.
+
+    Raises :class:`ConfigError` with one line naming the first bad key, its value and what is
+    allowed. Types and unknown keys are the schema's job (at composition), not this function's.
+    """
+    c = as_run_config(cfg)
+    _check(isinstance(c.seed, int) and c.seed >= 0, "seed", c.seed, "must be an integer >= 0")
+    _check(c.experiment.episodes >= 1, "experiment.episodes", c.experiment.episodes,
+           "must be an integer >= 1")
+    _check(c.experiment.max_steps >= 1, "experiment.max_steps", c.experiment.max_steps,
+           "must be an integer >= 1")
+    _check(bool(c.runs_dir), "runs_dir", c.runs_dir, "must be a non-empty path")
+    _check(c.blas_threads >= 1, "blas_threads", c.blas_threads, "must be an integer >= 1")
+
+    a = c.agent
+    _check(bool(a.name), "agent.name", a.name, "must be a non-empty label")
+    _one_of("agent.kind", a.kind, AGENT_KINDS)
+    _one_of("agent.selection", a.selection, SELECTIONS)
+    _one_of("agent.rollout", a.rollout, ROLLOUTS)
+    _one_of("agent.gp_kind", a.gp_kind, GP_KINDS)
+    _unit("agent.alpha", a.alpha, lo_open=True)
+    _unit("agent.gamma", a.gamma)
+    _unit("agent.lam", a.lam)
+    _unit("agent.epsilon", a.epsilon)
+    _positive("agent.tau_steps", a.tau_steps)
+    _one_of("agent.time_clock", a.time_clock, TIME_CLOCKS)
+    _check(_finite(a.gamma_r) and 0 < a.gamma_r < 1, "agent.gamma_r", a.gamma_r,
+           "must lie in (0, 1)")
+    _check(_finite(a.gamma_thres) and 0 < a.gamma_thres < 1, "agent.gamma_thres",
+           a.gamma_thres, "must lie in (0, 1)")
+    _one_of("agent.level_gain", a.level_gain, LEVEL_GAINS)
+    _check(a.sparse_budget >= 1, "agent.sparse_budget", a.sparse_budget,
+           "must be an integer >= 1")
+    if a.beta_tol is not None:
+        _positive("agent.beta_tol", a.beta_tol)
+    _one_of("agent.sparse_score", a.sparse_score, SPARSE_SCORES)
+
+    g = c.gp
+    _check(len(g.length_scales) == N_GP_INPUTS, "gp.length_scales", list(g.length_scales),
+           f"must hold {N_GP_INPUTS} values (r_therm, psi_therm, V_a, roll_cmd, pitch_cmd)")
+    _check(all(_finite(v) and v > 0 for v in g.length_scales), "gp.length_scales",
+           list(g.length_scales), "every length scale must be a finite number > 0")
+    _positive("gp.signal_var", g.signal_var)
+    _positive("gp.noise_var", g.noise_var)
+    _check(g.check_every >= 0, "gp.check_every", g.check_every, "must be an integer >= 0")
+
+    t = c.thermal
+    _one_of("thermal.kind", t.kind, THERMAL_KINDS)
+    _non_negative("thermal.w_core_mps", t.w_core_mps)
+    _positive("thermal.radius_m", t.radius_m)
+    _positive("thermal.k", t.k)
+    for key in ("centre_x_m", "centre_y_m", "centre_alt_m"):
+        _check(_finite(getattr(t, key)), f"thermal.{key}", getattr(t, key),
+               "must be a finite number")
+
+    f = c.airframe
+    for key in ("cd0", "wing_area_m2", "aspect_ratio", "mass_kg", "n_max", "cl_max",
+                "max_roll_rate_dps", "max_bank_deg", "max_climb_angle_deg", "stall_speed_mps",
+                "max_airspeed_mps"):
+        _positive(f"airframe.{key}", getattr(f, key))
+    _unit("airframe.oswald", f.oswald, lo_open=True)
+    _check(_finite(f.n_min) and 0 <= f.n_min < f.n_max, "airframe.n_min", f.n_min,
+           "must lie in [0, airframe.n_max)")
+    _check(f.stall_speed_mps < f.max_airspeed_mps, "airframe.stall_speed_mps",
+           f.stall_speed_mps, "must be below airframe.max_airspeed_mps")
+
+    e = c.env
+    for key in ("box_m", "dt_s", "substep_s", "roll_rate_cmd_dps", "pitch_rate_cmd_dps",
+                "rho_kgpm3", "g_mps2", "start_airspeed_mps"):
+        _positive(f"env.{key}", getattr(e, key))
+    _check(e.substep_s <= e.dt_s, "env.substep_s", e.substep_s, "must not exceed env.dt_s")
+    for key in ("bank_limit_deg", "gamma_limit_deg"):
+        v = getattr(e, key)
+        _check(_finite(v) and 0 < v < 90, f"env.{key}", v, "must lie in (0, 90) degrees")
+    for lo_key, hi_key in (("start_xy_min_m", "start_xy_max_m"),
+                           ("start_alt_min_m", "start_alt_max_m")):
+        lo, hi = getattr(e, lo_key), getattr(e, hi_key)
+        _check(_finite(lo) and 0 <= lo <= e.box_m, f"env.{lo_key}", lo,
+               "must lie in [0, env.box_m]")
+        _check(_finite(hi) and lo <= hi <= e.box_m, f"env.{hi_key}", hi,
+               f"must lie in [env.{lo_key}, env.box_m]")
+    _non_negative("env.stall_penalty_frac", e.stall_penalty_frac)
+    _non_negative("env.crash_penalty_mult", e.crash_penalty_mult)
+    return c

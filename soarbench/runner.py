@@ -1,0 +1,347 @@
+"""One run: config -> environment + agent -> episodes -> run database.
+
+## Description
+
+The loop reads top to bottom (CleanRL style): build the environment from the config, build the
+agent on the environment's no-wind look-ahead model, then for each episode k reset the environment
+to the start state of episode k of trial ``seed``, let the agent choose, step, let the agent learn
+(one step of the paper's Algorithm 1 per transition) and log the transition.
+
+## Step row
+
+The state columns are ``info`` after the transition. ``q_value``, ``info_value``, ``omega`` and
+``decision_ms`` come from ``agent.last_decision`` read *before* ``observe()``: the decision that
+chose the action just taken. ``n_obs`` is read after ``observe()``, when the transition's point has
+been offered to the GP.
+
+## Resume
+
+After every episode its step log, the episode row and an agent checkpoint are written (atomically,
+in that order). A rerun of a run that did not complete loads the checkpoint, drops the logs of any
+later, unfinished episode and continues from the next one; environment starts depend only on
+(seed, episode), so the resumed run is bit for bit the uninterrupted one.
+
+## Entry points
+
+``run(cfg, run_dir)`` does one run in a given folder; ``job(cfg)`` is the Hydra task: it finds the
+run's folder (by config hash under ``runs_dir``, else Hydra's job folder) and calls ``run``.
+``hydra_main`` is the ``@hydra.main`` application that ``soarbench train`` drives.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import shutil
+import signal
+import sys
+import threading
+import time
+import traceback
+from collections.abc import Iterator
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import hydra
+import numpy as np
+import pyarrow as pa
+from omegaconf import DictConfig
+
+from soarbench import store as st
+from soarbench.config import CONF_DIR, RunConfig, register_configs, validate
+
+log = logging.getLogger("soarbench.runner")
+
+STATE_COLUMNS = ("x_m", "y_m", "alt_m", "airspeed_mps", "bank_rad", "gamma_rad", "heading_rad")
+DECISION_KEYS = ("q_value", "info_value", "omega", "decision_ms")
+
+
+class Interrupted(Exception):
+    """SIGTERM (a scheduler's stop) turned into an exception so the run records INTERRUPTED."""
+
+
+# ---------------------------------------------------------------------------------------------
+# Building the pieces from the config
+# ---------------------------------------------------------------------------------------------
+
+def build_env(cfg: RunConfig):
+    """SoaringEnv from the thermal, airframe, env and experiment configs."""
+    from soarbench.env import EnvParams, SoaringEnv
+    from soarbench.physics.glider import Airframe
+    from soarbench.physics.thermal import StillAir, ToroidalThermal
+
+    t = cfg.thermal
+    if t.kind == "toroidal":
+        thermal = ToroidalThermal(t.w_core_mps, t.radius_m, t.k,
+                                  centre_m=(t.centre_x_m, t.centre_y_m, t.centre_alt_m))
+    else:
+        thermal = StillAir()
+    return SoaringEnv(thermal, Airframe(**asdict(cfg.airframe)), EnvParams(**asdict(cfg.env)),
+                      max_steps=cfg.experiment.max_steps)
+
+
+def build_agent(cfg: RunConfig, env):
+    """The configured agent, planning on the environment's no-wind look-ahead model."""
+    from soarbench.agents import make_agent
+
+    return make_agent(cfg, env.unwrapped.lookahead_model())
+
+
+# ---------------------------------------------------------------------------------------------
+# Logging one episode
+# ---------------------------------------------------------------------------------------------
+
+class StepLog:
+    """Column buffers for the transitions of one episode, turned into one Arrow table."""
+
+    def __init__(self, run_id: str, episode: int, max_steps: int, commands: np.ndarray):
+        self.run_id, self.episode, self.n = run_id, episode, 0
+        self.commands = np.asarray(commands, dtype=np.int8)
+        self.cols = {f.name: np.zeros(max_steps, dtype=f.type.to_pandas_dtype())
+                     for f in st.STEP_SCHEMA if f.name not in ("run_id", "termination")}
+        self.termination = [""] * max_steps
+
+    def add(self, action: int, reward: float, info: dict[str, Any],
+            decision: dict[str, Any], n_obs: int) -> None:
+        i = self.n
+        if i >= len(self.termination):
+            raise RuntimeError(f"the environment ran past max_steps={i} without truncating")
+        c = self.cols
+        c["episode"][i], c["step"][i] = self.episode, i + 1
+        state = np.asarray(info["state"], dtype=np.float64)
+        for j, name in enumerate(STATE_COLUMNS):
+            c[name][i] = state[j]
+        for name in ("r_therm_m", "psi_therm_rad", "w_up_mps", "energy_jpkg",
+                     "energy_gain_jpkg"):
+            c[name][i] = info[name]
+        c["stall"][i], c["crash"][i] = bool(info["stall"]), bool(info["crash"])
+        self.termination[i] = str(info["termination"])
+        c["action"][i] = action
+        c["roll_cmd"][i], c["pitch_cmd"][i] = self.commands[action]
+        c["reward"][i] = reward
+        for key in DECISION_KEYS:
+            c[key][i] = decision.get(key, np.nan)
+        c["n_obs"][i] = n_obs
+        self.n = i + 1
+
+    def table(self) -> pa.Table:
+        n = self.n
+        arrays = {"run_id": pa.array([self.run_id] * n, pa.string())}
+        arrays.update({k: v[:n] for k, v in self.cols.items()})
+        arrays["termination"] = pa.array(self.termination[:n], pa.string())
+        return pa.table({name: arrays[name] for name in st.STEP_COLUMNS}, schema=st.STEP_SCHEMA)
+
+
+# ---------------------------------------------------------------------------------------------
+# Progress
+# ---------------------------------------------------------------------------------------------
+
+class LogProgress:
+    """Plain log lines, one per episode (not a terminal, or jobs in worker processes)."""
+
+    def __init__(self, label: str, episodes: int):
+        self.label, self.episodes = label, episodes
+        self.terminations: dict[str, int] = {}
+
+    def __enter__(self) -> LogProgress:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        pass
+
+    def step(self, steps_in_episode: int) -> None:
+        pass
+
+    def episode(self, k: int, row: dict[str, Any]) -> None:
+        t = row["termination"]
+        self.terminations[t] = self.terminations.get(t, 0) + 1
+        log.info("%s episode %d/%d: %d steps, %s, reward %.1f, n_obs %d, %.1f s", self.label, k,
+                 self.episodes, row["steps"], t, row["total_reward"], row["n_obs"], row["wall_s"])
+
+
+class RichProgress(LogProgress):
+    """A rich progress bar: episodes done, steps of the current episode, terminations so far."""
+
+    def __init__(self, label: str, episodes: int, done: int):
+        super().__init__(label, episodes)
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+        self.bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                            TextColumn("steps {task.fields[steps]}  {task.fields[ends]}"))
+        self.task = self.bar.add_task(label, total=episodes, completed=done, steps=0, ends="")
+
+    def __enter__(self) -> RichProgress:
+        self.bar.start()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.bar.stop()
+
+    def step(self, steps_in_episode: int) -> None:
+        self.bar.update(self.task, steps=steps_in_episode)
+
+    def episode(self, k: int, row: dict[str, Any]) -> None:
+        super().episode(k, row)
+        ends = " ".join(f"{t}={n}" for t, n in sorted(self.terminations.items()))
+        self.bar.update(self.task, completed=k, ends=ends)
+
+
+def make_progress(label: str, episodes: int, done: int, interactive: bool) -> LogProgress:
+    if interactive and sys.stdout.isatty():
+        return RichProgress(label, episodes, done)
+    return LogProgress(label, episodes)
+
+
+# ---------------------------------------------------------------------------------------------
+# The loop
+# ---------------------------------------------------------------------------------------------
+
+def run_episodes(cfg: RunConfig, run_id: str, env, agent, store: st.RunStore, first: int,
+                 progress: LogProgress) -> None:
+    """Episodes ``first`` .. cfg.experiment.episodes, each logged and checkpointed when done."""
+    commands = np.asarray(env.unwrapped.lookahead_model().action_commands)
+    wall_s = float(store.record.get("wall_s") or 0.0)
+    for k in range(first, cfg.experiment.episodes + 1):
+        t0 = time.perf_counter()
+        obs, info = env.reset(seed=cfg.seed, options={"episode": k})
+        start = np.asarray(info["state"], dtype=np.float64)
+        steps = StepLog(run_id, k, cfg.experiment.max_steps, commands)
+        action = agent.begin_episode(obs, info)
+        while True:
+            decision = dict(agent.last_decision)  # the decision that chose `action`
+            obs, reward, terminated, truncated, info = env.step(action)
+            next_action = agent.observe(reward, obs, info, terminated, truncated)
+            steps.add(action, reward, info, decision, agent.n_obs)
+            progress.step(steps.n)
+            if terminated or truncated:
+                break
+            action = next_action
+
+        table = steps.table()
+        rewards = table.column("reward").to_numpy()
+        gains = table.column("energy_gain_jpkg").to_numpy()
+        row = {
+            "run_id": run_id, "episode": k, "steps": steps.n,
+            "total_reward": float(rewards.sum()), "mean_reward_per_step": float(rewards.mean()),
+            "mean_energy_gain_per_step": float(gains.mean()),
+            "termination": steps.termination[steps.n - 1], "n_obs": int(agent.n_obs),
+            "bv_size": int(agent.bv_size), "start_x_m": float(start[0]),
+            "start_y_m": float(start[1]), "start_alt_m": float(start[2]),
+            "wall_s": time.perf_counter() - t0,
+        }
+        # Order matters for resume: logs first, checkpoint last (it marks the episode done).
+        store.write_episode_steps(k, table)
+        store.append_episode(row)
+        arrays, meta = agent.state_dict()
+        store.save_checkpoint(arrays, meta, {"episodes_done": k, "run_id": run_id,
+                                             "next_episode": k + 1, "seed": cfg.seed})
+        wall_s += row["wall_s"]
+        store.write_record(episodes_done=k, wall_s=wall_s)
+        progress.episode(k, row)
+
+
+@contextlib.contextmanager
+def _sigterm_as_exception() -> Iterator[None]:
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        raise Interrupted(f"signal {signum}")
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def run(cfg: Any, run_dir: str | Path, overrides: list[str] | tuple[str, ...] = (),
+        interactive: bool = False) -> str:
+    """Do (or resume, or skip) one run in ``run_dir``; return its final status.
+
+    COMPLETED runs are skipped unless ``cfg.force``; a run whose job is still alive elsewhere is
+    left alone; anything else resumes from its last finished episode (or starts afresh with
+    ``force``). A failure is recorded as FAILED with its traceback and re-raised.
+    """
+    from threadpoolctl import threadpool_limits
+
+    c = validate(cfg)
+    h, g = st.config_hash(c), st.group_hash(c)
+    run_id = st.run_id_of(h)
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    store = st.RunStore(run_dir)
+    rec = store.record
+    label = f"{run_id} {c.agent.name} seed={c.seed}"
+    if rec.get("status") == st.COMPLETED and not c.force:
+        shutil.rmtree(run_dir / st.STEPS_DIR, ignore_errors=True)  # leftover of a late kill
+        log.info("%s: COMPLETED already in %s (use --force to recompute)", label, run_dir)
+        return st.COMPLETED
+    if st.is_alive(rec):
+        log.warning("%s: RUNNING in pid %s on %s (heartbeat %s); left alone", label,
+                    rec.get("pid"), rec.get("host"), rec.get("heartbeat_at"))
+        return st.RUNNING
+
+    ckpt = None
+    if c.force:
+        store.wipe()
+    else:
+        ckpt = store.load_checkpoint()
+    done = int(ckpt[2]["episodes_done"]) if ckpt else 0
+    (run_dir / st.STEPS_FILE).unlink(missing_ok=True)  # rebuilt from steps/ at the end
+    store.truncate(done)
+    store.start(c, h, g, list(overrides), done)
+    if done:
+        log.info("%s: resuming after episode %d of %d", label, done, c.experiment.episodes)
+    try:
+        with st.Heartbeat(store), threadpool_limits(limits=c.blas_threads), \
+                _sigterm_as_exception():
+            env = build_env(c)
+            agent = build_agent(c, env)
+            if ckpt is not None:
+                agent.load_state_dict(ckpt[0], ckpt[1])
+            with make_progress(label, c.experiment.episodes, done, interactive) as progress:
+                run_episodes(c, run_id, env, agent, store, done + 1, progress)
+            store.compact()
+        store.finish(st.COMPLETED)
+        shutil.rmtree(run_dir / st.STEPS_DIR, ignore_errors=True)
+        return st.COMPLETED
+    except (KeyboardInterrupt, Interrupted):
+        store.finish(st.INTERRUPTED, error=traceback.format_exc())
+        raise
+    except BaseException:
+        store.finish(st.FAILED, error=traceback.format_exc())
+        raise
+
+
+def _discard_fresh_dir(out_dir: Path) -> None:
+    """Remove the folder Hydra just made for a job whose run already lives elsewhere."""
+    if not (out_dir / st.RECORD).exists() and all(
+            p.name == ".hydra" or p.suffix == ".log" for p in out_dir.iterdir()):
+        shutil.rmtree(out_dir, ignore_errors=True)
+
+
+def job(cfg: DictConfig) -> str:
+    """The Hydra task: one run in Hydra's job folder, or where its config hash already lives."""
+    from hydra.core.hydra_config import HydraConfig
+
+    hc = HydraConfig.get()
+    c = validate(cfg)
+    out_dir = Path(hc.runtime.output_dir)
+    run_dir = out_dir
+    existing = st.find_run(c.runs_dir, st.config_hash(c))
+    if existing is not None and existing.resolve() != out_dir.resolve():
+        run_dir = existing
+        _discard_fresh_dir(out_dir)
+    interactive = hc.runtime.choices.get("hydra/launcher") == "basic"
+    return run(c, run_dir, overrides=list(hc.overrides.task), interactive=interactive)
+
+
+def _task(cfg: DictConfig) -> str:
+    return job(cfg)
+
+
+register_configs()
+hydra_main = hydra.main(config_path=CONF_DIR, config_name="config", version_base="1.3")(_task)
