@@ -1,0 +1,32 @@
+"""Gaussian-process core of the learner: independent of gliders (DESIGN.md section 1).
+
+### Public API
+- ``SquaredExponential(length_scales (d,), signal_var, periods=None)``: eq. 8 with wrapped
+  (periodic) dimensions; ``k(A (n, d), B (m, d)) -> (n, m)``.
+- ``ExactGP(kernel, noise_var, box_lo (d,), box_hi (d,), check_every=0)``: ``.n``, ``.X``,
+  ``.y``, ``.alpha``; ``add(x, y)``; ``update_targets(v)``; ``learn(x, y, v)`` (add then move all
+  targets in one pass); ``predict(Xs) -> (mean, var)``; ``variance_volume()``;
+  ``information_gain(Xs) -> (m,)``; ``joint_information_gain(Xs, set_ids, n_sets) -> (n_sets,)``;
+  ``remove(i)``; ``check(repair=False)``; ``state_dict()`` / ``ExactGP.from_state_dict(d)``.
+- ``SparseGP(kernel, noise_var, box_lo, box_hi, budget=1000, beta_tol=None, score="loo")``: the
+  same API, ``add(x, y) -> (admitted, removed_index | None)``, ``.n_seen``.
+- ``fit_hyperparameters(X, y, periods=None, n_starts=5, seed=0) -> (HyperParameters, nlml)``.
+- ``HyperParameters(length_scales, signal_var, noise_var, periods)`` with ``.kernel()``.
+- ``box_measure``, ``w_cross``: the box integrals (eqs. 9-11), for tests and tools.
+"""
+
+from .exact import ExactGP
+from .hypers import HyperParameters, fit_hyperparameters
+from .infogain import box_measure, w_cross
+from .kernel import SquaredExponential
+from .sparse import SparseGP
+
+__all__ = [
+    "ExactGP",
+    "HyperParameters",
+    "SparseGP",
+    "SquaredExponential",
+    "box_measure",
+    "fit_hyperparameters",
+    "w_cross",
+]

@@ -184,15 +184,15 @@ class ExactGP:
         return out
 
     # ------------------------------------------------------------------ learning
-    def add(self, x, y: float) -> None:
+    def add(self, x, y: float, _k=None, _a=None) -> None:
         """Append one training point x (d,) with target y, in O(N^2)."""
         x = np.asarray(x, dtype=np.float64).reshape(-1)
         n = self._n
         self._reserve(n + 1)
         sn2 = self.noise_var
         if n:
-            k = self.kernel.k(x[None, :], self._X[:n])[0]
-            a = self._ki_apply(k)
+            k = self.kernel.k(x[None, :], self._X[:n])[0] if _k is None else _k
+            a = self._ki_apply(k) if _a is None else _a
             s = self.kernel.signal_var + sn2 - float(k @ a)
             mean = float(k @ self._alpha[:n])
         else:
@@ -212,6 +212,7 @@ class ExactGP:
         col[n] = -1.0
         col[n + 1:] = 0.0
         self._s[j] = s
+        self._last_s = s
         self._X[n] = x
         self._y[n] = float(y)
         self._n = n + 1
@@ -221,6 +222,31 @@ class ExactGP:
             self.flush()
         if self.check_every and self.n_adds % self.check_every == 0:
             self.check(repair=True)
+
+    def learn(self, x, y: float, v) -> None:
+        """One learning step in a single pass over K_y^-1: ``add(x, y)`` then ``y += v``.
+
+        ``v`` (n + 1,) moves every target, the new point's included (Algorithm 1, line 32).
+        Same result as ``add`` followed by ``update_targets``, one GEMV instead of two.
+        """
+        v = np.asarray(v, dtype=np.float64).reshape(-1)
+        n = self._n
+        if v.size != n + 1:
+            raise ValueError(f"v has {v.size} entries, expected {n + 1} (the new point included)")
+        if n == 0:
+            self.add(x, y)
+            self.update_targets(v)
+            return
+        x = np.asarray(x, dtype=np.float64).reshape(-1)
+        k = self.kernel.k(x[None, :], self._X[:n])[0]
+        ab = self._ki_apply_rows(np.stack([k, v[:n]]))  # [K_y^-1 k, K_y^-1 v_top] in one pass
+        self.add(x, y, _k=k, _a=ab[0])
+        # K_y,new^-1 v = pad(K_y^-1 v_top) + u (u^T v) / s, u = [a; -1]
+        a = ab[0]
+        coef = (float(a @ v[:n]) - float(v[n])) / self._last_s
+        self._y[: n + 1] += v
+        self._alpha[:n] += ab[1] + coef * a
+        self._alpha[n] -= coef
 
     def update_targets(self, v) -> None:
         """Move every target, y += v (n,), and refresh alpha with one GEMV (no refactoring)."""

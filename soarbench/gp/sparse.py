@@ -1,0 +1,188 @@
+"""Budgeted sparse GP: Csato-Opper novelty test and O(N^2) deletion (paper section 6.2).
+
+### Description
+A basis-vector (BV) set of at most ``budget`` points. A new point x is admitted when its novelty
+(eq. 21), the noise-free posterior variance ``beta(x) = k(x, x) - k(x, X) K^-1 k(X, x)``, exceeds
+``beta_tol`` (default sigma_n^2, paper section 8). When the set then exceeds the budget, the point
+whose removal changes the model least is deleted.
+
+### Deletion score (DECISION)
+Eq. 22 as printed divides by a difference involving the noise-free inverse Gram matrix, which is
+numerically singular. The default score is the leave-one-out residual
+``|alpha_i| / (K_y^-1)_ii = |y_i - mean_{-i}(x_i)|``: how far the model's prediction at x_i moves
+when x_i is removed (Rasmussen & Williams eq. 5.12). The lowest score is deleted. The new point
+competes too: if it has the lowest score it is deleted at once (``removed_index`` is then its own
+index, n before removal) and the model is as before.
+
+### State
+An ``ExactGP`` over the BV set (so each kept point keeps its own target and every query of the
+exact GP works unchanged) plus the noise-free inverse ``Q = K^-1`` for the novelty test, bordered on
+admission and downdated on deletion, both O(N^2). ``Q``'s Schur complement is floored at
+``1e-10 sigma_f^2`` (only reachable with ``beta_tol`` near zero; counted in ``n_q_guard``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .exact import ExactGP
+from .kernel import SquaredExponential
+
+_Q_FLOOR = 1e-10  # relative floor of Q's Schur complement
+
+
+class SparseGP:
+    """Sparse GP with the ExactGP API; ``add`` returns ``(admitted, removed_index)``.
+
+    Args:
+        kernel, noise_var, box_lo, box_hi: as ExactGP.
+        budget: maximum number of kept points (None: unlimited).
+        beta_tol: novelty threshold of eq. 21 (None: sigma_n^2).
+        score: deletion score; "loo" = |alpha_i| / (K_y^-1)_ii (the only one implemented).
+        check_every, capacity, flush_every: passed to the ExactGP.
+    """
+
+    def __init__(self, kernel: SquaredExponential, noise_var: float, box_lo, box_hi,
+                 budget: int | None = 1000, beta_tol: float | None = None, score: str = "loo",
+                 check_every: int = 0, capacity: int = 64, flush_every: int = 32):
+        if score != "loo":
+            raise ValueError(f"score must be 'loo', got {score!r}")
+        if budget is not None and int(budget) < 1:
+            raise ValueError(f"budget must be >= 1 or None, got {budget}")
+        self.gp = ExactGP(kernel, noise_var, box_lo, box_hi, check_every=check_every,
+                          capacity=capacity, flush_every=flush_every)
+        self.budget = None if budget is None else int(budget)
+        self.beta_tol = float(noise_var) if beta_tol is None else float(beta_tol)
+        self.score = score
+        self.n_seen = 0
+        self.n_rejected = 0
+        self.n_removed = 0
+        self.n_q_guard = 0
+        self._Q = np.zeros((self.gp._cap, self.gp._cap))
+
+    # ------------------------------------------------------------------ delegated API
+    kernel = property(lambda self: self.gp.kernel)
+    noise_var = property(lambda self: self.gp.noise_var)
+    n = property(lambda self: self.gp.n, doc="Number of kept points (BV size).")
+    X = property(lambda self: self.gp.X)
+    y = property(lambda self: self.gp.y)
+    alpha = property(lambda self: self.gp.alpha)
+    n_var_clamps = property(lambda self: self.gp.n_var_clamps)
+
+    def update_targets(self, v) -> None:
+        """y += v (n,) over the kept points; alpha refreshed with one GEMV."""
+        self.gp.update_targets(v)
+
+    def predict(self, Xs):
+        return self.gp.predict(Xs)
+
+    def variance_volume(self) -> float:
+        return self.gp.variance_volume()
+
+    def information_gain(self, Xs):
+        return self.gp.information_gain(Xs)
+
+    def joint_information_gain(self, Xs, set_ids, n_sets: int):
+        return self.gp.joint_information_gain(Xs, set_ids, n_sets)
+
+    def check(self, repair: bool = False) -> dict:
+        return self.gp.check(repair=repair)
+
+    # ------------------------------------------------------------------ novelty
+    def novelty(self, Xs) -> np.ndarray:
+        """beta(x) of eq. 21 (noise-free posterior variance) for each row of Xs (m, d)."""
+        Xs = np.atleast_2d(np.asarray(Xs, dtype=np.float64))
+        n = self.gp.n
+        beta = np.full(Xs.shape[0], self.kernel.signal_var)
+        if n:
+            KsT = self.kernel.k(Xs, self.gp.X)
+            beta -= np.einsum("ij,ij->i", KsT, KsT @ self._Q[:n, :n])
+        return beta
+
+    def scores(self) -> np.ndarray:
+        """(n,) deletion scores |alpha_i| / (K_y^-1)_ii; the lowest is deleted."""
+        return np.abs(self.gp.alpha) / self.gp.ki_diag()
+
+    # ------------------------------------------------------------------ learning
+    def add(self, x, y: float) -> tuple[bool, int | None]:
+        """Offer one point; returns (admitted, removed_index or None)."""
+        self.n_seen += 1
+        x = np.asarray(x, dtype=np.float64).reshape(-1)
+        n = self.gp.n
+        sf2 = self.kernel.signal_var
+        if n:
+            k = self.kernel.k(x[None, :], self.gp.X)[0]
+            q = self._Q[:n, :n] @ k
+            beta = sf2 - float(k @ q)
+        else:
+            k, q, beta = None, np.zeros(0), sf2
+        if not beta > self.beta_tol:
+            self.n_rejected += 1
+            return False, None
+        self.gp.add(x, y, _k=k)
+        self._grow_q()
+        bq = beta
+        if not bq >= _Q_FLOOR * sf2:
+            bq = _Q_FLOOR * sf2
+            self.n_q_guard += 1
+        Q = self._Q
+        Q[:n, :n] += np.outer(q / bq, q)
+        Q[:n, n] = -q / bq
+        Q[n, :n] = -q / bq
+        Q[n, n] = 1.0 / bq
+        removed = None
+        if self.budget is not None and self.gp.n > self.budget:
+            removed = int(np.argmin(self.scores()))
+            self.remove(removed)
+        return True, removed
+
+    def remove(self, i: int) -> None:
+        """Delete kept point i (indices above shift down by one), O(N^2)."""
+        n = self.gp.n
+        self.gp.remove(i)
+        Q = self._Q
+        r = np.r_[0:i, i + 1:n]
+        c = Q[r, i].copy()
+        d = float(Q[i, i])
+        Q[i:n - 1, :n] = Q[i + 1:n, :n]
+        Q[:n - 1, i:n - 1] = Q[:n - 1, i + 1:n]
+        Q[:n - 1, :n - 1] -= np.outer(c / d, c)
+        self.n_removed += 1
+
+    def _grow_q(self) -> None:
+        cap = self.gp._cap
+        if self._Q.shape[0] < cap:
+            Q = np.zeros((cap, cap))
+            n = self._Q.shape[0]
+            Q[:n, :n] = self._Q
+            self._Q = Q
+
+    # ------------------------------------------------------------------ persistence
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """The exact GP's arrays, Q and the counters, bit-exact."""
+        d = self.gp.state_dict()
+        n = self.gp.n
+        d["kind"] = np.array("sparse")
+        d["Q"] = self._Q[:n, :n].copy()
+        d["q_cap"] = np.array(self._Q.shape[0])
+        d["budget"] = np.array(-1 if self.budget is None else self.budget)
+        d["beta_tol"] = np.array(self.beta_tol)
+        d["score"] = np.array(self.score)
+        for key in ("n_seen", "n_rejected", "n_removed", "n_q_guard"):
+            d[key] = np.array(getattr(self, key))
+        return d
+
+    @classmethod
+    def from_state_dict(cls, d: dict) -> SparseGP:
+        gp = ExactGP.from_state_dict(d)
+        budget = int(d["budget"])
+        self = cls(gp.kernel, gp.noise_var, gp.box_lo, gp.box_hi,
+                   budget=None if budget < 0 else budget, beta_tol=float(d["beta_tol"]),
+                   score=str(d["score"]), capacity=1)
+        self.gp = gp
+        self._Q = np.zeros((int(d["q_cap"]),) * 2)
+        n = gp.n
+        self._Q[:n, :n] = d["Q"]
+        for key in ("n_seen", "n_rejected", "n_removed", "n_q_guard"):
+            setattr(self, key, int(d[key]))
+        return self

@@ -1,0 +1,136 @@
+"""ExactGP: incremental state against dense from-scratch solves; persistence; removal."""
+
+import numpy as np
+import pytest
+
+from soarbench.gp import ExactGP, SquaredExponential
+from tests import gp_oracle as ref
+
+LS = np.array([2.0, 0.7, 1.5])
+SF2, SN2 = 4.0, 0.05
+LO = np.array([0.0, -np.pi, 0.0])
+HI = np.array([10.0, np.pi, 5.0])
+PERIODIC = {1}
+
+
+def make_gp(**kw):
+    kernel = SquaredExponential(LS, SF2, [None, 2 * np.pi, None])
+    return ExactGP(kernel, SN2, LO, HI, **kw)
+
+
+def draw(rng, n):
+    return LO + (HI - LO) * rng.random((n, 3))
+
+
+def rel(a, b):
+    return np.max(np.abs(a - b)) / np.max(np.abs(b))
+
+
+def test_random_adds_and_target_moves_match_dense_solve():
+    rng = np.random.default_rng(0)
+    gp = make_gp(capacity=8, flush_every=16)  # exercises growth and many flushes
+    X = draw(rng, 300)
+    for i in range(300):
+        gp.add(X[i], rng.standard_normal())
+        if rng.random() < 0.5:
+            gp.update_targets(0.3 * rng.standard_normal(gp.n))
+        if i % 97 == 0:  # the fused path too
+            gp.learn(X[i] + 0.01, 0.2, rng.standard_normal(gp.n + 1))
+    Xs = draw(rng, 200)
+    mean, var = gp.predict(Xs)
+    m_ref, v_ref, a_ref = ref.posterior(gp.X, gp.y, Xs, LS, SF2, SN2, PERIODIC)
+    print(f"rel errors mean {rel(mean, m_ref):.2e} var {rel(var, v_ref):.2e} "
+          f"alpha {rel(gp.alpha, a_ref):.2e}")
+    assert gp.n == 300 + 4
+    assert rel(mean, m_ref) < 1e-9
+    assert rel(var, v_ref) < 1e-9
+    assert rel(gp.alpha, a_ref) < 1e-9
+    errs = gp.check()
+    assert max(errs.values()) < 1e-9
+
+
+def test_learn_equals_add_then_update_targets():
+    rng = np.random.default_rng(1)
+    a, b = make_gp(flush_every=5), make_gp(flush_every=5)
+    for _ in range(40):
+        x, y = draw(rng, 1)[0], rng.standard_normal()
+        v = rng.standard_normal(a.n + 1)
+        a.add(x, y)
+        a.update_targets(v)
+        b.learn(x, y, v)
+    assert np.array_equal(a.y, b.y)
+    assert rel(b.alpha, a.alpha) < 1e-11
+
+
+def test_remove_matches_refit_without_the_point():
+    rng = np.random.default_rng(2)
+    gp = make_gp(flush_every=7)
+    for x in draw(rng, 60):
+        gp.add(x, rng.standard_normal())
+    for i in (0, 31, -1):
+        gp.remove(i % gp.n)
+    fresh = make_gp()
+    for x, y in zip(gp.X, gp.y, strict=True):
+        fresh.add(x, y)
+    vol_expected = fresh.variance_volume()
+    Xs = draw(rng, 50)
+    m_ref, v_ref, a_ref = ref.posterior(gp.X, gp.y, Xs, LS, SF2, SN2, PERIODIC)
+    mean, var = gp.predict(Xs)
+    assert gp.n == 57
+    assert rel(mean, m_ref) < 1e-9 and rel(var, v_ref) < 1e-9 and rel(gp.alpha, a_ref) < 1e-9
+    assert abs(gp.variance_volume() - vol_expected) < 1e-9 * vol_expected
+    assert max(gp.check().values()) < 1e-9
+
+
+def test_state_dict_round_trip_is_bit_exact_and_continues_identically():
+    rng = np.random.default_rng(3)
+    gp = make_gp(flush_every=6)
+    for x in draw(rng, 23):  # 23 = 3 flushes + 5 buffered columns
+        gp.add(x, rng.standard_normal())
+    state = gp.state_dict()
+    twin = ExactGP.from_state_dict(state)
+    for key, arr in twin.state_dict().items():
+        assert np.array_equal(arr, state[key], equal_nan=arr.dtype.kind == "f"), key
+    steps = [(draw(rng, 1)[0], rng.standard_normal(), rng.standard_normal(24 + i))
+             for i in range(15)]
+    Xs = draw(rng, 30)
+    for g in (gp, twin):
+        for x, y, v in steps:
+            g.add(x, y)
+            g.update_targets(v)  # v has one entry per point after the add
+    ga, gb = gp.information_gain(Xs), twin.information_gain(Xs)
+    assert np.array_equal(ga, gb)
+    assert np.array_equal(gp.alpha, twin.alpha)
+    assert np.array_equal(gp.predict(Xs)[1], twin.predict(Xs)[1])
+
+
+def test_check_detects_and_repairs_corruption():
+    rng = np.random.default_rng(4)
+    gp = make_gp(flush_every=4)
+    for x in draw(rng, 20):
+        gp.add(x, rng.standard_normal())
+    gp.flush()
+    gp._alpha[3] += 1e-3  # corrupt the incremental state
+    errs = gp.check(repair=True)
+    assert errs["alpha"] > 1e-6 and gp.n_repairs == 1
+    assert max(gp.check().values()) < 1e-12
+
+
+def test_variance_clamp_is_counted():
+    kernel = SquaredExponential([1.0], 1.0)
+    gp = ExactGP(kernel, 1e-12, [0.0], [1.0])
+    for x in np.linspace(0, 1, 12):
+        gp.add([x], 0.0)
+    _, var = gp.predict(np.linspace(0, 1, 400)[:, None])
+    assert np.all(var >= 0.0)
+    # with noise 1e-12 the exact variance at the inputs is ~1e-12, below rounding: some clamp
+    assert gp.n_var_clamps == int(np.count_nonzero(var == 0.0))
+
+
+def test_bad_input_raises():
+    gp = make_gp()
+    gp.add(LO, 1.0)
+    with pytest.raises(ValueError):
+        gp.update_targets(np.zeros(3))
+    with pytest.raises(IndexError):
+        gp.remove(5)

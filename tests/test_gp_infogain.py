@@ -1,0 +1,141 @@
+"""Variance volume and information gain against Monte Carlo, quadrature and volume differences."""
+
+import numpy as np
+import pytest
+from scipy.integrate import quad
+
+from soarbench.gp import ExactGP, SquaredExponential
+from soarbench.gp.infogain import dim_factor
+from tests import gp_oracle as ref
+
+LS = np.array([1.5, 0.9, 1.0])
+SF2, SN2 = 2.0, 0.04
+LO = np.array([0.0, -np.pi, -1.0])
+HI = np.array([6.0, np.pi, 2.0])
+PERIODIC = {1}
+BOX = 6.0 * 2 * np.pi * 3.0
+
+
+def make_gp(X=(), y=None):
+    gp = ExactGP(SquaredExponential(LS, SF2, [None, 2 * np.pi, None]), SN2, LO, HI,
+                 flush_every=5)
+    y = np.zeros(len(X)) if y is None else y
+    for x, t in zip(X, y, strict=True):
+        gp.add(x, t)
+    return gp
+
+
+def draw(rng, n, lo=LO, hi=HI):
+    return lo + (hi - lo) * rng.random((n, 3))
+
+
+def test_volume_matches_monte_carlo():
+    rng = np.random.default_rng(0)
+    X = draw(rng, 25, LO - 0.5, HI + 0.5)  # some points outside the box: still learned from
+    gp = make_gp(X)
+    P = draw(rng, 1_000_000)
+    _, var, _ = ref.posterior(X, np.zeros(25), P, LS, SF2, SN2, PERIODIC)
+    mc = BOX * var.mean()
+    se = BOX * var.std() / np.sqrt(P.shape[0])
+    v = gp.variance_volume()
+    print(f"closed form {v:.6f}  MC {mc:.6f} +- {se:.6f}  z = {(v - mc) / se:.2f}")
+    assert abs(v - mc) < 4 * se
+    assert abs(make_gp().variance_volume() - SF2 * BOX) < 1e-12 * SF2 * BOX
+
+
+@pytest.mark.parametrize("n_train", [0, 1, 30])
+def test_single_gain_equals_volume_difference(n_train):
+    rng = np.random.default_rng(1 + n_train)
+    X = draw(rng, n_train)
+    gp = make_gp(X, rng.standard_normal(n_train))
+    Xs = draw(rng, 12)
+    Xs[0] = X[0] if n_train else Xs[0]  # a repeated input too
+    gains = gp.information_gain(Xs)
+    v0 = gp.variance_volume()
+    diffs = []
+    for x in Xs:
+        g = make_gp(np.vstack([X, x[None]]))
+        diffs.append(v0 - g.variance_volume())
+    diffs = np.array(diffs)
+    print("max rel", np.max(np.abs(gains - diffs) / diffs))
+    assert np.all(gains > 0)
+    np.testing.assert_allclose(gains, diffs, rtol=1e-9)
+
+
+@pytest.mark.parametrize("n_train", [0, 20])
+def test_joint_gain_equals_volume_difference(n_train):
+    rng = np.random.default_rng(7 + n_train)
+    X = draw(rng, n_train)
+    gp = make_gp(X)
+    sizes = [1, 3, 3, 9, 9, 2]  # sets of equal size are batched together
+    Xs = draw(rng, sum(sizes))
+    ids = np.repeat(np.arange(len(sizes)), sizes)
+    perm = rng.permutation(ids.size)  # candidates need not be grouped by set
+    gains = gp.joint_information_gain(Xs[perm], ids[perm], len(sizes) + 1)
+    v0 = gp.variance_volume()
+    for s in range(len(sizes)):
+        g = make_gp(np.vstack([X, Xs[ids == s]]))
+        assert gains[s] == pytest.approx(v0 - g.variance_volume(), rel=1e-9)
+    assert gains[-1] == 0.0  # an empty set gains nothing
+    singles = gp.information_gain(Xs[ids == 0])
+    assert gains[0] == pytest.approx(singles[0], rel=1e-12)
+
+
+@pytest.mark.parametrize("l", [0.1, 0.5, 1.0, 2.0, np.pi, 2 * np.pi])
+def test_periodic_factor_is_exact_against_quadrature(l):
+    kernel = SquaredExponential([l], 1.0, [2 * np.pi])
+    for u, v in [(0.3, 0.3), (0.1, 3.0), (-3.0, 3.1), (2.0, -2.5), (0.0, np.pi)]:
+        def f(x, u=u, v=v):
+            du, dv = ref.wrapped(x - u), ref.wrapped(x - v)
+            return np.exp(-(du * du + dv * dv) / (2 * l * l))
+        kinks = sorted({(u + np.pi) % (2 * np.pi) - np.pi, (v + np.pi) % (2 * np.pi) - np.pi})
+        q = quad(f, -np.pi, np.pi, points=kinks, epsabs=1e-14, epsrel=1e-13, limit=200)[0]
+        assert abs(dim_factor(kernel, 0, u, v, -np.pi, np.pi) - q) < 1e-10 * np.sqrt(np.pi) * l
+
+
+def test_ordinary_factor_against_quadrature():
+    kernel = SquaredExponential([0.7], 1.0)
+    for u, v in [(0.0, 0.0), (-0.5, 1.7), (2.5, 3.5)]:
+        q = quad(lambda x, u=u, v=v: np.exp(-((x - u) ** 2 + (x - v) ** 2) / (2 * 0.49)), -1.0, 2.0,
+                 epsabs=1e-14)[0]
+        assert abs(dim_factor(kernel, 0, u, v, -1.0, 2.0) - q) < 1e-12
+
+
+def test_bearing_shift_by_a_full_turn_changes_nothing():
+    rng = np.random.default_rng(3)
+    X = draw(rng, 15)
+    y = rng.standard_normal(15)
+    Xs = draw(rng, 8)
+    ids = np.array([0, 0, 1, 1, 1, 2, 2, 2])
+    a = make_gp(X, y)
+    Xsh = X.copy()
+    Xsh[:, 1] += 2 * np.pi * rng.choice([-1, 1, 2], 15)
+    Xssh = Xs.copy()
+    Xssh[:, 1] -= 2 * np.pi
+    b = make_gp(Xsh, y)
+    ma, va = a.predict(Xs)
+    mb, vb = b.predict(Xssh)
+    np.testing.assert_allclose(mb, ma, rtol=1e-11, atol=1e-12)
+    np.testing.assert_allclose(vb, va, rtol=1e-11, atol=1e-12)
+    np.testing.assert_allclose(b.alpha, a.alpha, rtol=1e-11)
+    assert b.variance_volume() == pytest.approx(a.variance_volume(), rel=1e-12)
+    np.testing.assert_allclose(b.information_gain(Xssh), a.information_gain(Xs), rtol=1e-10)
+    np.testing.assert_allclose(b.joint_information_gain(Xssh, ids, 3),
+                               a.joint_information_gain(Xs, ids, 3), rtol=1e-10)
+
+
+def test_lookahead_shaped_batch_matches_unbatched():
+    """Deduplicated per-dimension tables (91 states x 9 actions) give the plain result."""
+    rng = np.random.default_rng(4)
+    gp = make_gp(draw(rng, 40))
+    states = draw(rng, 7)
+    Xs = np.repeat(states, 9, axis=0)
+    Xs[:, 2] = np.tile([-1.0, 0.0, 1.0], 21)  # a command-like dimension with three values
+    ids = np.repeat(np.arange(7), 9)
+    joint = gp.joint_information_gain(Xs, ids, 7)
+    single = gp.information_gain(Xs)
+    for s in range(7):
+        one = gp.joint_information_gain(Xs[ids == s], np.zeros(9, int), 1)[0]
+        assert joint[s] == pytest.approx(one, rel=1e-11)
+    for j in (0, 17, 62):
+        assert single[j] == pytest.approx(gp.information_gain(Xs[j:j + 1])[0], rel=1e-11)
