@@ -1,0 +1,44 @@
+"""Hyperparameter fit: analytic gradient and recovery from samples of a known GP."""
+
+import numpy as np
+import scipy.linalg as sla
+
+from soarbench.gp import fit_hyperparameters
+from soarbench.gp.hypers import _per_dim_sqdist, nlml_and_grad
+from tests import gp_oracle as ref
+
+
+def test_gradient_matches_finite_differences():
+    rng = np.random.default_rng(0)
+    X = rng.random((40, 2)) * [5.0, 2 * np.pi]
+    y = rng.standard_normal(40)
+    D2 = _per_dim_sqdist(X, [None, 2 * np.pi])
+    th = np.log([1.2, 0.7, 1.5, 0.1])
+    f, g = nlml_and_grad(th, D2, y)
+    # NLML by an independent dense formula
+    K = ref.kernel(X, X, np.exp(th[:2]), np.exp(th[2]), {1}) + np.exp(th[3]) * np.eye(40)
+    sign, logdet = np.linalg.slogdet(K)
+    f_ref = 0.5 * y @ sla.solve(K, y) + 0.5 * logdet + 20 * np.log(2 * np.pi)
+    assert abs(f - f_ref) < 1e-9 * abs(f_ref)
+    h = 1e-6
+    for j in range(4):
+        e = np.zeros(4)
+        e[j] = h
+        fd = (nlml_and_grad(th + e, D2, y)[0] - nlml_and_grad(th - e, D2, y)[0]) / (2 * h)
+        assert abs(g[j] - fd) < 1e-5 * max(1.0, abs(fd))
+
+
+def test_recovers_length_scales_of_a_known_gp():
+    rng = np.random.default_rng(1)
+    ls = np.array([1.5, 0.6, 3.0])
+    sf2, sn2 = 2.0, 0.01
+    lo, span = np.array([0.0, -np.pi, 0.0]), np.array([10.0, 2 * np.pi, 20.0])
+    X = lo + span * rng.random((500, 3))
+    K = ref.kernel(X, X, ls, sf2, {1}) + 1e-9 * np.eye(500)
+    f = np.linalg.cholesky(K) @ rng.standard_normal(500)
+    y = f + np.sqrt(sn2) * rng.standard_normal(500)
+    hp, nlml = fit_hyperparameters(X, y, periods=[None, 2 * np.pi, None], n_starts=3, seed=0)
+    print("fitted", hp.length_scales, hp.signal_var, hp.noise_var, nlml)
+    np.testing.assert_allclose(hp.length_scales, ls, rtol=0.2)
+    assert 0.5 * sn2 < hp.noise_var < 2.0 * sn2
+    assert np.isfinite(nlml) and hp.kernel().periods == [None, 2 * np.pi, None]

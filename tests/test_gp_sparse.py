@@ -1,0 +1,114 @@
+"""SparseGP: equals ExactGP without limits; novelty test and deletion score by brute force."""
+
+import numpy as np
+import scipy.linalg as sla
+
+from soarbench.gp import ExactGP, SparseGP, SquaredExponential
+from tests import gp_oracle as ref
+
+LS = np.array([1.0, 0.8])
+SF2, SN2 = 1.0, 0.01
+LO = np.array([0.0, -np.pi])
+HI = np.array([4.0, np.pi])
+PERIODIC = {1}
+
+
+def kernel():
+    return SquaredExponential(LS, SF2, [None, 2 * np.pi])
+
+
+def draw(rng, n):
+    return LO + (HI - LO) * rng.random((n, 2))
+
+
+def test_unlimited_budget_and_zero_tolerance_equal_exact_gp():
+    rng = np.random.default_rng(0)
+    sp = SparseGP(kernel(), SN2, LO, HI, budget=None, beta_tol=0.0, flush_every=8)
+    ex = ExactGP(kernel(), SN2, LO, HI, flush_every=8)
+    X = draw(rng, 120) * [4.0, 1.0]  # spread out: the noise-free Gram stays well conditioned
+    for x in X:
+        y = rng.standard_normal()
+        assert sp.add(x, y) == (True, None)
+        ex.add(x, y)
+        v = 0.1 * rng.standard_normal(ex.n)
+        sp.update_targets(v)
+        ex.update_targets(v)
+    Xs = draw(rng, 40)
+    assert sp.n == ex.n == sp.n_seen == 120
+    np.testing.assert_allclose(sp.alpha, ex.alpha, rtol=1e-12)
+    for a, b in zip(sp.predict(Xs), ex.predict(Xs), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(sp.information_gain(Xs), ex.information_gain(Xs), rtol=1e-12)
+    assert sp.variance_volume() == ex.variance_volume()
+
+
+def brute_loo_scores(X, y):
+    """|y_i - mean_{-i}(x_i)| by refitting without each point."""
+    out = []
+    for i in range(len(X)):
+        keep = np.arange(len(X)) != i
+        m, _, _ = ref.posterior(X[keep], y[keep], X[i:i + 1], LS, SF2, SN2, PERIODIC)
+        out.append(abs(y[i] - m[0]))
+    return np.array(out)
+
+
+def test_budget_novelty_and_deletion_by_brute_force():
+    rng = np.random.default_rng(1)
+    budget = 15
+    sp = SparseGP(kernel(), SN2, LO, HI, budget=budget, flush_every=4)
+    assert sp.beta_tol == SN2
+    admitted = rejected = removed_count = 0
+    for step in range(90):
+        x, y = draw(rng, 1)[0], 3.0 * rng.standard_normal()
+        X, Y = sp.X.copy(), sp.y.copy()
+        # novelty by a dense noise-free solve (eq. 21)
+        if len(X):
+            kx = ref.kernel(X, x[None], LS, SF2, PERIODIC)[:, 0]
+            beta = SF2 - kx @ sla.solve(ref.kernel(X, X, LS, SF2, PERIODIC), kx)
+        else:
+            beta = SF2
+        ok, removed = sp.add(x, y)
+        if abs(beta - SN2) > 1e-6:
+            assert ok == (beta > SN2), (step, beta)
+        np.testing.assert_allclose(sp.novelty(x[None])[0] if not ok else 0.0,
+                                   beta if not ok else 0.0, atol=1e-8)
+        if ok:
+            admitted += 1
+            X1, Y1 = np.vstack([X, x]), np.r_[Y, y]
+            if len(X1) > budget:
+                scores = brute_loo_scores(X1, Y1)
+                assert removed == int(np.argmin(scores))
+                removed_count += 1
+                X1, Y1 = np.delete(X1, removed, 0), np.delete(Y1, removed)
+            else:
+                assert removed is None
+            np.testing.assert_array_equal(sp.X, X1)
+            np.testing.assert_array_equal(sp.y, Y1)  # each kept point keeps its own target
+        else:
+            rejected += 1
+            assert removed is None
+            np.testing.assert_array_equal(sp.X, X)
+        assert sp.n <= budget
+        if step % 3 == 0:
+            sp.update_targets(0.2 * rng.standard_normal(sp.n))
+    assert sp.n_seen == 90 and admitted > budget and rejected > 0 and removed_count > 0
+    _, _, a_ref = ref.posterior(sp.X, sp.y, sp.X[:1], LS, SF2, SN2, PERIODIC)
+    np.testing.assert_allclose(sp.alpha, a_ref, rtol=1e-9)
+    assert max(sp.check().values()) < 1e-9
+    # the noise-free inverse kept for the novelty test is exact too
+    Q = np.linalg.inv(ref.kernel(sp.X, sp.X, LS, SF2, PERIODIC))
+    np.testing.assert_allclose(sp._Q[:sp.n, :sp.n], Q, rtol=1e-7, atol=1e-7 * np.abs(Q).max())
+
+
+def test_state_dict_round_trip_continues_identically():
+    rng = np.random.default_rng(2)
+    sp = SparseGP(kernel(), SN2, LO, HI, budget=10, flush_every=3)
+    for x in draw(rng, 30):
+        sp.add(x, rng.standard_normal())
+    twin = SparseGP.from_state_dict(sp.state_dict())
+    for key, arr in twin.state_dict().items():
+        assert np.array_equal(arr, sp.state_dict()[key], equal_nan=arr.dtype.kind == "f"), key
+    for x in draw(rng, 20):
+        y = rng.standard_normal()
+        assert sp.add(x, y) == twin.add(x, y)
+    assert np.array_equal(sp.alpha, twin.alpha) and sp.n_seen == twin.n_seen == 50
