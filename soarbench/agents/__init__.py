@@ -54,6 +54,16 @@ def _preset(name: str, **overrides: Any) -> dict[str, Any]:
     return fields | {"name": name} | overrides
 
 
+def _expert_constants() -> dict[str, float]:
+    """The keyword constants of ``expert_action`` with their defaults (kept in sync by reading)."""
+    import inspect
+
+    from soarbench.physics.expert import expert_action
+
+    sig = inspect.signature(expert_action).parameters.values()
+    return {p.name: p.default for p in sig if p.kind is inspect.Parameter.KEYWORD_ONLY}
+
+
 AGENT_PRESETS: dict[str, dict[str, Any]] = {
     "egp_full": _preset("egp_full", selection="energy", rollout="full", gp_kind="exact"),
     "igp_full": _preset(
@@ -68,7 +78,9 @@ AGENT_PRESETS: dict[str, dict[str, Any]] = {
         "epsilon_greedy", selection="epsilon", rollout="none", gp_kind="exact", epsilon=0.01
     ),
     "random": _preset("random", kind="random", selection="epsilon", rollout="none"),
-    "expert": _preset("expert", kind="expert", selection="epsilon", rollout="none"),
+    "expert": _preset(
+        "expert", kind="expert", selection="epsilon", rollout="none", params=_expert_constants()
+    ),
 }
 
 
@@ -85,9 +97,13 @@ def make_agent(cfg, lookahead) -> Agent:
         return RandomAgent(rng)
     if a.kind == "expert":
         from soarbench.agents.reference import ExpertAgent
+        from soarbench.env import EnvParams
 
+        env_params = EnvParams(
+            **{f.name: getattr(cfg.env, f.name) for f in dataclasses.fields(EnvParams)}
+        )
         centre = (cfg.thermal.centre_x_m, cfg.thermal.centre_y_m)
-        return ExpertAgent(centre, dict(a.params), rng)
+        return ExpertAgent(centre, env_params, dict(a.params), rng)
     if a.kind != "gp_sarsa":
         raise ValueError(f"agent.kind must be gp_sarsa, random or expert, got {a.kind!r}")
 

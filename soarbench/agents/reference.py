@@ -92,19 +92,23 @@ class ExpertAgent(_ReferenceAgent):
     Parameters
     ----------
     centre_xy_m : the thermal centre (x east, y north) the expert steers by.
-    params : keyword constants passed to ``expert_action`` (from ``cfg.agent.params``).
+    env_params : the task's ``EnvParams`` (rate commands, limits, step length).
+    constants : keyword constants of ``expert_action`` (from ``cfg.agent.params``).
     rng : unused by the policy; kept so that every agent carries a seeded generator.
     """
 
     kind = "expert"
 
-    def __init__(self, centre_xy_m, params: dict, rng: np.random.Generator, **expert_kwargs):
+    def __init__(self, centre_xy_m, env_params, constants: dict, rng: np.random.Generator):
         super().__init__(rng)
         from soarbench.physics.expert import expert_action
 
         self._expert_action = expert_action
         self.centre_xy_m = np.asarray(centre_xy_m, dtype=float)
-        self.params = dict(params) | expert_kwargs
+        self.env_params = env_params
+        self.constants = dict(constants)
 
     def _act(self, obs: np.ndarray, info: dict) -> int:
-        return int(self._expert_action(info["state"], self.centre_xy_m, **self.params))
+        return int(
+            self._expert_action(info["state"], self.centre_xy_m, self.env_params, **self.constants)
+        )

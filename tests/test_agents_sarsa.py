@@ -1,0 +1,405 @@
+"""GP-SARSA(lambda), Algorithm 1: hand-computed TD(lambda), a dense transcription, look-ahead.
+
+The agent is driven along fixed trajectories (observations that do not depend on its actions) so
+that every target and every choice can be computed independently. The look-ahead uses a small
+kinematic stand-in for the no-wind model (defined here; the dynamics are not under test).
+"""
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from scipy.linalg import cho_factor, cho_solve
+
+from soarbench.agents import make_agent
+from soarbench.agents.rollout import full_information_values, gp_inputs
+from soarbench.config import AgentConfig, GPConfig, RunConfig
+
+CENTRE = np.array([150.0, 150.0])
+COMMANDS = np.array([[r, p] for r in (-1, 0, 1) for p in (-1, 0, 1)], dtype=int)
+E_MAX = 9.81 * 300 + 0.5 * 36.6**2
+
+
+class StubLookahead:
+    """A kinematic glider: bank and flight-path angle step by the commands, no drag, no wind."""
+
+    n_actions = 9
+    action_commands = COMMANDS
+
+    def step(self, states, actions):
+        s = np.array(states, dtype=float)
+        c = COMMANDS[np.asarray(actions)]
+        s[:, 4] = np.clip(s[:, 4] + np.deg2rad(30.0) * c[:, 0], -np.pi / 4, np.pi / 4)
+        s[:, 5] = np.clip(s[:, 5] + np.deg2rad(10.0) * c[:, 1], -0.87, 0.87)
+        s[:, 3] = np.maximum(s[:, 3] - 9.81 * np.sin(s[:, 5]), 5.0)
+        s[:, 6] = np.mod(s[:, 6] + 9.81 * np.tan(s[:, 4]) / s[:, 3], 2 * np.pi)
+        v = s[:, 3] * np.cos(s[:, 5])
+        s[:, 0] += v * np.sin(s[:, 6])
+        s[:, 1] += v * np.cos(s[:, 6])
+        s[:, 2] += s[:, 3] * np.sin(s[:, 5])
+        return s
+
+    def relative_state(self, states):
+        s = np.atleast_2d(states)
+        east, north = CENTRE[0] - s[:, 0], CENTRE[1] - s[:, 1]
+        psi = np.arctan2(east, north) - s[:, 6]
+        psi = np.pi - np.mod(np.pi - psi, 2 * np.pi)
+        return np.stack([np.hypot(east, north), psi, s[:, 3]], axis=1)
+
+    def state_box(self):
+        lo = np.array([0.0, -np.pi, 9.54, -1.0, -1.0])
+        hi = np.array([150.0 * np.sqrt(2.0), np.pi, 36.6, 1.0, 1.0])
+        return lo, hi
+
+
+MODEL = StubLookahead()
+
+
+def config(seed=0, gp=None, **agent):
+    fields = {"name": "test", "selection": "energy", "rollout": "full", "gp_kind": "exact"}
+    fields |= agent
+    return RunConfig(seed=seed, agent=AgentConfig(**fields), gp=gp or GPConfig())
+
+
+def info_of(state):
+    return {
+        "state": state,
+        "alt_m": float(state[2]),
+        "box_m": 300.0,
+        "energy_jpkg": 9.81 * state[2] + 0.5 * state[3] ** 2,
+        "energy_max_jpkg": E_MAX,
+    }
+
+
+def trajectory(n, start, actions_seed=0):
+    """n + 1 full states flown by the stub under a fixed random action sequence."""
+    rng = np.random.default_rng(actions_seed)
+    states = [np.asarray(start, dtype=float)]
+    for _ in range(n):
+        states.append(MODEL.step(states[-1][None], rng.integers(9, size=1))[0])
+    return states
+
+
+def run_episode(agent, states, rewards, terminal=True, truncated=False):
+    """Feed one fixed episode; returns the actions the agent chose."""
+    obs = MODEL.relative_state(states[0])[0]
+    actions = [agent.begin_episode(obs, info_of(states[0]))]
+    for t, r in enumerate(rewards):
+        last = t == len(rewards) - 1
+        s = states[t + 1]
+        a = agent.observe(r, MODEL.relative_state(s)[0], info_of(s), terminal and last,
+                          truncated and last)
+        if a is None:
+            assert last
+        else:
+            actions.append(a)
+    return actions
+
+
+# ---------------------------------------------------------------- hand-computed TD(lambda)
+ISOLATED = GPConfig(length_scales=[0.01, 0.001, 0.001, 0.01, 0.01], signal_var=1.0,
+                    noise_var=1e-6)
+
+
+def isolated_states(r_values):
+    # far apart in r_therm (1 m steps, length scale 1 cm): no two points interact
+    return [np.array([150.0, 150.0 - r, 100.0, 15.0, 0.0, 0.0, 0.0]) for r in r_values]
+
+
+def test_chain_targets_equal_hand_computed_td_lambda():
+    agent = make_agent(config(gp=ISOLATED, selection="epsilon", rollout="none", epsilon=0.0,
+                              alpha=0.5, gamma=0.9, lam=0.8), MODEL)
+    # episode 1: s0..s4 at r = 10, 11, 12, 13 and the terminal s4 = s0 (a bootstrap would see
+    # the stored point at s0, so the hand values only hold if the terminal step does not bootstrap)
+    states = isolated_states([10.0, 11.0, 12.0, 13.0, 10.0])
+    run_episode(agent, states, [1.0, 2.0, -3.0, 4.0], terminal=True)
+    # Every Q_a and every bootstrap Qbar(s', a') is 0 (unvisited, isolated), so delta_t = r_t and
+    # y_k = alpha * sum_{t >= k} (gamma lambda)^(t - k) r_t, gamma lambda = 0.72:
+    hand = [0.5 * (1 + 0.72 * 2 - 0.72**2 * 3 + 0.72**3 * 4),  # 1.188896
+            0.5 * (2 - 0.72 * 3 + 0.72**2 * 4),  # 0.9568
+            0.5 * (-3 + 0.72 * 4),  # -0.06
+            0.5 * 4]  # 2.0
+    assert np.allclose(hand, [1.188896, 0.9568, -0.06, 2.0])
+    np.testing.assert_allclose(agent.gp.y, hand, rtol=1e-9, atol=1e-12)
+    assert agent.n_obs == agent.bv_size == 4
+
+    # episode 2, truncated: traces restart, so episode-1 targets move only through the
+    # bootstrap. The last s' is s0 of episode 1: the greedy a' is the stored action there, with
+    # Qbar = y1 sf2 / (sf2 + sn2) (one isolated point), and truncation bootstraps on it.
+    a0 = int(np.flatnonzero((COMMANDS == agent.gp.X[0, 3:5]).all(axis=1))[0])
+    states2 = isolated_states([20.0, 21.0, 10.0])
+    run_episode(agent, states2, [5.0, -1.0], terminal=False, truncated=True)
+    q_boot = hand[0] / (1.0 + 1e-6)
+    d2 = -1.0 + 0.9 * q_boot  # delta of the second (truncated) step
+    hand2 = [0.5 * (5.0 + 0.72 * d2), 0.5 * d2]
+    np.testing.assert_allclose(agent.gp.y[:4], hand, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(agent.gp.y[4:], hand2, rtol=1e-9, atol=1e-12)
+    assert agent.n_obs == 6
+    assert a0 in range(9)
+
+
+# ---------------------------------------------------------------- dense transcription
+INTERACTING = GPConfig(length_scales=[25.0, 0.8, 3.0, 1.5, 1.5], signal_var=1.0e6,
+                       noise_var=900.0)
+
+
+def wrapped(d):
+    return d - 2 * np.pi * np.floor(d / (2 * np.pi) + 0.5)
+
+
+def dense_kernel(A, B, ls, sf2):
+    d = A[:, None, :] - B[None, :, :]
+    d[..., 1] = wrapped(d[..., 1])
+    return sf2 * np.exp(-0.5 * np.sum((d / ls) ** 2, axis=-1))
+
+
+class DenseOracle:
+    """Algorithm 1 written plainly: fresh Cholesky solves, quadrature variance volumes."""
+
+    def __init__(self, gp_cfg, agent_cfg, lo, hi):
+        self.ls = np.array(gp_cfg.length_scales)
+        self.sf2, self.sn2 = gp_cfg.signal_var, gp_cfg.noise_var
+        self.a = agent_cfg
+        self.X = np.zeros((0, 5))
+        self.y = np.zeros(0)
+        # The SE kernel is a product over dimensions, so the box integral of k(x, a) k(x, b) is a
+        # product of 1-D integrals, done here by quadrature: Gauss-Legendre on the ordinary
+        # dimensions, the periodic trapezoid rule over the bearing's full turn.
+        self.grids, self.weights = [], []
+        for m in range(5):
+            if m == 1:
+                g = np.linspace(-np.pi, np.pi, 4000, endpoint=False)
+                w = np.full(g.size, 2 * np.pi / g.size)
+            else:
+                t, w = np.polynomial.legendre.leggauss(200)
+                g = lo[m] + (t + 1) * (hi[m] - lo[m]) / 2
+                w = w * (hi[m] - lo[m]) / 2
+            self.grids.append(g)
+            self.weights.append(w)
+
+    def W(self, X):
+        out = np.full((len(X), len(X)), self.sf2**2)
+        for m in range(5):
+            d = self.grids[m][:, None] - X[None, :, m]
+            if m == 1:
+                d = wrapped(d)
+            G = np.exp(-0.5 * (d / self.ls[m]) ** 2)
+            out *= (G * self.weights[m][:, None]).T @ G
+        return out
+
+    def trace_term(self, X):
+        """tr(K_y^-1 W): the part of V(X) that depends on X."""
+        if len(X) == 0:
+            return 0.0
+        K = dense_kernel(X, X, self.ls, self.sf2) + self.sn2 * np.eye(len(X))
+        return float(np.trace(cho_solve(cho_factor(K), self.W(X))))
+
+    def mean(self, Xs):
+        if len(self.X) == 0:
+            return np.zeros(len(Xs))
+        K = dense_kernel(self.X, self.X, self.ls, self.sf2) + self.sn2 * np.eye(len(self.X))
+        return dense_kernel(Xs, self.X, self.ls, self.sf2) @ cho_solve(cho_factor(K), self.y)
+
+    def info_values(self, state, depth):
+        base = self.trace_term(self.X)
+        total = np.zeros(9)
+        for j in range(9):  # each subtree on its own, each level on its own
+            states = MODEL.step(state[None], [j])
+            rel0 = MODEL.relative_state(state)
+            level_sets = [np.hstack([rel0, COMMANDS[j][None]])]
+            for _ in range(depth):
+                level_sets.append(gp_inputs(MODEL.relative_state(states), COMMANDS))
+                states = MODEL.step(np.repeat(states, 9, axis=0), np.tile(np.arange(9),
+                                                                           len(states)))
+            for k, S in enumerate(level_sets):
+                gain = self.trace_term(np.vstack([self.X, S])) - base  # V(X) - V(X u S)
+                total[j] += self.a.gamma_r**k * gain
+        return total
+
+    def decide(self, obs, state):
+        q = self.mean(gp_inputs(obs, COMMANDS))
+        info = self.info_values(state, depth=2)
+        w = (2 / np.pi) * np.arctan(100 * state[2] / 300) * (
+            (9.81 * state[2] + 0.5 * state[3] ** 2) / E_MAX)
+        qn = q / np.max(np.abs(q)) if np.any(q) else q
+        J = qn + w * info / np.max(np.abs(info))
+        a = int(np.argmax(J))
+        assert np.sum(J >= J[a] - 1e-9) == 1, "near-tie: the comparison would be ill-posed"
+        return a, q[a], info[a]
+
+    def run(self, states, rewards):
+        e = np.zeros(len(self.X))
+        obs = MODEL.relative_state(states[0])[0]
+        a, qa, _ = self.decide(obs, states[0])
+        actions, targets, infos = [a], [], []
+        for t, r in enumerate(rewards):
+            x = np.concatenate([obs, COMMANDS[a]])
+            delta = r - qa
+            terminal = t == len(rewards) - 1
+            if not terminal:
+                obs = MODEL.relative_state(states[t + 1])[0]
+                a, q_next, i_next = self.decide(obs, states[t + 1])
+                delta += self.a.gamma * q_next
+                actions.append(a)
+                infos.append(i_next)
+            self.X = np.vstack([self.X, x])
+            self.y = np.append(self.y, qa)
+            e = np.append(e, 1.0)
+            self.y = self.y + self.a.alpha * delta * e
+            e = e * self.a.gamma * self.a.lam
+            targets.append(self.y.copy())
+            if not terminal:
+                qa = q_next
+        return actions, targets, infos
+
+
+def test_interacting_points_match_dense_transcription():
+    cfg = config(gp=INTERACTING, alpha=0.6, gamma=0.95, lam=0.7)
+    agent = make_agent(cfg, MODEL)
+    oracle = DenseOracle(cfg.gp, cfg.agent, *MODEL.state_box())
+    states = trajectory(7, [140.0, 120.0, 180.0, 15.0, 0.2, 0.0, 0.4])
+    rewards = [-5.5, 3.0, 12.0, -7.0, 20.0, 1.0, -2.0]
+    want_actions, want_targets, want_info = oracle.run(states, rewards)
+
+    obs = MODEL.relative_state(states[0])[0]
+    got_actions = [agent.begin_episode(obs, info_of(states[0]))]
+    for t, r in enumerate(rewards):
+        terminal = t == len(rewards) - 1
+        s = states[t + 1]
+        a = agent.observe(r, MODEL.relative_state(s)[0], info_of(s), terminal, False)
+        np.testing.assert_allclose(agent.gp.y, want_targets[t], rtol=1e-9, atol=1e-9)
+        if not terminal:
+            got_actions.append(a)
+            assert agent.last_decision["info_value"] == pytest.approx(want_info[t], rel=1e-6)
+    assert got_actions == want_actions
+    # the points interact: the last targets are far from the isolated-point hand formula
+    assert np.ptp(agent.gp.y) > 0 and agent.n_obs == len(rewards)
+
+
+# ---------------------------------------------------------------- look-ahead through the GP API
+@pytest.fixture(scope="module")
+def trained_agent():
+    agent = make_agent(config(gp=INTERACTING), MODEL)
+    states = trajectory(12, [100.0, 150.0, 150.0, 15.0, 0.0, 0.0, 1.0], actions_seed=3)
+    run_episode(agent, states, list(np.linspace(-10, 10, 12)))
+    return agent
+
+
+def test_depth_zero_is_single_point_gain(trained_agent):
+    gp = trained_agent.gp
+    state = np.array([130.0, 160.0, 120.0, 16.0, 0.1, 0.05, 1.2])
+    got, _ = full_information_values(gp, MODEL, state, depth=0, gamma_r=0.5)
+    want = gp.information_gain(gp_inputs(MODEL.relative_state(state), COMMANDS))
+    np.testing.assert_allclose(got, want, rtol=1e-10)
+
+
+def test_depth_one_adds_discounted_joint_gain_of_next_level(trained_agent):
+    gp = trained_agent.gp
+    state = np.array([130.0, 160.0, 120.0, 16.0, 0.1, 0.05, 1.2])
+    single = gp.information_gain(gp_inputs(MODEL.relative_state(state), COMMANDS))
+    want = np.empty(9)
+    for j in range(9):  # one subtree at a time, one set per call
+        nxt = MODEL.step(state[None], [j])
+        level1 = gp_inputs(MODEL.relative_state(nxt), COMMANDS)
+        want[j] = single[j] + 0.5 * gp.joint_information_gain(level1, np.zeros(9, int), 1)[0]
+    got, _ = full_information_values(gp, MODEL, state, depth=1, gamma_r=0.5)
+    np.testing.assert_allclose(got, want, rtol=1e-9)
+    # the same through an agent whose (gamma_r, gamma_thres) give p = 1
+    agent = make_agent(config(gp=INTERACTING, gamma_r=0.5, gamma_thres=0.3), MODEL)
+    agent.gp = gp
+    assert agent.depth == 1
+    _, info_values, _, _ = agent.evaluate(MODEL.relative_state(state)[0], info_of(state))
+    np.testing.assert_allclose(info_values, want, rtol=1e-9)
+    # "sum" level gain: the single gains of the level added up
+    summed, _ = full_information_values(gp, MODEL, state, depth=1, gamma_r=0.5, level_gain="sum")
+    want_sum = single + 0.5 * np.array([
+        gp.information_gain(gp_inputs(MODEL.relative_state(MODEL.step(state[None], [j])),
+                                      COMMANDS)).sum() for j in range(9)])
+    np.testing.assert_allclose(summed, want_sum, rtol=1e-9)
+
+
+def test_shared_state_q_values_equal_gp_mean(trained_agent):
+    rel = MODEL.relative_state(trajectory(5, [120.0, 140.0, 100.0, 14.0, 0.0, 0.0, 2.0])[-1])
+    rel = np.vstack([rel, [[30.0, -3.1, 12.0], [60.0, 3.1, 20.0]]])  # across the psi wrap
+    got = trained_agent.q_values(rel)
+    want, _ = trained_agent.gp.predict(gp_inputs(rel, COMMANDS))
+    np.testing.assert_allclose(got.ravel(), want, rtol=1e-9, atol=1e-6)
+    assert np.ptp(want) > 1.0  # not all zero
+
+
+# ---------------------------------------------------------------- greedy look-ahead
+def test_greedy_rollout_follows_eq20_path(trained_agent):
+    from soarbench.agents.rollout import greedy_information_values
+
+    gp = trained_agent.gp
+    state = np.array([130.0, 160.0, 120.0, 16.0, 0.1, 0.05, 1.2])
+    w = 0.4
+    got, _ = greedy_information_values(gp, MODEL, state, 2, 0.5, w, trained_agent.q_values,
+                                       np.random.default_rng(0))
+    want = np.empty(9)
+    for j in range(9):  # walk each path by hand with eq. 20
+        total = gp.information_gain(gp_inputs(MODEL.relative_state(state), COMMANDS))[j]
+        s = MODEL.step(state[None], [j])
+        for k in (1, 2):
+            X = gp_inputs(MODEL.relative_state(s), COMMANDS)
+            g = gp.information_gain(X)
+            q, _ = gp.predict(X)
+            J = q / np.abs(q).max() + w * g / np.abs(g).max()
+            b = int(np.argmax(J))
+            total += 0.5**k * g[b]
+            s = MODEL.step(s, [b])
+        want[j] = total
+    np.testing.assert_allclose(got, want, rtol=1e-9)
+
+
+# ---------------------------------------------------------------- save, restore, continue
+def roundtrip(agent):
+    arrays, meta = agent.state_dict()
+    meta = json.loads(json.dumps(meta))  # what the checkpoint files hold
+    arrays = {k: np.array(v) for k, v in arrays.items()}
+    return arrays, meta
+
+
+@pytest.mark.parametrize("preset", ["egp_full", "egp_greedy", "epsilon_greedy", "sparse_egp"])
+def test_save_restore_continue_is_bit_for_bit(preset):
+    from soarbench.agents import AGENT_PRESETS
+
+    fields = AGENT_PRESETS[preset] | {"epsilon": 0.3}  # many random draws to desynchronise
+    cfg = RunConfig(seed=5, agent=AgentConfig(**fields), gp=INTERACTING)
+    if preset == "sparse_egp":
+        cfg.agent.sparse_budget = 6
+    states = trajectory(16, [120.0, 110.0, 200.0, 15.0, 0.0, 0.0, 0.7], actions_seed=4)
+    rewards = list(np.sin(np.arange(16)) * 10)
+    a = make_agent(cfg, MODEL)
+    run_episode(a, states[:9], rewards[:8])  # episode 1
+    # episode 2, stopped half-way
+    obs = MODEL.relative_state(states[8])[0]
+    a.begin_episode(obs, info_of(states[8]))
+    for t in range(8, 11):
+        a.observe(rewards[t], MODEL.relative_state(states[t + 1])[0], info_of(states[t + 1]),
+                  False, False)
+    b = make_agent(cfg, MODEL)
+    b.load_state_dict(*roundtrip(a))
+    for t in range(11, 16):
+        s = states[t + 1]
+        args = (rewards[t], MODEL.relative_state(s)[0], info_of(s), t == 15, False)
+        assert a.observe(*args) == b.observe(*args)
+        for k in ("q_value", "info_value", "omega", "n_train"):
+            assert a.last_decision[k] == b.last_decision[k] or (
+                np.isnan(a.last_decision[k]) and np.isnan(b.last_decision[k]))
+    assert np.array_equal(a.gp.y, b.gp.y) and np.array_equal(a.gp.X, b.gp.X)
+    assert a.rng.bit_generator.state == b.rng.bit_generator.state
+    assert a.n_obs == b.n_obs and a.bv_size == b.bv_size
+
+
+def test_presets_are_agent_configs():
+    from soarbench.agents import AGENT_PRESETS
+
+    names = {f.name for f in dataclasses.fields(AgentConfig)}
+    for name, fields in AGENT_PRESETS.items():
+        assert set(fields) == names and fields["name"] == name
+    assert AGENT_PRESETS["igp_full"]["selection"] == "time"
+    assert AGENT_PRESETS["sparse_egp"]["gp_kind"] == "sparse"
+    assert AGENT_PRESETS["egp_greedy"]["rollout"] == "greedy"
+    assert AGENT_PRESETS["epsilon_greedy"]["selection"] == "epsilon"
