@@ -26,6 +26,7 @@ their seed-free group hash (trials of one configuration), and writes into ``out_
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -36,9 +37,11 @@ from soarbench.report import figures, tables
 from soarbench.report.data import ReportError, RunSet, load_config_dict, load_runset, load_steps
 from soarbench.report.html import Section, config_text, write_index
 from soarbench.report.stats import BOOTSTRAP_RESAMPLES
-from soarbench.report.value import load_value_model
+from soarbench.report.value import load_q_values
 
 __all__ = ["ReportError", "ReportResult", "build_report"]
+
+log = logging.getLogger(__name__)
 
 TRAJECTORY_EPISODES = (1, 20, 50)  # paper Figures 8-9; 50 becomes the last episode if fewer
 FIG7_GRID = (61, 73)  # distance x bearing points of Figure 7
@@ -92,7 +95,12 @@ def build_report(runs_dir="runs", out_dir="report", ci: str = "t", skip_bad: boo
     """
     if ci not in tables.CI_METHODS:
         raise ReportError(f"ci must be one of {', '.join(tables.CI_METHODS)}; got {ci!r}")
+    # read and check every input before writing anything: a bad input leaves no half report
     runset = load_runset(runs_dir, skip_bad=skip_bad)
+    group, run = _pick_run(runset, figure7_run)
+    who = f"{tables.display_label(group)}, seed {run.seed} ({run.run_id})"
+    cfg = load_config_dict(run.path)
+    steps = load_steps(runset.runs_dir, run.run_id, run.path, skip_bad=skip_bad)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     res = ReportResult(out, notes=list(runset.notes))
@@ -134,13 +142,12 @@ def build_report(runs_dir="runs", out_dir="report", ci: str = "t", skip_bad: boo
                             "mean [boot_lo, boot_hi] (bootstrap, fixed random state).",
                             table=fin, files=tuple(files)))
 
-    group, run = _pick_run(runset, figure7_run)
-    who = f"{tables.display_label(group)}, seed {run.seed} ({run.run_id})"
-    cfg = load_config_dict(run.path)
     sections += _figure7(res, out, run.path, cfg, who)
-    sections += _figures89(res, out, run, cfg, group, who, skip_bad)
+    sections += _figures89(res, out, run, steps, cfg, group, who)
 
     res.notes += [f"{name} skipped: {why}" for name, why in res.skipped.items()]
+    for note in res.notes:  # also in index.md/html; logged so a CLI run shows them on stderr
+        log.warning(note)
     res.files += list(write_index(out, f"soarbench report: {runset.runs_dir}",
                                   _groups_table(runset, ci), res.notes, sections))
     return res
@@ -157,8 +164,8 @@ def _thermal_and_box(cfg: dict) -> tuple[dict, float]:
 
 
 def _figure7(res: ReportResult, out: Path, run_path, cfg: dict, who: str) -> list[Section]:
-    model, why = load_value_model(run_path)
-    if model is None:
+    q_values, why = load_q_values(run_path)
+    if q_values is None:
         res.skipped["Figure 7"] = why
         return []
     thermal, box_m = _thermal_and_box(cfg)
@@ -167,7 +174,7 @@ def _figure7(res: ReportResult, out: Path, run_path, cfg: dict, who: str) -> lis
     r_max = max(np.hypot(cx - x, cy - y) for x in (0, box_m) for y in (0, box_m))
     r_m = np.linspace(0.0, r_max, FIG7_GRID[0])
     psi = np.linspace(-np.pi, np.pi, FIG7_GRID[1])
-    grids = {v: figures.value_grid(model, r_m, psi, v) for v in figures.FIG7_AIRSPEEDS_MPS}
+    grids = {v: figures.value_grid(q_values, r_m, psi, v) for v in figures.FIG7_AIRSPEEDS_MPS}
     fig = figures.value_figure(grids, r_m, psi,
                                f"Figure 7: learned value at the best action, {who}")
     files = figures.save(fig, out, "figure7_value")
@@ -177,20 +184,16 @@ def _figure7(res: ReportResult, out: Path, run_path, cfg: dict, who: str) -> lis
                     files=tuple(files))]
 
 
-def _figures89(res: ReportResult, out: Path, run, cfg: dict, group, who: str,
-               skip_bad: bool) -> list[Section]:
-    run_path = run.path
-    steps = load_steps(run_path, skip_bad=skip_bad)
+def _figures89(res: ReportResult, out: Path, run, steps: pd.DataFrame | None, cfg: dict, group,
+               who: str) -> list[Section]:
     if steps is None:
-        res.skipped["Figures 8-9"] = f"the step log of {run_path} is missing or corrupt"
+        res.skipped["Figures 8-9"] = f"the step log of {run.path} is missing or corrupt"
         return []
     n = group.n_episodes
     eps = sorted({e for e in TRAJECTORY_EPISODES[:-1] if e <= n}
                  | {min(TRAJECTORY_EPISODES[-1], n)})
     thermal, box_m = _thermal_and_box(cfg)
     starts = group.episodes[group.episodes["run_id"] == run.run_id]
-    if not {"start_x_m", "start_y_m", "start_alt_m"} <= set(starts.columns):
-        starts = None
     f8, f9 = figures.trajectory_figures(steps, eps, thermal, box_m, who, starts)
     files8 = figures.save(f8, out, "figure8_paths3d")
     files9 = figures.save(f9, out, "figure9_paths_top")

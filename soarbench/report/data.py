@@ -1,11 +1,11 @@
 """The report's input: finished runs, grouped into trials of one configuration.
 
 ### Description
-Reads the run database (DESIGN.md section 4) through ``soarbench.store`` when it provides the
-reading API, and directly from the documented files (``run.json``, ``episodes.parquet``,
-``steps.parquet``, ``.hydra/config.yaml``) otherwise, so the report works on any directory that
-follows the contract. Runs are grouped by their seed-free ``group_hash``: two groups that differ in
-anything but the seed are never pooled. Runs that are not COMPLETED are listed and left out.
+Reads the run database (DESIGN.md section 4) through ``soarbench.store``'s reading API
+(load_runs, load_episodes, load_steps, load_config); a Parquet file is opened on its own only to
+name it when the store's bulk read fails. Runs are grouped by their seed-free ``group_hash``:
+two groups that differ in anything but the seed are never pooled. Runs that are not COMPLETED
+are listed and left out.
 
 ### Errors
 Every problem the user must fix raises :class:`ReportError` with one line naming the file or run.
@@ -14,18 +14,20 @@ With ``skip_bad`` a corrupt or unreadable run is left out instead, with a note s
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from soarbench import store
+
 REFERENCE_KINDS = ("random", "expert")  # reference policies: drawn dashed, "(not learning)"
 TERMINATIONS = ("success", "crash", "lateral", "timeout")
 EPISODE_COLUMNS = (
     "run_id", "episode", "steps", "total_reward", "mean_reward_per_step",
-    "mean_energy_gain_per_step", "termination", "n_obs", "bv_size",
+    "mean_energy_gain_per_step", "termination", "n_obs", "bv_size", "start_x_m", "start_y_m",
+    "start_alt_m",
 )  # the columns the report uses (of DESIGN.md section 4's episode table)
 STEP_COLUMNS = ("episode", "step", "x_m", "y_m", "alt_m", "airspeed_mps", "termination")
 
@@ -77,86 +79,68 @@ class RunSet:
 
 
 # ---------------------------------------------------------------------------------------------
-# reading single files
+# reading: soarbench.store's reading API, and a diagnosis that names a bad file
 
 
-def _store():
-    """soarbench.store if it has the reading API, else None."""
-    try:
-        from soarbench import store
-    except ImportError:
-        return None
-    return store if hasattr(store, "load_runs") else None
 
 
-def _read_records(runs_dir: Path, skip_bad: bool, notes: list[str]) -> pd.DataFrame:
-    store = _store()
-    if store is not None:
-        try:
-            df = store.load_runs(str(runs_dir))
-        except Exception as exc:  # the store names its own bad file
-            raise ReportError(f"cannot read run records in {runs_dir}: {exc}") from exc
-        return df.reset_index(drop=True)
-    rows = []
-    for path in sorted(runs_dir.rglob("run.json")):
-        try:
-            rec = json.loads(path.read_text())
-        except (OSError, ValueError) as exc:
-            msg = f"corrupt run record {path}: {exc}"
-            if not skip_bad:
-                raise ReportError(msg) from exc
-            notes.append(msg + " (skipped)")
-            continue
-        rec["path"] = str(path.parent)
-        rows.append(rec)
-    return pd.DataFrame(rows)
-
-
-def read_parquet(path: Path, columns=None, skip_bad: bool = False) -> pd.DataFrame | None:
+def read_parquet(path: Path, skip_bad: bool = False) -> pd.DataFrame | None:
     """One Parquet file; a missing or corrupt one raises ReportError naming it (skip_bad: None)."""
     try:
-        return pd.read_parquet(path, columns=list(columns) if columns else None)
+        return pd.read_parquet(path)
     except Exception as exc:  # pyarrow raises several types for a torn file
         if skip_bad:
             return None
         raise ReportError(f"corrupt or unreadable Parquet file {path}: {exc}") from exc
 
 
+def _read_episodes(runs_dir: Path, done: pd.DataFrame, skip_bad: bool
+                   ) -> tuple[pd.DataFrame, set[str]]:
+    """Episode tables of the COMPLETED runs in ``done``; (rows, run_ids of unreadable runs).
+
+    One bulk read through the store; only when it fails is each run's file read on its own, to
+    name the bad one (or leave it out with ``skip_bad``).
+    """
+    try:
+        eps = store.load_episodes(str(runs_dir), status="COMPLETED")
+        return eps[eps["run_id"].isin(done["run_id"])], set()
+    except Exception:  # a corrupt file somewhere: find and name it below
+        pass
+    frames, bad = [], set()
+    for r in done.itertuples():
+        ep = read_parquet(Path(r.path) / store.EPISODES_FILE, skip_bad=skip_bad)
+        if ep is None:
+            bad.add(r.run_id)
+        else:
+            frames.append(ep.assign(run_id=r.run_id))
+    return (pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()), bad
+
+
 def load_config_dict(run_path: str | Path) -> dict:
-    """The run's resolved config as a plain dict (store.load_config, else .hydra/config.yaml)."""
-    store = _store()
-    if store is not None and hasattr(store, "load_config"):
-        cfg = store.load_config(run_path)
-        from dataclasses import asdict, is_dataclass
-
-        from omegaconf import DictConfig, OmegaConf
-
-        if isinstance(cfg, DictConfig):
-            return OmegaConf.to_container(cfg, resolve=True)
-        return asdict(cfg) if is_dataclass(cfg) else dict(cfg)
-    path = Path(run_path) / ".hydra" / "config.yaml"
-    if not path.exists():
-        return {}
+    """The run's resolved config (store.load_config) as a plain dict; {} if it has none."""
     from omegaconf import OmegaConf
 
-    return OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+    try:
+        cfg = store.load_config(run_path)
+    except FileNotFoundError:
+        return {}
+    return OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)
 
 
-def load_steps(run_path: str | Path, skip_bad: bool = False) -> pd.DataFrame | None:
-    """The step log of one run (compacted file, else the per-episode files)."""
-    run_path = Path(run_path)
-    path = run_path / "steps.parquet"
-    if not path.exists():
-        parts = sorted((run_path / "steps").glob("episode_*.parquet"))
-        if not parts:
-            if skip_bad:
-                return None
-            raise ReportError(f"no step log in {run_path} (steps.parquet missing)")
-        frames = [read_parquet(p, STEP_COLUMNS, skip_bad) for p in parts]
-        if any(f is None for f in frames):
+def load_steps(runs_dir: str | Path, run_id: str, run_path: str | Path,
+               skip_bad: bool = False) -> pd.DataFrame | None:
+    """The step log of one run (the columns the figures use); None if bad and ``skip_bad``."""
+    try:
+        steps = store.load_steps(str(runs_dir), columns=list(STEP_COLUMNS), run_id=run_id)
+    except Exception as exc:  # pyarrow raises several types for a torn file
+        if skip_bad:
             return None
-        return pd.concat(frames, ignore_index=True)
-    return read_parquet(path, STEP_COLUMNS, skip_bad)
+        raise ReportError(f"corrupt or unreadable step log in {run_path}: {exc}") from exc
+    if steps.empty:
+        if skip_bad:
+            return None
+        raise ReportError(f"no step log in {run_path} (steps.parquet missing or empty)")
+    return steps
 
 
 # ---------------------------------------------------------------------------------------------
@@ -169,7 +153,7 @@ def load_runset(runs_dir: str | Path, skip_bad: bool = False) -> RunSet:
     if not runs_dir.is_dir():
         raise ReportError(f"runs directory {runs_dir} does not exist")
     notes: list[str] = []
-    records = _read_records(runs_dir, skip_bad, notes)
+    records = store.load_runs(str(runs_dir))
     if records.empty:
         raise ReportError(
             f"no runs in {runs_dir}: expected <sweep>/<job>/run.json files written by "
@@ -178,26 +162,20 @@ def load_runset(runs_dir: str | Path, skip_bad: bool = False) -> RunSet:
     missing = {"run_id", "status", "agent", "seed", "group_hash", "path"} - set(records.columns)
     if missing:
         raise ReportError(f"run records in {runs_dir} lack field(s) {sorted(missing)}")
+    all_episodes, bad = _read_episodes(runs_dir, records[records["status"] == "COMPLETED"],
+                                       skip_bad)
 
     groups: list[Group] = []
     for ghash, recs in records.groupby("group_hash", sort=True):
         recs = recs.sort_values(["seed", "run_id"])
-        done = recs[recs["status"] == "COMPLETED"]
         excluded = [f"{r.run_id} ({r.status})" for r in recs.itertuples()
                     if r.status != "COMPLETED"]
+        excluded += [f"{r} (corrupt episodes.parquet, skipped)"
+                     for r in recs["run_id"] if r in bad]
+        done = recs[(recs["status"] == "COMPLETED") & ~recs["run_id"].isin(bad)]
         agent = str(recs["agent"].iloc[0])
         if recs["agent"].nunique() != 1:
             raise ReportError(f"group {ghash}: runs name different agents {sorted(recs['agent'])}")
-        frames, keep = [], []
-        for r in done.itertuples():
-            ep = read_parquet(Path(r.path) / "episodes.parquet", skip_bad=skip_bad)
-            if ep is None:
-                excluded.append(f"{r.run_id} (corrupt episodes.parquet, skipped)")
-                continue
-            frames.append(ep.assign(run_id=r.run_id))
-            keep.append(r.Index)
-        done = done.loc[keep]
-        label = agent
         if excluded:
             notes.append(
                 f"{agent} [{ghash[:8]}]: left out {len(excluded)} run(s): {', '.join(excluded)}; "
@@ -205,7 +183,8 @@ def load_runset(runs_dir: str | Path, skip_bad: bool = False) -> RunSet:
             )
         if done.empty:
             continue
-        episodes = pd.concat(frames, ignore_index=True)
+        episodes = all_episodes[all_episodes["run_id"].isin(done["run_id"])]
+        episodes = episodes[list(EPISODE_COLUMNS)].reset_index(drop=True)
         counts = episodes.groupby("run_id")["episode"].nunique()
         if counts.nunique() != 1:
             raise ReportError(
@@ -218,7 +197,7 @@ def load_runset(runs_dir: str | Path, skip_bad: bool = False) -> RunSet:
         agent_cfg = dict(cfg.get("agent", {})) if cfg else {}
         kind = str(agent_cfg.get("kind", agent if agent in REFERENCE_KINDS else "gp_sarsa"))
         groups.append(
-            Group(ghash, agent, kind, label, done.reset_index(drop=True), episodes, agent_cfg,
+            Group(ghash, agent, kind, agent, done.reset_index(drop=True), episodes, agent_cfg,
                   excluded)
         )
         if len(done) == 1:

@@ -4,9 +4,9 @@
 - Figures 4-6: a curve table (``tables.curve_table``) per metric: the centre line at every
   episode, the interval as error bars where ``show_interval`` is set. Reference policies are
   dashed and labelled "(not learning)". The figure draws the table's numbers and nothing else.
-- Figure 7: the learned value at the best action, max over the 9 actions of the GP's posterior
-  mean Q(r, psi, V_a, roll_cmd, pitch_cmd), over distance and bearing to the thermal centre at
-  fixed airspeeds (paper section 8.2: 10, 20, 30 and 36.6 m/s).
+- Figure 7: the learned value at the best action, max over the 9 actions of Q (the GP's
+  posterior mean at [r, psi, V_a, roll_cmd, pitch_cmd]), over distance and bearing to the thermal
+  centre at fixed airspeeds (paper section 8.2: 10, 20, 30 and 36.6 m/s).
 - Figures 8 and 9: 3-D and top views of chosen episodes of one trial, with the thermal drawn as
   its core axis and a ring of its radius R.
 
@@ -58,18 +58,24 @@ def curve_figure(curves: pd.DataFrame, ylabel: str, title: str) -> Figure:
     return fig
 
 
-def value_grid(model, r_m: np.ndarray, psi_rad: np.ndarray, airspeed_mps: float) -> np.ndarray:
-    """max over the 9 actions of the model's mean, shape (len(psi_rad), len(r_m)).
+def value_grid(q_values, r_m: np.ndarray, psi_rad: np.ndarray, airspeed_mps: float) -> np.ndarray:
+    """max over the 9 actions of Q at each (bearing, distance): shape (len(psi_rad), len(r_m)).
 
-    ``model.predict(X (m, 5)) -> (mean (m,), var (m,))`` with X columns
-    [r_therm_m, psi_therm_rad, airspeed_mps, roll_cmd, pitch_cmd]; one batched call.
+    ``q_values(rel_states (m, 3)) -> (m, 9)``, rel_states columns [r_therm_m, psi_therm_rad,
+    airspeed_mps] (the agent's ``q_values``, or :func:`gp_q_values`); one batched call.
     """
     rr, pp = np.meshgrid(r_m, psi_rad)  # (n_psi, n_r)
-    states = np.column_stack([rr.ravel(), pp.ravel(), np.full(rr.size, airspeed_mps)])
-    X = np.concatenate([np.column_stack([states, np.tile(c, (len(states), 1))])
-                        for c in COMMANDS])
-    mean, _ = model.predict(X)
-    return np.asarray(mean).reshape(len(COMMANDS), *rr.shape).max(axis=0)
+    rel = np.column_stack([rr.ravel(), pp.ravel(), np.full(rr.size, airspeed_mps)])
+    return np.asarray(q_values(rel)).max(axis=1).reshape(rr.shape)
+
+
+def gp_q_values(gp):
+    """q_values of a GP over the 5-D input [r, psi, V_a, roll_cmd, pitch_cmd]: its posterior mean
+    at every (state, action), rows state-major (row 9 i + a is state i, action a)."""
+    def q(rel: np.ndarray) -> np.ndarray:
+        X = np.hstack([np.repeat(rel, len(COMMANDS), axis=0), np.tile(COMMANDS, (len(rel), 1))])
+        return np.asarray(gp.predict(X)[0]).reshape(len(rel), len(COMMANDS))
+    return q
 
 
 def value_figure(grids: dict[float, np.ndarray], r_m: np.ndarray, psi_rad: np.ndarray,
@@ -79,8 +85,13 @@ def value_figure(grids: dict[float, np.ndarray], r_m: np.ndarray, psi_rad: np.nd
     vals = np.concatenate([g.ravel() for g in grids.values()])
     vmin, vmax = float(np.min(vals)), float(np.max(vals))
     for ax, (v, g) in zip(axes[0], grids.items(), strict=True):
-        mesh = ax.pcolormesh(r_m, np.degrees(psi_rad), g, shading="nearest", vmin=vmin,
-                             vmax=vmax, cmap="viridis")
+        # the grid is uniform, so an image (one cell per grid point) is exact and fast to save
+        dr, dp = (r_m[-1] - r_m[0]) / (len(r_m) - 1), np.degrees(psi_rad[-1] - psi_rad[0]) / (
+            len(psi_rad) - 1)
+        extent = (r_m[0] - dr / 2, r_m[-1] + dr / 2, np.degrees(psi_rad[0]) - dp / 2,
+                  np.degrees(psi_rad[-1]) + dp / 2)
+        mesh = ax.imshow(g, origin="lower", extent=extent, aspect="auto", vmin=vmin, vmax=vmax,
+                         cmap="viridis", interpolation="nearest")
         mesh.set_gid(f"value:{v}")
         ax.set_title(f"V = {v:g} m/s", fontsize=10)
         ax.set_xlabel("distance to thermal centre (m)")

@@ -2,15 +2,14 @@
 
 ### Description
 The agent's checkpoint (``checkpoint/agent.npz`` + ``agent.json``) holds the GP's incremental
-arrays as they are. :func:`load_value_model` returns any object with
-``predict(X (m, 5)) -> (mean (m,), var (m,))``, trying in turn:
+arrays as they are, under the key prefix ``gp/``. :func:`load_q_values` returns a function
+``q_values(rel_states (m, 3)) -> (m, 9)``, trying in turn:
 
-1. ``soarbench.store.load_agent(run_path)``: the restored agent's GP (attribute ``gp``,
-   ``value_gp`` or ``model``, or the agent itself if it has ``predict``);
-2. ``soarbench.gp.ExactGP.from_state_dict`` (then ``SparseGP``) on the arrays of ``agent.npz``,
-   taken whole or under a ``gp.`` / ``gp/`` / ``gp_`` key prefix.
+1. ``soarbench.store.load_agent(run_path)``: the restored agent's own ``q_values``;
+2. ``soarbench.gp.ExactGP`` / ``SparseGP.from_state_dict`` (by the saved ``kind``) on the
+   ``gp/`` arrays of ``agent.npz``, the GP's posterior mean at each of the 9 actions.
 
-When neither works the figure is skipped and the reason is returned instead, in one line.
+When neither works the figure is skipped, and the reason is returned in one line instead.
 """
 
 from __future__ import annotations
@@ -19,53 +18,42 @@ from pathlib import Path
 
 import numpy as np
 
-_GP_ATTRS = ("gp", "value_gp", "model", "q_gp")
-_PREFIXES = ("gp.", "gp/", "gp_", "value_gp.", "")
+from soarbench.report.figures import gp_q_values
+
+GP_PREFIX = "gp/"  # key prefix of the GP's arrays in agent.npz (the gp_sarsa agent's state_dict)
 
 
-def _gp_of(obj):
-    for name in _GP_ATTRS:
-        gp = getattr(obj, name, None)
-        if gp is not None and hasattr(gp, "predict"):
-            return gp
-    return obj if hasattr(obj, "predict") else None
+def gp_from_checkpoint(npz_path: Path):
+    """The GP saved in an agent.npz, rebuilt with soarbench.gp's from_state_dict."""
+    from soarbench import gp as gpmod
+
+    with np.load(npz_path, allow_pickle=False) as z:
+        arrays = {k[len(GP_PREFIX):]: z[k] for k in z.files if k.startswith(GP_PREFIX)}
+    if not arrays:
+        raise ValueError(f"no '{GP_PREFIX}' arrays in {npz_path} (not a GP agent)")
+    kind = str(arrays.get("kind", "exact"))
+    cls = gpmod.SparseGP if kind == "sparse" else gpmod.ExactGP
+    return cls.from_state_dict(arrays)
 
 
-def load_value_model(run_path: str | Path):
-    """(model, "") or (None, reason): the trial's Q model for Figure 7."""
+def load_q_values(run_path: str | Path):
+    """(q_values, "") or (None, reason): the trial's action values for Figure 7."""
     run_path = Path(run_path)
     ckpt = run_path / "checkpoint" / "agent.npz"
     if not ckpt.exists():
         return None, f"no agent checkpoint in {run_path} (checkpoint/agent.npz)"
     reasons = []
     try:
-        from soarbench import store
+        from soarbench.store import load_agent
 
-        if hasattr(store, "load_agent"):
-            gp = _gp_of(store.load_agent(run_path))
-            if gp is not None:
-                return gp, ""
-            reasons.append("store.load_agent gave an agent without a GP attribute")
-    except Exception as exc:  # the checkpoint may predate the current agent code
+        agent = load_agent(run_path)
+        if hasattr(agent, "q_values"):
+            return agent.q_values, ""
+        reasons.append("the restored agent has no q_values (not a learner)")
+    except Exception as exc:  # e.g. a checkpoint older than the agent code: try the raw arrays
         reasons.append(f"store.load_agent failed: {exc}")
     try:
-        from soarbench import gp as gpmod
-
-        with np.load(ckpt, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-        for cls_name in ("ExactGP", "SparseGP"):
-            cls = getattr(gpmod, cls_name, None)
-            if cls is None or not hasattr(cls, "from_state_dict"):
-                continue
-            for p in _PREFIXES:
-                sub = {k[len(p):]: v for k, v in arrays.items() if k.startswith(p)}
-                if not sub:
-                    continue
-                try:
-                    return cls.from_state_dict(sub), ""
-                except Exception:  # not this layout; try the next prefix
-                    continue
-        reasons.append("no GP state_dict layout in agent.npz matched soarbench.gp")
+        return gp_q_values(gp_from_checkpoint(ckpt)), ""
     except Exception as exc:
-        reasons.append(f"cannot read {ckpt}: {exc}")
+        reasons.append(f"cannot rebuild the GP from {ckpt}: {exc}")
     return None, "; ".join(reasons)

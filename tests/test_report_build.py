@@ -1,0 +1,327 @@
+"""build_report end to end on synthetic runs: tables against the logs, figures against tables."""
+
+from __future__ import annotations
+
+import base64
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+import pandas as pd
+import pytest
+from matplotlib.container import ErrorbarContainer
+from scipy import stats as sst
+
+from soarbench.report import ReportError, build_report, figures
+from tests.test_report_data import write_run, write_runs
+
+SHARED_REF = Path(__file__).resolve().parents[2] / "shared" / "reference"
+N_EP = 12
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("runs")
+    return write_runs(root, agents=(("egp_full", 3, 20.0), ("sparse_egp", 2, -5.0),
+                                    ("epsilon_greedy", 1, 5.0)),
+                      n_episodes=N_EP, reference=("random",))
+
+
+@pytest.fixture(scope="module")
+def report(runs, tmp_path_factory):
+    """The report, with every figure it drew kept (figures.save is wrapped)."""
+    drawn: dict[str, matplotlib.figure.Figure] = {}
+    original = figures.save
+    mp = pytest.MonkeyPatch()
+
+    def keep(fig, out_dir, name):
+        drawn[name] = fig
+        return original(fig, out_dir, name)
+
+    mp.setattr(figures, "save", keep)
+    out = tmp_path_factory.mktemp("out")
+    try:
+        res = build_report(runs, out, n_resamples=500)
+    finally:
+        mp.undo()
+    return res, drawn
+
+
+def _steps_by_run(runs: Path) -> dict[str, pd.DataFrame]:
+    """Each run's step log and agent, read directly from the files (independent of the report)."""
+    out = {}
+    for p in sorted(runs.glob("*/*/steps.parquet")):
+        out[str(p.parent)] = pd.read_parquet(p)
+    return out
+
+
+def _agent_of(run_path: str) -> str:
+    return Path(run_path).parent.name.removeprefix("sweep_")
+
+
+def test_table2_counts_equal_the_termination_counts_in_the_logs(runs, report):
+    res, _ = report
+    t2 = pd.read_csv(res.out_dir / "table2_terminations.csv").set_index("agent")
+    expected: dict[str, dict[str, int]] = {}
+    for path, steps in _steps_by_run(runs).items():
+        ends = steps.loc[steps["termination"] != "", "termination"]  # one end row per episode
+        assert len(ends) == N_EP
+        acc = expected.setdefault(_agent_of(path), {})
+        for t, n in ends.value_counts().items():
+            acc[t] = acc.get(t, 0) + int(n)
+    for agent, counts in expected.items():
+        for t in ("success", "crash", "lateral", "timeout"):
+            assert t2.loc[agent, t] == counts.get(t, 0), (agent, t)
+        assert t2.loc[agent, "episodes"] == sum(counts.values())
+    ref = pd.read_csv(SHARED_REF / "paper_table2_terminations.csv").set_index("agent")
+    assert t2.loc["egp_full", "paper_success"] == ref.loc["egp_full", "successes"] == 256
+    assert t2.loc["sparse_egp", "paper_crash"] == ref.loc["sparse_egp", "crashes"]
+    assert np.isnan(t2.loc["random", "paper_success"])  # reference row: no paper value
+    assert t2.loc["random", "role"] == "reference"
+
+
+def test_table1_is_the_last_episode_row_averaged_over_trials(runs, report):
+    res, _ = report
+    t1 = pd.read_csv(res.out_dir / "table1_observations.csv").set_index("agent")
+    last: dict[str, list[int]] = {}
+    for path, steps in _steps_by_run(runs).items():
+        last.setdefault(_agent_of(path), []).append(int(steps["n_obs"].iloc[-1]))
+    for agent, vals in last.items():
+        assert t1.loc[agent, "n_obs_mean"] == pytest.approx(np.mean(vals))
+        assert t1.loc[agent, "trials"] == len(vals)
+        if len(vals) > 1:
+            lo, hi = sst.t.interval(0.95, len(vals) - 1, loc=np.mean(vals), scale=sst.sem(vals))
+            assert (t1.loc[agent, "n_obs_ci_lo"], t1.loc[agent, "n_obs_ci_hi"]) == \
+                pytest.approx((lo, hi))
+        else:
+            assert np.isnan(t1.loc[agent, "n_obs_ci_lo"])  # single trial: no interval
+    # the sparse agent's budget of 10 points shows as bv_size, below n_obs
+    assert t1.loc["sparse_egp", "bv_size_mean"] == 10
+    ref = pd.read_csv(SHARED_REF / "paper_table1_observations.csv").set_index("agent")
+    assert t1.loc["sparse_egp", "paper_bv_size"] == ref.loc["sparse_egp", "avg_bv_size"] == 829
+    md = (res.out_dir / "table1_observations.md").read_text()
+    assert "random (not learning)" in md and "Chung" not in md.splitlines()[2]
+    tex = (res.out_dir / "table1_observations.tex").read_text()
+    assert r"\begin{tabular}" in tex and r"sparse\_egp" in tex
+
+
+def _independent_curve(runs: Path, agent: str, column: str) -> np.ndarray:
+    """(trials, episodes) of a per-episode figure computed from the step logs alone."""
+    rows = []
+    for path, steps in sorted(_steps_by_run(runs).items()):
+        if _agent_of(path) != agent:
+            continue
+        g = steps.groupby("episode")
+        per_ep = {"reward": g["reward"].mean(), "energy": g["energy_gain_jpkg"].mean(),
+                  "cumsteps": g.size().cumsum()}[column]
+        rows.append(per_ep.to_numpy(dtype=float))
+    return np.array(rows)
+
+
+@pytest.mark.parametrize("key,num", [("reward", 4), ("energy", 5), ("cumsteps", 6)])
+def test_curve_tables_match_the_logs_and_figures_draw_the_tables(runs, report, key, num):
+    res, drawn = report
+    curves = pd.read_csv(res.out_dir / f"curves_{key}.csv", keep_default_na=True)
+    # 1. the table equals a t-interval computed from the step logs
+    for agent in ("egp_full", "sparse_egp", "epsilon_greedy", "random"):
+        x = _independent_curve(runs, agent, key)
+        c = curves[curves["agent"] == agent].sort_values("episode")
+        np.testing.assert_allclose(c["centre"], x.mean(axis=0), rtol=1e-12)
+        if len(x) > 1:
+            lo, hi = sst.t.interval(0.95, len(x) - 1, loc=x.mean(axis=0),
+                                    scale=sst.sem(x, axis=0))
+            np.testing.assert_allclose(c["ci_lo"], lo, rtol=1e-10)
+            np.testing.assert_allclose(c["ci_hi"], hi, rtol=1e-10)
+        else:
+            assert c["ci_lo"].isna().all()
+    # 2. the figure draws exactly the table: lines, then the error bars
+    ax = drawn[f"figure{num}_{key}"].axes[0]
+    for j, (name, c) in enumerate(curves.groupby("algorithm", sort=False)):
+        (line,) = [ln for ln in ax.lines if ln.get_gid() == f"centre:{name}"]
+        np.testing.assert_array_equal(line.get_xdata(), c["episode"])
+        np.testing.assert_allclose(line.get_ydata(), c["centre"], rtol=1e-12)
+        assert line.get_linestyle() == ("--" if "(not learning)" in name else "-")
+        bars = [b for b in ax.containers if isinstance(b, ErrorbarContainer)
+                and b.get_label() == f"_interval:{name}"]
+        if c["ci_lo"].isna().all():
+            assert bars == []  # single trial: nothing drawn
+            continue
+        (bar,) = bars
+        segs = np.array(bar.lines[2][0].get_segments())  # (k, 2 ends, (x, y))
+        shown = c[c["show_interval"]]
+        np.testing.assert_array_equal(segs[:, 0, 0], shown["episode"])
+        np.testing.assert_allclose(segs[:, 0, 1], shown["ci_lo"], rtol=1e-12)
+        np.testing.assert_allclose(segs[:, 1, 1], shown["ci_hi"], rtol=1e-12)
+        # every 5 episodes, offset by one per agent (order of the legend), all at the last
+        first = 5 + j % 5
+        assert list(shown["episode"]) == sorted({*range(first, N_EP + 1, 5), N_EP})
+
+
+def test_bootstrap_view_centres_on_the_iqm(runs, tmp_path):
+    res = build_report(runs, tmp_path, ci="bootstrap", n_resamples=300)
+    curves = pd.read_csv(tmp_path / "curves_reward.csv")
+    x = _independent_curve(runs, "egp_full", "reward")
+    c = curves[curves["agent"] == "egp_full"].sort_values("episode")
+    np.testing.assert_allclose(c["centre"], sst.trim_mean(x, 0.25, axis=0))
+    assert (c["ci_lo"] <= c["centre"] + 1e-9).all() and (c["centre"] <= c["ci_hi"] + 1e-9).all()
+    assert set(curves["interval"]) == {"bootstrap"}
+    assert "IQM, 95 % BCa bootstrap" in (tmp_path / "index.md").read_text()
+    assert res.out_dir == tmp_path
+
+
+def test_final_episode_table_beside_both_statistics(runs, report):
+    res, _ = report
+    fin = pd.read_csv(res.out_dir / "final_episode.csv")
+    x = _independent_curve(runs, "egp_full", "energy")[:, -1]
+    row = fin[(fin["agent"] == "egp_full") & fin["metric"].str.contains("energy")].iloc[0]
+    assert row["mean"] == pytest.approx(x.mean()) and row["iqm"] == pytest.approx(
+        sst.trim_mean(x, 0.25))
+    lo, hi = sst.t.interval(0.95, 2, loc=x.mean(), scale=sst.sem(x))
+    assert (row["t_lo"], row["t_hi"]) == pytest.approx((lo, hi))
+    assert row["boot_lo"] <= row["iqm"] <= row["boot_hi"]
+
+
+def test_trajectory_figures_draw_the_step_log(runs, report):
+    res, drawn = report
+    path = runs / "sweep_egp_full" / "0"  # the default trial: lowest seed of egp_full
+    steps = pd.read_parquet(path / "steps.parquet")
+    eps = pd.read_parquet(path / "episodes.parquet").set_index("episode")
+    top, d3 = drawn["figure9_paths_top"], drawn["figure8_paths3d"]
+    assert len(top.axes) == 2  # 12 episodes: episodes 1 and 12 (the last stands in for 50)
+    for ax2, ax3, ep in zip(top.axes, d3.axes, (1, N_EP), strict=True):
+        s = steps[steps["episode"] == ep]
+        x = np.r_[eps.loc[ep, "start_x_m"], s["x_m"]]  # start state, then after each step
+        y = np.r_[eps.loc[ep, "start_y_m"], s["y_m"]]
+        h = np.r_[eps.loc[ep, "start_alt_m"], s["alt_m"]]
+        (ln,) = [ln for ln in ax2.lines if ln.get_gid() == f"path:{ep}"]
+        np.testing.assert_allclose(ln.get_xdata(), x)
+        np.testing.assert_allclose(ln.get_ydata(), y)
+        (ln3,) = [ln for ln in ax3.lines if ln.get_gid() == f"path:{ep}"]
+        np.testing.assert_allclose(np.array(ln3.get_data_3d()), [x, y, h])
+        (ring,) = [ln for ln in ax2.lines if ln.get_gid() == "thermal:ring"]
+        r = np.hypot(ring.get_xdata() - 150.0, ring.get_ydata() - 150.0)
+        np.testing.assert_allclose(r, 100.0)  # the config's thermal radius about its centre
+        assert ax2.get_title().startswith(f"episode {ep}: {len(s)} steps, ")
+
+
+def test_index_is_self_contained_and_states_groups(report):
+    res, _ = report
+    page = (res.out_dir / "index.html").read_text()
+    imgs = re.findall(r'src="data:image/png;base64,([^"]+)"', page)
+    pngs = sorted(res.out_dir.glob("figure*.png"))
+    assert len(imgs) == len(pngs) == 5  # Figures 4-6, 8, 9 (7 skipped: no checkpoint)
+    assert base64.b64decode(imgs[0]) == (res.out_dir / "figure4_reward.png").read_bytes()
+    assert not re.search(r'src="(?!data:)', page)  # nothing fetched from outside
+    md = (res.out_dir / "index.md").read_text()
+    assert "| egp_full |" in md and "mean, 95 % Student-t across trials" in md
+    assert "none (single trial)" in md  # epsilon_greedy has one trial
+    assert "Figure 7 skipped: no agent checkpoint" in md
+    assert "selection=energy" in md  # the config's agent fields
+    for p in res.files:
+        assert p.exists()
+    assert all((res.out_dir / f"figure{n}.pdf").exists() for n in
+               ("4_reward", "5_energy", "6_cumsteps", "8_paths3d", "9_paths_top"))
+
+
+def test_value_grid_is_max_over_actions():
+    # Q(r, psi, V, a) = -r / 10 + cos(psi) + V / 10 + a: the best action is always a = 8
+    def q(rel):
+        base = -rel[:, 0] / 10 + np.cos(rel[:, 1]) + rel[:, 2] / 10
+        return base[:, None] + np.arange(9.0)[None, :] * np.array([1, -1, 1, 1, 1, 1, 1, 1, 1])
+
+    r, psi = np.array([0.0, 10.0, 20.0]), np.array([-1.0, 0.0, 2.0])
+    g = figures.value_grid(q, r, psi, 30.0)
+    for i, p in enumerate(psi):
+        for j, rv in enumerate(r):
+            assert g[i, j] == pytest.approx(-rv / 10 + np.cos(p) + 3.0 + 8.0)
+    fig = figures.value_figure({30.0: g}, r, psi, "t")
+    (mesh,) = [c for c in fig.axes[0].images if c.get_gid() == "value:30.0"]
+    np.testing.assert_allclose(np.asarray(mesh.get_array()), g)  # row = bearing, col = distance
+
+
+def test_figure7_from_a_checkpointed_gp(runs, tmp_path):
+    gpmod = pytest.importorskip("soarbench.gp")
+    if not hasattr(gpmod, "ExactGP"):
+        pytest.skip("soarbench.gp does not export ExactGP yet")
+    kernel = gpmod.SquaredExponential([25.0, 0.8, 3.0, 0.8, 0.8], 1e6, [None, 2 * np.pi, None,
+                                                                         None, None])
+    gp = gpmod.ExactGP(kernel, 900.0, [0, -np.pi, 9.54, -1, -1], [212.1, np.pi, 36.6, 1, 1])
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        x = np.r_[rng.uniform(0, 200), rng.uniform(-3, 3), rng.uniform(10, 36), rng.integers(
+            -1, 2, 2)]
+        gp.add(x, float(rng.normal(0, 300)))
+    ck = runs / "sweep_egp_full" / "1" / "checkpoint"
+    ck.mkdir(exist_ok=True)
+    np.savez(ck / "agent.npz", **{f"gp/{k}": v for k, v in gp.state_dict().items()},
+             trace=np.zeros(gp.n))
+    drawn = {}
+    original = figures.save
+    try:
+        figures.save = lambda fig, d, n: drawn.setdefault(n, fig) and original(fig, d, n)
+        res = build_report(runs, tmp_path, figure7_run="egp_full-sweep_egp_full-1",
+                           n_resamples=200)
+    finally:
+        figures.save = original
+        (ck / "agent.npz").unlink()
+    assert "Figure 7" not in res.skipped
+    fig = drawn["figure7_value"]
+    panels = [a for a in fig.axes if a.images and a.get_title().startswith("V = ")]
+    assert [a.get_title() for a in panels] == ["V = 10 m/s", "V = 20 m/s", "V = 30 m/s",
+                                               "V = 36.6 m/s"]
+    vals = np.asarray(panels[3].images[0].get_array())
+    # brute force at one grid point: max over the 9 actions of single predictions
+    r_max = np.hypot(150.0, 150.0)
+    r = np.linspace(0, r_max, 61)
+    psi = np.linspace(-np.pi, np.pi, 73)
+    i, j = 40, 7
+    best = max(gp.predict(np.array([[r[j], psi[i], 36.6, a // 3 - 1, a % 3 - 1]]))[0][0]
+               for a in range(9))
+    assert vals.shape == (73, 61) and vals[i, j] == pytest.approx(best, rel=1e-9)
+
+
+# --- edge cases: one clear line each ---------------------------------------------------------
+
+
+def test_empty_runs_directory(tmp_path):
+    with pytest.raises(ReportError, match=r"^no runs in "):
+        build_report(tmp_path, tmp_path / "out")
+    assert not (tmp_path / "out").exists()  # nothing written
+
+
+def test_runs_not_completed_are_listed_and_left_out(tmp_path):
+    write_runs(tmp_path / "r", agents=(("egp_full", 3, 0.0),), n_episodes=6)
+    write_run(tmp_path / "r", "sweep_egp_full", 7, "egp_full", 7, n_episodes=3, status="FAILED")
+    res = build_report(tmp_path / "r", tmp_path / "o", n_resamples=100)
+    (note,) = [n for n in res.notes if "left out" in n]
+    assert "egp_full-sweep_egp_full-7 (FAILED)" in note and "3 trial(s) remain" in note
+    t2 = pd.read_csv(tmp_path / "o" / "table2_terminations.csv")
+    assert t2.loc[0, "trials"] == 3 and t2.loc[0, "episodes"] == 18
+    assert "egp_full-sweep_egp_full-7 (FAILED)" in (tmp_path / "o" / "index.md").read_text()
+
+
+def test_corrupt_parquet_stops_unless_skip_bad(tmp_path):
+    write_runs(tmp_path / "r", agents=(("egp_full", 3, 0.0),), n_episodes=6)
+    bad = tmp_path / "r" / "sweep_egp_full" / "2" / "episodes.parquet"
+    bad.write_bytes(b"PAR1 torn")
+    with pytest.raises(ReportError, match=r"corrupt .*sweep_egp_full/2/episodes\.parquet") as e:
+        build_report(tmp_path / "r", tmp_path / "o")
+    assert "\n" not in str(e.value)
+    assert not (tmp_path / "o").exists()
+    proc = subprocess.run([sys.executable, "-m", "soarbench.report", str(tmp_path / "r"),
+                           "--out", str(tmp_path / "o")], capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and "episodes.parquet" in proc.stderr
+    res = build_report(tmp_path / "r", tmp_path / "o", skip_bad=True, n_resamples=100)
+    assert any("corrupt episodes.parquet, skipped" in n and "2 trial(s) remain" in n
+               for n in res.notes)
+
+
+def test_bad_arguments(runs, tmp_path):
+    with pytest.raises(ReportError, match="ci must be one of t, bootstrap"):
+        build_report(runs, tmp_path, ci="normal")
+    with pytest.raises(ReportError, match="figure7_run 'nope' is not a COMPLETED run"):
+        build_report(runs, tmp_path / "o", figure7_run="nope")
