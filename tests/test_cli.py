@@ -1,0 +1,139 @@
+"""The command line: range expansion, bad input, the main train command, runs and report."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from soarbench import store as st
+from soarbench.cli import UsageError, app, expand_ranges
+
+runner = CliRunner()
+
+
+def test_expand_ranges():
+    assert expand_ranges(["seed=0..3", "agent=random"]) == ["seed=0,1,2,3", "agent=random"]
+    assert expand_ranges(["seed=-1..1"]) == ["seed=-1,0,1"]
+    assert expand_ranges(["seed=4..4"]) == ["seed=4"]
+    assert expand_ranges(["runs_dir=../runs"]) == ["runs_dir=../runs"]  # a path, not a range
+    with pytest.raises(UsageError, match="a <= b"):
+        expand_ranges(["seed=3..1"])
+    with pytest.raises(UsageError, match="integers"):
+        expand_ranges(["agent.alpha=0.1..0.5"])
+
+
+@pytest.mark.parametrize("args, words", [
+    (["agent=nope"], ["unknown agent 'nope'", "epsilon_greedy"]),
+    (["nokey=1"], ["unknown config key 'nokey'", "seed"]),
+    (["agent.nokey=1"], ["unknown config key 'agent.nokey'", "alpha"]),
+    (["seed=one"], ["seed=one", "Integer"]),
+    (["seed=3..1"], ["seed=3..1", "a <= b"]),
+    (["experiment.episodes=0"], ["experiment.episodes=0", ">= 1"]),
+    (["gp.length_scales=[25,0.8,-3,0.8,0.8]"], ["gp.length_scales", "> 0"]),
+    (["seed=0,1", "experiment.episodes=1,0"], ["experiment.episodes=0"]),  # a later job's value
+])
+def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, words):
+    runs = tmp_path / "runs"
+    res = runner.invoke(app, ["train", *args, "experiment=quick", f"runs_dir={runs}"])
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: ")
+    for w in words:
+        assert w in lines[0]
+    assert not runs.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_a_runs_path_that_is_a_file_is_refused(tmp_path):
+    f = tmp_path / "runs"
+    f.write_text("not a folder")
+    res = runner.invoke(app, ["train", "agent=random", f"runs_dir={f}"])
+    assert res.exit_code == 2 and "is a file" in res.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["runs"] and f.read_text()
+    res = runner.invoke(app, ["runs", str(f)])
+    assert res.exit_code == 2
+
+
+def test_dry_run_prints_the_expanded_job_list(tmp_path):
+    runs = tmp_path / "runs"
+    res = runner.invoke(app, ["train", "agent=random,expert", "seed=0..2", "experiment=quick",
+                              f"runs_dir={runs}", "--dry-run"])
+    assert res.exit_code == 0, res.output
+    assert "6 job(s)" in res.output
+    for agent in ("random", "expert"):
+        for seed in range(3):
+            assert f"agent={agent} seed={seed}" in res.output
+    assert not runs.exists()
+
+
+EXPECTED_STEP_TYPES = {  # the README's "Run database" table, typed out
+    "run_id": "string", "episode": "int32", "step": "int32", "action": "int8",
+    "roll_cmd": "int8", "pitch_cmd": "int8", "stall": "bool", "crash": "bool",
+    "termination": "string", "n_obs": "int64",
+}
+
+
+def test_train_epsilon_greedy_two_seeds_quick(tmp_path):
+    runs = tmp_path / "runs"
+    res = runner.invoke(app, ["train", "agent=epsilon_greedy", "seed=0..1", "experiment=quick",
+                              f"runs_dir={runs}"])
+    assert res.exit_code == 0, res.output
+    assert "2 job(s)" in res.output
+    df = st.load_runs(runs)
+    assert sorted(df.seed) == [0, 1] and set(df.status) == {st.COMPLETED}
+    assert set(df.agent) == {"epsilon_greedy"} and set(df.episodes_done) == {2}
+    for path in df.path:
+        steps = pq.read_table(f"{path}/steps.parquet")
+        assert steps.schema.names == list(st.STEP_COLUMNS)
+        for name, typ in EXPECTED_STEP_TYPES.items():
+            assert str(steps.schema.field(name).type) == typ, name
+        others = set(steps.schema.names) - set(EXPECTED_STEP_TYPES)
+        assert all(str(steps.schema.field(n).type) == "double" for n in others)
+        s = steps.to_pandas()
+        eps = pq.read_table(f"{path}/episodes.parquet").to_pandas()
+        assert list(eps.columns) == list(st.EPISODE_COLUMNS) and list(eps.episode) == [1, 2]
+        for k, grp in s.groupby("episode"):
+            assert list(grp.step) == list(range(1, len(grp) + 1))  # steps count from 1
+            assert (grp.termination.iloc[:-1] == "").all()
+            assert grp.termination.iloc[-1] in ("success", "crash", "lateral", "timeout")
+            row = eps[eps.episode == k].iloc[0]
+            assert row.steps == len(grp) and row.termination == grp.termination.iloc[-1]
+            assert row.total_reward == pytest.approx(grp.reward.sum())
+        assert list(s.n_obs) == list(range(1, len(s) + 1))  # exact GP: one point per transition
+        assert ((s.action // 3 - 1) == s.roll_cmd).all()  # PHYSICS.md section 4 ordering
+        assert ((s.action % 3 - 1) == s.pitch_cmd).all()
+        assert np.isfinite(s.q_value).all() and (s.info_value.isna() | (s.info_value == 0)).all()
+    # The same command again: nothing recomputed.
+    files = sorted(runs.rglob("*.parquet")) + sorted(runs.rglob("run.json"))
+    mtimes = [os.stat(f).st_mtime_ns for f in files]
+    res = runner.invoke(app, ["train", "agent=epsilon_greedy", "seed=0..1", "experiment=quick",
+                              f"runs_dir={runs}"])
+    assert res.exit_code == 0 and "nothing to do" in res.output
+    assert [os.stat(f).st_mtime_ns for f in files] == mtimes
+    res = runner.invoke(app, ["runs", str(runs)])
+    assert res.exit_code == 0
+    rows = [ln for ln in res.output.splitlines() if "COMPLETED" in ln]
+    assert len(rows) == 2 and all("epsilon_greedy" in r and "2/2" in r for r in rows)
+
+
+def test_report_is_wired_and_its_errors_exit_2(tmp_path, monkeypatch):
+    import soarbench.report as report
+
+    calls = []
+
+    def fake(runs_dir, out_dir, ci="t", skip_bad=False):
+        calls.append((str(runs_dir), str(out_dir), ci, skip_bad))
+        if ci == "bootstrap":
+            raise report.ReportError("no runs to report")
+
+    monkeypatch.setattr(report, "build_report", fake)
+    res = runner.invoke(app, ["report", str(tmp_path), "--out", str(tmp_path / "o"),
+                              "--skip-bad"])
+    assert res.exit_code == 0 and calls[-1] == (str(tmp_path), str(tmp_path / "o"), "t", True)
+    res = runner.invoke(app, ["report", str(tmp_path), "--ci", "bootstrap"])
+    assert res.exit_code == 2 and "no runs to report" in res.output
+    res = runner.invoke(app, ["report", "--ci", "nonsense"])
+    assert res.exit_code == 2

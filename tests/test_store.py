@@ -1,0 +1,206 @@
+"""Run database: schemas, atomic files, checkpoints, liveness, reading API (no Hydra, no env)."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from soarbench import store as st
+from soarbench.config import RunConfig
+
+# Typed out from DESIGN.md section 4, not imported: the contract, independently of the code.
+DESIGN_STEP_COLUMNS = (
+    "run_id, episode, step, x_m, y_m, alt_m, airspeed_mps, bank_rad, gamma_rad, heading_rad, "
+    "r_therm_m, psi_therm_rad, w_up_mps, action, roll_cmd, pitch_cmd, reward, energy_jpkg, "
+    "energy_gain_jpkg, stall, crash, termination, q_value, info_value, omega, n_obs, decision_ms"
+).split(", ")
+DESIGN_EPISODE_COLUMNS = (
+    "run_id, episode, steps, total_reward, mean_reward_per_step, mean_energy_gain_per_step, "
+    "termination, n_obs, bv_size, start_x_m, start_y_m, start_alt_m, wall_s"
+).split(", ")
+
+
+def test_schemas_match_the_contract_and_carry_a_version():
+    assert list(st.STEP_SCHEMA.names) == DESIGN_STEP_COLUMNS
+    assert list(st.EPISODE_SCHEMA.names) == DESIGN_EPISODE_COLUMNS
+    for schema in (st.STEP_SCHEMA, st.EPISODE_SCHEMA):
+        assert schema.metadata[b"soarbench.schema_version"] == st.SCHEMA_VERSION.encode()
+
+
+def _episode_row(k: int, run_id: str = "r") -> dict:
+    return {"run_id": run_id, "episode": k, "steps": 3, "total_reward": -1.0 * k,
+            "mean_reward_per_step": -k / 3, "mean_energy_gain_per_step": 0.5,
+            "termination": "crash", "n_obs": 3 * k, "bv_size": 3 * k, "start_x_m": 1.0,
+            "start_y_m": 2.0, "start_alt_m": 3.0, "wall_s": 0.1}
+
+
+def _steps_table(k: int, n: int = 3, run_id: str = "r") -> pa.Table:
+    cols = {}
+    for f in st.STEP_SCHEMA:
+        if f.name == "run_id":
+            cols[f.name] = [run_id] * n
+        elif f.name == "termination":
+            cols[f.name] = [""] * (n - 1) + ["crash"]
+        elif f.name == "episode":
+            cols[f.name] = [k] * n
+        elif f.name == "step":
+            cols[f.name] = list(range(1, n + 1))
+        elif pa.types.is_boolean(f.type):
+            cols[f.name] = [False] * n
+        else:
+            cols[f.name] = [float(k * 100 + i) if pa.types.is_floating(f.type) else i
+                            for i in range(n)]
+    return pa.table(cols, schema=st.STEP_SCHEMA)
+
+
+def test_atomic_write_leaves_only_the_final_file(tmp_path):
+    t = _steps_table(1)
+    st.write_parquet(t, tmp_path / "x.parquet")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.parquet"]
+    back = pq.read_table(tmp_path / "x.parquet")
+    assert back.equals(t) and back.schema.metadata == st.STEP_SCHEMA.metadata
+
+
+def test_a_writer_killed_before_the_rename_leaves_the_old_file_intact(tmp_path):
+    """A child is SIGKILLed after writing the whole temporary file, just before os.replace."""
+    target, go = tmp_path / "f.bin", tmp_path / "go"
+    st.atomic_write_bytes(target, b"old")
+    code = ("import os, time, soarbench.store as st\n"
+            f"def hang(a, b):\n    open({str(go)!r}, 'w').close(); time.sleep(60)\n"
+            "os.replace = hang\n"
+            f"st.atomic_write_bytes({str(target)!r}, b'new' * 1000)\n")
+    proc = subprocess.Popen([sys.executable, "-c", code])
+    deadline = time.time() + 30
+    while not go.exists() and time.time() < deadline:
+        time.sleep(0.01)
+    proc.kill()
+    proc.wait()
+    assert go.exists() and target.read_bytes() == b"old"
+    leftovers = [p.name for p in tmp_path.iterdir() if p.name not in ("f.bin", "go")]
+    assert len(leftovers) == 1 and leftovers[0].startswith(".")  # hidden: readers skip it
+
+
+def test_run_store_logs_truncate_and_compact(tmp_path):
+    s = st.RunStore(tmp_path)
+    for k in (1, 2, 3):
+        s.write_episode_steps(k, _steps_table(k))
+        s.append_episode(_episode_row(k))
+    (tmp_path / "steps" / ".episode_0004.parquet.99.tmp").write_bytes(b"junk")
+    assert s.read_steps().num_rows == 9  # hidden temp files are not read
+    s.truncate(2)
+    assert s.read_episodes().column("episode").to_pylist() == [1, 2]
+    assert sorted(p.name for p in (tmp_path / "steps").iterdir()) == [
+        "episode_0001.parquet", "episode_0002.parquet"]
+    s.compact()
+    whole = pq.read_table(tmp_path / "steps.parquet")
+    assert whole.equals(pa.concat_tables([_steps_table(1), _steps_table(2)]))
+    assert s.read_steps(["episode", "step"]).to_pydict() == {
+        "episode": [1, 1, 1, 2, 2, 2], "step": [1, 2, 3, 1, 2, 3]}
+
+
+def test_checkpoint_round_trip_keeps_only_the_latest(tmp_path):
+    s = st.RunStore(tmp_path)
+    assert s.load_checkpoint() is None
+    rng = np.random.default_rng(0)
+    for k in (1, 2):
+        arrays = {"gp/X": rng.normal(size=(k + 2, 5)), "gp/n": np.array(k)}
+        s.save_checkpoint(arrays, {"n_obs": k, "rng": {"state": 2**70 + k}}, {"episodes_done": k})
+    got, meta, progress = s.load_checkpoint()
+    assert progress["episodes_done"] == 2 and meta["rng"]["state"] == 2**70 + 2
+    np.testing.assert_array_equal(got["gp/X"], arrays["gp/X"])  # bit for bit
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["checkpoint"]
+
+
+def test_checkpoint_killed_between_the_two_renames_is_repaired(tmp_path):
+    s = st.RunStore(tmp_path)
+    s.save_checkpoint({"a": np.arange(3)}, {}, {"episodes_done": 1})
+    s.save_checkpoint({"a": np.arange(4)}, {}, {"episodes_done": 2})
+    # state right after `rename(checkpoint, .checkpoint.old)`: the new one is complete in .tmp
+    os.rename(tmp_path / "checkpoint", tmp_path / ".checkpoint.old")
+    (tmp_path / ".checkpoint.tmp").mkdir()
+    for name in ("agent.npz", "agent.json", "progress.json"):
+        src = tmp_path / ".checkpoint.old" / name
+        (tmp_path / ".checkpoint.tmp" / name).write_bytes(src.read_bytes())
+    (tmp_path / ".checkpoint.tmp" / "progress.json").write_text(json.dumps({"episodes_done": 3}))
+    arrays, _, progress = s.load_checkpoint()
+    assert progress["episodes_done"] == 3 and list(arrays["a"]) == [0, 1, 2, 3]
+
+
+def test_liveness_rules():
+    now = time.time()
+    me = socket.gethostname()
+    dead_pid = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                              capture_output=True, text=True).stdout.strip()
+    base = {"status": st.RUNNING, "heartbeat_unix": now, "host": me}
+    assert st.is_alive(base | {"pid": os.getppid()}, now)  # fresh heartbeat, live process
+    assert not st.is_alive(base | {"pid": int(dead_pid)}, now)  # process gone
+    assert not st.is_alive(base | {"pid": os.getppid()}, now + st.STALE_S + 1)  # stale
+    assert st.is_alive(base | {"host": "elsewhere", "pid": 1}, now)  # trust a foreign heartbeat
+    assert not st.is_alive(base | {"status": st.FAILED, "pid": os.getppid()}, now)
+
+
+def test_heartbeat_thread_refreshes_the_record(tmp_path):
+    s = st.RunStore(tmp_path)
+    s.write_record(status=st.RUNNING)
+    first = st.read_json(tmp_path / "run.json")["heartbeat_unix"]
+    with st.Heartbeat(s, interval_s=0.05):
+        time.sleep(0.3)
+    assert st.read_json(tmp_path / "run.json")["heartbeat_unix"] > first
+
+
+def test_hashes_ignore_runtime_keys_and_group_hash_ignores_seed():
+    a = RunConfig(seed=1)
+    a.agent.name = "x"
+    b = RunConfig(seed=1, runs_dir="/elsewhere", force=True, blas_threads=4)
+    b.agent.name = "x"
+    c = RunConfig(seed=2)
+    c.agent.name = "x"
+    assert st.config_hash(a) == st.config_hash(b)
+    assert st.config_hash(a) != st.config_hash(c)
+    assert st.group_hash(a) == st.group_hash(c)
+    c.agent.alpha = 0.25
+    assert st.group_hash(a) != st.group_hash(c)
+
+
+def _fake_run(root, sub, agent, seed, alpha, status=st.COMPLETED, episodes=2):
+    d = root / sub
+    d.mkdir(parents=True)
+    cfg = RunConfig(seed=seed)
+    cfg.agent.name, cfg.agent.alpha = agent, alpha
+    s = st.RunStore(d)
+    h = st.config_hash(cfg)
+    s.write_record(run_id=h[:12], status=status, agent=agent, seed=seed, config_hash=h,
+                   group_hash=st.group_hash(cfg), episodes_done=episodes, episodes_total=2,
+                   config=st.config_dict(cfg), wall_s=1.0)
+    for k in range(1, episodes + 1):
+        s.write_episode_steps(k, _steps_table(k, run_id=h[:12]))
+        s.append_episode(_episode_row(k, run_id=h[:12]))
+    return h
+
+
+def test_reading_api_filters_runs_episodes_and_steps(tmp_path):
+    _fake_run(tmp_path, "s/0", "a", 0, 0.1)
+    _fake_run(tmp_path, "s/1", "a", 1, 0.1)
+    _fake_run(tmp_path, "t/0", "b", 0, 0.3, status=st.FAILED, episodes=1)
+    runs = st.load_runs(tmp_path)
+    assert len(runs) == 3 and {"agent.alpha", "gp.noise_var", "path"} <= set(runs.columns)
+    assert list(st.load_runs(tmp_path, agent="a").seed) == [0, 1]
+    assert list(st.load_runs(tmp_path, agent__alpha=0.3).agent) == ["b"]
+    assert len(st.load_runs(tmp_path, seed=[1, 5])) == 1
+    assert len(st.load_runs(tmp_path, status=lambda s: s != st.COMPLETED)) == 1
+    eps = st.load_episodes(tmp_path, agent="a", episode=2)
+    assert list(eps.seed) == [0, 1] and list(eps.total_reward) == [-2.0, -2.0]
+    steps = st.load_steps(tmp_path, columns=["reward"], agent="b")
+    assert list(steps.columns[:2]) == ["run_id", "reward"] and len(steps) == 3
+    with pytest.raises(KeyError, match="unknown filter"):
+        st.load_runs(tmp_path, nonsense=1)
+    assert st.load_runs(tmp_path / "none").empty
