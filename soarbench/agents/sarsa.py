@@ -233,9 +233,7 @@ class GPSarsaAgent:
         if not terminal:  # lines 10-19, with the GP not yet holding (s, a)
             action, q_next, record = self._decide(obs, info)
             delta += self.gamma * q_next
-        self._store(self._x, self._qa)  # lines 20-31
-        if self.trace.size:
-            self.gp.update_targets(self.alpha * delta * self.trace)  # line 32
+        self._store_and_update(self._x, self._qa, delta)  # lines 20-32
         self.trace *= self.gamma * self.lam  # line 36
         if terminal or truncated:
             self.in_episode = False
@@ -244,17 +242,21 @@ class GPSarsaAgent:
         self._x, self._qa = self._input(obs, action), q_next
         return action
 
-    def _store(self, x: np.ndarray, y: float) -> None:
+    def _store_and_update(self, x: np.ndarray, qa: float, delta: float) -> None:
+        """Append (s, a) with target Q_a and trace 1 (lines 20-31), then y += alpha delta e."""
         self.n_obs += 1
         if not self.sparse:
-            self.gp.add(x, y)
             self.trace = np.append(self.trace, 1.0)
+            # add and move every target in one pass over K_y^-1 (ExactGP.learn)
+            self.gp.learn(x, qa, self.alpha * delta * self.trace)
             return
-        admitted, removed = self.gp.add(x, y)
+        admitted, removed = self.gp.add(x, qa)
         if admitted:
             self.trace = np.append(self.trace, 1.0)
         if removed is not None:
             self.trace = np.delete(self.trace, removed)
+        if self.trace.size:
+            self.gp.update_targets(self.alpha * delta * self.trace)
 
     # ---------------------------------------------------------------------- persistence
     def state_dict(self) -> tuple[dict[str, np.ndarray], dict]:
