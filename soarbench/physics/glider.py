@@ -184,6 +184,9 @@ class GliderModel:
 
         ``pitch_cmd_rps`` is the flight-path-rate command after the stall guard and saturation.
         """
+        return self._aero(states, pitch_cmd_rps)[:4]
+
+    def _aero(self, states: np.ndarray, pitch_cmd_rps: np.ndarray) -> tuple[np.ndarray, ...]:
         af, g = self.airframe, self.g
         v, phi, gam, psi = states[:, 3], states[:, 4], states[:, 5], states[:, 6]
         cg, sg, cp, sp = np.cos(gam), np.sin(gam), np.cos(psi), np.sin(psi)
@@ -203,14 +206,14 @@ class GliderModel:
         lift = np.minimum(np.maximum(lift_req, lift_lo), lift_hi)
         q_s_safe = np.maximum(q_s, 1e-12)
         drag = q_s * af.cd0 + af.k_induced * lift**2 / q_s_safe
-        return lift, drag, wind, dwdt
+        return lift, drag, wind, dwdt, en_dw, cg, sg, cp, sp
 
     def derivatives(
         self, states: np.ndarray, roll_cmd_rps: np.ndarray, pitch_cmd_rps: np.ndarray
     ) -> np.ndarray:
         """Time derivative (n, 7) of states (n, 7) under held rate commands (n,) in rad/s."""
         af, g = self.airframe, self.g
-        v, phi, gam, psi = states[:, 3], states[:, 4], states[:, 5], states[:, 6]
+        v, phi, gam = states[:, 3], states[:, 4], states[:, 5]
 
         if self.stall_guard:
             pitch_cmd_rps = np.where(
@@ -220,9 +223,7 @@ class GliderModel:
         pitch_cmd_rps = self._zero_past_limit(pitch_cmd_rps, gam, self.gamma_limit_rad)
         roll_rate = self._zero_past_limit(roll_cmd_rps, phi, self.bank_limit_rad)
 
-        lift, drag, wind, dwdt = self.forces(states, pitch_cmd_rps)
-        cg, sg, cp, sp = np.cos(gam), np.sin(gam), np.cos(psi), np.sin(psi)
-        en_dw = sg * sp * dwdt[:, 0] + sg * cp * dwdt[:, 1] - cg * dwdt[:, 2]
+        lift, drag, wind, dwdt, en_dw, cg, sg, cp, sp = self._aero(states, pitch_cmd_rps)
         ea_dw = cg * sp * dwdt[:, 0] + cg * cp * dwdt[:, 1] + sg * dwdt[:, 2]
         el_dw = -cp * dwdt[:, 0] + sp * dwdt[:, 1]
         v_den = np.maximum(v, _MIN_AIRSPEED_MPS)

@@ -46,12 +46,15 @@ _AXIS_EPS_M = 1e-9
 _SINC_EPS = 1e-4
 
 
-def _dsinc(x: np.ndarray) -> np.ndarray:
-    """Derivative of numpy's normalised sinc, d/dx sin(pi x) / (pi x)."""
+def _sinc(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Normalised sinc sin(pi x) / (pi x) and its derivative, elementwise."""
+    y = np.pi * np.where(x == 0.0, 1.0e-20, x)  # as numpy.sinc does, without its overhead
+    sinc = np.sin(y) / y
     small = np.abs(x) < _SINC_EPS
     safe = np.where(small, 1.0, x)
-    exact = (np.cos(np.pi * safe) - np.sinc(safe)) / safe
-    return np.where(small, -(np.pi**2) * x / 3.0, exact)
+    # Near 0 the exact form cancels; its Taylor series is -pi^2 x / 3.
+    dsinc = np.where(small, -(np.pi**2) * x / 3.0, (np.cos(np.pi * safe) - sinc) / safe)
+    return sinc, dsinc
 
 
 def _as_points(pos_m: np.ndarray) -> np.ndarray:
@@ -97,7 +100,7 @@ class ToroidalThermal:
         """Updraft (m/s, positive up) at each point of ``pos_m`` (n, 3)."""
         _, _, s, d, active = self._parts(pos_m)
         taper = 0.5 * (1.0 + np.cos(np.pi * s / (self.k * self.radius_m)))
-        return np.where(active, self.w_core_mps * taper * np.sinc(d / self.radius_m), 0.0)
+        return np.where(active, self.w_core_mps * taper * _sinc(d / self.radius_m)[0], 0.0)
 
     def wind(self, pos_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Wind ``W`` (n, 3) in m/s and its Jacobian ``J`` (n, 3, 3) in 1/s at ``pos_m`` (n, 3)."""
@@ -109,8 +112,8 @@ class ToroidalThermal:
         taper = 0.5 * (1.0 + np.cos(arg))
         dtaper_ds = -0.5 * np.sin(arg) * np.pi / (k * big_r)
         u = d / big_r
-        sinc_u, dsinc_u = np.sinc(u), _dsinc(u)
-        sinc_u1, dsinc_u1 = np.sinc(u - 1.0), _dsinc(u - 1.0)
+        sinc_u, dsinc_u = _sinc(u)
+        sinc_u1, dsinc_u1 = _sinc(u - 1.0)
 
         on_axis = d < _AXIS_EPS_M
         d_safe = np.where(on_axis, 1.0, d)
