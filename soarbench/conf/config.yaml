@@ -7,7 +7,7 @@ defaults:
   - gp: default
   - agent: egp_full
   - experiment: paper
-  - override hydra/launcher: joblib
+  - override hydra/launcher: joblib  # n_jobs -1: one job per core
   - _self_
 
 seed: 0
@@ -29,5 +29,3 @@ hydra:
     subdir: ${hydra.job.num}
   run:
     dir: ${runs_dir}/single/${now:%Y-%m-%d_%H-%M-%S}
-  launcher:
-    n_jobs: -1  # one job per core

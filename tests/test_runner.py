@@ -1,0 +1,266 @@
+"""The runner: row semantics, resume after SIGKILL, launchers, failures, liveness, start states."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from soarbench import runner as rn
+from soarbench import store as st
+from soarbench.cli import app
+from soarbench.config import RunConfig
+
+cli = CliRunner()
+QUICK = ["experiment=quick"]
+
+
+def _train(*args: str):
+    res = cli.invoke(app, ["train", *args])
+    return res
+
+
+def _logs(run_dir) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(steps, episodes) of a finished run without the timing columns."""
+    s = pd.read_parquet(Path(run_dir) / "steps.parquet")
+    e = pd.read_parquet(Path(run_dir) / "episodes.parquet")
+    return (s.drop(columns=[c for c in st.TIMING_COLUMNS if c in s]),
+            e.drop(columns=[c for c in st.TIMING_COLUMNS if c in e]))
+
+
+def _assert_same_logs(a_dir, b_dir) -> None:
+    for a, b in zip(_logs(a_dir), _logs(b_dir), strict=True):
+        assert len(a) > 0
+        pd.testing.assert_frame_equal(a, b, check_exact=True)
+
+
+def _by_run_id(runs_dir) -> dict[str, str]:
+    df = st.load_runs(runs_dir)
+    assert set(df.status) == {st.COMPLETED}, df[["run_id", "status", "error"]]
+    return dict(zip(df.run_id, df.path, strict=True))
+
+
+# ---------------------------------------------------------------------------------------------
+# Row semantics, with a throwaway scripted agent (test-only)
+# ---------------------------------------------------------------------------------------------
+
+class ScriptedAgent:
+    """Decision j of the run takes action j % 9 and reports q_value = j: rows are checkable."""
+
+    def __init__(self):
+        self.j, self.n_obs, self.bv_size = 0, 0, 0
+        self.last_decision: dict = {}
+
+    def _decide(self) -> int:
+        self.j += 1
+        self.last_decision = {"q_value": float(self.j), "info_value": -float(self.j),
+                              "omega": 0.5, "decision_ms": 0.0}
+        return self.j % 9
+
+    def begin_episode(self, obs, info) -> int:
+        return self._decide()
+
+    def observe(self, reward, obs, info, terminal, truncated):
+        self.n_obs += 1
+        return None if terminal or truncated else self._decide()
+
+    def state_dict(self):
+        return {"counts": np.array([self.j, self.n_obs])}, {"kind": "scripted"}
+
+    def load_state_dict(self, arrays, meta):
+        self.j, self.n_obs = (int(v) for v in arrays["counts"])
+
+
+def test_step_rows_pair_each_action_with_the_decision_that_chose_it(tmp_path, monkeypatch):
+    monkeypatch.setattr(rn, "build_agent", lambda cfg, env: ScriptedAgent())
+    cfg = RunConfig(seed=4, runs_dir=str(tmp_path))
+    cfg.agent.name, cfg.agent.kind = "scripted", "random"
+    cfg.experiment.episodes, cfg.experiment.max_steps = 2, 12
+    assert rn.run(cfg, tmp_path / "r") == st.COMPLETED
+    s = pd.read_parquet(tmp_path / "r" / "steps.parquet")
+    assert list(s.q_value) == list(range(1, len(s) + 1))  # decisions in order, none skipped
+    assert list(s.action) == [j % 9 for j in range(1, len(s) + 1)]
+    assert list(s.info_value) == list(-s.q_value) and (s.omega == 0.5).all()
+    assert list(s.n_obs) == list(range(1, len(s) + 1))  # read after observe()
+    # The state columns are the state after the transition: replay it with a fresh env.
+    env = rn.build_env(cfg)
+    for k, grp in s.groupby("episode"):
+        env.reset(seed=4, options={"episode": int(k)})
+        for _, row in grp.iterrows():
+            _, reward, *_, info = env.step(int(row.action))
+            assert reward == row.reward and list(info["state"][:3]) == [row.x_m, row.y_m,
+                                                                        row.alt_m]
+
+
+# ---------------------------------------------------------------------------------------------
+# Resume after SIGKILL
+# ---------------------------------------------------------------------------------------------
+
+_KILLABLE = """
+import sys, time
+from pathlib import Path
+import soarbench.runner as r
+marker, real = Path(sys.argv[1]), r.build_agent
+def build_agent(cfg, env):
+    agent, at = real(cfg, env), {"episode": 0, "step": 0}
+    begin, observe = agent.begin_episode, agent.observe
+    def begin_episode(obs, info):
+        at["episode"] += 1
+        at["step"] = 0
+        return begin(obs, info)
+    def hang_then_observe(*args):
+        at["step"] += 1
+        if at["episode"] == 2 and at["step"] == 3:
+            marker.touch()
+            time.sleep(300)
+        return observe(*args)
+    agent.begin_episode, agent.observe = begin_episode, hang_then_observe
+    return agent
+r.build_agent = build_agent
+from soarbench.cli import app
+app(sys.argv[2:])
+"""
+
+
+def test_sigkill_mid_episode_then_resume_equals_an_uninterrupted_run(tmp_path):
+    args = ["agent=epsilon_greedy", "seed=0", *QUICK, "experiment.episodes=3"]
+    ref, killed = tmp_path / "ref", tmp_path / "killed"
+    assert _train(*args, f"runs_dir={ref}").exit_code == 0
+
+    marker = tmp_path / "in-episode-2"
+    proc = subprocess.Popen([sys.executable, "-c", _KILLABLE, str(marker), "train", *args,
+                             f"runs_dir={killed}"], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while not marker.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    assert marker.exists(), "the child never reached episode 2"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    (run_dir,) = [Path(p) for p in st.load_runs(killed).path]
+    rec = st.read_json(run_dir / "run.json")
+    assert rec["status"] == st.RUNNING and not st.is_alive(rec)  # dead, not stale yet
+    assert rec["episodes_done"] == 1
+    assert sorted(p.name for p in (run_dir / "steps").iterdir()) == ["episode_0001.parquet"]
+
+    res = _train(*args, f"runs_dir={killed}")
+    assert res.exit_code == 0 and "resume after episode 1" in res.output
+    rec = st.read_json(run_dir / "run.json")
+    assert rec["status"] == st.COMPLETED and rec["attempts"] == 2
+    assert not (run_dir / "steps").exists()
+    _assert_same_logs(_by_run_id(ref)[rec["run_id"]], run_dir)
+
+
+# ---------------------------------------------------------------------------------------------
+# Launchers and start states
+# ---------------------------------------------------------------------------------------------
+
+SWEEP = ["agent=epsilon_greedy,random,expert", "seed=0..1", *QUICK]
+
+
+@pytest.fixture(scope="module")
+def basic_sweep(tmp_path_factory) -> Path:
+    runs = tmp_path_factory.mktemp("basic") / "runs"
+    res = _train(*SWEEP, "hydra/launcher=basic", f"runs_dir={runs}")
+    assert res.exit_code == 0, res.output
+    return runs
+
+
+def test_joblib_sweep_writes_the_same_logs_as_the_basic_launcher(basic_sweep, tmp_path):
+    runs = tmp_path / "runs"
+    res = _train("agent=epsilon_greedy,random", "seed=0..1", *QUICK, f"runs_dir={runs}")
+    assert res.exit_code == 0, res.output
+    assert "4 job(s)" in res.output and "Joblib" in res.output  # the default for a sweep
+    basic, joblib = _by_run_id(basic_sweep), _by_run_id(runs)
+    assert len(joblib) == 4
+    for run_id, path in joblib.items():
+        _assert_same_logs(basic[run_id], path)
+
+
+def test_submitit_local_runs_a_two_job_sweep(basic_sweep, tmp_path):
+    runs = tmp_path / "runs"
+    res = _train("agent=random", "seed=0..1", *QUICK, "hydra/launcher=submitit_local",
+                 f"runs_dir={runs}")
+    assert res.exit_code == 0, res.output
+    basic, sub = _by_run_id(basic_sweep), _by_run_id(runs)
+    assert len(sub) == 2
+    for run_id, path in sub.items():
+        _assert_same_logs(basic[run_id], path)
+
+
+def test_the_same_seed_gives_every_agent_the_same_start_states(basic_sweep):
+    e = st.load_episodes(basic_sweep)
+    cols = ["start_x_m", "start_y_m", "start_alt_m"]
+    assert set(e.agent) == {"epsilon_greedy", "random", "expert"}
+    for (seed, k), grp in e.groupby(["seed", "episode"]):
+        assert len(grp) == 3 and (grp[cols].nunique() == 1).all(), grp
+    firsts = e[e.agent == "random"].set_index(["seed", "episode"])[cols]
+    assert not np.allclose(firsts.loc[0].to_numpy(), firsts.loc[1].to_numpy())  # seeds differ
+    assert firsts[["start_x_m", "start_y_m"]].stack().between(20, 280).all()  # PHYSICS.md 5
+    assert firsts["start_alt_m"].between(50, 250).all()
+
+
+# ---------------------------------------------------------------------------------------------
+# Failures, liveness, force
+# ---------------------------------------------------------------------------------------------
+
+def test_a_failing_job_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch):
+    real = rn.build_agent
+
+    def flaky(cfg, env):
+        if cfg.seed == 0:
+            raise RuntimeError("boom in seed 0")
+        return real(cfg, env)
+
+    monkeypatch.setattr(rn, "build_agent", flaky)
+    runs = tmp_path / "runs"
+    res = _train("agent=random", "seed=0..1", *QUICK, "hydra/launcher=basic",
+                 f"runs_dir={runs}")
+    assert res.exit_code == 1
+    df = st.load_runs(runs).set_index("seed")
+    assert df.loc[0, "status"] == st.FAILED and df.loc[1, "status"] == st.COMPLETED
+    assert "Traceback" in df.loc[0, "error"] and "boom in seed 0" in df.loc[0, "error"]
+    monkeypatch.setattr(rn, "build_agent", real)
+    res = _train("agent=random", "seed=0..1", *QUICK, "hydra/launcher=basic",
+                 f"runs_dir={runs}")
+    assert res.exit_code == 0 and set(st.load_runs(runs).status) == {st.COMPLETED}
+
+
+def _cfg(tmp_path) -> RunConfig:
+    cfg = RunConfig(seed=2, runs_dir=str(tmp_path))
+    cfg.agent.name, cfg.agent.kind = "random", "random"
+    cfg.experiment.episodes, cfg.experiment.max_steps = 2, 10
+    return cfg
+
+
+def test_a_stale_running_record_is_resumed_a_live_one_left_alone(tmp_path):
+    cfg = _cfg(tmp_path)
+    d = tmp_path / "r"
+    d.mkdir()
+    s = st.RunStore(d)
+    s.write_record(status=st.RUNNING, host="another-host", pid=1)
+    assert rn.run(cfg, d) == st.RUNNING  # fresh heartbeat elsewhere: alive
+    rec = st.read_json(d / "run.json")
+    rec["heartbeat_unix"] -= st.STALE_S + 1
+    st.atomic_write_json(d / "run.json", rec)
+    assert rn.run(cfg, d) == st.COMPLETED  # stale: dead, so resumed
+
+
+def test_force_recomputes_a_completed_run(tmp_path):
+    cfg = _cfg(tmp_path)
+    d = tmp_path / "r"
+    assert rn.run(cfg, d) == st.COMPLETED
+    first = _logs(d)
+    assert rn.run(cfg, d) == st.COMPLETED and st.read_json(d / "run.json")["attempts"] == 1
+    cfg.force = True
+    assert rn.run(cfg, d) == st.COMPLETED and st.read_json(d / "run.json")["attempts"] == 2
+    for a, b in zip(first, _logs(d), strict=True):
+        pd.testing.assert_frame_equal(a, b, check_exact=True)
