@@ -44,7 +44,10 @@ __all__ = ["ReportError", "ReportResult", "build_report"]
 log = logging.getLogger(__name__)
 
 TRAJECTORY_EPISODES = (1, 20, 50)  # paper Figures 8-9; 50 becomes the last episode if fewer
-FIG7_GRID = (61, 73)  # distance x bearing points of Figure 7
+FIG7_GRID = (61, 73)
+# paper section 8.3, one eGP-SARSA(lambda) trial (soarbench/reference/README.md)
+PAPER_EPISODES = {20: "107 steps, 12.6 J/kg per step, success",
+                  50: "107 steps, 15.1 J/kg per step"}  # distance x bearing points of Figure 7
 
 
 @dataclass
@@ -142,7 +145,7 @@ def build_report(runs_dir="runs", out_dir="report", ci: str = "t", skip_bad: boo
                             "mean [boot_lo, boot_hi] (bootstrap, fixed random state).",
                             table=fin, files=tuple(files)))
 
-    sections += _figure7(res, out, run.path, cfg, who)
+    sections += _figure7(res, out, run.path, steps, cfg, who)
     sections += _figures89(res, out, run, steps, cfg, group, who)
 
     res.notes += [f"{name} skipped: {why}" for name, why in res.skipped.items()]
@@ -163,7 +166,8 @@ def _thermal_and_box(cfg: dict) -> tuple[dict, float]:
     return thermal, float(env["box_m"])
 
 
-def _figure7(res: ReportResult, out: Path, run_path, cfg: dict, who: str) -> list[Section]:
+def _figure7(res: ReportResult, out: Path, run_path, steps: pd.DataFrame | None, cfg: dict,
+             who: str) -> list[Section]:
     q_values, why = load_q_values(run_path)
     if q_values is None:
         res.skipped["Figure 7"] = why
@@ -179,9 +183,13 @@ def _figure7(res: ReportResult, out: Path, run_path, cfg: dict, who: str) -> lis
                                f"Figure 7: learned value at the best action, {who}")
     files = figures.save(fig, out, "figure7_value")
     res.files += files
+    crash_v = steps.loc[steps["termination"] == "crash", "airspeed_mps"] if steps is not None \
+        else pd.Series(dtype=float)
+    crash_txt = (f"slowest airspeed at a crash in this trial: {crash_v.min():.1f} m/s"
+                 if len(crash_v) else "no crash in this trial")
     return [Section("Figure 7: learned value function",
-                    f"max over the 9 actions of the GP posterior mean, {who}.", image=files[0],
-                    files=tuple(files))]
+                    f"max over the 9 actions of the GP posterior mean, {who}; {crash_txt} "
+                    "(paper, one eGP trial: 30.9 m/s).", image=files[0], files=tuple(files))]
 
 
 def _figures89(res: ReportResult, out: Path, run, steps: pd.DataFrame | None, cfg: dict, group,
@@ -198,8 +206,14 @@ def _figures89(res: ReportResult, out: Path, run, steps: pd.DataFrame | None, cf
     files8 = figures.save(f8, out, "figure8_paths3d")
     files9 = figures.save(f9, out, "figure9_paths_top")
     res.files += files8 + files9
-    eps_txt = ", ".join(map(str, eps))
-    return [Section("Figure 8: flight paths", f"Episodes {eps_txt} of {who}.", image=files8[0],
+    rows = starts.set_index("episode")
+    eps_txt = "; ".join(
+        f"episode {e}: {int(rows.loc[e, 'steps'])} steps, "
+        f"{rows.loc[e, 'mean_energy_gain_per_step']:.1f} J/kg per step, "
+        f"{rows.loc[e, 'termination']}"
+        + (f" (paper, one eGP trial: {PAPER_EPISODES[e]})" if e in PAPER_EPISODES else "")
+        for e in eps)
+    return [Section("Figure 8: flight paths", f"{who}. {eps_txt}.", image=files8[0],
                     files=tuple(files8)),
-            Section("Figure 9: top view", f"Episodes {eps_txt} of {who}.", image=files9[0],
+            Section("Figure 9: top view", f"{who}. {eps_txt}.", image=files9[0],
                     files=tuple(files9))]

@@ -81,7 +81,8 @@ def gp_q_values(gp):
 def value_figure(grids: dict[float, np.ndarray], r_m: np.ndarray, psi_rad: np.ndarray,
                  title: str) -> Figure:
     """Figure 7: one panel per airspeed, a shared colour scale."""
-    fig, axes = plt.subplots(1, len(grids), figsize=(3.4 * len(grids), 3.6), squeeze=False)
+    fig, axes = plt.subplots(1, len(grids), figsize=(3.2 * len(grids) + 1.0, 3.6), squeeze=False,
+                             sharey=True, layout="constrained")
     vals = np.concatenate([g.ravel() for g in grids.values()])
     vmin, vmax = float(np.min(vals)), float(np.max(vals))
     for ax, (v, g) in zip(axes[0], grids.items(), strict=True):
@@ -94,8 +95,8 @@ def value_figure(grids: dict[float, np.ndarray], r_m: np.ndarray, psi_rad: np.nd
                          cmap="viridis", interpolation="nearest")
         mesh.set_gid(f"value:{v}")
         ax.set_title(f"V = {v:g} m/s", fontsize=10)
-        ax.set_xlabel("distance to thermal centre (m)")
-    axes[0, 0].set_ylabel("bearing to thermal centre (deg)")
+        ax.set_xlabel("distance to centre (m)")
+    axes[0, 0].set_ylabel("bearing of the thermal centre (deg)")
     fig.colorbar(mesh, ax=list(axes[0]), label="max_a Q (J/kg)")
     fig.suptitle(title, fontsize=10)
     return fig
