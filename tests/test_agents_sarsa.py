@@ -403,3 +403,25 @@ def test_presets_are_agent_configs():
     assert AGENT_PRESETS["sparse_egp"]["gp_kind"] == "sparse"
     assert AGENT_PRESETS["egp_greedy"]["rollout"] == "greedy"
     assert AGENT_PRESETS["epsilon_greedy"]["selection"] == "epsilon"
+
+
+def test_sparse_rejected_state_action_is_not_stored_and_its_credit_is_dropped():
+    cfg = config(gp=ISOLATED, selection="epsilon", rollout="none", epsilon=0.0, gp_kind="sparse",
+                 alpha=0.5, gamma=0.9, lam=0.8)
+    agent = make_agent(cfg, MODEL)
+    s0, s1, s2, s3 = isolated_states([10.0, 11.0, 12.0, 13.0])
+    run_episode(agent, [s0, s1], [5.0], terminal=True)
+    run_episode(agent, [s1, s2], [1.0], terminal=True)
+    y0 = 0.5 * 5.0  # (s0, a0), isolated: delta = r
+    assert agent.bv_size == 2 and agent.n_obs == 2
+    # Episode 2 of interest: s2 -> s0 -> s3. At s0 the greedy action is the stored a0 (its Q > 0,
+    # every other action's is 0), so (s0, a0) is offered again: its noise-free posterior variance
+    # is 0 < beta_tol, so it is rejected, has no trace, and its own TD credit is dropped.
+    q0 = y0 / (1.0 + 1e-6)  # Qbar(s0, a0) of one isolated point
+    ys = agent.gp.y.copy()
+    run_episode(agent, [s2, s0, s3], [0.0, -4.0], terminal=True)
+    assert agent.n_obs == 4 and agent.bv_size == 3 and agent.gp.n_seen == 4
+    d1 = 0.0 + 0.9 * q0  # (s2, a2) -> s0, bootstrap on the stored (s0, a0)
+    d2 = -4.0 - q0  # (s0, a0) -> s3, terminal; offered and rejected
+    np.testing.assert_allclose(agent.gp.y[:2], ys, rtol=1e-12)  # nothing moves the rejected one
+    np.testing.assert_allclose(agent.gp.y[2], 0.5 * d1 + 0.5 * d2 * 0.72, rtol=1e-9)

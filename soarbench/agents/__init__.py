@@ -122,7 +122,7 @@ def make_agent(cfg, lookahead) -> Agent:
         beta_tol = g.noise_var if a.beta_tol is None else a.beta_tol
         gp = SparseGP(
             kernel, g.noise_var, lo, hi, budget=a.sparse_budget, beta_tol=beta_tol,
-            score=a.sparse_score,
+            score=a.sparse_score, check_every=g.check_every,
         )
         loader = SparseGP.from_state_dict
     else:

@@ -1,0 +1,141 @@
+"""Agent benchmark: decision time of eGP-SARSA(lambda) with the full look-ahead.
+
+Usage: ``python -m benchmarks.bench_agents [OUT_DIR] [--quick]``; writes ``OUT_DIR/agents.md``.
+All timings are medians measured in this one run, with one BLAS thread; ratios compare numbers
+from the same run only.
+
+One decision of ``egp_full`` (default p = 2: 819 candidate state-actions in 27 sets) at
+N = 1000, 2000, 3000 training points, split into
+- simulation: the no-wind model steps of the tree (1 + 9 states) and the relative states,
+- kernel: Qbar of the 9 actions from the shared state part of the kernel (one row per state),
+- gains: the one batched joint-gain call of the GP (inside it, the candidate kernel block
+  k(X_c, X) is timed on its own for reference),
+set against the BLAS bound ``4 N^2 C`` flops (C = 819) at the float64 dgemm rate of the same
+shape, measured here. Also one whole learning step (``observe``: decision plus storing the point
+and moving every target).
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import pathlib  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from soarbench.agents import AGENT_PRESETS, make_agent  # noqa: E402
+from soarbench.agents.rollout import full_tree, n_candidates  # noqa: E402
+from soarbench.config import AgentConfig, RunConfig  # noqa: E402
+from soarbench.env import SoaringEnv  # noqa: E402
+from soarbench.gp import ExactGP  # noqa: E402
+
+
+def _limit_threads():
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # the env vars above apply when numpy is first imported here
+        return None
+    return threadpool_limits(1)
+
+
+def _median_time(fn, reps: int) -> float:
+    ts = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return float(np.median(ts))
+
+
+def _dgemm_gflops(N: int, C: int, reps: int) -> float:
+    """float64 GFLOP/s of (C, N) @ (N, N), the shape of the gain's two products."""
+    rng = np.random.default_rng(0)
+    A = rng.standard_normal((C, N))
+    B = rng.standard_normal((N, N))
+    A @ B
+    return 2.0 * N * N * C / _median_time(lambda: A @ B, reps) / 1e9
+
+
+def _training_set(rng, lo, hi, n):
+    x = lo + (hi - lo) * rng.random((n, 5))
+    x[:, 3:] = rng.integers(-1, 2, (n, 2))
+    return x, 100.0 * rng.standard_normal(n)
+
+
+def bench_decision(N: int, reps: int, rng) -> dict:
+    env = SoaringEnv(max_steps=500)
+    model = env.lookahead_model()
+    cfg = RunConfig(seed=0, agent=AgentConfig(**AGENT_PRESETS["egp_full"]))
+    agent = make_agent(cfg, model)
+    lo, hi = model.state_box()
+    X, y = _training_set(rng, lo, hi, N + reps)
+    agent.gp = ExactGP.fit(agent.gp.kernel, cfg.gp.noise_var, lo, hi, X[:N], y[:N],
+                           capacity=N + reps + 1)
+    agent.trace = np.zeros(N)
+    starts = [env.reset(seed=0, options={"episode": k}) for k in range(1, reps + 2)]
+    agent._decide(*starts[0])  # warm-up
+    records = [agent._decide(obs, info)[2] for obs, info in starts[1:]]
+    med = {k: float(np.median([r[k] for r in records]))
+           for k in ("decision_ms", "sim_ms", "kernel_ms", "gain_ms")}
+    Xc, _, _ = full_tree(model, starts[1][1]["state"], agent.depth)
+    med["cand_kernel_ms"] = 1e3 * _median_time(lambda: agent.gp.kernel.k(Xc, agent.gp.X), reps)
+    # a whole learning step: begin at a start state, then observe the first transition
+    step_ts = []
+    for obs, info in starts[1:]:
+        agent.begin_episode(obs, info)
+        obs2, r, term, trunc, info2 = env.step(4)
+        t = time.perf_counter()
+        agent.observe(r, obs2, info2, False, False)
+        step_ts.append(time.perf_counter() - t)
+        env.reset(seed=0, options={"episode": 1})
+    med["observe_ms"] = 1e3 * float(np.median(step_ts))
+    C = n_candidates(agent.depth)
+    gflops = _dgemm_gflops(N, C, reps)
+    med |= {"N": N, "C": C, "gflops": gflops, "bound_ms": 1e3 * 4.0 * N * N * C / (gflops * 1e9)}
+    return med
+
+
+def main(out_dir: pathlib.Path, quick: bool = False) -> str:
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    limiter = _limit_threads()
+    rng = np.random.default_rng(2015)
+    sizes = (500, 1000) if quick else (1000, 2000, 3000)
+    reps = 3 if quick else 7
+    rows = [bench_decision(N, reps, rng) for N in sizes]
+    lines = [
+        "# Agent benchmark" + (" (quick)" if quick else ""),
+        "",
+        f"Medians of {reps} decisions of `egp_full` (full look-ahead, p = 2, C = 819 candidates,",
+        "joint gain per level), one BLAS thread. `bound` = 4 N^2 C flops at the dgemm rate",
+        "measured in this run for the (C, N) x (N, N) shape. `cand. kernel` is the candidate",
+        "block k(X_c, X) alone (it is part of `gains`). `observe` is a whole learning step.",
+        "",
+        "| N | decision (ms) | simulation (ms) | kernel, Qbar (ms) | gains (ms) | cand. kernel "
+        "(ms) | dgemm GFLOP/s | bound (ms) | gains / bound | decision / bound | observe (ms) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['N']} | {r['decision_ms']:.1f} | {r['sim_ms']:.2f} | {r['kernel_ms']:.2f} | "
+            f"{r['gain_ms']:.1f} | {r['cand_kernel_ms']:.1f} | {r['gflops']:.1f} | "
+            f"{r['bound_ms']:.1f} | {r['gain_ms'] / r['bound_ms']:.2f} | "
+            f"{r['decision_ms'] / r['bound_ms']:.2f} | {r['observe_ms']:.1f} |")
+    lines.append("")
+    text = "\n".join(lines)
+    (out_dir / "agents.md").write_text(text)
+    print(text)
+    if limiter is not None and hasattr(limiter, "unregister"):
+        limiter.unregister()
+    return text
+
+
+if __name__ == "__main__":
+    argv = sys.argv[1:]
+    args = [a for a in argv if not a.startswith("--")]
+    main(pathlib.Path(args[0] if args else "bench_results"), quick="--quick" in argv)
