@@ -91,6 +91,26 @@ class ExactGP:
         self.last_check = {}
         self._alloc(max(1, int(capacity)))
 
+    @classmethod
+    def fit(cls, kernel: SquaredExponential, noise_var: float, box_lo, box_hi, X, y,
+            **kwargs) -> ExactGP:
+        """Build a GP on (X (n, d), y (n,)) at once: O(N^3) BLAS-3 instead of n adds."""
+        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+        y = np.asarray(y, dtype=np.float64).reshape(-1)
+        n = X.shape[0]
+        kwargs["capacity"] = max(int(kwargs.get("capacity", 64)), n)
+        gp = cls(kernel, noise_var, box_lo, box_hi, **kwargs)
+        gp._X[:n] = X
+        gp._y[:n] = y
+        gp._n = gp._n0 = n
+        if n:
+            Ki, alpha, W, B = gp._from_scratch()
+            gp._Ki[:n, :n] = Ki
+            gp._alpha[:n] = alpha
+            gp._W[:n, :n] = W
+            gp._B[:n, :n] = B
+        return gp
+
     # ------------------------------------------------------------------ storage
     def _alloc(self, cap: int) -> None:
         d = self.kernel.dim
@@ -445,6 +465,7 @@ class ExactGP:
         alpha = sla.cho_solve(cf, self._y[:n], check_finite=False)
         W = w_cross(self.kernel, X, X, self.box_lo, self.box_hi)
         B = Ki @ W @ Ki
+        B = 0.5 * (B + B.T)
         return Ki, alpha, W, B
 
     # ------------------------------------------------------------------ persistence

@@ -1,0 +1,227 @@
+"""GP core benchmarks: learning step, look-ahead information gain, closed-form volume.
+
+Usage: ``python -m benchmarks.bench_gp [OUT_DIR] [--quick]``; writes ``OUT_DIR/gp.md``.
+All timings are medians measured in this one run, with one BLAS thread; ratios compare numbers
+from the same run only.
+
+1. Learning step (add a point, move all targets, refresh alpha) at N = 1000, 2000, 3000, against
+   a from-scratch Cholesky refit and scikit-learn's ``GaussianProcessRegressor(optimizer=None)``.
+   The step is timed over whole flush cycles, so the amortised rank-m updates of K_y^-1 and B
+   are included.
+2. Information gain of one default look-ahead decision (9 singles + 9 sets of 9 + 9 sets of 81 =
+   819 candidates, joint gain per set) against the BLAS bound ``4 N^2 C`` flops at the float64
+   dgemm rate of the same shape, measured here.
+3. Closed-form variance volume against a Monte Carlo estimate with 1e5 points: error and speed.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import pathlib  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+import scipy.linalg as sla  # noqa: E402
+
+from soarbench.gp import ExactGP, SquaredExponential, box_measure  # noqa: E402
+
+# the GP input box of the glider task (DESIGN.md 1): r_therm, psi_therm, V_a, roll, pitch
+LO = np.array([0.0, -np.pi, 9.54, -1.0, -1.0])
+HI = np.array([150.0 * np.sqrt(2.0), np.pi, 36.6, 1.0, 1.0])
+LS = np.array([25.0, 0.8, 3.0, 0.8, 0.8])
+SF2, SN2 = 1.0e6, 900.0
+PERIODS = [None, 2.0 * np.pi, None, None, None]
+CMDS = np.array([(r, p) for r in (-1.0, 0.0, 1.0) for p in (-1.0, 0.0, 1.0)])
+
+
+def _limit_threads():
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # env vars above already apply when numpy was imported here first
+        return None
+    return threadpool_limits(1)
+
+
+def _median_time(fn, reps: int) -> float:
+    ts = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return float(np.median(ts))
+
+
+def _draw(rng, n):
+    x = LO + (HI - LO) * rng.random((n, 5))
+    x[:, 3:] = rng.integers(-1, 2, (n, 2))
+    return x
+
+
+def _kernel():
+    return SquaredExponential(LS, SF2, PERIODS)
+
+
+def _lookahead_batch(rng):
+    """819 candidates as the full look-ahead sends them: 91 states x 9 actions, 27 sets."""
+    states = _draw(rng, 91)[:, :3]
+    Xs = np.column_stack([np.repeat(states, 9, axis=0), np.tile(CMDS, (91, 1))])
+    ids = np.concatenate([np.arange(9), 9 + np.repeat(np.arange(9), 9),
+                          18 + np.repeat(np.arange(9), 81)])
+    return Xs, ids
+
+
+def _refit(kernel, X, y):
+    K = kernel.k(X, X)
+    K[np.diag_indices(len(X))] += SN2
+    cf = sla.cho_factor(K, lower=True, check_finite=False)
+    return sla.cho_solve(cf, y, check_finite=False)
+
+
+def bench_step(N: int, rng, reps_refit: int) -> dict:
+    kernel = _kernel()
+    X = _draw(rng, N + 256)
+    y = 100.0 * rng.standard_normal(N + 256)
+    gp = ExactGP.fit(kernel, SN2, LO, HI, X[:N], y[:N], capacity=N + 256)
+    cycle = 2 * gp.flush_every
+    gp.flush()
+    ts = []
+    for i in range(cycle):  # whole flush cycles: amortised updates included
+        v = rng.standard_normal(gp.n + 1)
+        t = time.perf_counter()
+        gp.learn(X[N + i], y[N + i], v)
+        _ = gp.alpha
+        ts.append(time.perf_counter() - t)
+    step_med, step_mean = float(np.median(ts)), float(np.mean(ts))
+    ts2 = []
+    for i in range(cycle):
+        v = rng.standard_normal(gp.n + 1)
+        t = time.perf_counter()
+        gp.add(X[N + cycle + i], y[N + cycle + i])
+        gp.update_targets(v)
+        ts2.append(time.perf_counter() - t)
+    t_refit = _median_time(lambda: _refit(kernel, X[:N], y[:N]), reps_refit)
+    out = {"N": N, "step_med": step_med, "step_mean": step_mean,
+           "add_upd_mean": float(np.mean(ts2)), "refit": t_refit}
+    try:
+        from sklearn.gaussian_process import GaussianProcessRegressor
+        from sklearn.gaussian_process.kernels import RBF, ConstantKernel
+
+        skk = ConstantKernel(SF2, "fixed") * RBF(LS, "fixed")  # no wrap: timing only
+        sk = GaussianProcessRegressor(skk, alpha=SN2, optimizer=None)
+        out["sklearn"] = _median_time(lambda: sk.fit(X[:N], y[:N]), reps_refit)
+    except ImportError:
+        out["sklearn"] = float("nan")
+    return out
+
+
+def bench_dgemm(N: int, C: int, reps: int) -> float:
+    """float64 GFLOP/s of (C, N) @ (N, N), the shape of the decision's products."""
+    rng = np.random.default_rng(0)
+    A = rng.standard_normal((C, N))
+    B = rng.standard_normal((N, N))
+    A @ B
+    return 2.0 * N * N * C / _median_time(lambda: A @ B, reps) / 1e9
+
+
+def bench_gain(N: int, rng, reps: int) -> dict:
+    gp = ExactGP.fit(_kernel(), SN2, LO, HI, _draw(rng, N), 100.0 * rng.standard_normal(N))
+    Xs, ids = _lookahead_batch(rng)
+    C = Xs.shape[0]
+    gp.joint_information_gain(Xs, ids, 27)  # warm-up
+    t_joint = _median_time(lambda: gp.joint_information_gain(Xs, ids, 27), reps)
+    t_single = _median_time(lambda: gp.information_gain(Xs), reps)
+    gflops = bench_dgemm(N, C, reps)
+    bound = 4.0 * N * N * C / (gflops * 1e9)
+    return {"N": N, "C": C, "joint": t_joint, "single": t_single, "gflops": gflops,
+            "bound": bound}
+
+
+def bench_volume(rng, n_train: int, n_mc: int, reps: int) -> dict:
+    X = _draw(rng, n_train)
+    gp = ExactGP.fit(_kernel(), SN2, LO, HI, X, np.zeros(n_train))
+    t_cf = _median_time(gp.variance_volume, reps)
+    vol = gp.variance_volume()
+    box = box_measure(gp.kernel, LO, HI)
+
+    def mc():
+        P = LO + (HI - LO) * rng.random((n_mc, 5))
+        return gp.predict(P)[1]
+
+    t_mc = _median_time(mc, reps)
+    var = mc()
+    est = box * var.mean()
+    se = box * var.std() / np.sqrt(n_mc)
+    return {"n_train": n_train, "n_mc": n_mc, "closed": vol, "mc": est, "se": se,
+            "t_closed": t_cf, "t_mc": t_mc}
+
+
+def main(out_dir: pathlib.Path, quick: bool = False) -> str:
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    limiter = _limit_threads()
+    rng = np.random.default_rng(12345)
+    sizes = (500, 1000) if quick else (1000, 2000, 3000)
+    reps = 3 if quick else 5
+    steps = [bench_step(N, rng, reps) for N in sizes]
+    gains = [bench_gain(N, rng, reps) for N in sizes]
+    vol = bench_volume(rng, 300, 100_000, 3)
+    lines = [
+        "# GP core benchmark" + (" (quick)" if quick else ""),
+        "",
+        "Medians of one run, one BLAS thread. Step = `learn(x, y, v)`: add a point, move all",
+        "targets, refresh alpha; timed over two whole flush cycles (amortised rank-m updates",
+        "included; 'mean' is the amortised cost).",
+        "",
+        "## Learning step",
+        "",
+        "| N | step median (ms) | step mean (ms) | add + update_targets mean (ms) | Cholesky refit "
+        "(ms) | refit / step | sklearn fit (ms) | sklearn / step |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for s in steps:
+        lines.append(
+            f"| {s['N']} | {1e3 * s['step_med']:.2f} | {1e3 * s['step_mean']:.2f} | "
+            f"{1e3 * s['add_upd_mean']:.2f} | {1e3 * s['refit']:.1f} | "
+            f"{s['refit'] / s['step_mean']:.0f}x | {1e3 * s['sklearn']:.1f} | "
+            f"{s['sklearn'] / s['step_mean']:.0f}x |")
+    lines += [
+        "",
+        "## Information gain of one look-ahead decision (819 candidates, 27 sets, joint gain)",
+        "",
+        "| N | C | joint gain (ms) | single gains (ms) | dgemm GFLOP/s | bound 4N^2C (ms) | "
+        "joint / bound |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for g in gains:
+        lines.append(
+            f"| {g['N']} | {g['C']} | {1e3 * g['joint']:.1f} | {1e3 * g['single']:.1f} | "
+            f"{g['gflops']:.1f} | {1e3 * g['bound']:.1f} | {g['joint'] / g['bound']:.2f} |")
+    lines += [
+        "",
+        "## Variance volume: closed form (eq. 11) against Monte Carlo",
+        "",
+        "| N train | MC points | closed form | MC estimate | MC std error | error / SE | "
+        "closed (ms) | MC (ms) |",
+        "|---|---|---|---|---|---|---|---|",
+        f"| {vol['n_train']} | {vol['n_mc']} | {vol['closed']:.6e} | {vol['mc']:.6e} | "
+        f"{vol['se']:.2e} | {(vol['mc'] - vol['closed']) / vol['se']:+.2f} | "
+        f"{1e3 * vol['t_closed']:.2f} | {1e3 * vol['t_mc']:.1f} |",
+        "",
+    ]
+    text = "\n".join(lines)
+    (out_dir / "gp.md").write_text(text)
+    print(text)
+    if limiter is not None:
+        limiter.unregister() if hasattr(limiter, "unregister") else None
+    return text
+
+
+if __name__ == "__main__":
+    argv = sys.argv[1:]
+    args = [a for a in argv if not a.startswith("--")]
+    main(pathlib.Path(args[0] if args else "bench_results"), quick="--quick" in argv)
