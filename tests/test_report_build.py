@@ -76,9 +76,9 @@ def test_table2_counts_equal_the_termination_counts_in_the_logs(runs, report):
         for t in ("success", "crash", "lateral", "timeout"):
             assert t2.loc[agent, t] == counts.get(t, 0), (agent, t)
         assert t2.loc[agent, "episodes"] == sum(counts.values())
-    ref = pd.read_csv(SHARED_REF / "paper_table2_terminations.csv").set_index("agent")
-    assert t2.loc["egp_full", "paper_success"] == ref.loc["egp_full", "successes"] == 256
-    assert t2.loc["sparse_egp", "paper_crash"] == ref.loc["sparse_egp", "crashes"]
+    # the paper's Table 2: eGP full rollout 256 successes, sparse-eGP 58 crashes
+    assert t2.loc["egp_full", "paper_success"] == 256
+    assert t2.loc["sparse_egp", "paper_crash"] == 58
     assert np.isnan(t2.loc["random", "paper_success"])  # reference row: no paper value
     assert t2.loc["random", "role"] == "reference"
 
@@ -100,12 +100,21 @@ def test_table1_is_the_last_episode_row_averaged_over_trials(runs, report):
             assert np.isnan(t1.loc[agent, "n_obs_ci_lo"])  # single trial: no interval
     # the sparse agent's budget of 10 points shows as bv_size, below n_obs
     assert t1.loc["sparse_egp", "bv_size_mean"] == 10
-    ref = pd.read_csv(SHARED_REF / "paper_table1_observations.csv").set_index("agent")
-    assert t1.loc["sparse_egp", "paper_bv_size"] == ref.loc["sparse_egp", "avg_bv_size"] == 829
+    # the paper's Table 1: sparse-eGP 1264 observations, 829 kept
+    assert (t1.loc["sparse_egp", "paper_n_obs"], t1.loc["sparse_egp", "paper_bv_size"]) == (1264,
+                                                                                           829)
     md = (res.out_dir / "table1_observations.md").read_text()
     assert "random (not learning)" in md and "Chung" not in md.splitlines()[2]
     tex = (res.out_dir / "table1_observations.tex").read_text()
     assert r"\begin{tabular}" in tex and r"sparse\_egp" in tex
+
+
+@pytest.mark.skipif(not SHARED_REF.is_dir(), reason="../shared/reference not beside the project")
+@pytest.mark.parametrize("name", ["paper_table1_observations.csv",
+                                  "paper_table2_terminations.csv"])
+def test_reference_copy_equals_the_shared_tables(name):
+    ours = Path(__file__).resolve().parents[1] / "soarbench" / "reference" / name
+    pd.testing.assert_frame_equal(pd.read_csv(ours), pd.read_csv(SHARED_REF / name))
 
 
 def _independent_curve(runs: Path, agent: str, column: str) -> np.ndarray:
