@@ -140,7 +140,7 @@ def test_chain_targets_equal_hand_computed_td_lambda():
 
 
 # ---------------------------------------------------------------- dense transcription
-INTERACTING = GPConfig(length_scales=[25.0, 0.8, 3.0, 1.5, 1.5], signal_var=1.0e6,
+INTERACTING = GPConfig(length_scales=[50.0, 0.8, 5.0, 1.5, 1.5], signal_var=1.0e6,
                        noise_var=900.0)
 
 
@@ -273,8 +273,12 @@ def test_interacting_points_match_dense_transcription():
             got_actions.append(a)
             assert agent.last_decision["info_value"] == pytest.approx(want_info[t], rel=1e-6)
     assert got_actions == want_actions
-    # the points interact: the last targets are far from the isolated-point hand formula
-    assert np.ptp(agent.gp.y) > 0 and agent.n_obs == len(rewards)
+    assert agent.n_obs == len(rewards)
+    # the points interact: the targets are far from the isolated-point TD(lambda) formula
+    gl = cfg.agent.gamma * cfg.agent.lam
+    isolated = [cfg.agent.alpha * sum(gl ** (t - k) * rewards[t] for t in range(k, len(rewards)))
+                for k in range(len(rewards))]
+    assert np.max(np.abs(agent.gp.y - isolated)) > 0.1  # isolated points would agree to 1e-9
 
 
 # ---------------------------------------------------------------- look-ahead through the GP API
