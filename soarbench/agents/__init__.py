@@ -131,8 +131,6 @@ def make_agent(cfg, lookahead) -> Agent:
         gp=gp,
         gp_loader=loader,
         lookahead=lookahead,
-        length_scales=list(g.length_scales),
-        signal_var=g.signal_var,
         alpha=a.alpha,
         gamma=a.gamma,
         lam=a.lam,

@@ -56,6 +56,7 @@ from soarbench.agents.selection import (
     time_weight,
 )
 from soarbench.agents.values import ActionValues
+from soarbench.gp import SparseGP
 
 SELECTIONS = ("energy", "time", "epsilon")
 ROLLOUTS = ("full", "greedy", "none")
@@ -79,7 +80,6 @@ class GPSarsaAgent:
     gp : an empty ``ExactGP`` or ``SparseGP`` over the 5-D inputs.
     gp_loader : ``ExactGP.from_state_dict`` or ``SparseGP.from_state_dict``, to restore it.
     lookahead : the no-wind ``LookaheadModel`` (batched step, relative_state, action_commands).
-    length_scales, signal_var : the GP kernel's, for the shared-state Qbar of the 9 actions.
     alpha, gamma, lam : SARSA step size, discount, trace decay.
     selection, rollout : see the module docstring.
     epsilon, tau_steps, time_clock : epsilon-greedy rate; time weight constant and clock.
@@ -93,8 +93,6 @@ class GPSarsaAgent:
         gp,
         gp_loader,
         lookahead,
-        length_scales,
-        signal_var: float,
         alpha: float,
         gamma: float,
         lam: float,
@@ -121,14 +119,14 @@ class GPSarsaAgent:
         self._gp_loader = gp_loader
         self.model = lookahead
         self.commands = np.asarray(lookahead.action_commands, dtype=float)
-        self.q_model = ActionValues(length_scales, signal_var, self.commands)
+        self.q_model = ActionValues(gp.kernel, self.commands)
         self.alpha, self.gamma, self.lam = float(alpha), float(gamma), float(lam)
         self.selection, self.rollout = selection, rollout
         self.epsilon, self.tau_steps, self.time_clock = float(epsilon), float(tau_steps), time_clock
         self.gamma_r, self.level_gain = float(gamma_r), level_gain
         self.depth = rollout_depth(gamma_r, gamma_thres) if rollout != "none" else 0
         self.rng = rng
-        self.sparse = hasattr(gp, "n_seen")
+        self.sparse = isinstance(gp, SparseGP)
         # learning state
         self.trace = np.zeros(0)
         self.n_obs = 0

@@ -21,24 +21,23 @@ import numpy as np
 
 from soarbench.gp import SquaredExponential
 
-TWO_PI = 2.0 * np.pi
-
 
 class ActionValues:
     """Callable ``(gp, rel_states (m, 3)) -> Qbar (m, 9)`` sharing the state part of the kernel.
 
     Parameters
     ----------
-    length_scales : the 5 GP length scales [r_therm_m, psi_rad, airspeed_mps, roll, pitch].
-    signal_var : sigma_f^2.
+    kernel : the GP's ``SquaredExponential`` over [r_therm_m, psi_rad, airspeed_mps, roll, pitch].
     commands : (9, 2) int array of (roll_cmd, pitch_cmd) in {-1, 0, +1}, in action order.
     """
 
-    def __init__(self, length_scales, signal_var: float, commands: np.ndarray):
-        ls = np.asarray(length_scales, dtype=float)
+    def __init__(self, kernel: SquaredExponential, commands: np.ndarray):
+        ls, periods = kernel.length_scales, list(kernel.periods)
         self.commands = np.asarray(commands, dtype=float)
-        self.state_kernel = SquaredExponential(ls[:3], signal_var, periods=[None, TWO_PI, None])
-        self.action_table = SquaredExponential(ls[3:], 1.0)(self.commands, self.commands)
+        self.state_kernel = SquaredExponential(ls[:3], kernel.signal_var, periods=periods[:3])
+        self.action_table = SquaredExponential(ls[3:], 1.0, periods=periods[3:])(
+            self.commands, self.commands
+        )
         # command pair -> action index, through the code 3 (roll + 1) + (pitch + 1)
         codes = self._codes(self.commands)
         self._action_of_code = np.full(9, -1, dtype=int)
