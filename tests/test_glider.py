@@ -352,3 +352,39 @@ def test_far_outside_the_thermal_the_glider_sinks():
         ring = model.step(ring, np.array([4]))
         ring_still = still.step(ring_still, np.array([4]))
     assert ring[0, 2] < ring_still[0, 2] - 1.0
+
+
+def test_wind_rate_and_energy_rate_in_the_thermal():
+    # dW/dt = J_w dR/dt with dR/dt the ground velocity, and PHYSICS.md 6:
+    # de/dt = -V D / m + g w_up - V e_a . dW/dt, with e_a from the NED formula mapped to the box.
+    thermal = ToroidalThermal(3.0, 100.0, 2.0)  # small k: a real radial flow and gradient
+    rng = np.random.default_rng(15)
+    states = _random_states(rng, 200)
+    states[:, :3] = np.c_[rng.uniform(60, 240, (200, 2)), rng.uniform(110, 190, 200)]
+    pitch = rng.choice([-10.0, 0.0, 10.0], 200) * DEG
+    for transposed in (False, True):
+        model = GliderModel(AF, PARAMS, wind=thermal, jacobian_transposed=transposed)
+        lift, drag, wind, dwdt = model.forces(states, pitch)
+        w_true, jac = thermal.wind(states[:, :3])
+        v, gam, psi = states[:, 3], states[:, 5], states[:, 6]
+        e_a_ned = np.c_[np.cos(gam) * np.cos(psi), np.cos(gam) * np.sin(psi), -np.sin(gam)]
+        e_a = np.c_[e_a_ned[:, 1], e_a_ned[:, 0], -e_a_ned[:, 2]]
+        ground = v[:, None] * e_a + w_true
+        jac_used = np.swapaxes(jac, 1, 2) if transposed else jac
+        np.testing.assert_allclose(dwdt, np.einsum("nij,nj->ni", jac_used, ground), atol=1e-12)
+        np.testing.assert_array_equal(wind, w_true)
+    model = GliderModel(AF, PARAMS, wind=thermal)
+    lift, drag, wind, dwdt = model.forces(states, np.zeros(200))
+    deriv = model.derivatives(states, np.zeros(200), np.zeros(200))
+    e_rate = G * deriv[:, 2] + states[:, 3] * deriv[:, 3]
+    expected = (
+        -states[:, 3] * drag / AF.mass_kg
+        + G * thermal.w_up(states[:, :3])
+        - states[:, 3] * np.einsum("ni,ni->n", e_a, dwdt)
+    )
+    np.testing.assert_allclose(e_rate, expected, rtol=1e-10, atol=1e-10)
+    assert np.abs(dwdt).max() > 0.05
+    # The transposed-Jacobian option changes the flight in a non-symmetric field.
+    actions = rng.integers(0, 9, 200)
+    flipped = GliderModel(AF, PARAMS, wind=thermal, jacobian_transposed=True)
+    assert not np.array_equal(model.step(states, actions), flipped.step(states, actions))
