@@ -183,3 +183,13 @@ def test_corrupt_parquet_is_named_or_skipped(tmp_path):
     rs = load_runset(tmp_path, skip_bad=True)
     assert rs.groups[0].n_trials == 2
     assert "corrupt episodes.parquet, skipped" in rs.notes[0]
+
+
+def test_completed_run_without_episode_rows(tmp_path):
+    write_runs(tmp_path, agents=(("egp_full", 2, 0.0),), n_episodes=4)
+    (tmp_path / "sweep_egp_full" / "1" / "episodes.parquet").unlink()
+    with pytest.raises(ReportError, match=r"COMPLETED run\(s\) egp_full-sweep_egp_full-1 .*no "):
+        load_runset(tmp_path)
+    rs = load_runset(tmp_path, skip_bad=True)
+    assert rs.groups[0].n_trials == 1
+    assert rs.groups[0].excluded == ["egp_full-sweep_egp_full-1 (no episode rows, skipped)"]

@@ -44,10 +44,10 @@ __all__ = ["ReportError", "ReportResult", "build_report"]
 log = logging.getLogger(__name__)
 
 TRAJECTORY_EPISODES = (1, 20, 50)  # paper Figures 8-9; 50 becomes the last episode if fewer
-FIG7_GRID = (61, 73)
+FIG7_GRID = (61, 73)  # distance x bearing points of Figure 7
 # paper section 8.3, one eGP-SARSA(lambda) trial (soarbench/reference/README.md)
 PAPER_EPISODES = {20: "107 steps, 12.6 J/kg per step, success",
-                  50: "107 steps, 15.1 J/kg per step"}  # distance x bearing points of Figure 7
+                  50: "107 steps, 15.1 J/kg per step"}
 
 
 @dataclass
@@ -65,7 +65,7 @@ def _pick_run(runset: RunSet, figure7_run: str | None):
     if figure7_run is not None:
         for g in runset.groups:
             for r in g.runs.itertuples():
-                if figure7_run in (str(r.run_id), str(r.path)) or \
+                if str(figure7_run) == str(r.run_id) or \
                         Path(str(figure7_run)).resolve() == Path(r.path).resolve():
                     return g, r
         raise ReportError(

@@ -173,6 +173,12 @@ def load_runset(runs_dir: str | Path, skip_bad: bool = False) -> RunSet:
         excluded += [f"{r} (corrupt episodes.parquet, skipped)"
                      for r in recs["run_id"] if r in bad]
         done = recs[(recs["status"] == "COMPLETED") & ~recs["run_id"].isin(bad)]
+        empty = sorted(set(done["run_id"]) - set(all_episodes.get("run_id", ())))
+        if empty and not skip_bad:
+            raise ReportError(f"COMPLETED run(s) {', '.join(empty)} in {runs_dir} have no "
+                              "episode rows (episodes.parquet missing or empty)")
+        excluded += [f"{r} (no episode rows, skipped)" for r in empty]
+        done = done[~done["run_id"].isin(empty)]
         agent = str(recs["agent"].iloc[0])
         if recs["agent"].nunique() != 1:
             raise ReportError(f"group {ghash}: runs name different agents {sorted(recs['agent'])}")
