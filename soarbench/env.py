@@ -6,7 +6,7 @@ A glider starts somewhere in a 300 m cubic box holding one toroidal thermal and 
 energy to leave through the top. Each step it chooses one of nine roll-rate x flight-path-rate
 commands, held for ``dt_s`` (1 s). Importing this module registers the id
 ``soarbench/ThermalSoaring-v0``, so ``gymnasium.make("soarbench/ThermalSoaring-v0")`` gives the
-paper's setting.
+paper's setting (``gymnasium.make("soarbench.env:soarbench/ThermalSoaring-v0")`` imports it first).
 
 ## Action space
 

@@ -5,6 +5,7 @@
 - :mod:`soarbench.physics.expert`: a simple scripted thermalling policy (a sanity check)
 """
 
+from soarbench.physics.expert import expert_action
 from soarbench.physics.glider import (
     ACTION_COMMANDS,
     N_ACTIONS,
@@ -19,6 +20,7 @@ __all__ = [
     "ACTION_COMMANDS",
     "N_ACTIONS",
     "Airframe",
+    "expert_action",
     "GliderModel",
     "StillAir",
     "ToroidalThermal",
