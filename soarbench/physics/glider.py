@@ -187,6 +187,7 @@ class GliderModel:
         return self._aero(states, pitch_cmd_rps)[:4]
 
     def _aero(self, states: np.ndarray, pitch_cmd_rps: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Forces plus the terms derivatives() reuses (e_n . dW/dt and the trig of gamma, psi)."""
         af, g = self.airframe, self.g
         v, phi, gam, psi = states[:, 3], states[:, 4], states[:, 5], states[:, 6]
         cg, sg, cp, sp = np.cos(gam), np.sin(gam), np.cos(psi), np.sin(psi)
