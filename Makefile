@@ -20,6 +20,13 @@ test: install
 lint: install
 	$(BIN)/ruff check soarbench tests benchmarks
 
+# The main job: the paper's five agents x 2 seeds x 5 short episodes, then the report.
+RUNS   ?= runs
+AGENTS ?= egp_full,igp_full,egp_greedy,sparse_egp,epsilon_greedy
+run: install
+	$(BIN)/soarbench train agent=$(AGENTS) seed=0..1 experiment=demo runs_dir=$(RUNS)
+	$(BIN)/soarbench report $(RUNS) --out report
+
 bench: install
 	$(BIN)/python -m benchmarks.run_all
 

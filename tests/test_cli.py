@@ -7,10 +7,12 @@ import os
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from omegaconf import OmegaConf
 from typer.testing import CliRunner
 
 from soarbench import store as st
 from soarbench.cli import UsageError, app, expand_ranges
+from soarbench.config import GPConfig, RunConfig, validate
 
 runner = CliRunner()
 
@@ -118,6 +120,16 @@ def test_train_epsilon_greedy_two_seeds_quick(tmp_path):
     rows = [ln for ln in res.output.splitlines() if "COMPLETED" in ln]
     assert len(rows) == 2 and all("epsilon_greedy" in r and "2/2" in r for r in rows)
 
+    # fit-hypers on the final training set: YAML that is a valid gp config of the schema.
+    out = tmp_path / "fitted.yaml"
+    res = runner.invoke(app, ["fit-hypers", df.path[0], "--n-starts", "1", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    fitted = OmegaConf.merge(OmegaConf.structured(GPConfig), OmegaConf.load(out))
+    cfg = RunConfig(gp=OmegaConf.to_object(fitted))
+    cfg.agent.name = "egp_full"
+    validate(cfg)  # five positive length scales, positive variances
+    assert cfg.gp.name == f"fit-{df.run_id[0]}" and f"fit-hypers {df.path[0]}" in res.output
+
 
 def test_report_is_wired_and_its_errors_exit_2(tmp_path, monkeypatch):
     import soarbench.report as report
@@ -137,3 +149,8 @@ def test_report_is_wired_and_its_errors_exit_2(tmp_path, monkeypatch):
     assert res.exit_code == 2 and "no runs to report" in res.output
     res = runner.invoke(app, ["report", "--ci", "nonsense"])
     assert res.exit_code == 2
+
+
+def test_fit_hypers_refuses_a_folder_that_is_not_a_run(tmp_path):
+    res = runner.invoke(app, ["fit-hypers", str(tmp_path)])
+    assert res.exit_code == 2 and "not a run folder" in res.output

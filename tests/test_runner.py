@@ -200,7 +200,7 @@ def test_the_same_seed_gives_every_agent_the_same_start_states(basic_sweep):
     e = st.load_episodes(basic_sweep)
     cols = ["start_x_m", "start_y_m", "start_alt_m"]
     assert set(e.agent) == {"epsilon_greedy", "random", "expert"}
-    for (seed, k), grp in e.groupby(["seed", "episode"]):
+    for _, grp in e.groupby(["seed", "episode"]):
         assert len(grp) == 3 and (grp[cols].nunique() == 1).all(), grp
     firsts = e[e.agent == "random"].set_index(["seed", "episode"])[cols]
     assert not np.allclose(firsts.loc[0].to_numpy(), firsts.loc[1].to_numpy())  # seeds differ
