@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.special import erf
 
-from .kernel import SquaredExponential, wrap
+from .kernel import SquaredExponential, product_of_tables, wrap
 
 _SQRT_PI_2 = 0.5 * np.sqrt(np.pi)
 
@@ -67,24 +67,20 @@ def dim_factor(kernel: SquaredExponential, m: int, u, v, lo: float, hi: float) -
 def w_cross(kernel: SquaredExponential, A, B, box_lo, box_hi) -> np.ndarray:
     """(n, m) block W(A_i, B_j) = int_box k(x, A_i) k(x, B_j) dx.
 
-    Per dimension the factor is tabulated on the distinct values of A's column and gathered, so
-    a look-ahead batch (few distinct states, three command values) costs a few memory passes.
+    The factors are tabulated on the distinct rows of each group of A's dimensions and gathered
+    (``kernel.row_groups``), so a look-ahead batch costs a few memory passes.
     """
     A = np.atleast_2d(np.asarray(A, dtype=np.float64))
     B = np.atleast_2d(np.asarray(B, dtype=np.float64))
-    out = None
-    for m in range(kernel.dim):
-        col = A[:, m]
-        uq, inv = np.unique(col, return_inverse=True)
-        dedupe = uq.size * 2 <= col.size
-        a = uq if dedupe else col
-        t = dim_factor(kernel, m, a[:, None], B[None, :, m], box_lo[m], box_hi[m])
-        if dedupe:
-            t = t[inv]
-        if out is None:
-            out = t
-        else:
-            out *= t
+
+    def table(dims, rows):
+        t = None
+        for j, m in enumerate(dims):
+            f = dim_factor(kernel, m, rows[:, j, None], B[None, :, m], box_lo[m], box_hi[m])
+            t = f if t is None else t * f
+        return t
+
+    out = product_of_tables(A, table)
     out *= kernel.signal_var ** 2
     return out
 
@@ -130,11 +126,25 @@ def joint_gains_from_blocks(KsT, AT, QT, WsT, Xs, set_ids, n_sets, kernel, noise
     for s in np.unique(sizes[sizes > 0]):
         sets = np.flatnonzero(sizes == s)
         idx = order[starts[sets][:, None] + np.arange(s)[None, :]]  # (g, s) candidate rows
-        XS = Xs[idx]
-        Kss = k_elementwise(kernel, XS[:, :, None, :], XS[:, None, :, :])
-        Wss = w_elementwise(kernel, XS[:, :, None, :], XS[:, None, :, :], box_lo, box_hi)
+        flat = idx.reshape(-1)
+        # sets stored one after another (the look-ahead's layout): views instead of gathers
+        run = bool(np.all(np.diff(flat) == 1))
+
+        def rows(M, flat=flat, idx=idx, run=run, s=s):
+            if run:
+                return M[flat[0]:flat[-1] + 1].reshape(idx.shape[0], s, M.shape[1])
+            return M[idx]
+
+        XS = rows(Xs)
+        if s >= 16:  # large sets: per-set blocks from deduplicated tables (look-ahead levels)
+            Kss = np.stack([kernel.k(XS[j], XS[j]) for j in range(XS.shape[0])])
+            Wss = np.stack([w_cross(kernel, XS[j], XS[j], box_lo, box_hi)
+                            for j in range(XS.shape[0])])
+        else:
+            Kss = k_elementwise(kernel, XS[:, :, None, :], XS[:, None, :, :])
+            Wss = w_elementwise(kernel, XS[:, :, None, :], XS[:, None, :, :], box_lo, box_hi)
         if KsT is not None and KsT.shape[1] > 0:
-            KS, AS, QS, WS = KsT[idx], AT[idx], QT[idx], WsT[idx]
+            KS, AS, QS, WS = rows(KsT), rows(AT), rows(QT), rows(WsT)
             ASt = AS.transpose(0, 2, 1)
             C = Kss - KS @ ASt
             WA = WS @ ASt

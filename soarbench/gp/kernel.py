@@ -9,10 +9,10 @@ invoke wrap-around conditions"). A wrapped squared distance is not positive defi
 length scale; for scales well below P/2 it is, and the GP's factor guard covers the rest.
 
 ### Batched evaluation
-``k(A, B)`` builds the (n, m) block from per-dimension tables. When one operand has few distinct
-values in a dimension (the look-ahead sends 91 distinct states times 9 actions, the commands take
-only -1, 0, +1) the table is computed on the distinct values and gathered, so the cost of an (n, m)
-block is a handful of memory passes and one ``exp``.
+``k(A, B)`` builds the (n, m) block as a product of tables over groups of dimensions. When A has
+few distinct rows in a group (the look-ahead sends 91 distinct states times 9 actions, the
+commands take only -1, 0, +1) the table is computed on the distinct rows and gathered, so the cost
+of a (C, N) block is two small tables, two gathers and a product (see ``row_groups``).
 """
 
 from __future__ import annotations
@@ -25,6 +25,50 @@ import numpy as np
 def wrap(d: np.ndarray, period: float) -> np.ndarray:
     """Wrapped difference: ``d`` mapped to ``[-period/2, period/2)``."""
     return d - period * np.floor(d / period + 0.5)
+
+
+def row_groups(A: np.ndarray, max_frac: float = 0.25):
+    """Split A's columns into runs of consecutive dimensions with few distinct rows.
+
+    Returns a list of (dims, distinct_rows or None, inverse or None); None means "use A's own
+    rows" (no gain from deduplication). A look-ahead batch (91 states x 9 actions) splits into
+    the state dimensions (91 distinct rows) and the commands (9), so a (C, N) block costs two
+    small tables, two gathers and a product.
+    """
+    n, d = A.shape
+    limit = max(1, int(max_frac * n))
+    groups = []
+    m = 0
+    while m < d:
+        dims = [m]
+        uq, inv = np.unique(A[:, dims], axis=0, return_inverse=True)
+        while m + 1 < d:
+            cand = dims + [m + 1]
+            uq2, inv2 = np.unique(A[:, cand], axis=0, return_inverse=True)
+            if uq2.shape[0] > limit:
+                break
+            dims, uq, inv = cand, uq2, inv2
+            m += 1
+        if uq.shape[0] > limit:
+            groups.append((dims, None, None))
+        else:
+            groups.append((dims, uq, inv.reshape(-1)))
+        m += 1
+    return groups
+
+
+def product_of_tables(A: np.ndarray, table) -> np.ndarray:
+    """prod over row_groups(A) of table(dims, rows) gathered back to A's rows: (n, m)."""
+    out = None
+    for dims, uq, inv in row_groups(A):
+        t = table(dims, A[:, dims] if uq is None else uq)
+        if inv is not None:
+            t = t[inv]
+        if out is None:
+            out = t
+        else:
+            out *= t
+    return out
 
 
 class SquaredExponential:
@@ -69,32 +113,31 @@ class SquaredExponential:
         """(n, m) sum over dimensions of d_m^2 / l_m^2."""
         A = np.atleast_2d(np.asarray(A, dtype=np.float64))
         B = np.atleast_2d(np.asarray(B, dtype=np.float64))
-        out = None
+        out = np.zeros((A.shape[0], B.shape[0]))
         for m in range(self.dim):
-            col = A[:, m]
-            uq, inv = np.unique(col, return_inverse=True)
-            dedupe = uq.size * 2 <= col.size
-            a = uq if dedupe else col
-            t = self.diff(a[:, None], B[None, :, m], m) / self.length_scales[m]
-            t *= t
-            if dedupe:
-                t = t[inv]
-            if out is None:
-                out = t
-            else:
-                out += t
+            t = self.diff(A[:, m, None], B[None, :, m], m) / self.length_scales[m]
+            out += t * t
         return out
 
     def __call__(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
         return self.k(A, B)
 
     def k(self, A: np.ndarray, B: np.ndarray) -> np.ndarray:
-        """(n, m) covariance block k(A_i, B_j)."""
-        D = self.scaled_sqdist(A, B)
-        D *= -0.5
-        np.exp(D, out=D)
-        D *= self.signal_var
-        return D
+        """(n, m) covariance block k(A_i, B_j), built from grouped tables (see row_groups)."""
+        A = np.atleast_2d(np.asarray(A, dtype=np.float64))
+        B = np.atleast_2d(np.asarray(B, dtype=np.float64))
+
+        def table(dims, rows):
+            D = np.zeros((rows.shape[0], B.shape[0]))
+            for j, m in enumerate(dims):
+                t = self.diff(rows[:, j, None], B[None, :, m], m) / self.length_scales[m]
+                D += t * t
+            D *= -0.5
+            return np.exp(D, out=D)
+
+        out = product_of_tables(A, table)
+        out *= self.signal_var
+        return out
 
     def diag(self, A: np.ndarray) -> np.ndarray:
         """(n,) k(A_i, A_i) = sigma_f^2 (stationary kernel)."""
