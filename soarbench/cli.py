@@ -337,7 +337,8 @@ def train(
     else:
         sweep_dir = Path(next(o for o in overrides if o.startswith("hydra.sweep.dir=")
                               ).split("=", 1)[1])
-    if "hydra/launcher" not in user_keys and len(jobs) == 1:
+    launcher_set = any(k == "hydra/launcher" or k.startswith("hydra.launcher.") for k in user_keys)
+    if not launcher_set and len(jobs) == 1:
         extra.append("hydra/launcher=basic")  # one job: in this process, with a progress bar
     if force:
         extra.append("force=true")

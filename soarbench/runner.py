@@ -331,7 +331,9 @@ def job(cfg: DictConfig) -> str:
     c = validate(cfg)
     out_dir = Path(hc.runtime.output_dir)
     run_dir = out_dir
-    existing = st.find_run(c.runs_dir, st.config_hash(c))
+    h = st.config_hash(c)
+    own = st.read_json(out_dir / st.RECORD) or {}
+    existing = out_dir if own.get("config_hash") == h else st.find_run(c.runs_dir, h)
     if existing is not None and existing.resolve() != out_dir.resolve():
         run_dir = existing
         _discard_fresh_dir(out_dir)

@@ -166,7 +166,8 @@ def _now() -> str:
 # ---------------------------------------------------------------------------------------------
 
 def _tmp_path(path: Path) -> Path:
-    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    # pid and thread in the name: two writers of one file never share a temporary file
+    return path.with_name(f".{path.name}.{os.getpid()}-{threading.get_ident()}.tmp")
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:

@@ -159,6 +159,24 @@ def test_sigkill_mid_episode_then_resume_equals_an_uninterrupted_run(tmp_path):
     _assert_same_logs(_by_run_id(ref)[rec["run_id"]], run_dir)
 
 
+def test_sigterm_records_interrupted_and_the_rerun_resumes(tmp_path):
+    args = ["agent=random", "seed=0", *QUICK, f"runs_dir={tmp_path / 'runs'}"]
+    marker = tmp_path / "in-episode-2"
+    proc = subprocess.Popen([sys.executable, "-c", _KILLABLE, str(marker), "train", *args],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while not marker.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    assert marker.exists(), "the child never reached episode 2"
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60) == 1  # the exit status says a run did not complete
+    (rec,) = [st.read_json(Path(p) / "run.json") for p in st.load_runs(tmp_path / "runs").path]
+    assert rec["status"] == st.INTERRUPTED and "signal 15" in rec["error"]
+    assert rec["episodes_done"] == 1
+    res = _train(*args)
+    assert res.exit_code == 0 and "resume after episode 1" in res.output
+
+
 # ---------------------------------------------------------------------------------------------
 # Launchers and start states
 # ---------------------------------------------------------------------------------------------
@@ -183,6 +201,8 @@ def test_joblib_sweep_writes_the_same_logs_as_the_basic_launcher(basic_sweep, tm
     assert len(joblib) == 4
     for run_id, path in joblib.items():
         _assert_same_logs(basic[run_id], path)
+        cfg = st.load_config(path)  # from the run's .hydra/config.yaml
+        assert st.run_id_of(st.config_hash(cfg)) == run_id
 
 
 def test_submitit_local_runs_a_two_job_sweep(basic_sweep, tmp_path):
