@@ -309,7 +309,8 @@ def _launch(argv: list[str]) -> int:
 _PASSTHROUGH_FLAGS = ("--cfg", "-c", "--info", "-i", "--resolve", "--package", "-p")
 
 
-@app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
+@app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+             options_metavar="[OPTIONS] [OVERRIDES]...")
 def train(
     ctx: typer.Context,
     force: Annotated[bool, typer.Option("--force", help="Recompute COMPLETED runs too.")] = False,
@@ -317,7 +318,12 @@ def train(
     multirun: Annotated[bool, typer.Option(
         "-m", "--multirun", help="Accepted for Hydra habits; every launch is a sweep.")] = False,
 ) -> None:
-    """Train agents: soarbench train agent=egp_full,random seed=0..9 experiment=quick."""
+    """Train agents; OVERRIDES are Hydra's (soarbench train [OVERRIDES]).
+
+    key=value sets a value; key=a,b,c sweeps it; key=a..b sweeps the integers a to b
+    (seed=0..9). Example: soarbench train agent=egp_full,random seed=0..9 experiment=quick.
+    COMPLETED runs are skipped, the others resume from their last finished episode.
+    """
     from soarbench import store as st
 
     args = list(ctx.args)
