@@ -429,3 +429,29 @@ def test_sparse_rejected_state_action_is_not_stored_and_its_credit_is_dropped():
     d2 = -4.0 - q0  # (s0, a0) -> s3, terminal; offered and rejected
     np.testing.assert_allclose(agent.gp.y[:2], ys, rtol=1e-12)  # nothing moves the rejected one
     np.testing.assert_allclose(agent.gp.y[2], 0.5 * d1 + 0.5 * d2 * 0.72, rtol=1e-9)
+
+
+def test_time_weight_clock_episode_or_trial():
+    states = trajectory(6, [140.0, 120.0, 180.0, 15.0, 0.2, 0.0, 0.4])
+    for clock in ("episode", "trial"):
+        agent = make_agent(config(gp=INTERACTING, selection="time", rollout="none",
+                                  time_clock=clock, tau_steps=4.0), MODEL)
+        run_episode(agent, states[:4], [1.0, 2.0, 3.0])  # 3 steps
+        obs = MODEL.relative_state(states[3])[0]
+        agent.begin_episode(obs, info_of(states[3]))
+        i = 0 if clock == "episode" else 3
+        assert agent.last_decision["omega"] == pytest.approx(1 / (1 + i / 4.0))
+        agent.observe(0.0, MODEL.relative_state(states[4])[0], info_of(states[4]), False, False)
+        assert agent.last_decision["omega"] == pytest.approx(1 / (1 + (i + 1) / 4.0))
+
+
+def test_first_decision_on_empty_gp_is_a_seeded_random_tie_break():
+    obs = MODEL.relative_state(np.array([100.0, 150.0, 150.0, 15.0, 0.0, 0.0, 1.0]))[0]
+    state = np.array([100.0, 150.0, 150.0, 15.0, 0.0, 0.0, 1.0])
+    firsts = [make_agent(config(seed=s, selection="epsilon", rollout="none"), MODEL)
+              .begin_episode(obs, info_of(state)) for s in range(40)]
+    # every Qbar is 0: the choice is uniform over 9 (never index order), reproducible per seed
+    assert len(set(firsts)) >= 6
+    again = [make_agent(config(seed=s, selection="epsilon", rollout="none"), MODEL)
+             .begin_episode(obs, info_of(state)) for s in range(40)]
+    assert firsts == again
