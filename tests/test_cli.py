@@ -71,6 +71,16 @@ def test_dry_run_prints_the_expanded_job_list(tmp_path):
     assert not runs.exists()
 
 
+def test_a_sweep_over_any_config_values_is_their_product(tmp_path):
+    res = runner.invoke(app, ["train", "agent=random", "agent.alpha=0.1,0.3",
+                              "gp.noise_var=0.01,0.1", f"runs_dir={tmp_path / 'r'}",
+                              "--dry-run"])
+    assert res.exit_code == 0 and "4 job(s)" in res.output
+    for a in ("0.1", "0.3"):
+        for v in ("0.01", "0.1"):
+            assert f"agent.alpha={a} gp.noise_var={v}" in res.output
+
+
 EXPECTED_STEP_TYPES = {  # the README's "Run database" table, typed out
     "run_id": "string", "episode": "int32", "step": "int32", "action": "int8",
     "roll_cmd": "int8", "pitch_cmd": "int8", "stall": "bool", "crash": "bool",

@@ -94,3 +94,14 @@ def test_every_group_option_passes_validation(compose_cfg):
     for group in ("agent", "thermal", "airframe", "gp", "experiment"):
         for f in sorted((Path(CONF_DIR) / group).glob("*.yaml")):
             validate(compose_cfg(f"{group}={f.stem}"))
+
+
+def test_launcher_presets_compose():
+    register_configs()
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        default = compose("config", return_hydra_config=True).hydra
+        slurm = compose("config", overrides=["hydra/launcher=slurm"], return_hydra_config=True)
+    assert default.launcher._target_.endswith("JoblibLauncher") and default.launcher.n_jobs == -1
+    assert default.job.env_set.OPENBLAS_NUM_THREADS == "1"
+    launcher = slurm.hydra.launcher
+    assert launcher._target_.endswith("SlurmLauncher") and launcher.cpus_per_task == 1
