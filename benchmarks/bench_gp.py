@@ -84,10 +84,12 @@ def _refit(kernel, X, y):
 
 def bench_step(N: int, rng, reps_refit: int) -> dict:
     kernel = _kernel()
-    X = _draw(rng, N + 256)
-    y = 100.0 * rng.standard_normal(N + 256)
-    gp = ExactGP.fit(kernel, SN2, LO, HI, X[:N], y[:N], capacity=N + 256)
+    gp = ExactGP(kernel, SN2, LO, HI)
     cycle = 2 * gp.flush_every
+    pool = N + 2 * cycle
+    X = _draw(rng, pool)
+    y = 100.0 * rng.standard_normal(pool)
+    gp = ExactGP.fit(kernel, SN2, LO, HI, X[:N], y[:N], capacity=pool)
     gp.flush()
     ts = []
     for i in range(cycle):  # whole flush cycles: amortised updates included

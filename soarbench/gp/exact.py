@@ -16,11 +16,12 @@ add; a target move changes only ``alpha = K_y^-1 y``.
 Appending x to a GP adds ``u u^T / s`` to the zero-padded ``K_y^-1`` (the bordered inverse), with
 ``a = K_y^-1 k(X, x)``, ``u = [a; -1]`` and ``s = k(x, x) + sigma_n^2 - k^T a`` (Schur complement =
 predictive variance plus noise). Instead of touching the N x N arrays on each add, the columns u
-and the s are kept in a buffer of ``flush_every`` columns; products with ``K_y^-1`` use
-``Ki_0 v + U diag(1/s) U^T v``. A flush applies the buffer as one rank-m GEMM to ``Ki`` and, for B,
-``B = pad(B_0) + T Z^T + Z T^T + Z E Z^T`` with ``Z = U diag(1/s)``, ``T = pad(Ki_0) W U`` and
-``E = U^T W U`` (one rank-2m GEMM), and computes the new rows of W. Any volume or gain query
-flushes first. An add costs one GEMV; the N x N arrays are touched once per ``flush_every`` adds.
+and the s are kept in a buffer of ``flush_every`` (default 128) columns; products with
+``K_y^-1`` use ``Ki_0 v + U diag(1/s) U^T v``. A flush applies the buffer as one rank-m GEMM
+to ``Ki`` and, for B, ``B = pad(B_0) + T Z^T + Z T^T + Z E Z^T`` with ``Z = U diag(1/s)``,
+``T = pad(Ki_0) W U`` and ``E = U^T W U`` (one rank-2m GEMM), and computes the new rows of W.
+Any volume or gain query flushes first. An add costs one GEMV; the N x N arrays are touched
+once per ``flush_every`` adds.
 
 ### Stability guard
 The Schur complement ``s`` is at least sigma_n^2 in exact arithmetic (the predictive variance is
@@ -66,7 +67,7 @@ class ExactGP:
     """
 
     def __init__(self, kernel: SquaredExponential, noise_var: float, box_lo, box_hi,
-                 check_every: int = 0, capacity: int = 64, flush_every: int = 32,
+                 check_every: int = 0, capacity: int = 64, flush_every: int = 128,
                  check_rtol: float = 1e-8):
         self.kernel = kernel
         self.noise_var = float(noise_var)
@@ -285,20 +286,21 @@ class ExactGP:
             return
         n, n0 = self._n, self._n0
         X = self._X[:n]
-        Wn = w_cross(self.kernel, X[n0:n], X, self.box_lo, self.box_hi)  # (m, n)
+        # tables over the N old rows: their command columns deduplicate, the m new rows do not
+        Wn = w_cross(self.kernel, X, X[n0:n], self.box_lo, self.box_hi)  # (n, m)
         W = self._W
-        W[n0:n, :n] = Wn
-        W[:n, n0:n] = Wn.T
+        W[:n, n0:n] = Wn
+        W[n0:n, :n] = Wn.T
         Ki, B = self._Ki, self._B
         for M in (Ki, B):  # the new border of the padded matrices starts at zero
             M[n0:n, :n] = 0.0
             M[:n, n0:n] = 0.0
         U = self._U[:n, :m]
         Z = U / self._s[:m]
-        WU = W[:n, :n] @ U
+        WU = (U.T @ W[:n, :n]).T  # row-major skinny products run faster on this side
         T = np.zeros((n, m))
         if n0:
-            T[:n0] = Ki[:n0, :n0] @ WU[:n0]
+            T[:n0] = (WU[:n0].T @ Ki[:n0, :n0]).T
         E = U.T @ WU
         Y = T + 0.5 * (Z @ E)
         Bv = B[:n, :n]

@@ -44,7 +44,7 @@ class SparseGP:
 
     def __init__(self, kernel: SquaredExponential, noise_var: float, box_lo, box_hi,
                  budget: int | None = 1000, beta_tol: float | None = None, score: str = "loo",
-                 check_every: int = 0, capacity: int = 64, flush_every: int = 32):
+                 check_every: int = 0, capacity: int = 64, flush_every: int = 128):
         if score != "loo":
             raise ValueError(f"score must be 'loo', got {score!r}")
         if budget is not None and int(budget) < 1:
