@@ -215,9 +215,23 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
+def scheduler_job_id() -> str | None:
+    """The cluster scheduler's id of this job (SLURM), stable when the job is requeued."""
+    env = os.environ
+    if env.get("SLURM_ARRAY_JOB_ID"):
+        return f"{env['SLURM_ARRAY_JOB_ID']}_{env.get('SLURM_ARRAY_TASK_ID', '')}"
+    return env.get("SLURM_JOB_ID")
+
+
 def is_alive(record: dict[str, Any], now: float | None = None) -> bool:
-    """True when a RUNNING record's job still runs: heartbeat fresh and, on this host, pid alive."""
+    """True when a RUNNING record's job still runs: heartbeat fresh and, on this host, pid alive.
+
+    A record written by an earlier attempt of this very scheduler job (a requeue) is dead.
+    """
     if record.get("status") != RUNNING:
+        return False
+    sched = scheduler_job_id()
+    if sched is not None and record.get("scheduler_job_id") == sched:
         return False
     now = time.time() if now is None else now
     if now - float(record.get("heartbeat_unix", 0.0)) > STALE_S:
@@ -264,7 +278,8 @@ class RunStore:
             config_hash=cfg_hash, group_hash=grp_hash, episodes_total=cfg.experiment.episodes,
             episodes_done=episodes_done, created_at=rec.get("created_at", _now()),
             started_at=_now(), finished_at=None, attempts=int(rec.get("attempts", 0)) + 1,
-            host=socket.gethostname(), pid=os.getpid(), git_commit=commit, git_dirty=dirty,
+            host=socket.gethostname(), pid=os.getpid(), scheduler_job_id=scheduler_job_id(),
+            git_commit=commit, git_dirty=dirty,
             versions=package_versions(), error=None, overrides=list(overrides),
             config=config_dict(cfg), wall_s=float(rec.get("wall_s", 0.0)) if episodes_done else 0.0,
         )

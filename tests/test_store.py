@@ -148,6 +148,19 @@ def test_liveness_rules():
     assert not st.is_alive(base | {"status": st.FAILED, "pid": os.getppid()}, now)
 
 
+def test_a_requeued_scheduler_job_sees_its_own_earlier_attempt_as_dead(monkeypatch):
+    rec = {"status": st.RUNNING, "heartbeat_unix": time.time(), "host": "node7", "pid": 1,
+           "scheduler_job_id": "123_4"}
+    monkeypatch.delenv("SLURM_JOB_ID", raising=False)
+    monkeypatch.delenv("SLURM_ARRAY_JOB_ID", raising=False)
+    assert st.is_alive(rec)  # seen from outside the scheduler: a fresh foreign heartbeat
+    monkeypatch.setenv("SLURM_ARRAY_JOB_ID", "123")
+    monkeypatch.setenv("SLURM_ARRAY_TASK_ID", "5")
+    assert st.is_alive(rec)  # another task of the array
+    monkeypatch.setenv("SLURM_ARRAY_TASK_ID", "4")
+    assert not st.is_alive(rec)  # this task, requeued
+
+
 def test_heartbeat_thread_refreshes_the_record(tmp_path):
     s = st.RunStore(tmp_path)
     s.write_record(status=st.RUNNING)
