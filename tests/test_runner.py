@@ -130,8 +130,9 @@ app(sys.argv[2:])
 """
 
 
-def test_sigkill_mid_episode_then_resume_equals_an_uninterrupted_run(tmp_path):
-    args = ["agent=epsilon_greedy", "seed=0", *QUICK, "experiment.episodes=3"]
+@pytest.mark.parametrize("agent", ["epsilon_greedy", "sparse_egp"])
+def test_sigkill_mid_episode_then_resume_equals_an_uninterrupted_run(tmp_path, agent):
+    args = [f"agent={agent}", "seed=0", *QUICK, "experiment.episodes=3"]
     ref, killed = tmp_path / "ref", tmp_path / "killed"
     assert _train(*args, f"runs_dir={ref}").exit_code == 0
 
@@ -150,6 +151,7 @@ def test_sigkill_mid_episode_then_resume_equals_an_uninterrupted_run(tmp_path):
     assert rec["status"] == st.RUNNING and not st.is_alive(rec)  # dead, not stale yet
     assert rec["episodes_done"] == 1
     assert sorted(p.name for p in (run_dir / "steps").iterdir()) == ["episode_0001.parquet"]
+    assert "RUNNING (dead)" in cli.invoke(app, ["runs", str(killed)]).output
 
     res = _train(*args, f"runs_dir={killed}")
     assert res.exit_code == 0 and "resume after episode 1" in res.output
