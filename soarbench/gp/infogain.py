@@ -20,6 +20,10 @@ so the integral splits into two Gaussian pieces, each closed form (exact for eve
 
     G(s, lo, hi) = e^{-s^2 / 4l^2} (sqrt(pi) l / 2) [erf((hi - s/2) / l) - erf((lo - s/2) / l)]
     w(delta)     = G(delta - P, -P/2, delta - P/2) + G(delta, delta - P/2, P/2)
+                 = sqrt(pi) l [e^{-delta^2 / 4l^2} erf((P - delta) / 2l)
+                               + e^{-(P - delta)^2 / 4l^2} erf(delta / 2l)]
+
+(each piece's erf limits are symmetric about its centre, so two erf evaluations suffice).
 
 The full integral is ``sigma_f^4`` times the product of the per-dimension factors. On a periodic
 dimension the box bounds are ignored: the integral always spans one period.
@@ -43,13 +47,6 @@ def box_measure(kernel: SquaredExponential, box_lo, box_hi) -> float:
     return float(np.prod(sides))
 
 
-def _gauss_piece(s, lo, hi, l):
-    """G(s, lo, hi): int_lo^hi e^{-t^2/2l^2} e^{-(t-s)^2/2l^2} dt."""
-    h = 0.5 * s
-    return np.exp(-(s * s) / (4.0 * l * l)) * (_SQRT_PI_2 * l) * (
-        erf((hi - h) / l) - erf((lo - h) / l))
-
-
 def dim_factor(kernel: SquaredExponential, m: int, u, v, lo: float, hi: float) -> np.ndarray:
     """int k_m(x, u) k_m(x, v) dx over dimension m (unit signal variance), broadcasting u, v."""
     l = kernel.length_scales[m]
@@ -60,8 +57,10 @@ def dim_factor(kernel: SquaredExponential, m: int, u, v, lo: float, hi: float) -
         return np.exp(-(d * d) / (4.0 * l * l)) * (_SQRT_PI_2 * l) * (
             erf((hi - c) / l) - erf((lo - c) / l))
     delta = np.abs(wrap(u - v, p))
-    return (_gauss_piece(delta - p, -0.5 * p, delta - 0.5 * p, l)
-            + _gauss_piece(delta, delta - 0.5 * p, 0.5 * p, l))
+    rest = p - delta
+    inv = 1.0 / (2.0 * l)
+    return (2.0 * _SQRT_PI_2 * l) * (np.exp(-(delta * inv) ** 2) * erf(rest * inv)
+                                     + np.exp(-(rest * inv) ** 2) * erf(delta * inv))
 
 
 def w_cross(kernel: SquaredExponential, A, B, box_lo, box_hi) -> np.ndarray:
