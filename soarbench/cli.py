@@ -109,12 +109,14 @@ def explain(exc: BaseException) -> str:
         return first
     if isinstance(exc, OverrideParseException):
         return f"cannot parse override: {first}"
-    if isinstance(exc, ConfigCompositionException):
-        m = re.match(r"Could not (?:override|append to config)\.? ?'?([^'.\s]*(?:\.[^'.\s]+)*)'?",
-                     first)
-        unknown = re.search(r"Key '([^']+)' (?:is )?not in (?:struct|'RunConfig')", msg)
-        if m and "Could not override" in first or unknown:
-            key = m.group(1) if m and m.group(1) else (unknown.group(1) if unknown else "?")
+    from omegaconf.errors import ConfigKeyError
+
+    if isinstance(exc, ConfigCompositionException | ConfigKeyError):
+        m = re.match(r"Could not override '([^']+)'", first)
+        unknown = re.search(r"Key '([^']+)' (?:is )?not in ", msg)
+        if m or unknown:
+            full = re.search(r"full_key: (\S+)", msg)
+            key = m.group(1) if m else full.group(1) if full else unknown.group(1)
             parent = key.rpartition(".")[0]
             keys = _schema_keys(parent)
             where = f"keys of {parent}" if parent else "top-level keys"
@@ -126,10 +128,6 @@ def explain(exc: BaseException) -> str:
             why = (str(cause).splitlines() or ["bad value"])[0] if cause else "bad value"
             return f"bad value in '{m.group(1)}': {why}"
         return first
-    unknown = re.search(r"Key '([^']+)' (?:is )?not in '(\w+)'", msg)
-    if unknown:
-        return f"unknown config key '{unknown.group(1)}'; top-level keys: " + ", ".join(
-            _schema_keys("") or [])
     return first
 
 

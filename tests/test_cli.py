@@ -32,6 +32,7 @@ def test_expand_ranges():
     (["agent=nope"], ["unknown agent 'nope'", "epsilon_greedy"]),
     (["nokey=1"], ["unknown config key 'nokey'", "seed"]),
     (["agent.nokey=1"], ["unknown config key 'agent.nokey'", "alpha"]),
+    (["+agent.nokey=1"], ["unknown config key 'agent.nokey'", "alpha"]),
     (["seed=one"], ["seed=one", "Integer"]),
     (["seed=3..1"], ["seed=3..1", "a <= b"]),
     (["experiment.episodes=0"], ["experiment.episodes=0", ">= 1"]),
