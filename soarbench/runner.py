@@ -172,11 +172,26 @@ class RichProgress(LogProgress):
         self.task = self.bar.add_task(label, total=episodes, completed=done, steps=0, ends="")
 
     def __enter__(self) -> RichProgress:
+        from rich.logging import RichHandler
+
+        # Terminal log lines go through the bar's console, above the bar, not across it; the
+        # job's log file keeps its own handler.
+        root = logging.getLogger()
+        self._moved = [h for h in root.handlers
+                       if type(h) is logging.StreamHandler]  # not FileHandler (a subclass)
+        for h in self._moved:
+            root.removeHandler(h)
+        self._rich = RichHandler(console=self.bar.console, show_path=False)
+        root.addHandler(self._rich)
         self.bar.start()
         return self
 
     def __exit__(self, *exc: Any) -> None:
         self.bar.stop()
+        root = logging.getLogger()
+        root.removeHandler(self._rich)
+        for h in self._moved:
+            root.addHandler(h)
 
     def step(self, steps_in_episode: int) -> None:
         self.bar.update(self.task, steps=steps_in_episode)
