@@ -137,10 +137,15 @@ def bench_gain(N: int, rng, reps: int) -> dict:
     gp.joint_information_gain(Xs, ids, 27)  # warm-up
     t_joint = _median_time(lambda: gp.joint_information_gain(Xs, ids, 27), reps)
     t_single = _median_time(lambda: gp.information_gain(Xs), reps)
+    gp.factorize = False  # the plain path: two (C, N) @ (N, N) GEMMs
+    t_plain = _median_time(lambda: gp.joint_information_gain(Xs, ids, 27), reps)
+    Xr = _draw(rng, C)  # no product structure: 819 distinct continuous candidates
+    Xr[:, 3:] = 2.0 * rng.random((C, 2)) - 1.0
+    t_unstruct = _median_time(lambda: gp.joint_information_gain(Xr, ids, 27), reps)
     gflops = bench_dgemm(N, C, reps)
     bound = 4.0 * N * N * C / (gflops * 1e9)
-    return {"N": N, "C": C, "joint": t_joint, "single": t_single, "gflops": gflops,
-            "bound": bound}
+    return {"N": N, "C": C, "joint": t_joint, "single": t_single, "plain": t_plain,
+            "unstruct": t_unstruct, "gflops": gflops, "bound": bound}
 
 
 def bench_volume(rng, n_train: int, n_mc: int, reps: int) -> dict:
@@ -195,14 +200,23 @@ def main(out_dir: pathlib.Path, quick: bool = False) -> str:
         "",
         "## Information gain of one look-ahead decision (819 candidates, 27 sets, joint gain)",
         "",
-        "| N | C | joint gain (ms) | single gains (ms) | dgemm GFLOP/s | bound 4N^2C (ms) | "
-        "joint / bound |",
-        "|---|---|---|---|---|---|---|",
+        "Look-ahead batch = 91 states x 9 actions (the default path regroups the products over",
+        "the 91 states, factored.py); plain = the same batch through the two (C, N) @ (N, N)",
+        "GEMMs; unstructured = 819 distinct continuous candidates (plain path, no structure).",
+        "The bound is 4 N^2 C flops at the dgemm rate of the (C, N) @ (N, N) shape measured here.",
+        "",
+        "| N | C | look-ahead joint (ms) | look-ahead singles (ms) | plain joint (ms) | "
+        "unstructured joint (ms) | dgemm GFLOP/s | bound 4N^2C (ms) | look-ahead / bound | "
+        "plain / bound | unstructured / bound |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for g in gains:
+        b = g["bound"]
         lines.append(
             f"| {g['N']} | {g['C']} | {1e3 * g['joint']:.1f} | {1e3 * g['single']:.1f} | "
-            f"{g['gflops']:.1f} | {1e3 * g['bound']:.1f} | {g['joint'] / g['bound']:.2f} |")
+            f"{1e3 * g['plain']:.1f} | {1e3 * g['unstruct']:.1f} | {g['gflops']:.1f} | "
+            f"{1e3 * b:.1f} | {g['joint'] / b:.2f} | {g['plain'] / b:.2f} | "
+            f"{g['unstruct'] / b:.2f} |")
     lines += [
         "",
         "## Variance volume: closed form (eq. 11) against Monte Carlo",

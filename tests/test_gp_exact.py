@@ -134,3 +134,28 @@ def test_bad_input_raises():
         gp.update_targets(np.zeros(3))
     with pytest.raises(IndexError):
         gp.remove(5)
+
+
+def test_periodic_check_every_and_capacity_doubling():
+    rng = np.random.default_rng(5)
+    gp = make_gp(check_every=10, capacity=4, flush_every=3)
+    caps = set()
+    for x in draw(rng, 45):
+        gp.add(x, rng.standard_normal())
+        caps.add(gp._cap)
+    assert caps == {4, 8, 16, 32, 64}  # grows by doubling, not per add
+    assert gp.n_checks == 4 and gp.n_repairs == 0
+    assert max(gp.last_check.values()) < 1e-10
+
+
+def test_fit_equals_incremental_build():
+    rng = np.random.default_rng(6)
+    X, y = draw(rng, 80), rng.standard_normal(80)
+    inc = make_gp()
+    for x, t in zip(X, y, strict=True):
+        inc.add(x, t)
+    batch = ExactGP.fit(inc.kernel, SN2, LO, HI, X, y)
+    Xs = draw(rng, 20)
+    np.testing.assert_allclose(batch.alpha, inc.alpha, rtol=1e-10)
+    np.testing.assert_allclose(batch.information_gain(Xs), inc.information_gain(Xs), rtol=1e-10)
+    assert batch.variance_volume() == pytest.approx(inc.variance_volume(), rel=1e-12)

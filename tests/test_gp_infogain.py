@@ -139,3 +139,27 @@ def test_lookahead_shaped_batch_matches_unbatched():
         assert joint[s] == pytest.approx(one, rel=1e-11)
     for j in (0, 17, 62):
         assert single[j] == pytest.approx(gp.information_gain(Xs[j:j + 1])[0], rel=1e-11)
+
+
+def test_factored_products_equal_plain_gemms():
+    """The regrouped look-ahead products (factored.py) give the plain GEMM result."""
+    rng = np.random.default_rng(5)
+    X = draw(rng, 150)
+    X[:, 2] = rng.integers(-1, 2, 150)  # a discrete trailing dimension, as the commands
+    gp = make_gp(X, rng.standard_normal(150))
+    states = draw(rng, 12)[:, :2]
+    Xs = np.column_stack([np.repeat(states, 3, axis=0), np.tile([-1.0, 0.0, 1.0], 12)])
+    ids = np.repeat(np.arange(4), 9)
+    from soarbench.gp.factored import factor_split
+
+    assert factor_split(Xs, gp.X) == 2
+    joint, single = gp.joint_information_gain(Xs, ids, 4), gp.information_gain(Xs)
+    gp.factorize = False
+    np.testing.assert_allclose(joint, gp.joint_information_gain(Xs, ids, 4), rtol=1e-10)
+    # single gains of well-covered candidates are small differences: compare on the max's scale
+    np.testing.assert_allclose(single, gp.information_gain(Xs), rtol=1e-10,
+                               atol=1e-10 * single.max())
+    # and against the volume difference of a fresh GP
+    v0 = gp.variance_volume()
+    g = make_gp(np.vstack([gp.X, Xs[ids == 1]]))
+    assert joint[1] == pytest.approx(v0 - g.variance_volume(), rel=1e-9)

@@ -41,6 +41,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as sla
 
+from .factored import factor_split, factored_products
 from .infogain import (
     box_measure,
     joint_gains_from_blocks,
@@ -90,6 +91,7 @@ class ExactGP:
         self.n_checks = 0
         self.n_repairs = 0
         self.last_check = {}
+        self.factorize = True  # regrouped candidate products for product-structured batches
         self._alloc(max(1, int(capacity)))
 
     @classmethod
@@ -383,15 +385,24 @@ class ExactGP:
         return total - float(np.einsum("ij,ij->", self._Ki[:n, :n], self._W[:n, :n]))
 
     def _candidate_blocks(self, Xs):
-        """(C, N) blocks k(Xs, X), k(Xs, X) K_y^-1, k(Xs, X) B, W(Xs, X): two GEMMs."""
+        """(C, N) blocks k(Xs, X), k(Xs, X) K_y^-1, k(Xs, X) B, W(Xs, X).
+
+        Two GEMMs with the candidate block, or the regrouped products of factored.py when the
+        batch has product structure (``factorize``, default on).
+        """
         self.flush()
         n = self._n
         if n == 0:
             return None, None, None, None
         X = self._X[:n]
-        KsT = self.kernel.k(Xs, X)
-        AT = KsT @ self._Ki[:n, :n]
-        QT = KsT @ self._B[:n, :n]
+        Ki, B = self._Ki[:n, :n], self._B[:n, :n]
+        split = factor_split(Xs, X) if self.factorize else None
+        if split is None:
+            KsT = self.kernel.k(Xs, X)
+            AT = KsT @ Ki
+            QT = KsT @ B
+        else:  # product-structured batch: 2 N^2 u_S flops per product instead of 2 N^2 C
+            KsT, (AT, QT) = factored_products(self.kernel, Xs, X, (Ki, B), split)
         WsT = w_cross(self.kernel, Xs, X, self.box_lo, self.box_hi)
         return KsT, AT, QT, WsT
 
