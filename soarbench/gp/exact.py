@@ -53,6 +53,13 @@ from .kernel import SquaredExponential
 _PREDICT_CHUNK = 1 << 21  # entries of one (m, N) kernel block in predict, bounds memory
 
 
+def _add_lowrank(M: np.ndarray, L: np.ndarray, R: np.ndarray, rows: int = 256) -> None:
+    """M += L @ R.T in place, by blocks of rows: no N x N temporary (one pass over M)."""
+    for r0 in range(0, M.shape[0], rows):
+        block = M[r0:r0 + rows]
+        block += L[r0:r0 + rows] @ R.T
+
+
 class ExactGP:
     """Exact GP with O(N^2) appends, O(N^2) target moves and batched information gain.
 
@@ -305,10 +312,8 @@ class ExactGP:
             T[:n0] = (WU[:n0].T @ Ki[:n0, :n0]).T
         E = U.T @ WU
         Y = T + 0.5 * (Z @ E)
-        Bv = B[:n, :n]
-        Bv += np.hstack([Y, Z]) @ np.hstack([Z, Y]).T
-        Kv = Ki[:n, :n]
-        Kv += Z @ U.T
+        _add_lowrank(B[:n, :n], np.hstack([Y, Z]), np.hstack([Z, Y]))
+        _add_lowrank(Ki[:n, :n], Z, U)
         self._n0 = n
         self._m = 0
 
