@@ -12,7 +12,13 @@
   same API, ``add(x, y) -> (admitted, removed_index | None)``, ``.n_seen``.
 - ``fit_hyperparameters(X, y, periods=None, n_starts=5, seed=0) -> (HyperParameters, nlml)``.
 - ``HyperParameters(length_scales, signal_var, noise_var, periods)`` with ``.kernel()``.
+- ``ExactGP.fit(kernel, noise_var, box_lo, box_hi, X, y)``: an O(N^3) batch build.
 - ``box_measure``, ``w_cross``: the box integrals (eqs. 9-11), for tests and tools.
+
+### Modules
+kernel.py (eq. 8), infogain.py (eqs. 9-11 box integrals, joint gain assembly), exact.py
+(incremental exact GP), factored.py (regrouped products for look-ahead batches), sparse.py
+(Csato-Opper, section 6.2), hypers.py (NLML fit, section 3.1).
 """
 
 from .exact import ExactGP

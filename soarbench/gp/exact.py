@@ -8,7 +8,9 @@ add; a target move changes only ``alpha = K_y^-1 y``.
 
 ### State (all preallocated with doubling capacity, so an add never copies N^2 data)
 - ``Ki = K_y^-1``, ``K_y = K(X, X) + sigma_n^2 I``, explicit and symmetric: the decision's
-  heavy part is then two plain GEMMs with the candidate block (4 N^2 C flops).
+  heavy part is then two plain GEMMs with the candidate block (4 N^2 C flops), or, for a
+  product-structured batch such as the look-ahead's 91 states x 9 actions, the regrouped
+  products of factored.py (4 N^2 u_S flops, u_S = 91 distinct states).
 - ``W = int k(x, X)^T k(x, X) dx`` over the box (eq. 11) and ``B = K_y^-1 W K_y^-1``.
 - ``alpha`` exact after every call, in O(N) per add and one GEMV per target move.
 
