@@ -6,6 +6,12 @@ import pytest
 from soarbench.gp import ExactGP, SquaredExponential
 from tests import gp_oracle as ref
 
+
+@pytest.fixture(autouse=True)
+def _one_blas_thread():
+    with ref.one_blas_thread():
+        yield
+
 LS = np.array([2.0, 0.7, 1.5])
 SF2, SN2 = 4.0, 0.05
 LO = np.array([0.0, -np.pi, 0.0])
@@ -13,8 +19,8 @@ HI = np.array([10.0, np.pi, 5.0])
 PERIODIC = {1}
 
 
-def make_gp(**kw):
-    kernel = SquaredExponential(LS, SF2, [None, 2 * np.pi, None])
+def make_gp(form="images", **kw):
+    kernel = SquaredExponential(LS, SF2, [None, 2 * np.pi, None], periodic=form)
     return ExactGP(kernel, SN2, LO, HI, **kw)
 
 
@@ -26,9 +32,10 @@ def rel(a, b):
     return np.max(np.abs(a - b)) / np.max(np.abs(b))
 
 
-def test_random_adds_and_target_moves_match_dense_solve():
+@pytest.mark.parametrize("form", ["images", "wrapped"])
+def test_random_adds_and_target_moves_match_dense_solve(form):
     rng = np.random.default_rng(0)
-    gp = make_gp(capacity=8, flush_every=16)  # exercises growth and many flushes
+    gp = make_gp(form, capacity=8, flush_every=16)  # exercises growth and many flushes
     X = draw(rng, 300)
     for i in range(300):
         gp.add(X[i], rng.standard_normal())
@@ -38,8 +45,8 @@ def test_random_adds_and_target_moves_match_dense_solve():
             gp.learn(X[i] + 0.01, 0.2, rng.standard_normal(gp.n + 1))
     Xs = draw(rng, 200)
     mean, var = gp.predict(Xs)
-    m_ref, v_ref, a_ref = ref.posterior(gp.X, gp.y, Xs, LS, SF2, SN2, PERIODIC)
-    print(f"rel errors mean {rel(mean, m_ref):.2e} var {rel(var, v_ref):.2e} "
+    m_ref, v_ref, a_ref = ref.posterior(gp.X, gp.y, Xs, LS, SF2, SN2, PERIODIC, form)
+    print(f"{form}: rel errors mean {rel(mean, m_ref):.2e} var {rel(var, v_ref):.2e} "
           f"alpha {rel(gp.alpha, a_ref):.2e}")
     assert gp.n == 300 + 4
     assert rel(mean, m_ref) < 1e-9

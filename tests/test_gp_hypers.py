@@ -1,22 +1,34 @@
 """Hyperparameter fit: analytic gradient and recovery from samples of a known GP."""
 
 import numpy as np
+import pytest
 import scipy.linalg as sla
 
 from soarbench.gp import fit_hyperparameters
-from soarbench.gp.hypers import _per_dim_sqdist, nlml_and_grad
+from soarbench.gp.hypers import nlml_and_grad
 from tests import gp_oracle as ref
 
 
-def test_gradient_matches_finite_differences():
+@pytest.fixture(autouse=True)
+def _one_blas_thread():
+    with ref.one_blas_thread():
+        yield
+
+
+@pytest.mark.parametrize("form", ["images", "wrapped"])
+def test_gradient_matches_finite_differences(form):
     rng = np.random.default_rng(0)
     X = rng.random((40, 2)) * [5.0, 2 * np.pi]
     y = rng.standard_normal(40)
-    D2 = _per_dim_sqdist(X, [None, 2 * np.pi])
-    th = np.log([1.2, 0.7, 1.5, 0.1])
-    f, g = nlml_and_grad(th, D2, y)
+    periods = [None, 2 * np.pi]
+    th = np.log([1.2, 1.4, 1.5, 0.1])  # a bearing scale where the images matter
+
+    def fun(t):
+        return nlml_and_grad(t, X, y, periods, form)
+
+    f, g = fun(th)
     # NLML by an independent dense formula
-    K = ref.kernel(X, X, np.exp(th[:2]), np.exp(th[2]), {1}) + np.exp(th[3]) * np.eye(40)
+    K = ref.kernel(X, X, np.exp(th[:2]), np.exp(th[2]), {1}, form) + np.exp(th[3]) * np.eye(40)
     sign, logdet = np.linalg.slogdet(K)
     f_ref = 0.5 * y @ sla.solve(K, y) + 0.5 * logdet + 20 * np.log(2 * np.pi)
     assert abs(f - f_ref) < 1e-9 * abs(f_ref)
@@ -24,7 +36,7 @@ def test_gradient_matches_finite_differences():
     for j in range(4):
         e = np.zeros(4)
         e[j] = h
-        fd = (nlml_and_grad(th + e, D2, y)[0] - nlml_and_grad(th - e, D2, y)[0]) / (2 * h)
+        fd = (fun(th + e)[0] - fun(th - e)[0]) / (2 * h)
         assert abs(g[j] - fd) < 1e-5 * max(1.0, abs(fd))
 
 
@@ -37,7 +49,7 @@ def test_recovers_length_scales_of_a_known_gp():
     K = ref.kernel(X, X, ls, sf2, {1}) + 1e-9 * np.eye(500)
     f = np.linalg.cholesky(K) @ rng.standard_normal(500)
     y = f + np.sqrt(sn2) * rng.standard_normal(500)
-    hp, nlml = fit_hyperparameters(X, y, periods=[None, 2 * np.pi, None], n_starts=3, seed=0)
+    hp, nlml = fit_hyperparameters(X, y, periods=[None, 2 * np.pi, None], n_starts=2, seed=0)
     print("fitted", hp.length_scales, hp.signal_var, hp.noise_var, nlml)
     np.testing.assert_allclose(hp.length_scales, ls, rtol=0.2)
     assert 0.5 * sn2 < hp.noise_var < 2.0 * sn2

@@ -8,6 +8,12 @@ from soarbench.gp import ExactGP, SquaredExponential
 from soarbench.gp.infogain import dim_factor
 from tests import gp_oracle as ref
 
+
+@pytest.fixture(autouse=True)
+def _one_blas_thread():
+    with ref.one_blas_thread():
+        yield
+
 LS = np.array([1.5, 0.9, 1.0])
 SF2, SN2 = 2.0, 0.04
 LO = np.array([0.0, -np.pi, -1.0])
@@ -81,11 +87,14 @@ def test_joint_gain_equals_volume_difference(n_train):
     assert gains[0] == pytest.approx(singles[0], rel=1e-12)
 
 
+@pytest.mark.parametrize("form", ["images", "wrapped"])
 @pytest.mark.parametrize("l", [0.1, 0.5, 1.0, 2.0, np.pi, 2 * np.pi])
-def test_periodic_factor_is_exact_against_quadrature(l):
-    kernel = SquaredExponential([l], 1.0, [2 * np.pi])
+def test_periodic_factor_is_exact_against_quadrature(l, form):
+    kernel = SquaredExponential([l], 1.0, [2 * np.pi], periodic=form)
     for u, v in [(0.3, 0.3), (0.1, 3.0), (-3.0, 3.1), (2.0, -2.5), (0.0, np.pi)]:
         def f(x, u=u, v=v):
+            if form == "images":
+                return ref.periodised(x - u, l) * ref.periodised(x - v, l)
             du, dv = ref.wrapped(x - u), ref.wrapped(x - v)
             return np.exp(-(du * du + dv * dv) / (2 * l * l))
         kinks = sorted({(u + np.pi) % (2 * np.pi) - np.pi, (v + np.pi) % (2 * np.pi) - np.pi})

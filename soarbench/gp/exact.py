@@ -500,6 +500,7 @@ class ExactGP:
             "length_scales": self.kernel.length_scales.copy(),
             "signal_var": np.array(self.kernel.signal_var),
             "periods": self.kernel.period_array.copy(),
+            "periodic": np.array(self.kernel.periodic),
             "noise_var": np.array(self.noise_var),
             "box_lo": self.box_lo.copy(),
             "box_hi": self.box_hi.copy(),
@@ -522,7 +523,7 @@ class ExactGP:
         """Rebuild a GP from ``state_dict()``; it continues bit for bit."""
         periods = [None if np.isnan(p) else float(p) for p in np.asarray(d["periods"])]
         kernel = SquaredExponential(np.asarray(d["length_scales"]), float(d["signal_var"]),
-                                    periods)
+                                    periods, str(d["periodic"]) if "periodic" in d else "images")
         gp = cls(kernel, float(d["noise_var"]), d["box_lo"], d["box_hi"],
                  check_every=int(d["check_every"]), capacity=int(d["cap"]),
                  flush_every=int(d["flush_every"]), check_rtol=float(d["check_rtol"]))

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kernel import SquaredExponential
+from .kernel import SquaredExponential  # noqa: F401  (type of the kernel argument)
 
 _MIN_TRAIN = 64  # below this the plain GEMMs are cheap anyway
 _MAX_TRAIN_GROUPS = 32  # distinct D-rows among the training points
@@ -49,9 +49,9 @@ def factor_split(Xs: np.ndarray, X: np.ndarray, max_frac: float = 0.5):
 def factored_products(kernel: SquaredExponential, Xs: np.ndarray, X: np.ndarray, mats,
                       split: int):
     """k(Xs, X) (C, N) and [k(Xs, X) M for M in mats], each (C, N), by the regrouped sums."""
-    ls, periods = kernel.length_scales, kernel.periods
-    k_s = SquaredExponential(ls[:split], 1.0, periods[:split])
-    k_d = SquaredExponential(ls[split:], kernel.signal_var, periods[split:])
+    d = kernel.dim
+    k_s = kernel.sub(range(split), 1.0)
+    k_d = kernel.sub(range(split, d))
     s_uq, s_inv = np.unique(Xs[:, :split], axis=0, return_inverse=True)
     dc_uq, dc_inv = np.unique(Xs[:, split:], axis=0, return_inverse=True)
     dn_uq, dn_inv = np.unique(X[:, split:], axis=0, return_inverse=True)

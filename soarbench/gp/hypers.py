@@ -3,15 +3,16 @@
 ### Description
 ``NLML(theta) = 1/2 y^T K_y^-1 y + 1/2 log |K_y| + n/2 log 2 pi`` over log-parameters
 ``theta = [log l_1 .. log l_d, log sigma_f^2, log sigma_n^2]``, with the analytic gradient
-``dNLML/dtheta_j = -1/2 tr((alpha alpha^T - K_y^-1) dK_y/dtheta_j)`` (Rasmussen & Williams eq. 5.9).
+``dNLML/dtheta_j = -1/2 tr((alpha alpha^T - K_y^-1) dK_y/dtheta_j)`` (Rasmussen & Williams eq. 5.9),
+for either periodic form of the kernel.
 scipy's L-BFGS-B runs from several starts: a data-driven one (length scale a quarter of each
 dimension's range, sigma_f^2 = var(y), sigma_n^2 = var(y) / 100) and seeded log-uniform
 perturbations of it; the best local minimum wins.
 
 ### Bounds (DECISION)
-Length scales in [1e-3, 1e2] times the data range (at most one period on a wrapped dimension,
-where larger scales stop being positive definite), sigma_f^2 in [1e-4, 1e4] var(y), sigma_n^2 in
-[1e-8, 10] var(y).
+Length scales in [1e-3, 1e2] times the data range (at most one period on a periodic
+dimension, beyond which the bearing carries no information), sigma_f^2 in [1e-4, 1e4] var(y),
+sigma_n^2 in [1e-8, 10] var(y).
 """
 
 from __future__ import annotations
@@ -33,25 +34,27 @@ class HyperParameters:
     signal_var: float
     noise_var: float
     periods: list | None = None
+    periodic: str = "images"
 
     def kernel(self) -> SquaredExponential:
-        return SquaredExponential(self.length_scales, self.signal_var, self.periods)
+        return SquaredExponential(self.length_scales, self.signal_var, self.periods,
+                                  self.periodic)
 
 
-def _per_dim_sqdist(X: np.ndarray, periods) -> np.ndarray:
-    """(d, n, n) squared (wrapped) differences per dimension, unscaled."""
-    unit = SquaredExponential(np.ones(X.shape[1]), 1.0, periods)
-    return np.stack([unit.diff(X[:, None, m], X[None, :, m], m) ** 2
-                     for m in range(X.shape[1])])
-
-
-def nlml_and_grad(theta: np.ndarray, D2: np.ndarray, y: np.ndarray) -> tuple[float, np.ndarray]:
-    """NLML and its gradient in log-parameters, from per-dimension squared differences D2."""
-    d, n = D2.shape[0], y.size
-    ls2 = np.exp(2.0 * theta[:d])
+def nlml_and_grad(theta: np.ndarray, X: np.ndarray, y: np.ndarray, periods=None,
+                  periodic: str = "images") -> tuple[float, np.ndarray]:
+    """NLML and its gradient in log-parameters ``[log l_1..l_d, log sf^2, log sn^2]``."""
+    n, d = X.shape
+    periods = [None] * d if periods is None else list(periods)
+    ls = np.exp(theta[:d])
     sf2, sn2 = np.exp(theta[d]), np.exp(theta[d + 1])
-    Dm = D2 / ls2[:, None, None]
-    K = sf2 * np.exp(-0.5 * Dm.sum(axis=0))
+    unit = SquaredExponential(ls, 1.0, periods, periodic)
+    K = np.full((n, n), sf2)
+    grads = []
+    for m in range(d):
+        f, g = unit.log_factor_grad(X[:, None, m], X[None, :, m], m)
+        K *= f
+        grads.append(g)  # d log k / d log l_m
     Ky = K.copy()
     Ky[np.diag_indices(n)] += sn2
     try:
@@ -65,14 +68,14 @@ def nlml_and_grad(theta: np.ndarray, D2: np.ndarray, y: np.ndarray) -> tuple[flo
     grad = np.empty_like(theta)
     RK = R * K
     for m in range(d):
-        grad[m] = -0.5 * float(np.vdot(RK, Dm[m]))
+        grad[m] = -0.5 * float(np.vdot(RK, grads[m]))
     grad[d] = -0.5 * float(RK.sum())
     grad[d + 1] = -0.5 * sn2 * float(np.trace(R))
     return nlml, grad
 
 
-def fit_hyperparameters(X, y, periods=None, n_starts: int = 5, seed: int = 0
-                        ) -> tuple[HyperParameters, float]:
+def fit_hyperparameters(X, y, periods=None, n_starts: int = 5, seed: int = 0,
+                        periodic: str = "images") -> tuple[HyperParameters, float]:
     """Fit length scales, signal and noise variance to (X (n, d), y (n,)) by minimising the NLML.
 
     Returns the best ``HyperParameters`` and its NLML.
@@ -83,7 +86,6 @@ def fit_hyperparameters(X, y, periods=None, n_starts: int = 5, seed: int = 0
     if y.size != n:
         raise ValueError(f"X has {n} rows, y has {y.size} entries")
     periods = [None] * d if periods is None else list(periods)
-    D2 = _per_dim_sqdist(X, periods)
     span = np.ptp(X, axis=0)
     span = np.where(span > 0, span, 1.0)
     var_y = float(np.var(y)) if np.var(y) > 0 else 1.0
@@ -97,11 +99,11 @@ def fit_hyperparameters(X, y, periods=None, n_starts: int = 5, seed: int = 0
     for start in range(max(1, n_starts)):
         th0 = base if start == 0 else base + rng.uniform(-1.5, 1.5, base.size)
         th0 = np.clip(th0, lo, hi)
-        res = minimize(nlml_and_grad, th0, args=(D2, y), jac=True, method="L-BFGS-B",
-                       bounds=list(zip(lo, hi, strict=True)))
+        res = minimize(nlml_and_grad, th0, args=(X, y, periods, periodic), jac=True,
+                       method="L-BFGS-B", bounds=list(zip(lo, hi, strict=True)))
         if best is None or res.fun < best.fun:
             best = res
     th = best.x
     hp = HyperParameters(np.exp(th[:d]), float(np.exp(th[d])), float(np.exp(th[d + 1])),
-                         periods)
+                         periods, periodic)
     return hp, float(best.fun)

@@ -14,7 +14,12 @@ Ordinary dimension, box ``[a, b]``, length scale ``l``, ``c = (u + v) / 2``::
     int_a^b e^{-(x-u)^2 / 2l^2} e^{-(x-v)^2 / 2l^2} dx
         = e^{-(u-v)^2 / 4l^2} (sqrt(pi) l / 2) [erf((b - c) / l) - erf((a - c) / l)]
 
-Periodic dimension of period P, integrated over one full period (shift invariant, so it depends
+Periodic dimension of period P with the default periodic-images kernel (kernel.py), integrated
+over one full period: unfolding the image sum turns it into an integral over the whole line,
+``(sqrt(pi) l / Z^2) sum_j exp(-(delta + j P)^2 / 4 l^2)``, ``delta = wrap(u - v)`` (no erf).
+
+With the paper-literal wrapped kernel, integrated over one full period (shift invariant, so it
+depends
 only on ``delta = |wrap(u - v)|``): the wrapped difference ``x - v`` jumps once inside the period,
 so the integral splits into two Gaussian pieces, each closed form (exact for every length scale)::
 
@@ -56,6 +61,17 @@ def dim_factor(kernel: SquaredExponential, m: int, u, v, lo: float, hi: float) -
         d = u - v
         return np.exp(-(d * d) / (4.0 * l * l)) * (_SQRT_PI_2 * l) * (
             erf((hi - c) / l) - erf((lo - c) / l))
+    if kernel.is_images(m):
+        # int over one period of two periodised Gaussians = sum_j (g * g)(delta + j P),
+        # (g * g)(s) = sqrt(pi) l exp(-s^2 / 4 l^2); terms below 1e-17 dropped
+        _, norm = kernel._images[m]
+        J = max(1, int(np.ceil(12.5 * l / p - 0.5)))
+        delta = wrap(u - v, p)
+        out = 0.0
+        for j in range(-J, J + 1):
+            s = (delta + j * p) / (2.0 * l)
+            out = out + np.exp(-s * s)
+        return (2.0 * _SQRT_PI_2 * l / (norm * norm)) * out
     delta = np.abs(wrap(u - v, p))
     rest = p - delta
     inv = 1.0 / (2.0 * l)
@@ -98,11 +114,10 @@ def k_elementwise(kernel: SquaredExponential, A, B) -> np.ndarray:
     """k(A[..., :], B[..., :]) for broadcast-compatible arrays of points (..., d)."""
     A = np.asarray(A, dtype=np.float64)
     B = np.asarray(B, dtype=np.float64)
-    D = 0.0
+    out = kernel.signal_var
     for m in range(kernel.dim):
-        t = kernel.diff(A[..., m], B[..., m], m) / kernel.length_scales[m]
-        D = D + t * t
-    return kernel.signal_var * np.exp(-0.5 * D)
+        out = out * kernel.factor(A[..., m], B[..., m], m)
+    return out
 
 
 def joint_gains_from_blocks(KsT, AT, QT, WsT, Xs, set_ids, n_sets, kernel, noise_var,

@@ -1,12 +1,20 @@
-"""Squared-exponential covariance with wrapped (periodic) dimensions.
+"""Squared-exponential covariance with periodic dimensions.
 
 ### Description
 The value-function prior of the paper, eq. 8:
 ``k(x, x') = sigma_f^2 exp(-1/2 sum_m d_m(x, x')^2 / l_m^2)``, one length scale per input dimension.
-On a periodic dimension (the bearing psi_therm, period 2 pi) ``d_m`` is the wrapped difference,
-the representative of ``x_m - x'_m`` in ``[-P/2, P/2]`` (paper section 3.1: "angular dimensions ...
-invoke wrap-around conditions"). A wrapped squared distance is not positive definite for every
-length scale; for scales well below P/2 it is, and the GP's factor guard covers the rest.
+On a periodic dimension (the bearing psi_therm, period P = 2 pi) the paper says only that the
+distance must respect the wrap-around (section 3.1). Two forms are offered (``periodic``):
+
+- ``"images"`` (default, DECISION): the periodisation of the 1-D Gaussian,
+  ``sum_j exp(-(w + j P)^2 / 2 l^2) / Z`` with ``w`` the wrapped difference and ``Z`` the same sum
+  at ``w = 0`` (so ``k(x, x) = sigma_f^2``). Its Fourier coefficients are all positive, so it is
+  positive definite for every length scale; images beyond 1e-17 are dropped. For l = 0.8 rad it
+  differs from the wrapped form by at most 4.5e-4 sigma_f^2.
+- ``"wrapped"`` (the paper read literally): ``exp(-w^2 / 2 l^2)``. Not positive definite: at
+  l = 0.8 rad, 400 bearings around one circle already give a Gram eigenvalue of -3.6e-3
+  sigma_f^2, below sigma_n^2 = 9e-4 sigma_f^2 of the default noise, so K_y can be indefinite;
+  the GP's Schur-complement guard then keeps its inverse usable but no longer exact.
 
 ### Batched evaluation
 ``k(A, B)`` builds the (n, m) block as a product of tables over groups of dimensions. When A has
@@ -78,9 +86,11 @@ class SquaredExponential:
         length_scales: (d,) positive length scale per input dimension (input units).
         signal_var: sigma_f^2, the prior variance k(x, x).
         periods: length-d sequence of None (ordinary dimension) or the period of a wrapped one.
+        periodic: "images" (positive definite, default) or "wrapped" (paper-literal).
     """
 
-    def __init__(self, length_scales, signal_var: float, periods: Sequence | None = None):
+    def __init__(self, length_scales, signal_var: float, periods: Sequence | None = None,
+                 periodic: str = "images"):
         self.length_scales = np.asarray(length_scales, dtype=np.float64).reshape(-1).copy()
         if np.any(self.length_scales <= 0.0):
             raise ValueError(f"length_scales must be positive, got {self.length_scales}")
@@ -94,6 +104,17 @@ class SquaredExponential:
         self.periods = [None if p is None else float(p) for p in periods]
         # NaN marks an ordinary dimension; kept as an array so state_dict can store it
         self.period_array = np.array([np.nan if p is None else p for p in self.periods])
+        if periodic not in ("images", "wrapped"):
+            raise ValueError(f"periodic must be 'images' or 'wrapped', got {periodic!r}")
+        self.periodic = periodic
+        # images: j = -J..J with every dropped term below 1e-17 (exp(-39) of the nearest)
+        self._images = {}
+        for m, p in enumerate(self.periods):
+            if p is not None and periodic == "images":
+                J = max(1, int(np.ceil(8.84 * self.length_scales[m] / p - 0.5)))
+                shifts = p * np.arange(-J, J + 1)
+                norm = float(np.exp(-0.5 * (shifts / self.length_scales[m]) ** 2).sum())
+                self._images[m] = (shifts, norm)
 
     @property
     def dim(self) -> int:
@@ -101,7 +122,49 @@ class SquaredExponential:
 
     def __repr__(self) -> str:
         return (f"SquaredExponential(length_scales={self.length_scales.tolist()}, "
-                f"signal_var={self.signal_var}, periods={self.periods})")
+                f"signal_var={self.signal_var}, periods={self.periods}, "
+                f"periodic={self.periodic!r})")
+
+    def is_images(self, m: int) -> bool:
+        """True if dimension m uses the periodic-images form."""
+        return m in self._images
+
+    def factor(self, a: np.ndarray, b: np.ndarray, m: int) -> np.ndarray:
+        """Unit-variance 1-D kernel factor of dimension m, broadcasting a against b."""
+        l = self.length_scales[m]
+        if m in self._images:
+            shifts, norm = self._images[m]
+            w = wrap(a - b, self.periods[m])
+            out = 0.0
+            for sh in shifts:
+                t = (w + sh) / l
+                out = out + np.exp(-0.5 * t * t)
+            return out / norm
+        t = self.diff(a, b, m) / l
+        return np.exp(-0.5 * t * t)
+
+    def log_factor_grad(self, a: np.ndarray, b: np.ndarray, m: int):
+        """(factor, d log factor / d log l_m) of dimension m, for the NLML gradient."""
+        l = self.length_scales[m]
+        if m in self._images:
+            shifts, norm = self._images[m]
+            w = wrap(a - b, self.periods[m])
+            t2s = [((w + sh) / l) ** 2 for sh in shifts]
+            tmin = t2s[0]
+            for t2 in t2s[1:]:
+                tmin = np.minimum(tmin, t2)
+            num = 0.0
+            dnum = 0.0
+            for t2 in t2s:  # shifted by the nearest image: no 0/0 at tiny length scales
+                e = np.exp(-0.5 * (t2 - tmin))
+                num = num + e
+                dnum = dnum + t2 * e
+            t02 = (shifts / l) ** 2
+            e0 = np.exp(-0.5 * t02)
+            dlog_norm = float((t02 * e0).sum() / e0.sum())
+            return np.exp(-0.5 * tmin) * num / norm, dnum / num - dlog_norm
+        t2 = (self.diff(a, b, m) / l) ** 2
+        return np.exp(-0.5 * t2), t2
 
     def diff(self, a: np.ndarray, b: np.ndarray, m: int) -> np.ndarray:
         """Difference in dimension m, wrapped if periodic (broadcasting a against b)."""
@@ -129,11 +192,18 @@ class SquaredExponential:
 
         def table(dims, rows):
             D = np.zeros((rows.shape[0], B.shape[0]))
+            image_dims = []
             for j, m in enumerate(dims):
+                if m in self._images:
+                    image_dims.append((j, m))
+                    continue
                 t = self.diff(rows[:, j, None], B[None, :, m], m) / self.length_scales[m]
                 D += t * t
             D *= -0.5
-            return np.exp(D, out=D)
+            np.exp(D, out=D)
+            for j, m in image_dims:
+                D *= self.factor(rows[:, j, None], B[None, :, m], m)
+            return D
 
         out = product_of_tables(A, table)
         out *= self.signal_var
@@ -148,5 +218,13 @@ class SquaredExponential:
         return SquaredExponential(
             self.length_scales if length_scales is None else length_scales,
             self.signal_var if signal_var is None else signal_var,
-            self.periods,
+            periodic=self.periodic,
+            periods=self.periods,
         )
+
+    def sub(self, dims, signal_var: float | None = None) -> SquaredExponential:
+        """The kernel restricted to some dimensions (same periodic form)."""
+        dims = list(dims)
+        return SquaredExponential(self.length_scales[dims],
+                                  self.signal_var if signal_var is None else signal_var,
+                                  [self.periods[m] for m in dims], self.periodic)
