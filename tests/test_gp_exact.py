@@ -166,3 +166,23 @@ def test_fit_equals_incremental_build():
     np.testing.assert_allclose(batch.alpha, inc.alpha, rtol=1e-10)
     np.testing.assert_allclose(batch.information_gain(Xs), inc.information_gain(Xs), rtol=1e-10)
     assert batch.variance_volume() == pytest.approx(inc.variance_volume(), rel=1e-12)
+
+
+def test_images_kernel_stays_positive_definite_on_a_thermal_circle():
+    """400 bearings around one circle (a soaring orbit) at the default hyperparameters: the
+    paper-literal wrapped kernel makes K_y indefinite; the default periodic-images one does not."""
+    rng = np.random.default_rng(7)
+    lo, hi = np.array([0.0, -np.pi, 9.54, -1.0, -1.0]), np.array([212.0, np.pi, 36.6, 1.0, 1.0])
+    n = 400
+    X = np.column_stack([100.0 + rng.normal(0, 1, n), np.linspace(-np.pi, np.pi, n, False),
+                         15.0 + rng.normal(0, 0.1, n), np.ones(n), np.zeros(n)])
+    ls, sf2, sn2 = [25.0, 0.8, 3.0, 0.8, 0.8], 1e6, 900.0
+    wrapped = ref.kernel(X, X, ls, sf2, {1}, "wrapped") + sn2 * np.eye(n)
+    assert np.linalg.eigvalsh(wrapped).min() < 0.0  # why "images" is the default
+    gp = ExactGP(SquaredExponential(ls, sf2, [None, 2 * np.pi, None, None, None]), sn2, lo, hi)
+    for x in X:
+        gp.add(x, rng.normal(0, 100))
+    images = ref.kernel(X, X, ls, sf2, {1}, "images") + sn2 * np.eye(n)
+    assert np.linalg.eigvalsh(images).min() > 0.99 * sn2
+    assert gp.n_guard == 0
+    assert max(gp.check().values()) < 1e-7

@@ -450,7 +450,8 @@ class ExactGP:
         """Refactor from scratch (Cholesky) and compare; returns the relative discrepancies.
 
         With ``repair=True`` and a discrepancy above ``check_rtol`` the incremental arrays are
-        replaced by the fresh ones (counted in ``n_repairs``).
+        replaced by the fresh ones (counted in ``n_repairs``). If K_y is not positive definite
+        (possible only with the wrapped periodic form) the errors are inf and ``indefinite`` is 1.
         """
         self.flush()
         n = self._n
@@ -458,7 +459,12 @@ class ExactGP:
         if n == 0:
             self.last_check = {"Ki": 0.0, "alpha": 0.0, "B": 0.0, "W": 0.0}
             return self.last_check
-        Ki_ref, alpha_ref, W_ref, B_ref = self._from_scratch()
+        try:
+            Ki_ref, alpha_ref, W_ref, B_ref = self._from_scratch()
+        except np.linalg.LinAlgError:  # K_y indefinite (wrapped kernel): nothing to compare to
+            self.last_check = {"Ki": np.inf, "alpha": np.inf, "B": np.inf, "W": np.inf,
+                               "indefinite": 1.0}
+            return self.last_check
 
         def rel(a, b):
             return float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300))
