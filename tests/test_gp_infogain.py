@@ -172,3 +172,27 @@ def test_factored_products_equal_plain_gemms():
     v0 = gp.variance_volume()
     g = make_gp(np.vstack([gp.X, Xs[ids == 1]]))
     assert joint[1] == pytest.approx(v0 - g.variance_volume(), rel=1e-9)
+
+
+def test_gains_with_a_pending_buffer_equal_folded_state():
+    """Queries on a GP whose recent adds are still in the low-rank buffer."""
+    rng = np.random.default_rng(8)
+    X = draw(rng, 90)
+    lazy = ExactGP(SquaredExponential(LS, SF2, [None, 2 * np.pi, None]), SN2, LO, HI,
+                   flush_every=1000)
+    for x in X[:70]:
+        lazy.add(x, 0.0)
+    lazy.flush()
+    for x in X[70:]:  # 20 buffered columns on top of 70 folded points
+        lazy.add(x, 0.0)
+    assert lazy._m == 20
+    folded = make_gp(X)
+    states = draw(rng, 10)
+    Xs = np.repeat(states, 3, axis=0)
+    Xs[:, 2] = np.tile([-1.0, 0.0, 1.0], 10)
+    ids = np.repeat(np.arange(6), 5)
+    np.testing.assert_allclose(lazy.information_gain(Xs), folded.information_gain(Xs),
+                               rtol=1e-9)
+    np.testing.assert_allclose(lazy.joint_information_gain(Xs, ids, 6),
+                               folded.joint_information_gain(Xs, ids, 6), rtol=1e-9)
+    assert lazy.variance_volume() == pytest.approx(folded.variance_volume(), rel=1e-12)

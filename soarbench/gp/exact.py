@@ -94,6 +94,7 @@ class ExactGP:
         self._n = 0  # points held
         self._n0 = 0  # points folded into Ki, B, W (the rest are in the buffer)
         self._m = 0  # buffered columns = n - n0
+        self._nW = 0  # points whose rows of W are computed (n0 <= nW <= n)
         self.n_adds = 0
         self.n_guard = 0
         self.n_var_clamps = 0
@@ -114,7 +115,7 @@ class ExactGP:
         gp = cls(kernel, noise_var, box_lo, box_hi, **kwargs)
         gp._X[:n] = X
         gp._y[:n] = y
-        gp._n = gp._n0 = n
+        gp._n = gp._n0 = gp._nW = n
         if n:
             Ki, alpha, W, B = gp._from_scratch()
             gp._Ki[:n, :n] = Ki
@@ -127,7 +128,7 @@ class ExactGP:
     def _alloc(self, cap: int) -> None:
         d = self.kernel.dim
         old = getattr(self, "_cap", 0)
-        n, n0 = self._n, self._n0
+        n, n0, nW = self._n, self._n0, self._nW
         X = np.zeros((cap, d))
         y = np.zeros(cap)
         alpha = np.zeros(cap)
@@ -141,7 +142,7 @@ class ExactGP:
             alpha[:n] = self._alpha[:n]
             Ki[:n0, :n0] = self._Ki[:n0, :n0]
             B[:n0, :n0] = self._B[:n0, :n0]
-            W[:n0, :n0] = self._W[:n0, :n0]
+            W[:nW, :nW] = self._W[:nW, :nW]
             U[:n] = self._U[:n]
             s = self._s
         else:
@@ -290,30 +291,42 @@ class ExactGP:
         self._y[: self._n] += v
         self._alpha[: self._n] += self._ki_apply(v)
 
+    def _fill_w(self) -> None:
+        """Compute the rows of W of points added since the last call (O(N) integrals each)."""
+        n, nW = self._n, self._nW
+        if nW == n:
+            return
+        X = self._X[:n]
+        # tables over the N old rows: their command columns deduplicate, the new rows do not
+        Wn = w_cross(self.kernel, X, X[nW:n], self.box_lo, self.box_hi)  # (n, n - nW)
+        self._W[:n, nW:n] = Wn
+        self._W[nW:n, :n] = Wn.T
+        self._nW = n
+
+    def _pending_factors(self):
+        """(U, Z, Y) of the buffer: K_y^-1 = pad(Ki_0) + Z U^T, B = pad(B_0) + Y Z^T + Z Y^T."""
+        n, n0, m = self._n, self._n0, self._m
+        self._fill_w()
+        U = self._U[:n, :m]
+        Z = U / self._s[:m]
+        WU = (U.T @ self._W[:n, :n]).T  # row-major skinny products run faster on this side
+        T = np.zeros((n, m))
+        if n0:
+            T[:n0] = (WU[:n0].T @ self._Ki[:n0, :n0]).T
+        E = U.T @ WU
+        return U, Z, T + 0.5 * (Z @ E)
+
     def flush(self) -> None:
-        """Fold the low-rank buffer into Ki, B and W (called automatically when needed)."""
+        """Fold the low-rank buffer into Ki and B (when full, and before gain queries)."""
         m = self._m
         if m == 0:
             return
         n, n0 = self._n, self._n0
-        X = self._X[:n]
-        # tables over the N old rows: their command columns deduplicate, the m new rows do not
-        Wn = w_cross(self.kernel, X, X[n0:n], self.box_lo, self.box_hi)  # (n, m)
-        W = self._W
-        W[:n, n0:n] = Wn
-        W[n0:n, :n] = Wn.T
+        U, Z, Y = self._pending_factors()
         Ki, B = self._Ki, self._B
         for M in (Ki, B):  # the new border of the padded matrices starts at zero
             M[n0:n, :n] = 0.0
             M[:n, n0:n] = 0.0
-        U = self._U[:n, :m]
-        Z = U / self._s[:m]
-        WU = (U.T @ W[:n, :n]).T  # row-major skinny products run faster on this side
-        T = np.zeros((n, m))
-        if n0:
-            T[:n0] = (WU[:n0].T @ Ki[:n0, :n0]).T
-        E = U.T @ WU
-        Y = T + 0.5 * (Z @ E)
         _add_lowrank(B[:n, :n], np.hstack([Y, Z]), np.hstack([Z, Y]))
         _add_lowrank(Ki[:n, :n], Z, U)
         self._n0 = n
@@ -355,7 +368,7 @@ class ExactGP:
         self._Ki[:n1, :n1] -= np.outer(c / d, c)
         self._B[:n1, :n1] += np.outer(cc * c - h, c) - np.outer(c, h)
         self._alpha[:n1] -= (alpha_i / d) * c
-        self._n = self._n0 = n1
+        self._n = self._n0 = self._nW = n1
 
     # ------------------------------------------------------------------ prediction
     def predict(self, Xs) -> tuple[np.ndarray, np.ndarray]:
@@ -394,8 +407,10 @@ class ExactGP:
     def _candidate_blocks(self, Xs):
         """(C, N) blocks k(Xs, X), k(Xs, X) K_y^-1, k(Xs, X) B, W(Xs, X).
 
-        Two GEMMs with the candidate block, or the regrouped products of factored.py when the
-        batch has product structure (``factorize``, default on).
+        Two GEMMs of the candidate block with K_y^-1 and B, or the regrouped products of
+        factored.py when the batch has product structure (``factorize``, default on). The
+        buffer is folded first (applying its low-rank terms to the (C, N) blocks instead was
+        measured slower than the fold: it needs the same two passes over W and Ki_0).
         """
         self.flush()
         n = self._n
@@ -495,8 +510,8 @@ class ExactGP:
         return Ki, alpha, W, B
 
     # ------------------------------------------------------------------ persistence
-    _SCALARS = ("_n", "_n0", "_m", "n_adds", "n_guard", "n_var_clamps", "n_checks", "n_repairs",
-                "_cap", "flush_every", "check_every")
+    _SCALARS = ("_n", "_n0", "_m", "_nW", "n_adds", "n_guard", "n_var_clamps", "n_checks",
+                "n_repairs", "_cap", "flush_every", "check_every")
 
     def state_dict(self) -> dict[str, np.ndarray]:
         """Every incremental array as it is (bit-exact), plus kernel and settings."""
@@ -516,7 +531,7 @@ class ExactGP:
             "alpha": self._alpha[:n].copy(),
             "Ki": self._Ki[:n0, :n0].copy(),
             "B": self._B[:n0, :n0].copy(),
-            "W": self._W[:n0, :n0].copy(),
+            "W": self._W[:self._nW, :self._nW].copy(),
             "U": self._U[:n, :m].copy(),
             "s": self._s[:m].copy(),
         }
@@ -540,12 +555,12 @@ class ExactGP:
         for key in self._SCALARS:
             if key not in ("_cap", "flush_every", "check_every"):
                 setattr(self, key, int(d[key.lstrip("_")]))
-        n, n0, m = self._n, self._n0, self._m
+        n, n0, m, nW = self._n, self._n0, self._m, self._nW
         self._X[:n] = d["X"]
         self._y[:n] = d["y"]
         self._alpha[:n] = d["alpha"]
         self._Ki[:n0, :n0] = d["Ki"]
         self._B[:n0, :n0] = d["B"]
-        self._W[:n0, :n0] = d["W"]
+        self._W[:nW, :nW] = d["W"]
         self._U[:n, :m] = d["U"]
         self._s[:m] = d["s"]
