@@ -57,6 +57,15 @@ _PREDICT_CHUNK = 1 << 21  # entries of one (m, N) kernel block in predict, bound
 
 def _add_lowrank(M: np.ndarray, L: np.ndarray, R: np.ndarray, rows: int = 256) -> None:
     """M += L @ R.T in place, by blocks of rows: no N x N temporary (one pass over M)."""
+    if L.shape[1] == 1:  # rank one (a fold after every decision): broadcasting beats a GEMM
+        tmp = np.empty((min(rows, M.shape[0]), M.shape[1]))
+        r = R[:, 0]
+        for r0 in range(0, M.shape[0], rows):
+            block = M[r0:r0 + rows]
+            t = tmp[: block.shape[0]]
+            np.multiply(L[r0:r0 + rows], r, out=t)
+            block += t
+        return
     for r0 in range(0, M.shape[0], rows):
         block = M[r0:r0 + rows]
         block += L[r0:r0 + rows] @ R.T
