@@ -196,3 +196,15 @@ def test_gains_with_a_pending_buffer_equal_folded_state():
     np.testing.assert_allclose(lazy.joint_information_gain(Xs, ids, 6),
                                folded.joint_information_gain(Xs, ids, 6), rtol=1e-9)
     assert lazy.variance_volume() == pytest.approx(folded.variance_volume(), rel=1e-12)
+
+
+def test_unique_rows_matches_numpy():
+    from soarbench.gp.kernel import unique_rows
+
+    rng = np.random.default_rng(9)
+    for A in (rng.integers(-1, 2, (400, 3)).astype(float), rng.random((50, 2)),
+              np.repeat(rng.random((7, 4)), 5, axis=0)[rng.permutation(35)], np.zeros((0, 2))):
+        uq, inv = unique_rows(A)
+        uq_ref, inv_ref = np.unique(A, axis=0, return_inverse=True)
+        np.testing.assert_array_equal(uq, uq_ref)
+        np.testing.assert_array_equal(inv, inv_ref.reshape(-1))

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kernel import SquaredExponential  # noqa: F401  (type of the kernel argument)
+from .kernel import SquaredExponential, unique_rows
 
 _MIN_TRAIN = 64  # below this the plain GEMMs are cheap anyway
 _MAX_TRAIN_GROUPS = 32  # distinct D-rows among the training points
@@ -34,12 +34,14 @@ def factor_split(Xs: np.ndarray, X: np.ndarray, max_frac: float = 0.5):
         return None
     best = None
     for split in range(1, d):
-        us = np.unique(Xs[:, :split], axis=0).shape[0]
-        if us > max_frac * C:
+        us = unique_rows(Xs[:, :split])[0].shape[0]
+        if us > max_frac * C or (best is not None and us >= best[1]):
             continue
-        dc = np.unique(Xs[:, split:], axis=0).shape[0]
-        dn = np.unique(X[:, split:], axis=0).shape[0]
-        if dn > _MAX_TRAIN_GROUPS or us * dc > 2 * C:
+        dc = unique_rows(Xs[:, split:])[0].shape[0]
+        if us * dc > 2 * C:
+            continue
+        dn = unique_rows(X[:, split:])[0].shape[0]
+        if dn > _MAX_TRAIN_GROUPS:
             continue
         if best is None or us < best[1]:
             best = (split, us)
@@ -52,10 +54,9 @@ def factored_products(kernel: SquaredExponential, Xs: np.ndarray, X: np.ndarray,
     d = kernel.dim
     k_s = kernel.sub(range(split), 1.0)
     k_d = kernel.sub(range(split, d))
-    s_uq, s_inv = np.unique(Xs[:, :split], axis=0, return_inverse=True)
-    dc_uq, dc_inv = np.unique(Xs[:, split:], axis=0, return_inverse=True)
-    dn_uq, dn_inv = np.unique(X[:, split:], axis=0, return_inverse=True)
-    s_inv, dc_inv, dn_inv = s_inv.reshape(-1), dc_inv.reshape(-1), dn_inv.reshape(-1)
+    s_uq, s_inv = unique_rows(Xs[:, :split])
+    dc_uq, dc_inv = unique_rows(Xs[:, split:])
+    dn_uq, dn_inv = unique_rows(X[:, split:])
     KS = k_s.k(s_uq, X[:, :split])  # (u_S, N)
     kap = k_d.k(dc_uq, dn_uq)  # (d_C, d_N)
     KsT = KS[s_inv]

@@ -35,6 +35,28 @@ def wrap(d: np.ndarray, period: float) -> np.ndarray:
     return d - period * np.floor(d / period + 0.5)
 
 
+def unique_rows(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distinct rows of A (lexicographic order) and the inverse index, via 1-D sorts.
+
+    Same result as ``np.unique(A, axis=0, return_inverse=True)``, several times faster: each
+    column is ranked alone, the ranks are combined into one integer code per row.
+    """
+    n, d = A.shape
+    if n == 0:
+        return A[:0], np.zeros(0, dtype=np.int64)
+    code = np.zeros(n, dtype=np.int64)
+    span = 1
+    for m in range(d):
+        uq, inv = np.unique(A[:, m], return_inverse=True)
+        if span * uq.size >= 2 ** 62:  # codes would overflow: fall back to the general sort
+            uq_rows, inv_rows = np.unique(A, axis=0, return_inverse=True)
+            return uq_rows, inv_rows.reshape(-1)
+        code = code * uq.size + inv.reshape(-1)
+        span *= uq.size
+    _, first, inv = np.unique(code, return_index=True, return_inverse=True)
+    return A[first], inv.reshape(-1)
+
+
 def row_groups(A: np.ndarray, max_frac: float = 0.25):
     """Split A's columns into runs of consecutive dimensions with few distinct rows.
 
@@ -49,10 +71,10 @@ def row_groups(A: np.ndarray, max_frac: float = 0.25):
     m = 0
     while m < d:
         dims = [m]
-        uq, inv = np.unique(A[:, dims], axis=0, return_inverse=True)
+        uq, inv = unique_rows(A[:, dims])
         while m + 1 < d:
             cand = dims + [m + 1]
-            uq2, inv2 = np.unique(A[:, cand], axis=0, return_inverse=True)
+            uq2, inv2 = unique_rows(A[:, cand])
             if uq2.shape[0] > limit:
                 break
             dims, uq, inv = cand, uq2, inv2
