@@ -1,4 +1,4 @@
-"""Independent reference GP for the GP tests: dense formulas, scipy solves, no incremental state."""
+"""Independent reference GP for the GP tests (no tests here): dense formulas, scipy solves."""
 
 import numpy as np
 import scipy.linalg as sla
