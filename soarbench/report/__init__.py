@@ -8,6 +8,7 @@ their seed-free group hash (trials of one configuration), and writes into ``out_
 |---|---|
 | ``table1_observations.{md,csv,tex}`` | paper Table 1: observations, BV size at a trial's end |
 | ``table2_terminations.{md,csv,tex}`` | paper Table 2: terminations summed over trials, + timeout |
+| ``claims.{md,csv,tex}`` | the paper's section-8 claims, each holds yes/no, with its numbers |
 | ``final_episode.{md,csv,tex}`` | last episode of each curve: mean [t] and IQM [bootstrap] |
 | ``curves_{reward,energy,cumsteps}.csv`` | exactly what Figures 4-6 draw |
 | ``figure4_reward``, ``figure5_energy``, ``figure6_cumsteps`` ``.{png,pdf}`` | paper Figures 4-6 |
@@ -33,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from soarbench.report import figures, tables
+from soarbench.report import claims, figures, tables
 from soarbench.report.data import ReportError, RunSet, load_config_dict, load_runset, load_steps
 from soarbench.report.html import Section, config_text, write_index
 from soarbench.report.stats import BOOTSTRAP_RESAMPLES
@@ -122,10 +123,12 @@ def build_report(runs_dir="runs", out_dir="report", ci: str = "t", skip_bad: boo
         res.files += files
         sections.append(Section(title, cap, table=df, files=tuple(files)))
 
+    t_curves = {}  # the paper's statistic, which the claims are checked on
     for key, num, title in (("reward", 4, "Average reward"),
                             ("energy", 5, "Average specific energy gain"),
                             ("cumsteps", 6, "Cumulative steps")):
         curves = tables.curve_table(runset, key, ci, n_resamples=n_resamples)
+        t_curves[key] = curves if ci == "t" else tables.curve_table(runset, key, "t")
         csv = out / f"curves_{key}.csv"
         curves.to_csv(csv, index=False)
         fig = figures.curve_figure(curves, tables.METRICS[key][1], f"Figure {num}: {title}")
@@ -135,6 +138,13 @@ def build_report(runs_dir="runs", out_dir="report", ci: str = "t", skip_bad: boo
                                 "Intervals every 5 episodes, offset by one episode per agent, all "
                                 "at the last episode; reference policies dashed.",
                                 image=files[0], files=(*files, csv)))
+
+    checked = claims.check_claims(t1, t2, t_curves["reward"], t_curves["energy"])
+    cap = ("The paper's section-8 claims checked on these runs (Student-t intervals; 'n/a' when an "
+           "agent the claim names is missing).")
+    files = tables.write_table(checked, out, "claims", f"Claims of the paper. {cap}")
+    res.files += files
+    sections.append(Section("Claims of the paper", cap, table=checked, files=tuple(files)))
 
     fin = tables.final_table(runset, n_resamples=n_resamples)
     files = tables.write_table(fin, out, "final_episode", "Final episode, per metric: mean with "

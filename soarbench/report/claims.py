@@ -1,0 +1,120 @@
+"""The paper's claims (section 8), checked against a reproduction's aggregated tables.
+
+Each check is a small pure function of the report's tables; :func:`check_claims` runs them all and
+returns one row per claim: the claim, whether it holds ("yes", "no", or "n/a" when an agent it
+names is missing), and the numbers it was decided on.
+
+Inputs (as built by :mod:`soarbench.report.tables`, Student-t curves: the paper's statistic):
+- ``t1``: Table 1 rows, columns ``agent``, ``role``, ``n_obs_mean``.
+- ``t2``: Table 2 rows, columns ``agent``, ``role``, ``success``, ``crash``.
+- ``reward``, ``energy``: curve tables, one row per (agent, episode), columns ``agent``,
+  ``episode``, ``centre``, ``ci_lo``, ``ci_hi``.
+
+Interval widths are compared episode by episode (the width ``ci_hi - ci_lo`` across trials at each
+episode); "larger" means a larger mean width over the episodes, and "significantly smaller" a
+one-sided Wilcoxon signed-rank test on the paired per-episode widths at the 5 % level.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+from scipy import stats
+
+SIGNIFICANCE = 0.05  # level of the one-sided Wilcoxon test on paired interval widths
+
+
+def _learners(df: pd.DataFrame) -> pd.DataFrame:
+    return df[df["role"] == "learner"] if "role" in df else df
+
+
+def _argmax_claim(df: pd.DataFrame, column: str, agent: str, what: str) -> tuple[str, str]:
+    """Does ``agent`` have the largest ``column`` among the learners?"""
+    rows = _learners(df).set_index("agent")[column].astype(float)
+    if agent not in rows.index:
+        return "n/a", f"no {agent} runs"
+    best = rows.idxmax()
+    holds = rows[agent] == rows.max() and (rows == rows.max()).sum() == 1
+    listing = ", ".join(f"{a} {v:.0f}" for a, v in rows.sort_values(ascending=False).items())
+    return ("yes" if holds else "no"), f"{what}: {listing} (most: {best})"
+
+
+def _final(curves: pd.DataFrame) -> pd.Series:
+    """Centre of each agent's curve at its last episode."""
+    last = curves.loc[curves.groupby("agent")["episode"].idxmax()]
+    return last.set_index("agent")["centre"].astype(float)
+
+
+def _widths(curves: pd.DataFrame, agent: str) -> pd.Series:
+    rows = curves[curves["agent"] == agent].set_index("episode")
+    return (rows["ci_hi"] - rows["ci_lo"]).astype(float)
+
+
+def lowest_final_energy(energy: pd.DataFrame, agent: str) -> tuple[str, str]:
+    """Is ``agent``'s final-episode energy gain per step the lowest of the learners?"""
+    final = _final(_learners(energy))
+    if agent not in final.index:
+        return "n/a", f"no {agent} runs"
+    listing = ", ".join(f"{a} {v:+.1f}" for a, v in final.sort_values().items())
+    return ("yes" if final.idxmin() == agent else "no"), f"final episode, J/kg per step: {listing}"
+
+
+def only_below_zero(energy: pd.DataFrame, agent: str) -> tuple[str, str]:
+    """Is ``agent`` the only learner whose final-episode energy gain per step is below zero?"""
+    final = _final(_learners(energy))
+    if agent not in final.index:
+        return "n/a", f"no {agent} runs"
+    below = sorted(final[final < 0].index)
+    return ("yes" if below == [agent] else "no"), f"below zero: {', '.join(below) or 'none'}"
+
+
+def wider_interval(curves: pd.DataFrame, agent: str, others: list[str]) -> tuple[str, str]:
+    """Is ``agent``'s mean interval width larger than each of ``others``'?"""
+    present = set(curves["agent"])
+    if agent not in present or not set(others) <= present:
+        return "n/a", f"needs {agent} and {', '.join(others)}"
+    w = {a: float(np.nanmean(_widths(curves, a))) for a in [agent, *others]}
+    holds = all(w[agent] > w[o] for o in others)
+    listing = ", ".join(f"{a} {v:.1f}" for a, v in w.items())
+    return ("yes" if holds else "no"), f"mean 95 % interval width: {listing}"
+
+
+def significantly_narrower(curves: pd.DataFrame, agent: str, others: list[str]) -> tuple[str, str]:
+    """Is ``agent``'s interval narrower than each of ``others``' (paired one-sided Wilcoxon)?"""
+    present = set(curves["agent"])
+    if agent not in present or not set(others) <= present:
+        return "n/a", f"needs {agent} and {', '.join(others)}"
+    mine = _widths(curves, agent)
+    parts, holds = [], True
+    for o in others:
+        pair = pd.concat([mine, _widths(curves, o)], axis=1, keys=["a", "b"]).dropna()
+        if len(pair) < 2:
+            return "n/a", "fewer than 2 episodes with intervals (a single trial?)"
+        p = stats.wilcoxon(pair["a"], pair["b"], alternative="less").pvalue
+        holds &= bool(p < SIGNIFICANCE)
+        parts.append(f"vs {o}: mean width {pair['a'].mean():.1f} vs {pair['b'].mean():.1f}, "
+                     f"p = {p:.3g}")
+    return ("yes" if holds else "no"), "; ".join(parts)
+
+
+def check_claims(t1: pd.DataFrame, t2: pd.DataFrame, reward: pd.DataFrame,
+                 energy: pd.DataFrame) -> pd.DataFrame:
+    """One row per claim of the paper's section 8: claim, holds, evidence."""
+    rows = [
+        ("egp_full has the most successful episodes (Table 2)",
+         *_argmax_claim(t2, "success", "egp_full", "successes")),
+        ("egp_full has the most observations (Table 1)",
+         *_argmax_claim(t1, "n_obs_mean", "egp_full", "mean observations per trial")),
+        ("igp_full has the most crashes (Table 2)",
+         *_argmax_claim(t2, "crash", "igp_full", "crashes")),
+        ("sparse_egp has the lowest specific energy gain per step by the last episode (Fig. 5)",
+         *lowest_final_energy(energy, "sparse_egp")),
+        ("sparse_egp is the only agent below zero there (Fig. 5)",
+         *only_below_zero(energy, "sparse_egp")),
+        ("epsilon_greedy has a larger reward interval than either eGP agent (Fig. 4)",
+         *wider_interval(reward, "epsilon_greedy", ["egp_full", "egp_greedy"])),
+        ("egp_full has significantly smaller energy-gain intervals than egp_greedy and "
+         "epsilon_greedy (Fig. 5)",
+         *significantly_narrower(energy, "egp_full", ["egp_greedy", "epsilon_greedy"])),
+    ]
+    return pd.DataFrame(rows, columns=["claim", "holds", "evidence"])
