@@ -27,6 +27,19 @@ run: install
 	$(BIN)/soarbench train agent=$(AGENTS) seed=0..1 experiment=demo runs_dir=$(RUNS)
 	$(BIN)/soarbench report $(RUNS) --out report
 
+# The paper protocol (issue 8): five learners and two reference policies x 10 seeds x 50
+# episodes on both cores, then the report into docs/results with the provenance of the run.
+REPRO_RUNS   ?= runs/paper
+RESULTS      ?= docs/results
+REPRO_AGENTS ?= egp_full,igp_full,egp_greedy,sparse_egp,epsilon_greedy,random,expert
+reproduce: install
+	@start=$$(date +%s); \
+	$(BIN)/soarbench train agent=$(REPRO_AGENTS) seed=0..9 runs_dir=$(REPRO_RUNS) || exit $$?; \
+	end=$$(date +%s); \
+	$(BIN)/soarbench report $(REPRO_RUNS) --out $(RESULTS) || exit $$?; \
+	$(BIN)/python -m soarbench.provenance --out $(RESULTS)/RUN.md --wall-s $$((end - start)) \
+	  --command "make reproduce" --runs $(REPRO_RUNS)
+
 bench: install
 	$(BIN)/python -m benchmarks.run_all
 
