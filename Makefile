@@ -20,7 +20,7 @@ test: install
 lint: install
 	$(BIN)/ruff check soarbench tests benchmarks
 
-# The main job: the paper's five agents x 2 seeds x 5 short episodes, then the report.
+# The main job: the paper's five agents x 2 seeds x 10 short episodes, then the report.
 RUNS   ?= runs
 AGENTS ?= egp_full,igp_full,egp_greedy,sparse_egp,epsilon_greedy
 run: install

@@ -1,4 +1,4 @@
-# The main job of `make run`: 5 episodes of at most 150 steps (a few minutes for 10 runs).
+# The main job of `make run`: 10 episodes of at most 150 steps (a few minutes for 10 runs).
 name: demo
-episodes: 5
+episodes: 10
 max_steps: 150
