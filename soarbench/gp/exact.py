@@ -27,9 +27,12 @@ once per ``flush_every`` adds.
 
 ### Stability guard
 The Schur complement ``s`` is at least sigma_n^2 in exact arithmetic (the predictive variance is
-non-negative). Rounding, or a wrapped kernel that is not positive definite at a large length scale,
-can make it smaller; it is then floored at sigma_n^2 (``n_guard`` counts it), which keeps K_y^-1
-positive definite. ``check()`` refactors from scratch with a Cholesky factorisation and compares
+non-negative). Rounding near duplicated inputs can make it smaller; it is then floored at
+sigma_n^2 (``n_guard`` counts it), which keeps every pivot of the bordered inverse positive. With
+the paper-literal wrapped periodic kernel K_y itself can be indefinite (kernel.py: 400 bearings on
+one orbit at the default hyperparameters); no guard makes that GP exact, which is why the
+positive-definite periodic-images form is the default (there ``n_guard`` stays 0, tested).
+``check()`` refactors from scratch with a Cholesky factorisation and compares
 (and, with ``repair=True``, replaces the incremental arrays when they drift beyond ``check_rtol``);
 it runs on demand and every ``check_every`` adds.
 
