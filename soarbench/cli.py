@@ -458,13 +458,14 @@ def fit_hypers(
         _fail(f"{run_path}: the agent holds no GP training set to fit (is it a GP-SARSA run?)")
     hp, nlml = fit_hyperparameters(np.asarray(gp.X), np.asarray(gp.y),
                                    periods=[None, 2.0 * np.pi, None, None, None],
-                                   n_starts=n_starts, seed=seed)
+                                   n_starts=n_starts, seed=seed,
+                                   periodic=gp.kernel.periodic)
     rec = st.read_json(run_path / st.RECORD) or {}
     label = name or f"fit-{rec.get('run_id', run_path.name)}"
     data = {"name": label,
             "length_scales": [float(v) for v in np.asarray(hp.length_scales)],
             "signal_var": float(hp.signal_var), "noise_var": float(hp.noise_var),
-            "check_every": 0}
+            "periodic": gp.kernel.periodic, "check_every": 0}
     text = (f"# Fitted by: soarbench fit-hypers {run_path} --n-starts {n_starts} --seed {seed}\n"
             f"# Run {rec.get('run_id')} ({rec.get('agent')}, seed {rec.get('seed')}, "
             f"{gp.n} points), commit {rec.get('git_commit')}; NLML {float(nlml):.6g}\n"

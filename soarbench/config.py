@@ -84,6 +84,8 @@ class GPConfig:
     length_scales: list[float] = field(default_factory=lambda: [25.0, 0.8, 3.0, 0.8, 0.8])
     signal_var: float = 1.0e6  # sigma_f^2 in (J/kg)^2 (DECISION: sigma_f = 1000 J/kg)
     noise_var: float = 900.0  # sigma_n^2 in (J/kg)^2 (DECISION: sigma_n = 0.03 sigma_f)
+    periodic: str = "images"  # bearing kernel: "images" (sum over 2 pi shifts, positive definite;
+    # DECISION) or "wrapped" (squared wrapped difference, the paper's wording; can go indefinite)
     check_every: int = 0  # refactor from scratch and compare every K adds (0: never)
 
 
@@ -107,7 +109,7 @@ class AgentConfig:
     level_gain: str = "joint"  # "joint" gain of each level or "sum" of single gains (DECISION)
     sparse_budget: int = 1000  # basis-vector budget of the sparse GP (paper 8)
     beta_tol: float | None = None  # novelty threshold; None means sigma_n^2 (paper 8)
-    sparse_score: str = "loo"  # deletion score: "loo" |alpha_i|/(K^-1)_ii (DECISION)
+    sparse_score: str = "loo"  # deletion score: "loo" = |alpha_i| / (K_y^-1)_ii (DECISION)
     params: dict[str, Any] = field(default_factory=dict)  # extra constants of reference policies
 
 
@@ -150,7 +152,8 @@ ROLLOUTS = ("full", "greedy", "none")
 GP_KINDS = ("exact", "sparse")
 TIME_CLOCKS = ("episode", "trial")
 LEVEL_GAINS = ("joint", "sum")
-SPARSE_SCORES = ("loo", "kl")
+SPARSE_SCORES = ("loo",)  # leave-one-out |alpha_i| / (K_y^-1)_ii (the KL score is not built)
+PERIODIC_FORMS = ("images", "wrapped")
 THERMAL_KINDS = ("toroidal", "none")
 N_GP_INPUTS = 5  # [r_therm, psi_therm, V_a, roll_cmd, pitch_cmd]
 
@@ -255,6 +258,7 @@ def validate(cfg: Any) -> RunConfig:
     _positive("gp.signal_var", g.signal_var)
     _positive("gp.noise_var", g.noise_var)
     _check(g.check_every >= 0, "gp.check_every", g.check_every, "must be an integer >= 0")
+    _one_of("gp.periodic", g.periodic, PERIODIC_FORMS)
 
     t = c.thermal
     _one_of("thermal.kind", t.kind, THERMAL_KINDS)

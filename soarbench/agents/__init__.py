@@ -112,7 +112,8 @@ def make_agent(cfg, lookahead) -> Agent:
 
     g = cfg.gp
     kernel = SquaredExponential(
-        list(g.length_scales), g.signal_var, periods=[None, 2.0 * np.pi, None, None, None]
+        list(g.length_scales), g.signal_var, periods=[None, 2.0 * np.pi, None, None, None],
+        periodic=g.periodic,
     )
     lo, hi = lookahead.state_box()
     if a.gp_kind == "exact":

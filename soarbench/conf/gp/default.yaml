@@ -4,4 +4,5 @@ name: default
 length_scales: [25.0, 0.8, 3.0, 0.8, 0.8]
 signal_var: 1.0e6
 noise_var: 900.0
+periodic: images
 check_every: 0
