@@ -140,8 +140,10 @@ def test_chain_targets_equal_hand_computed_td_lambda():
 
 
 # ---------------------------------------------------------------- dense transcription
+# The oracle below writes the bearing kernel with the wrapped difference, so the agent uses that
+# form too (gp.periodic; with a few points it is positive definite).
 INTERACTING = GPConfig(length_scales=[50.0, 0.8, 5.0, 1.5, 1.5], signal_var=1.0e6,
-                       noise_var=900.0)
+                       noise_var=900.0, periodic="wrapped")
 
 
 def wrapped(d):

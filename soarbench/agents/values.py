@@ -32,12 +32,10 @@ class ActionValues:
     """
 
     def __init__(self, kernel: SquaredExponential, commands: np.ndarray):
-        ls, periods = kernel.length_scales, list(kernel.periods)
         self.commands = np.asarray(commands, dtype=float)
-        self.state_kernel = SquaredExponential(ls[:3], kernel.signal_var, periods=periods[:3])
-        self.action_table = SquaredExponential(ls[3:], 1.0, periods=periods[3:])(
-            self.commands, self.commands
-        )
+        # the same kernel (length scales, periods, periodic form) split into its two factors
+        self.state_kernel = kernel.sub([0, 1, 2])
+        self.action_table = kernel.sub([3, 4], signal_var=1.0)(self.commands, self.commands)
         # command pair -> action index, through the code 3 (roll + 1) + (pitch + 1)
         codes = self._codes(self.commands)
         self._action_of_code = np.full(9, -1, dtype=int)
