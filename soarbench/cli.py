@@ -431,6 +431,37 @@ def report(
     typer.echo(f"report written to {out}")
 
 
+@app.command("sweep-table")
+def sweep_table(
+    runs_dir: Annotated[Path, typer.Argument(help="Root of the sweep's runs.")],
+    by: Annotated[str, typer.Option(help="Comma-separated swept config keys.")] = (
+        "agent.alpha,agent.gamma,agent.lam"),
+    episodes: Annotated[str, typer.Option(help="Objective window a..b (episodes).")] = "41..50",
+    out: Annotated[Path | None, typer.Option(help="Also write the table here (Markdown).")] = None,
+) -> None:
+    """Rank a sweep's settings by mean energy gain per step over late episodes (issue 8)."""
+    from soarbench.report.sweep import sweep_table as table_of
+    from soarbench.report.tables import to_markdown
+
+    try:
+        first, last = (int(v) for v in episodes.split(".."))
+    except ValueError:
+        _fail(f"--episodes {episodes!r}: write a..b with integers, e.g. 41..50")
+    if not runs_dir.is_dir():
+        _fail(f"{runs_dir} is not a folder")
+    try:
+        df = table_of(str(runs_dir), [k.strip() for k in by.split(",")], first, last)
+    except KeyError as exc:
+        _fail(str(exc.args[0]))
+    if df.empty:
+        _fail(f"no COMPLETED run under {runs_dir} reaches episode {last}")
+    text = to_markdown(df, digits=2)
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(text + "\n")
+    typer.echo(text)
+
+
 @app.command("fit-hypers")
 def fit_hypers(
     run_path: Annotated[Path, typer.Argument(help="A run folder with a checkpoint.")],

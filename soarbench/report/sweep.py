@@ -1,0 +1,48 @@
+"""A hyperparameter sweep's table: the objective of each swept setting, over trials and agents.
+
+The tuning protocol of the reproduction (issue 8): the objective of one run is its mean specific
+energy gain per step over a window of late episodes (41-50 of 50); a setting's objective is the
+mean over its runs (agents x tuning seeds), and settings are ranked by it.
+"""
+
+from __future__ import annotations
+
+import pandas as pd
+
+from soarbench.store import load_episodes, load_runs
+
+
+def run_objectives(episodes: pd.DataFrame, first: int, last: int) -> pd.Series:
+    """Mean energy gain per step over episodes first..last of each run (run_id -> value).
+
+    ``episodes``: the episode table (columns run_id, episode, mean_energy_gain_per_step). A run
+    that has not reached ``last`` has no objective.
+    """
+    reached = episodes.groupby("run_id")["episode"].max() >= last
+    window = episodes[episodes["episode"].between(first, last)
+                      & episodes["run_id"].map(reached)]
+    return window.groupby("run_id")["mean_energy_gain_per_step"].mean()
+
+
+def sweep_table(runs_dir: str, keys: list[str], first: int = 41, last: int = 50) -> pd.DataFrame:
+    """One row per setting of ``keys`` (dotted config names): objective overall and per agent,
+    runs counted, successes and mean steps per episode over all episodes, best first."""
+    runs = load_runs(runs_dir, status="COMPLETED")
+    missing = [k for k in keys if k not in runs.columns]
+    if missing:
+        raise KeyError(f"not config columns of these runs: {', '.join(missing)}")
+    eps = load_episodes(runs_dir, status="COMPLETED")
+    runs = runs.set_index("run_id")
+    runs["objective"] = run_objectives(eps, first, last)
+    runs = runs.dropna(subset=["objective"])
+    eps = eps[eps["run_id"].isin(runs.index)]
+    per_run = eps.groupby("run_id").agg(
+        successes=("termination", lambda t: int((t == "success").sum())),
+        steps_per_episode=("steps", "mean"))
+    runs = runs.join(per_run)
+    by = runs.groupby(keys)
+    table = by.agg(objective=("objective", "mean"), runs=("objective", "size"),
+                   successes=("successes", "sum"), steps_per_episode=("steps_per_episode", "mean"))
+    per_agent = runs.pivot_table(index=keys, columns="agent", values="objective", aggfunc="mean")
+    per_agent.columns = [f"objective_{a}" for a in per_agent.columns]
+    return table.join(per_agent).sort_values("objective", ascending=False).reset_index()
