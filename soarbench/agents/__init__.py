@@ -23,7 +23,9 @@ import numpy as np
 
 from soarbench.config import AgentConfig
 
-AGENT_SEED_STREAM = 7  # the agent's generator is default_rng([seed, 7])
+# The agent's generator: SeedSequence(seed, spawn_key=(7,)). The spawn key keeps it apart from
+# every start-state stream default_rng([seed, episode]) of the env (an entropy-only sequence).
+AGENT_SEED_STREAM = 7
 
 
 class Agent(Protocol):
@@ -87,10 +89,12 @@ AGENT_PRESETS: dict[str, dict[str, Any]] = {
 def make_agent(cfg, lookahead) -> Agent:
     """Build the agent of ``cfg.agent`` for the env whose look-ahead model is ``lookahead``.
 
-    Every generator derives from ``cfg.seed``: the agent's own is default_rng([seed, 7]).
+    Every generator derives from ``cfg.seed``: the agent's own is
+    ``default_rng(SeedSequence(seed, spawn_key=(7,)))``, independent of the env's start streams.
     """
     a = cfg.agent
-    rng = np.random.default_rng([int(cfg.seed), AGENT_SEED_STREAM])
+    seq = np.random.SeedSequence(int(cfg.seed), spawn_key=(AGENT_SEED_STREAM,))
+    rng = np.random.default_rng(seq)
     if a.kind == "random":
         from soarbench.agents.reference import RandomAgent
 
