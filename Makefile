@@ -41,7 +41,7 @@ reproduce: install
 	  --command "make reproduce" --runs $(REPRO_RUNS)
 
 bench: install
-	$(BIN)/python -m benchmarks.run_all
+	$(BIN)/python -m benchmarks.run_all docs/bench
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -28,37 +28,14 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from benchmarks._common import dgemm_gflops as _dgemm_gflops  # noqa: E402
+from benchmarks._common import limit_threads as _limit_threads  # noqa: E402
+from benchmarks._common import median_time as _median_time  # noqa: E402
 from soarbench.agents import AGENT_PRESETS, make_agent  # noqa: E402
 from soarbench.agents.rollout import full_tree, n_candidates  # noqa: E402
 from soarbench.config import AgentConfig, RunConfig  # noqa: E402
 from soarbench.env import SoaringEnv  # noqa: E402
 from soarbench.gp import ExactGP  # noqa: E402
-
-
-def _limit_threads():
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # the env vars above apply when numpy is first imported here
-        return None
-    return threadpool_limits(1)
-
-
-def _median_time(fn, reps: int) -> float:
-    ts = []
-    for _ in range(reps):
-        t = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t)
-    return float(np.median(ts))
-
-
-def _dgemm_gflops(N: int, C: int, reps: int) -> float:
-    """float64 GFLOP/s of (C, N) @ (N, N), the shape of the gain's two products."""
-    rng = np.random.default_rng(0)
-    A = rng.standard_normal((C, N))
-    B = rng.standard_normal((N, N))
-    A @ B
-    return 2.0 * N * N * C / _median_time(lambda: A @ B, reps) / 1e9
 
 
 def _training_set(rng, lo, hi, n):

@@ -28,6 +28,9 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 import scipy.linalg as sla  # noqa: E402
 
+from benchmarks._common import dgemm_gflops as bench_dgemm  # noqa: E402
+from benchmarks._common import limit_threads as _limit_threads  # noqa: E402
+from benchmarks._common import median_time as _median_time  # noqa: E402
 from soarbench.gp import ExactGP, SquaredExponential, box_measure  # noqa: E402
 
 # the GP input box of the glider task (DESIGN.md 1): r_therm, psi_therm, V_a, roll, pitch
@@ -39,21 +42,8 @@ PERIODS = [None, 2.0 * np.pi, None, None, None]
 CMDS = np.array([(r, p) for r in (-1.0, 0.0, 1.0) for p in (-1.0, 0.0, 1.0)])
 
 
-def _limit_threads():
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # env vars above already apply when numpy was imported here first
-        return None
-    return threadpool_limits(1)
 
 
-def _median_time(fn, reps: int) -> float:
-    ts = []
-    for _ in range(reps):
-        t = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t)
-    return float(np.median(ts))
 
 
 def _draw(rng, n):
@@ -121,13 +111,6 @@ def bench_step(N: int, rng, reps_refit: int) -> dict:
     return out
 
 
-def bench_dgemm(N: int, C: int, reps: int) -> float:
-    """float64 GFLOP/s of (C, N) @ (N, N), the shape of the decision's products."""
-    rng = np.random.default_rng(0)
-    A = rng.standard_normal((C, N))
-    B = rng.standard_normal((N, N))
-    A @ B
-    return 2.0 * N * N * C / _median_time(lambda: A @ B, reps) / 1e9
 
 
 def bench_gain(N: int, rng, reps: int) -> dict:

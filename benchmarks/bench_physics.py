@@ -18,10 +18,10 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import pathlib  # noqa: E402
 import sys  # noqa: E402
-import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from benchmarks._common import median_time as _median_s  # noqa: E402
 from soarbench.env import EnvParams  # noqa: E402
 from soarbench.physics.glider import Airframe, GliderModel  # noqa: E402
 from soarbench.physics.thermal import ToroidalThermal  # noqa: E402
@@ -39,13 +39,6 @@ def _states(rng: np.random.Generator, n: int) -> np.ndarray:
     ]
 
 
-def _median_s(fn, repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
 
 
 def main(out_dir: pathlib.Path, quick: bool = False) -> dict[str, float]:

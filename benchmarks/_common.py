@@ -1,0 +1,35 @@
+"""Helpers shared by the benchmarks: thread limits, medians of repeated timings, the dgemm rate."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+
+def limit_threads():
+    """Cap BLAS at one thread, as each sweep job runs (None if threadpoolctl is missing)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # the env vars set before numpy's import still apply
+        return None
+    return threadpool_limits(1)
+
+
+def median_time(fn, reps: int) -> float:
+    """Median wall time (s) of ``reps`` calls of ``fn``."""
+    ts = []
+    for _ in range(reps):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return float(np.median(ts))
+
+
+def dgemm_gflops(N: int, C: int, reps: int) -> float:
+    """float64 GFLOP/s of (C, N) @ (N, N), the shape of the look-ahead gain's two products."""
+    rng = np.random.default_rng(0)
+    A = rng.standard_normal((C, N))
+    B = rng.standard_normal((N, N))
+    A @ B  # warm up
+    return 2.0 * N * N * C / median_time(lambda: A @ B, reps) / 1e9
