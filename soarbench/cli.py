@@ -482,7 +482,7 @@ def fit_hypers(
         _fail(f"{run_path} is not a run folder (no {st.RECORD})")
     try:
         agent = st.load_agent(run_path)
-    except FileNotFoundError as exc:
+    except (FileNotFoundError, st.CheckpointError) as exc:
         _fail(str(exc))
     gp = getattr(agent, "gp", None)
     if gp is None or gp.n < 2:

@@ -316,7 +316,7 @@ def run(cfg: Any, run_dir: str | Path, overrides: list[str] | tuple[str, ...] = 
             env = build_env(c)
             agent = build_agent(c, env)
             if ckpt is not None:
-                agent.load_state_dict(ckpt[0], ckpt[1])
+                st.restore_agent(agent, ckpt[0], ckpt[1], run_dir)
             with make_progress(label, c.experiment.episodes, done, interactive) as progress:
                 run_episodes(c, run_id, env, agent, store, done + 1, progress)
             store.compact()

@@ -217,3 +217,14 @@ def test_reading_api_filters_runs_episodes_and_steps(tmp_path):
     with pytest.raises(KeyError, match="unknown filter"):
         st.load_runs(tmp_path, nonsense=1)
     assert st.load_runs(tmp_path / "none").empty
+
+
+def test_an_incompatible_checkpoint_is_one_clear_error():
+    from soarbench.store import CheckpointError, restore_agent
+
+    class Agent:
+        def load_state_dict(self, arrays, meta):
+            raise KeyError("nW")  # what an older GP checkpoint gave before this check
+
+    with pytest.raises(CheckpointError, match="rerun with --force"):
+        restore_agent(Agent(), {}, {}, "runs/x/0")
