@@ -98,9 +98,9 @@ class AgentConfig:
     selection: str = "energy"  # "energy" (w_e, eqs. 17-19), "time" (w_t, eq. 15) or "epsilon"
     rollout: str = "full"  # "full" (eq. 12), "greedy" (eq. 20) or "none"
     gp_kind: str = "exact"  # "exact" or "sparse" (Csato-Opper, section 6.2)
-    alpha: float = 0.5  # SARSA step size (DECISION: chosen by sweep)
-    gamma: float = 0.9  # discount (DECISION: chosen by sweep)
-    lam: float = 0.8  # trace decay lambda (DECISION: chosen by sweep)
+    alpha: float = 0.05  # SARSA step size (DECISION: chosen by the sweep in docs/tuning)
+    gamma: float = 0.9  # discount (DECISION: chosen by the sweep in docs/tuning)
+    lam: float = 0.8  # trace decay lambda (DECISION: chosen by the sweep in docs/tuning)
     epsilon: float = 0.01  # epsilon-greedy exploration rate (paper 8)
     tau_steps: float = 100.0  # time-weight constant tau (eq. 15)
     time_clock: str = "episode"  # w_t clock: "episode" (restarts) or "trial" (DECISION)
