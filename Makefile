@@ -29,12 +29,13 @@ run: install
 
 # The paper protocol (issue 8): five learners and two reference policies x 10 seeds x 50
 # episodes on both cores, then the report into docs/results with the provenance of the run.
+# Seed is the outer loop, so an interrupted protocol has whole seeds done; rerun to resume.
 REPRO_RUNS   ?= runs/paper
 RESULTS      ?= docs/results
 REPRO_AGENTS ?= egp_full,igp_full,egp_greedy,sparse_egp,epsilon_greedy,random,expert
 reproduce: install
 	@start=$$(date +%s); \
-	$(BIN)/soarbench train agent=$(REPRO_AGENTS) seed=0..9 runs_dir=$(REPRO_RUNS) || exit $$?; \
+	$(BIN)/soarbench train seed=0..9 agent=$(REPRO_AGENTS) runs_dir=$(REPRO_RUNS) || exit $$?; \
 	end=$$(date +%s); \
 	$(BIN)/soarbench report $(REPRO_RUNS) --out $(RESULTS) || exit $$?; \
 	$(BIN)/python -m soarbench.provenance --out $(RESULTS)/RUN.md --wall-s $$((end - start)) \

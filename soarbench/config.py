@@ -79,11 +79,15 @@ class EnvConfig:
 class GPConfig:
     """Gaussian-process value function (paper section 3, eq. 8)."""
 
-    name: str = "default"  # label of the hyperparameter set (and where it came from)
-    # order: r_therm (m), psi_therm (rad), V_a (m/s), roll_cmd, pitch_cmd (DECISION until fitted)
-    length_scales: list[float] = field(default_factory=lambda: [25.0, 0.8, 3.0, 0.8, 0.8])
-    signal_var: float = 1.0e6  # sigma_f^2 in (J/kg)^2 (DECISION: sigma_f = 1000 J/kg)
-    noise_var: float = 900.0  # sigma_n^2 in (J/kg)^2 (DECISION: sigma_n = 0.03 sigma_f)
+    # Defaults: conf/gp/fitted.yaml, fitted offline as paper 3.1 (docs/tuning/README.md); the
+    # starting guesses of the initial run are conf/gp/default.yaml (gp=default).
+    name: str = "fitted"  # label of the hyperparameter set (and where it came from)
+    # order: r_therm (m), psi_therm (rad), V_a (m/s), roll_cmd, pitch_cmd
+    length_scales: list[float] = field(default_factory=lambda: [
+        64.72480594190286, 0.31473098668105975, 5.254954163997159, 3.443833788567814,
+        2.434914041525949])
+    signal_var: float = 516740.5830734788  # sigma_f^2 in (J/kg)^2 (fitted)
+    noise_var: float = 1.0e5  # sigma_n^2 in (J/kg)^2 (DECISION: fit gave 8561; raised, stable)
     periodic: str = "images"  # bearing kernel: "images" (sum over 2 pi shifts, positive definite;
     # DECISION) or "wrapped" (squared wrapped difference, the paper's wording; can go indefinite)
     check_every: int = 0  # refactor from scratch and compare every K adds (0: never)
@@ -98,9 +102,9 @@ class AgentConfig:
     selection: str = "energy"  # "energy" (w_e, eqs. 17-19), "time" (w_t, eq. 15) or "epsilon"
     rollout: str = "full"  # "full" (eq. 12), "greedy" (eq. 20) or "none"
     gp_kind: str = "exact"  # "exact" or "sparse" (Csato-Opper, section 6.2)
-    alpha: float = 0.05  # SARSA step size (DECISION: chosen by the sweep in docs/tuning)
-    gamma: float = 0.9  # discount (DECISION: chosen by the sweep in docs/tuning)
-    lam: float = 0.8  # trace decay lambda (DECISION: chosen by the sweep in docs/tuning)
+    alpha: float = 0.5  # SARSA step size (DECISION: docs/tuning)
+    gamma: float = 0.9  # discount (DECISION: docs/tuning)
+    lam: float = 0.8  # trace decay lambda (DECISION: docs/tuning)
     epsilon: float = 0.01  # epsilon-greedy exploration rate (paper 8)
     tau_steps: float = 100.0  # time-weight constant tau (eq. 15)
     time_clock: str = "episode"  # w_t clock: "episode" (restarts) or "trial" (DECISION)

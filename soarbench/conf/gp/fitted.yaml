@@ -6,6 +6,8 @@
 name: fitted
 length_scales: [64.72480594190286, 0.31473098668105975, 5.254954163997159, 3.443833788567814, 2.434914041525949]
 signal_var: 516740.5830734788
-noise_var: 8560.977597281091
+# The fit gave noise_var 8560.98; raised to 1e5 (DECISION, docs/tuning/README.md): below about
+# sigma_n = 0.3 sigma_f a target move overshoots the value at the next state and the targets diverge.
+noise_var: 1.0e5
 periodic: images
 check_every: 0
