@@ -424,6 +424,8 @@ def report(
     """Rebuild the paper's tables and figures from the run database."""
     from soarbench.report import ReportError, build_report
 
+    if out.exists() and not out.is_dir():
+        _fail(f"--out {out}: is a file; it must be a folder (made if missing)")
     try:
         build_report(runs_dir, out, ci=ci.value, skip_bad=skip_bad)
     except ReportError as exc:
@@ -502,6 +504,7 @@ def fit_hypers(
             f"{gp.n} points), commit {rec.get('git_commit')}; NLML {float(nlml):.6g}\n"
             + yaml.safe_dump(data, sort_keys=False))
     if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
         out.write_text(text)
     typer.echo(text, nl=False)
 

@@ -160,6 +160,7 @@ SPARSE_SCORES = ("loo",)  # leave-one-out |alpha_i| / (K_y^-1)_ii (the KL score 
 PERIODIC_FORMS = ("images", "wrapped")
 THERMAL_KINDS = ("toroidal", "none")
 N_GP_INPUTS = 5  # [r_therm, psi_therm, V_a, roll_cmd, pitch_cmd]
+MAX_STEPS_CAP = 1_000_000  # the step log preallocates one row per allowed step
 
 
 class ConfigError(ValueError):
@@ -226,8 +227,8 @@ def validate(cfg: Any) -> RunConfig:
     _check(isinstance(c.seed, int) and c.seed >= 0, "seed", c.seed, "must be an integer >= 0")
     _check(c.experiment.episodes >= 1, "experiment.episodes", c.experiment.episodes,
            "must be an integer >= 1")
-    _check(c.experiment.max_steps >= 1, "experiment.max_steps", c.experiment.max_steps,
-           "must be an integer >= 1")
+    _check(1 <= c.experiment.max_steps <= MAX_STEPS_CAP, "experiment.max_steps",
+           c.experiment.max_steps, f"must be an integer in [1, {MAX_STEPS_CAP}]")
     _check(bool(c.runs_dir), "runs_dir", c.runs_dir, "must be a non-empty path")
     _check(c.blas_threads >= 1, "blas_threads", c.blas_threads, "must be an integer >= 1")
 
@@ -248,6 +249,24 @@ def validate(cfg: Any) -> RunConfig:
     _check(_finite(a.gamma_thres) and 0 < a.gamma_thres < 1, "agent.gamma_thres",
            a.gamma_thres, "must lie in (0, 1)")
     _one_of("agent.level_gain", a.level_gain, LEVEL_GAINS)
+    if a.kind == "gp_sarsa" and a.rollout != "none":
+        from soarbench.agents.rollout import MAX_DEPTH, rollout_depth
+
+        try:
+            rollout_depth(a.gamma_r, a.gamma_thres)
+        except ValueError:
+            _check(False, "agent.gamma_thres", a.gamma_thres,
+                   f"gives a look-ahead deeper than {MAX_DEPTH} levels with "
+                   f"agent.gamma_r={a.gamma_r}: raise it")
+    if a.kind == "expert" and a.params:
+        import inspect
+
+        from soarbench.physics.expert import expert_action
+
+        known = [q.name for q in inspect.signature(expert_action).parameters.values()
+                 if q.kind is inspect.Parameter.KEYWORD_ONLY]
+        unknown = sorted(set(a.params) - set(known))
+        _check(not unknown, "agent.params", unknown, f"expert constants are: {', '.join(known)}")
     _check(a.sparse_budget >= 1, "agent.sparse_budget", a.sparse_budget,
            "must be an integer >= 1")
     if a.beta_tol is not None:
@@ -289,6 +308,9 @@ def validate(cfg: Any) -> RunConfig:
                 "rho_kgpm3", "g_mps2", "start_airspeed_mps"):
         _positive(f"env.{key}", getattr(e, key))
     _check(e.substep_s <= e.dt_s, "env.substep_s", e.substep_s, "must not exceed env.dt_s")
+    n_sub = e.dt_s / e.substep_s
+    _check(abs(n_sub - round(n_sub)) < 1e-9, "env.substep_s", e.substep_s,
+           f"must divide env.dt_s={e.dt_s} into a whole number of RK4 substeps")
     for key in ("bank_limit_deg", "gamma_limit_deg"):
         v = getattr(e, key)
         _check(_finite(v) and 0 < v < 90, f"env.{key}", v, "must lie in (0, 90) degrees")

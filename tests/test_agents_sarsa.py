@@ -5,6 +5,7 @@ that every target and every choice can be computed independently. The look-ahead
 kinematic stand-in for the no-wind model (defined here; the dynamics are not under test).
 """
 
+import copy
 import dataclasses
 import json
 
@@ -120,14 +121,12 @@ def test_chain_targets_equal_hand_computed_td_lambda():
             0.5 * (2 - 0.72 * 3 + 0.72**2 * 4),  # 0.9568
             0.5 * (-3 + 0.72 * 4),  # -0.06
             0.5 * 4]  # 2.0
-    assert np.allclose(hand, [1.188896, 0.9568, -0.06, 2.0])
     np.testing.assert_allclose(agent.gp.y, hand, rtol=1e-9, atol=1e-12)
     assert agent.n_obs == agent.bv_size == 4
 
     # episode 2, truncated: traces restart, so episode-1 targets move only through the
     # bootstrap. The last s' is s0 of episode 1: the greedy a' is the stored action there, with
     # Qbar = y1 sf2 / (sf2 + sn2) (one isolated point), and truncation bootstraps on it.
-    a0 = int(np.flatnonzero((COMMANDS == agent.gp.X[0, 3:5]).all(axis=1))[0])
     states2 = isolated_states([20.0, 21.0, 10.0])
     run_episode(agent, states2, [5.0, -1.0], terminal=False, truncated=True)
     q_boot = hand[0] / (1.0 + 1e-6)
@@ -136,7 +135,6 @@ def test_chain_targets_equal_hand_computed_td_lambda():
     np.testing.assert_allclose(agent.gp.y[:4], hand, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(agent.gp.y[4:], hand2, rtol=1e-9, atol=1e-12)
     assert agent.n_obs == 6
-    assert a0 in range(9)
 
 
 # ---------------------------------------------------------------- dense transcription
@@ -457,3 +455,13 @@ def test_first_decision_on_empty_gp_is_a_seeded_random_tie_break():
     again = [make_agent(config(seed=s, selection="epsilon", rollout="none"), MODEL)
              .begin_episode(obs, info_of(state)) for s in range(40)]
     assert firsts == again
+
+
+def test_diverged_values_stop_the_run_instead_of_flying_action_zero(trained_agent):
+    # a GP whose weights are not finite must not make argmax fall back to index 0 (a dive)
+    agent = copy.deepcopy(trained_agent)
+    agent.gp.alpha[:] = np.nan
+    state = np.array([120.0, 140.0, 100.0, 14.0, 0.0, 0.0, 2.0])
+    assert np.isnan(agent.q_values(MODEL.relative_state(state))).all()
+    with pytest.raises(FloatingPointError, match="not finite"):
+        agent._decide(MODEL.relative_state(state)[0], info_of(state))

@@ -38,6 +38,10 @@ def test_expand_ranges():
     (["experiment.episodes=0"], ["experiment.episodes=0", ">= 1"]),
     (["gp.length_scales=[25,0.8,-3,0.8,0.8]"], ["gp.length_scales", "> 0"]),
     (["seed=0,1", "experiment.episodes=1,0"], ["experiment.episodes=0"]),  # a later job's value
+    (["agent.gamma_r=0.9", "agent.gamma_thres=0.01"], ["agent.gamma_thres", "deeper than 4"]),
+    (["env.substep_s=0.3"], ["env.substep_s", "whole number of RK4 substeps"]),
+    (["experiment.max_steps=10000000"], ["experiment.max_steps", "[1, 1000000]"]),
+    (["agent=expert", "+agent.params.nope=1"], ["agent.params", "capture_radius_m"]),
 ])
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, words):
     runs = tmp_path / "runs"

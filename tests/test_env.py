@@ -209,7 +209,12 @@ def test_lookahead_model_contract():
     actions = rng.integers(0, 9, 30)
     still = GliderModel(Airframe(), EnvParams(), wind=None).step(states, actions)
     assert look.step(states, actions).tobytes() == still.tobytes()
-    np.testing.assert_array_equal(look.relative_state(states), relative_state(states, (150, 150)))
+    # relative state by hand: distance, compass bearing of the centre minus heading in (-pi, pi]
+    dx, dy = 150.0 - states[:, 0], 150.0 - states[:, 1]
+    bearing = np.arctan2(dx, dy) - states[:, 6]
+    bearing = np.pi - np.mod(np.pi - bearing, 2 * np.pi)
+    want = np.column_stack([np.hypot(dx, dy), bearing, states[:, 3]])
+    np.testing.assert_allclose(look.relative_state(states), want, atol=1e-12)
     # Off-centre thermal: the box corner distance moves with it.
     moved = SoaringEnv(thermal=ToroidalThermal(centre_m=(100.0, 120.0, 150.0)))
     assert moved.lookahead_model().state_box()[1][0] == pytest.approx(np.hypot(200.0, 180.0))

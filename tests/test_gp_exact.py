@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from soarbench.gp import ExactGP, SquaredExponential
-from tests import test_gp_oracle as ref
+from tests import _gp_oracle as ref
 
 
 @pytest.fixture(autouse=True)

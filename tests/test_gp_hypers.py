@@ -6,7 +6,7 @@ import scipy.linalg as sla
 
 from soarbench.gp import fit_hyperparameters
 from soarbench.gp.hypers import nlml_and_grad
-from tests import test_gp_oracle as ref
+from tests import _gp_oracle as ref
 
 
 @pytest.fixture(autouse=True)

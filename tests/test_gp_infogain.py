@@ -6,7 +6,7 @@ from scipy.integrate import quad
 
 from soarbench.gp import ExactGP, SquaredExponential
 from soarbench.gp.infogain import dim_factor
-from tests import test_gp_oracle as ref
+from tests import _gp_oracle as ref
 
 
 @pytest.fixture(autouse=True)

@@ -5,7 +5,7 @@ import pytest
 import scipy.linalg as sla
 
 from soarbench.gp import ExactGP, SparseGP, SquaredExponential
-from tests import test_gp_oracle as ref
+from tests import _gp_oracle as ref
 
 
 @pytest.fixture(autouse=True)

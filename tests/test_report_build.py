@@ -252,9 +252,8 @@ def test_value_grid_is_max_over_actions():
 
 
 def test_figure7_from_a_checkpointed_gp(runs, tmp_path):
-    gpmod = pytest.importorskip("soarbench.gp")
-    if not hasattr(gpmod, "ExactGP"):
-        pytest.skip("soarbench.gp does not export ExactGP yet")
+    import soarbench.gp as gpmod
+
     kernel = gpmod.SquaredExponential([25.0, 0.8, 3.0, 0.8, 0.8], 1e6, [None, 2 * np.pi, None,
                                                                          None, None])
     gp = gpmod.ExactGP(kernel, 900.0, [0, -np.pi, 9.54, -1, -1], [212.1, np.pi, 36.6, 1, 1])

@@ -191,6 +191,11 @@ class GPSarsaAgent:
         """Lines 10-18: the action at (obs, info), its Qbar, and the decision record."""
         t0 = time.perf_counter()
         q, info_values, weight, timing = self.evaluate(obs, info)
+        if not np.all(np.isfinite(q)) or np.any(np.isinf(info_values)):
+            # a diverged GP would otherwise pick index 0 (a dive) forever and look like a result
+            raise FloatingPointError(
+                f"GP values are not finite at N = {self.gp.n} points (Qbar {q.tolist()}); "
+                "the targets diverged: raise gp.noise_var or lower agent.alpha")
         if self.selection == "epsilon":
             action, _ = epsilon_greedy(q, self.epsilon, self.rng)
         else:
