@@ -36,6 +36,7 @@ also leaves out ``seed``: the trials of one configuration share it.
 from __future__ import annotations
 
 import datetime as dt
+import functools
 import hashlib
 import io
 import json
@@ -133,8 +134,13 @@ def run_id_of(cfg_hash: str) -> str:
     return cfg_hash[:12]
 
 
+@functools.cache
 def git_commit() -> tuple[str | None, bool | None]:
-    """(commit, dirty) of the source tree holding this package, or (None, None) outside git."""
+    """(commit, dirty) of the source tree holding this package, or (None, None) outside git.
+
+    Read once per process: a reused launcher worker keeps running the code it imported, so a
+    commit made later must not be recorded for the runs it goes on to start.
+    """
     root = Path(__file__).resolve().parent.parent
     try:
         commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,

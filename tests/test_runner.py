@@ -130,7 +130,7 @@ app(sys.argv[2:])
 """
 
 
-@pytest.mark.parametrize("agent", ["epsilon_greedy", "sparse_egp"])
+@pytest.mark.parametrize("agent", ["epsilon_greedy", "sparse_egp", "egp_full"])
 def test_sigkill_mid_episode_then_resume_equals_an_uninterrupted_run(tmp_path, agent):
     args = [f"agent={agent}", "seed=0", *QUICK, "experiment.episodes=3"]
     ref, killed = tmp_path / "ref", tmp_path / "killed"
