@@ -193,6 +193,35 @@ def test_final_episode_table_beside_both_statistics(runs, report):
     assert row["boot_lo"] <= row["iqm"] <= row["boot_hi"]
 
 
+def test_compute_table_from_hand_set_wall_and_decision_times(tmp_path):
+    import json
+
+    for job, wall_s in enumerate((60.0, 180.0, 90.0)):
+        path = write_run(tmp_path, "sweep_egp", job, "egp_full", job, n_episodes=4)
+        rec = json.loads((path / "run.json").read_text())
+        (path / "run.json").write_text(json.dumps({**rec, "wall_s": wall_s}))
+        steps = pd.read_parquet(path / "steps.parquet")
+        steps["decision_ms"] = 2.0 * steps["n_obs"] + job  # known function of N
+        steps.to_parquet(path / "steps.parquet", index=False)
+    res = build_report(tmp_path, tmp_path / "out", n_resamples=200)
+    assert (tmp_path / "out" / "compute.md") in res.files
+    row = pd.read_csv(tmp_path / "out" / "compute.csv").iloc[0]
+    steps = pd.concat([pd.read_parquet(p)
+                       for p in sorted(tmp_path.glob("sweep_egp/*/steps.parquet"))])
+    assert row["trial_wall_min_median"] == pytest.approx(1.5)  # median(1, 3, 1.5) minutes
+    assert row["trial_wall_min_max"] == pytest.approx(3.0)
+    assert row["core_min_total"] == pytest.approx(5.5)
+    assert row["steps_per_trial"] == pytest.approx(len(steps) / 3)
+    n_max = steps["n_obs"].max()
+    assert row["n_obs_max"] == n_max
+    top = steps[steps["n_obs"] >= 0.95 * n_max]
+    assert row["decision_ms_median_at_max_n"] == pytest.approx(np.median(top["decision_ms"]))
+    assert row["decision_ms_mean"] == pytest.approx(steps["decision_ms"].mean())
+    final_n = [pd.read_parquet(p)["n_obs"].iloc[-1]
+               for p in sorted(tmp_path.glob("sweep_egp/*/episodes.parquet"))]
+    assert row["n_obs_final_mean"] == pytest.approx(np.mean(final_n))
+
+
 def test_trajectory_figures_draw_the_step_log(runs, report):
     res, drawn = report
     path = runs / "sweep_egp_full" / "0"  # the default trial: lowest seed of egp_full

@@ -10,6 +10,7 @@ their seed-free group hash (trials of one configuration), and writes into ``out_
 | ``table2_terminations.{md,csv,tex}`` | paper Table 2: terminations summed over trials, + timeout |
 | ``claims.{md,csv,tex}`` | the paper's section-8 claims, each holds yes/no, with its numbers |
 | ``final_episode.{md,csv,tex}`` | last episode of each curve: mean [t] and IQM [bootstrap] |
+| ``compute.{md,csv,tex}`` | wall time per trial, core time, decision time at the largest N |
 | ``curves_{reward,energy,cumsteps}.csv`` | exactly what Figures 4-6 draw |
 | ``figure4_reward``, ``figure5_energy``, ``figure6_cumsteps`` ``.{png,pdf}`` | paper Figures 4-6 |
 | ``figure7_value.{png,pdf}`` | paper Figure 7: max_a Q over distance and bearing, 4 airspeeds |
@@ -75,6 +76,19 @@ def _pick_run(runset: RunSet, figure7_run: str | None):
     pool = [g for g in learners if g.agent == "egp_full"] or learners or runset.groups
     g = pool[0]
     return g, next(g.runs.itertuples())
+
+
+def _group_steps(runset: RunSet, skip_bad: bool) -> dict[str, pd.DataFrame]:
+    """n_obs and decision_ms of every step of each group's trials, one read per run."""
+    out = {}
+    for g in runset.groups:
+        frames = [load_steps(runset.runs_dir, r.run_id, r.path, skip_bad=skip_bad,
+                             columns=("n_obs", "decision_ms"))
+                  for r in g.runs.itertuples()]
+        frames = [f for f in frames if f is not None]
+        out[g.group_hash] = (pd.concat(frames, ignore_index=True) if frames else
+                             pd.DataFrame({"n_obs": [], "decision_ms": []}))
+    return out
 
 
 def _groups_table(runset: RunSet, ci: str) -> pd.DataFrame:
@@ -154,6 +168,15 @@ def build_report(runs_dir="runs", out_dir="report", ci: str = "t", skip_bad: boo
                             "Mean [t_lo, t_hi] (the paper's statistic) beside the interquartile "
                             "mean [boot_lo, boot_hi] (bootstrap, fixed random state).",
                             table=fin, files=tuple(files)))
+
+    comp = tables.compute_table(runset, _group_steps(runset, skip_bad))
+    cap = ("Wall time of a trial (run records, all attempts), core time of the group, and the "
+           "decision time per step: mean, median, and median over the steps with n_obs within "
+           f"{100 * (1 - tables.MAX_N_FRACTION):.0f} % of the group's largest n_obs. Timings "
+           "depend on the machine and its load.")
+    files = tables.write_table(comp, out, "compute", f"Compute. {cap}", digits=2)
+    res.files += files
+    sections.append(Section("Compute", cap, table=comp, files=tuple(files)))
 
     sections += _figure7(res, out, run.path, steps, cfg, who)
     sections += _figures89(res, out, run, steps, cfg, group, who)

@@ -128,10 +128,12 @@ def load_config_dict(run_path: str | Path) -> dict:
 
 
 def load_steps(runs_dir: str | Path, run_id: str, run_path: str | Path,
-               skip_bad: bool = False) -> pd.DataFrame | None:
-    """The step log of one run (the columns the figures use); None if bad and ``skip_bad``."""
+               skip_bad: bool = False,
+               columns: tuple[str, ...] = STEP_COLUMNS) -> pd.DataFrame | None:
+    """The step log of one run (by default the columns the figures use); None if bad and
+    ``skip_bad``."""
     try:
-        steps = store.load_steps(str(runs_dir), columns=list(STEP_COLUMNS), run_id=run_id)
+        steps = store.load_steps(str(runs_dir), columns=list(columns), run_id=run_id)
     except Exception as exc:  # pyarrow raises several types for a torn file
         if skip_bad:
             return None

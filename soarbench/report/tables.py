@@ -9,6 +9,8 @@
   the figures plot these tables and nothing else.
 - Final episode (robustness view): each curve's last episode with both the paper's statistic
   (mean, Student-t) and the interquartile mean with a bootstrap interval.
+- Compute: what each agent cost, from the run records' wall time and the step log's decision
+  time, beside the training-set size it reached (the cost of a GP decision grows with N^2).
 
 Reference policies (random, expert) appear as reference rows, marked "(not learning)"; the paper has
 no value for them. Paper values come from ``soarbench/reference/`` (Chung, Lawrance & Sukkarieh,
@@ -141,6 +143,42 @@ def final_table(runset: RunSet, n_resamples: int = stats.BOOTSTRAP_RESAMPLES) ->
                 "mean": m[0], "t_lo": tlo[0], "t_hi": thi[0],
                 "iqm": q[0], "boot_lo": blo[0], "boot_hi": bhi[0],
             })
+    return pd.DataFrame(rows)
+
+
+MAX_N_FRACTION = 0.95  # "at the largest N": steps whose n_obs is within 5 % of the group's max
+
+
+def compute_table(runset: RunSet, group_steps: dict[str, pd.DataFrame]) -> pd.DataFrame:
+    """Cost per group: wall time of a trial, core time in all, decision time overall and at the
+    largest training-set size the group reached.
+
+    ``group_steps`` maps a group_hash to its trials' step rows (columns ``n_obs``,
+    ``decision_ms``). Wall times are the run records' ``wall_s`` (all attempts of a run).
+    """
+    rows = []
+    for g in runset.groups:
+        steps = group_steps[g.group_hash]
+        wall_s = g.runs["wall_s"].to_numpy(dtype=float)
+        n_obs = steps["n_obs"].to_numpy(dtype=float)
+        ms = steps["decision_ms"].to_numpy(dtype=float)
+        n_max = float(n_obs.max()) if len(n_obs) else np.nan
+        at_max = n_obs >= MAX_N_FRACTION * n_max
+        last = g.episodes.loc[g.episodes.groupby("run_id")["episode"].idxmax(), "n_obs"]
+        rows.append({
+            "algorithm": display_label(g), "agent": g.agent, "role": _role(g),
+            "trials": g.n_trials,
+            "trial_wall_min_median": float(np.median(wall_s)) / 60.0,
+            "trial_wall_min_max": float(wall_s.max()) / 60.0,
+            "core_min_total": float(wall_s.sum()) / 60.0,
+            "steps_per_trial": len(steps) / g.n_trials,
+            "n_obs_final_mean": float(last.mean()),
+            "n_obs_max": n_max,
+            "decision_ms_mean": float(ms.mean()),
+            "decision_ms_median": float(np.median(ms)),
+            "decision_ms_median_at_max_n": float(np.median(ms[at_max])) if at_max.any()
+            else np.nan,
+        })
     return pd.DataFrame(rows)
 
 
