@@ -22,11 +22,12 @@ SCALES = (1.0, 1.1, 0.9, 1.2, 0.8, 1.3)  # per-episode width factors, shared by 
 
 
 def _curves(final, widths, n_episodes=6):
-    """Curves over n episodes: centre = final at every episode, half-width per agent."""
+    """Curves over n episodes: centre = final at every episode, half-width per agent; plus a
+    random reference policy below every learner (the claims must ignore it)."""
     rows = []
-    for a, f, w in zip(AGENTS, final, widths, strict=True):
+    for a, f, w in zip([*AGENTS, "random"], [*final, -99.0], [*widths, 1.0], strict=True):
         for e, scale in zip(range(1, n_episodes + 1), SCALES, strict=False):
-            rows.append({"agent": a, "episode": e, "centre": f,
+            rows.append({"agent": a, "reference": a == "random", "episode": e, "centre": f,
                          "ci_lo": f - w * scale, "ci_hi": f + w * scale})
     return pd.DataFrame(rows)
 
