@@ -27,7 +27,8 @@ def _curves(final, widths, n_episodes=6):
     rows = []
     for a, f, w in zip([*AGENTS, "random"], [*final, -99.0], [*widths, 1.0], strict=True):
         for e, scale in zip(range(1, n_episodes + 1), SCALES, strict=False):
-            rows.append({"agent": a, "reference": a == "random", "episode": e, "centre": f,
+            rows.append({"agent": a, "role": "reference" if a == "random" else "learner",
+                         "episode": e, "centre": f,
                          "ci_lo": f - w * scale, "ci_hi": f + w * scale})
     return pd.DataFrame(rows)
 

@@ -8,7 +8,7 @@ Inputs (as built by :mod:`soarbench.report.tables`, Student-t curves: the paper'
 - ``t1``: Table 1 rows, columns ``agent``, ``role``, ``n_obs_mean``.
 - ``t2``: Table 2 rows, columns ``agent``, ``role``, ``success``, ``crash``.
 - ``reward``, ``energy``: curve tables, one row per (agent, episode), columns ``agent``,
-  ``reference`` (True for a reference policy), ``episode``, ``centre``, ``ci_lo``, ``ci_hi``.
+  ``role``, ``episode``, ``centre``, ``ci_lo``, ``ci_hi``.
 
 Interval widths are compared episode by episode (the width ``ci_hi - ci_lo`` across trials at each
 episode); "larger" means a larger mean width over the episodes, and "significantly smaller" a
@@ -25,12 +25,7 @@ SIGNIFICANCE = 0.05  # level of the one-sided Wilcoxon test on paired interval w
 
 
 def _learners(df: pd.DataFrame) -> pd.DataFrame:
-    """The learners' rows: tables mark reference policies by ``role``, curves by ``reference``."""
-    if "role" in df:
-        return df[df["role"] == "learner"]
-    if "reference" in df:
-        return df[~df["reference"].astype(bool)]
-    return df
+    return df[df["role"] == "learner"] if "role" in df else df
 
 
 def _argmax_claim(df: pd.DataFrame, column: str, agent: str, what: str) -> tuple[str, str]:

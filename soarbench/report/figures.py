@@ -36,7 +36,7 @@ def curve_figure(curves: pd.DataFrame, ylabel: str, title: str) -> Figure:
     """Figures 4-6 from a curve table (one row per group and episode)."""
     fig, ax = plt.subplots(figsize=(7.5, 4.5))
     for i, (name, c) in enumerate(curves.groupby("algorithm", sort=False)):
-        ref = bool(c["reference"].iloc[0])
+        ref = c["role"].iloc[0] == "reference"
         colour = f"C{i % 10}"
         ax.plot(c["episode"], c["centre"], ls="--" if ref else "-", color=colour, lw=1.4,
                 label=name, gid=f"centre:{name}")

@@ -121,7 +121,7 @@ def curve_table(runset: RunSet, metric: str, ci: str = "t", every: int = 5,
         episodes = np.arange(1, x.shape[1] + 1)
         frames.append(pd.DataFrame({
             "algorithm": display_label(g), "agent": g.agent, "group_hash": g.group_hash,
-            "reference": g.reference, "episode": episodes, "n_trials": g.n_trials,
+            "role": _role(g), "episode": episodes, "n_trials": g.n_trials,
             "statistic": "mean" if ci == "t" else "iqm", "interval": ci,
             "centre": centre, "ci_lo": lo, "ci_hi": hi,
             "show_interval": np.isin(episodes, stats.interval_episodes(x.shape[1], i, every)),
