@@ -82,8 +82,7 @@ def _group_steps(runset: RunSet, skip_bad: bool) -> dict[str, pd.DataFrame]:
     """n_obs and decision_ms of every step of each group's trials, one read per run."""
     out = {}
     for g in runset.groups:
-        frames = [load_steps(runset.runs_dir, r.run_id, r.path, skip_bad=skip_bad,
-                             columns=("n_obs", "decision_ms"))
+        frames = [load_steps(r.path, skip_bad=skip_bad, columns=("n_obs", "decision_ms"))
                   for r in g.runs.itertuples()]
         frames = [f for f in frames if f is not None]
         out[g.group_hash] = (pd.concat(frames, ignore_index=True) if frames else
@@ -118,7 +117,7 @@ def build_report(runs_dir="runs", out_dir="report", ci: str = "t", skip_bad: boo
     group, run = _pick_run(runset, figure7_run)
     who = f"{tables.display_label(group)}, seed {run.seed} ({run.run_id})"
     cfg = load_config_dict(run.path)
-    steps = load_steps(runset.runs_dir, run.run_id, run.path, skip_bad=skip_bad)
+    steps = load_steps(run.path, skip_bad=skip_bad)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     res = ReportResult(out, notes=list(runset.notes))

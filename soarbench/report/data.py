@@ -2,8 +2,8 @@
 
 ### Description
 Reads the run database (DESIGN.md section 4) through ``soarbench.store``'s reading API
-(load_runs, load_episodes, load_steps, load_config); a Parquet file is opened on its own only to
-name it when the store's bulk read fails. Runs are grouped by their seed-free ``group_hash``:
+(load_runs, load_episodes, load_config, RunStore.read_steps); a Parquet file is opened on its own
+only to name it when the store's bulk read fails. Runs are grouped by their seed-free ``group_hash``:
 two groups that differ in anything but the seed are never pooled. Runs that are not COMPLETED
 are listed and left out.
 
@@ -127,13 +127,12 @@ def load_config_dict(run_path: str | Path) -> dict:
     return OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)
 
 
-def load_steps(runs_dir: str | Path, run_id: str, run_path: str | Path,
-               skip_bad: bool = False,
+def load_steps(run_path: str | Path, skip_bad: bool = False,
                columns: tuple[str, ...] = STEP_COLUMNS) -> pd.DataFrame | None:
     """The step log of one run (by default the columns the figures use); None if bad and
-    ``skip_bad``."""
+    ``skip_bad``. Read from the run's own directory: no scan of the other run records."""
     try:
-        steps = store.load_steps(str(runs_dir), columns=list(columns), run_id=run_id)
+        steps = store.RunStore(run_path).read_steps(list(columns)).to_pandas()
     except Exception as exc:  # pyarrow raises several types for a torn file
         if skip_bad:
             return None
