@@ -3,9 +3,9 @@
 ### Description
 Reads the run database (DESIGN.md section 4) through ``soarbench.store``'s reading API
 (load_runs, load_episodes, load_config, RunStore.read_steps); a Parquet file is opened on its own
-only to name it when the store's bulk read fails. Runs are grouped by their seed-free ``group_hash``:
-two groups that differ in anything but the seed are never pooled. Runs that are not COMPLETED
-are listed and left out.
+only to name it when the store's bulk read fails. Runs are grouped by their seed-free
+``group_hash``: two groups that differ in anything but the seed are never pooled. Runs that are
+not COMPLETED are listed and left out.
 
 ### Errors
 Every problem the user must fix raises :class:`ReportError` with one line naming the file or run.
