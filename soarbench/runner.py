@@ -54,7 +54,9 @@ from soarbench.config import CONF_DIR, RunConfig, register_configs, validate
 log = logging.getLogger("soarbench.runner")
 
 STATE_COLUMNS = ("x_m", "y_m", "alt_m", "airspeed_mps", "bank_rad", "gamma_rad", "heading_rad")
-DECISION_KEYS = ("q_value", "info_value", "omega", "decision_ms")
+# decision record keys logged per step, with the value an agent that does not report one gets
+DECISION_DEFAULTS = {"q_value": np.nan, "info_value": np.nan, "omega": np.nan,
+                     "decision_ms": np.nan, "greedy_action": -1, "info_action": -1}
 
 
 class Interrupted(Exception):
@@ -120,8 +122,8 @@ class StepLog:
         c["action"][i] = action
         c["roll_cmd"][i], c["pitch_cmd"][i] = self.commands[action]
         c["reward"][i] = reward
-        for key in DECISION_KEYS:
-            c[key][i] = decision.get(key, np.nan)
+        for key, default in DECISION_DEFAULTS.items():
+            c[key][i] = decision.get(key, default)
         c["n_obs"][i] = n_obs
         self.n = i + 1
 
@@ -304,6 +306,12 @@ def run(cfg: Any, run_dir: str | Path, overrides: list[str] | tuple[str, ...] = 
         store.wipe()
     else:
         ckpt = store.load_checkpoint()
+        written = str(rec.get("schema_version", st.SCHEMA_VERSION))
+        if ckpt is not None and written != st.SCHEMA_VERSION:
+            # its logs so far have other columns: appending would mix two schemas in one run
+            raise st.CheckpointError(
+                f"{run_dir}: started with step-log schema {written}, this soarbench writes "
+                f"schema {st.SCHEMA_VERSION}: rerun with --force or into another runs_dir")
     done = int(ckpt[2]["episodes_done"]) if ckpt else 0
     (run_dir / st.STEPS_FILE).unlink(missing_ok=True)  # rebuilt from steps/ at the end
     store.truncate(done)

@@ -59,7 +59,7 @@ import pyarrow.parquet as pq
 
 from soarbench.config import RUNTIME_KEYS, RunConfig, as_run_config
 
-SCHEMA_VERSION = "1"
+SCHEMA_VERSION = "2"  # 2: step columns greedy_action, info_action
 RUNNING, COMPLETED, FAILED, INTERRUPTED = "RUNNING", "COMPLETED", "FAILED", "INTERRUPTED"
 STATUSES = (RUNNING, COMPLETED, FAILED, INTERRUPTED)
 HEARTBEAT_S = 5.0  # how often a running job refreshes its heartbeat
@@ -87,6 +87,8 @@ STEP_SCHEMA = _schema("steps", [
     ("stall", pa.bool_()), ("crash", pa.bool_()), ("termination", pa.string()),
     ("q_value", _F64), ("info_value", _F64), ("omega", _F64), ("n_obs", _I64),
     ("decision_ms", _F64),
+    # soarbench's additions after DESIGN.md's columns (schema 2): which action each term alone picks
+    ("greedy_action", _I8), ("info_action", _I8),
 ])
 EPISODE_SCHEMA = _schema("episodes", [
     ("run_id", pa.string()), ("episode", _I32), ("steps", _I32), ("total_reward", _F64),

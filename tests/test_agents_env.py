@@ -26,8 +26,12 @@ def test_learner_completes_two_episodes(name):
             assert np.isfinite(d["q_value"]) and d["decision_ms"] >= 0
             if cfg.agent.selection == "epsilon":
                 assert np.isnan(d["info_value"]) and np.isnan(d["omega"])
+                assert d["info_action"] == -1
             else:
                 assert d["info_value"] > 0 and 0 < d["omega"] <= 1
+                assert -1 <= d["info_action"] <= 8  # -1: tied (mirror-image actions early on)
+                if d["greedy_action"] == d["info_action"] >= 0:  # both terms agree: so does J
+                    assert action == d["greedy_action"]
             if cfg.agent.selection == "time":  # w_t of the step within the episode
                 assert d["omega"] == pytest.approx(1 / (1 + env.steps / 100))
             if cfg.agent.selection == "energy":

@@ -332,6 +332,21 @@ def test_shared_state_q_values_equal_gp_mean(trained_agent):
     assert np.ptp(want) > 1.0  # not all zero
 
 
+def test_decision_logs_the_argmax_of_each_term_alone(trained_agent):
+    agent = copy.deepcopy(trained_agent)  # begin_episode changes the agent; the fixture is shared
+    state = np.array([130.0, 160.0, 120.0, 16.0, 0.1, 0.05, 1.2])
+    obs = MODEL.relative_state(state)[0]
+    q_want, _ = agent.gp.predict(gp_inputs(obs[None], COMMANDS))  # the GP mean, direct
+    info_want, _ = full_information_values(agent.gp, MODEL, state, 2, 0.5)
+    action = agent.begin_episode(obs, info_of(state))
+    d = agent.last_decision
+    assert d["greedy_action"] == int(np.argmax(q_want))
+    assert d["info_action"] == int(np.argmax(info_want))
+    w = d["omega"]
+    j = q_want / np.abs(q_want).max() + w * info_want / np.abs(info_want).max()  # eq. 17
+    assert action == int(np.argmax(j))
+
+
 # ---------------------------------------------------------------- greedy look-ahead
 def test_greedy_rollout_follows_eq20_path(trained_agent):
     from soarbench.agents.rollout import greedy_information_values

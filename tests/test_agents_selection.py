@@ -11,6 +11,7 @@ from soarbench.agents.selection import (
     normalise,
     objective,
     time_weight,
+    unique_argmax,
 )
 
 
@@ -118,3 +119,16 @@ def test_rollout_depth_limits_and_candidates():
         rollout_depth(1.0, 0.2)
     assert n_candidates(2) == 9 + 81 + 729 == 819
     assert n_candidates(0) == 9
+
+
+@pytest.mark.parametrize("values, expected", [
+    ([1.0, 3.0, 2.0], 1),
+    ([-5.0, -1.0, -3.0], 1),  # negative values: the largest, not the largest magnitude
+    ([3.0, 3.0, 1.0], -1),  # a tie has no unique arg-max
+    ([1.0, 1.0 + 1e-13, 0.5], -1),  # within TIE_ATOL after normalising: tied
+    ([1.0, 1.0 + 1e-9, 0.5], 1),  # beyond it: not tied
+    ([0.0, 0.0, 0.0], -1),  # the empty GP
+    ([np.nan, 1.0, 0.0], -1),  # an agent without information values
+])
+def test_unique_argmax(values, expected):
+    assert unique_argmax(np.array(values)) == expected

@@ -89,7 +89,7 @@ def test_a_sweep_over_any_config_values_is_their_product(tmp_path):
 EXPECTED_STEP_TYPES = {  # the README's "Run database" table, typed out
     "run_id": "string", "episode": "int32", "step": "int32", "action": "int8",
     "roll_cmd": "int8", "pitch_cmd": "int8", "stall": "bool", "crash": "bool",
-    "termination": "string", "n_obs": "int64",
+    "termination": "string", "n_obs": "int64", "greedy_action": "int8", "info_action": "int8",
 }
 
 
@@ -123,6 +123,7 @@ def test_train_epsilon_greedy_two_seeds_quick(tmp_path):
         assert ((s.action // 3 - 1) == s.roll_cmd).all()  # PHYSICS.md section 4 ordering
         assert ((s.action % 3 - 1) == s.pitch_cmd).all()
         assert np.isfinite(s.q_value).all() and (s.info_value.isna() | (s.info_value == 0)).all()
+        assert (s.info_action == -1).all() and s.greedy_action.between(-1, 8).all()
     # The same command again: nothing recomputed.
     files = sorted(runs.rglob("*.parquet")) + sorted(runs.rglob("run.json"))
     mtimes = [os.stat(f).st_mtime_ns for f in files]

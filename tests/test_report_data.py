@@ -23,7 +23,7 @@ STEP_COLUMNS = [
     "run_id", "episode", "step", "x_m", "y_m", "alt_m", "airspeed_mps", "bank_rad", "gamma_rad",
     "heading_rad", "r_therm_m", "psi_therm_rad", "w_up_mps", "action", "roll_cmd", "pitch_cmd",
     "reward", "energy_jpkg", "energy_gain_jpkg", "stall", "crash", "termination", "q_value",
-    "info_value", "omega", "n_obs", "decision_ms",
+    "info_value", "omega", "n_obs", "decision_ms", "greedy_action", "info_action",
 ]
 TERMS = np.array(["success", "crash", "lateral", "timeout"])
 
@@ -54,6 +54,7 @@ def synth_steps(run_id: str, seed: int, n_episodes: int, shift: float) -> pd.Dat
             "energy_jpkg": 1500.0 + np.cumsum(gain), "energy_gain_jpkg": gain,
             "stall": False, "crash": crash, "termination": term, "q_value": np.nan,
             "info_value": np.nan, "omega": np.nan, "n_obs": n_obs + t, "decision_ms": 1.0,
+            "greedy_action": -1, "info_action": -1,
         }))
         n_obs += n
     return pd.concat(frames, ignore_index=True)[STEP_COLUMNS]

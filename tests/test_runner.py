@@ -286,3 +286,19 @@ def test_force_recomputes_a_completed_run(tmp_path):
     assert rn.run(cfg, d) == st.COMPLETED and st.read_json(d / "run.json")["attempts"] == 2
     for a, b in zip(first, _logs(d), strict=True):
         pd.testing.assert_frame_equal(a, b, check_exact=True)
+
+
+def test_a_run_started_under_another_log_schema_is_not_resumed(tmp_path):
+    cfg = _cfg(tmp_path)
+    d = tmp_path / "r"
+    assert rn.run(cfg, d) == st.COMPLETED
+    rec = st.read_json(d / "run.json")
+    rec.update(status=st.INTERRUPTED, schema_version="1")  # as if killed under schema 1
+    st.atomic_write_json(d / "run.json", rec)
+    before = {p: p.read_bytes() for p in d.rglob("*") if p.is_file()}
+    with pytest.raises(st.CheckpointError, match="schema 1.*schema 2.*--force"):
+        rn.run(cfg, d)
+    assert {p: p.read_bytes() for p in d.rglob("*") if p.is_file()} == before  # nothing written
+    cfg.force = True
+    assert rn.run(cfg, d) == st.COMPLETED
+    assert st.read_json(d / "run.json")["schema_version"] == st.SCHEMA_VERSION

@@ -23,6 +23,8 @@ DESIGN_STEP_COLUMNS = (
     "r_therm_m, psi_therm_rad, w_up_mps, action, roll_cmd, pitch_cmd, reward, energy_jpkg, "
     "energy_gain_jpkg, stall, crash, termination, q_value, info_value, omega, n_obs, decision_ms"
 ).split(", ")
+# soarbench's additions, after the contract's columns so their positions stay (README, schema 2)
+ADDED_STEP_COLUMNS = ["greedy_action", "info_action"]
 DESIGN_EPISODE_COLUMNS = (
     "run_id, episode, steps, total_reward, mean_reward_per_step, mean_energy_gain_per_step, "
     "termination, n_obs, bv_size, start_x_m, start_y_m, start_alt_m, wall_s"
@@ -30,7 +32,7 @@ DESIGN_EPISODE_COLUMNS = (
 
 
 def test_schemas_match_the_contract_and_carry_a_version():
-    assert list(st.STEP_SCHEMA.names) == DESIGN_STEP_COLUMNS
+    assert list(st.STEP_SCHEMA.names) == DESIGN_STEP_COLUMNS + ADDED_STEP_COLUMNS
     assert list(st.EPISODE_SCHEMA.names) == DESIGN_EPISODE_COLUMNS
     for schema in (st.STEP_SCHEMA, st.EPISODE_SCHEMA):
         assert schema.metadata[b"soarbench.schema_version"] == st.SCHEMA_VERSION.encode()

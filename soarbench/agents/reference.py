@@ -37,8 +37,8 @@ class _ReferenceAgent:
 
     @staticmethod
     def _record(decision_ms: float) -> dict:
-        return {"q_value": NAN, "info_value": NAN, "omega": NAN, "decision_ms": decision_ms,
-                "n_train": 0}
+        return {"q_value": NAN, "info_value": NAN, "omega": NAN, "greedy_action": -1,
+                "info_action": -1, "decision_ms": decision_ms, "n_train": 0}
 
     def _act(self, obs: np.ndarray, info: dict) -> int:
         raise NotImplementedError

@@ -33,7 +33,9 @@ Ihat comes from the full (eq. 12, Fig. 1) or greedy (eq. 20) look-ahead, or is z
 
 ### Reported per decision (``last_decision``)
 q_value (Qbar of the chosen action), info_value (raw I_total of it), omega (weight used),
-n_train (points in the GP at the decision), decision_ms, and its split sim_ms / kernel_ms / gain_ms.
+greedy_action (the arg-max of Qbar alone) and info_action (the arg-max of I_total alone), each -1
+when tied or undefined, so a log shows where the information term changed the choice; n_train
+(points in the GP at the decision), decision_ms, and its split sim_ms / kernel_ms / gain_ms.
 """
 
 from __future__ import annotations
@@ -54,6 +56,7 @@ from soarbench.agents.selection import (
     epsilon_greedy,
     objective,
     time_weight,
+    unique_argmax,
 )
 from soarbench.agents.values import ActionValues
 from soarbench.gp import SparseGP
@@ -146,7 +149,7 @@ class GPSarsaAgent:
     @staticmethod
     def _empty_decision() -> dict:
         keys = ("q_value", "info_value", "omega", "decision_ms", "sim_ms", "kernel_ms", "gain_ms")
-        return {k: NAN for k in keys} | {"n_train": 0}
+        return {k: NAN for k in keys} | {"n_train": 0, "greedy_action": -1, "info_action": -1}
 
     def q_values(self, rel_states: np.ndarray) -> np.ndarray:
         """Qbar (m, 9) of the 9 actions at each relative state."""
@@ -204,6 +207,8 @@ class GPSarsaAgent:
             "q_value": float(q[action]),
             "info_value": float(info_values[action]),
             "omega": float(weight),
+            "greedy_action": unique_argmax(q),
+            "info_action": unique_argmax(info_values),
             "decision_ms": 1e3 * (time.perf_counter() - t0),
             **timing,
             "n_train": int(self.gp.n),

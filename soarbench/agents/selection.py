@@ -72,6 +72,21 @@ def argmax_random_ties(values: np.ndarray, rng: np.random.Generator) -> np.ndarr
     return int(best[0]) if v.ndim == 1 else best
 
 
+def unique_argmax(values: np.ndarray) -> int:
+    """Index of the single largest of ``values`` (n,) after normalising (eqs. 13-14), else -1.
+
+    -1 when the maximum is tied within ``TIE_ATOL`` or a value is not finite: the arg-max is then
+    undefined (the empty GP at the start of a trial; an agent without information values). A
+    diagnostic only: it never draws from a generator, so logging it changes no decision.
+    """
+    v = np.asarray(values, dtype=float)
+    if v.size == 0 or not np.all(np.isfinite(v)):
+        return -1
+    vn = normalise(v)
+    tied = vn >= vn.max() - TIE_ATOL
+    return int(vn.argmax()) if tied.sum() == 1 else -1
+
+
 def epsilon_greedy(q: np.ndarray, epsilon: float, rng: np.random.Generator) -> tuple[int, bool]:
     """Baseline (paper section 8): with probability epsilon a uniform action, else greedy on Q.
 
