@@ -54,6 +54,24 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, words):
     assert not runs.exists() and list(tmp_path.iterdir()) == []
 
 
+def test_an_unfinished_run_of_another_log_schema_is_refused_before_launch(tmp_path):
+    from soarbench import store as st
+
+    runs = tmp_path / "runs"
+    args = ["train", "agent=random", "seed=0", "experiment=quick", f"runs_dir={runs}"]
+    assert runner.invoke(app, args).exit_code == 0
+    (rec_file,) = runs.rglob("run.json")
+    rec = st.read_json(rec_file)
+    rec.update(status=st.INTERRUPTED, schema_version="1")  # as if killed under schema 1
+    st.atomic_write_json(rec_file, rec)
+    before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+    res = runner.invoke(app, args)
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "schema 1" in lines[0] and "--force" in lines[0]
+    assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
+
+
 def test_a_runs_path_that_is_a_file_is_refused(tmp_path):
     f = tmp_path / "runs"
     f.write_text("not a folder")
