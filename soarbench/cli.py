@@ -473,6 +473,32 @@ def sweep_table(
     typer.echo(text)
 
 
+@app.command()
+def compare(
+    runs_a: Annotated[Path, typer.Argument(help="One run database.")],
+    runs_b: Annotated[Path, typer.Argument(help="The other.")],
+) -> None:
+    """Check that runs of the same config in two databases logged the same values.
+
+    Every COMPLETED run of RUNS_A is compared with the COMPLETED run of RUNS_B that has its config
+    hash, in every step and episode column but the timing ones. Exit 1 if any differs.
+    """
+    from soarbench.compare import compare_run_dirs
+    from soarbench.report.tables import to_markdown
+
+    for d in (runs_a, runs_b):
+        if not d.is_dir():
+            _fail(f"{d} is not a folder")
+    df = compare_run_dirs(runs_a, runs_b)
+    if df.empty:
+        _fail(f"no COMPLETED run of {runs_a} has the config hash of a COMPLETED run of {runs_b}")
+    typer.echo(to_markdown(df, digits=0))
+    n_diff = int((~df["equal"]).sum())
+    typer.echo(f"{len(df) - n_diff} of {len(df)} shared run(s) equal in every non-timing column")
+    if n_diff:
+        raise typer.Exit(1)
+
+
 @app.command("fit-hypers")
 def fit_hypers(
     run_path: Annotated[Path, typer.Argument(help="A run folder with a checkpoint.")],

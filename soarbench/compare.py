@@ -1,0 +1,78 @@
+"""Are two run databases the same computation? Compare the logs of runs with one config hash.
+
+A run is a pure function of its resolved config (DESIGN.md section 4): two COMPLETED runs with the
+same config hash, whatever the launcher, machine, resume history or soarbench commit, must hold
+the same values in every log column but the timing ones (``store.TIMING_COLUMNS``). This module
+checks that for every config hash that two run databases share.
+
+``compare_run_dirs(a, b) -> pd.DataFrame`` (one row per shared config hash): ``run_id``, ``agent``,
+``seed``, ``steps`` (rows compared), ``equal`` (bool), ``first_difference`` (``''`` when equal,
+else the first differing column and row, or the differing row counts), ``commit_a``, ``commit_b``.
+Columns present in only one log (a newer step-log schema adds some) are not compared and are
+listed in ``only_in_one``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from soarbench import store as st
+
+RESULT_COLUMNS = ("run_id", "agent", "seed", "steps", "equal", "first_difference",
+                  "only_in_one", "commit_a", "commit_b")
+
+
+def _completed(runs_dir: str | Path) -> dict[str, tuple[Path, dict]]:
+    return {h: (p, rec) for h, (p, rec) in st.index_runs(runs_dir).items()
+            if rec.get("status") == st.COMPLETED}
+
+
+def first_difference(a: pd.DataFrame, b: pd.DataFrame) -> str:
+    """'' when ``a`` and ``b`` hold the same values (NaN equals NaN) in their shared columns,
+    else a description of the first difference: the column and the row (0-based)."""
+    if len(a) != len(b):
+        return f"{len(a)} rows against {len(b)}"
+    for col in [c for c in a.columns if c in b.columns]:
+        x, y = a[col].to_numpy(), b[col].to_numpy()
+        if x.dtype.kind == "f" and y.dtype.kind == "f":
+            same = (x == y) | (np.isnan(x) & np.isnan(y))
+        else:
+            same = x == y
+        if not np.all(same):
+            row = int(np.argmin(same))
+            return f"{col} at row {row}: {x[row].item()!r} against {y[row].item()!r}"
+    return ""
+
+
+def _logs(path: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
+    s = st.RunStore(path).read_steps().to_pandas()
+    e = st.RunStore(path).read_episodes().to_pandas()
+    drop = list(st.TIMING_COLUMNS)
+    return s.drop(columns=[c for c in drop if c in s]), e.drop(columns=[c for c in drop if c in e])
+
+
+def compare_run_dirs(a: str | Path, b: str | Path) -> pd.DataFrame:
+    """Compare every COMPLETED run of ``a`` with the COMPLETED run of ``b`` of the same config
+    hash; see the module docstring for the columns."""
+    runs_a, runs_b = _completed(a), _completed(b)
+    rows = []
+    for h in sorted(set(runs_a) & set(runs_b)):
+        (path_a, ra), (path_b, rb) = runs_a[h], runs_b[h]
+        (sa, ea), (sb, eb) = _logs(path_a), _logs(path_b)
+        diff = first_difference(sa, sb)
+        if not diff:
+            diff = first_difference(ea, eb)
+            diff = f"episodes: {diff}" if diff else ""
+        else:
+            diff = f"steps: {diff}"
+        only = sorted(set(sa.columns) ^ set(sb.columns))
+        rows.append({
+            "run_id": ra.get("run_id"), "agent": ra.get("agent"), "seed": ra.get("seed"),
+            "steps": len(sa), "equal": not diff, "first_difference": diff,
+            "only_in_one": ",".join(only), "commit_a": (ra.get("git_commit") or "")[:10],
+            "commit_b": (rb.get("git_commit") or "")[:10],
+        })
+    return pd.DataFrame(rows, columns=list(RESULT_COLUMNS))

@@ -1,0 +1,60 @@
+"""soarbench compare: runs of two databases matched by config hash, logs compared by column."""
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+from typer.testing import CliRunner
+
+from soarbench import runner as rn
+from soarbench import store as st
+from soarbench.cli import app
+from soarbench.compare import compare_run_dirs, first_difference
+from soarbench.config import RunConfig
+
+
+def test_first_difference_on_hand_frames():
+    a = pd.DataFrame({"x": [1.0, np.nan, 3.0], "k": [1, 2, 3]})
+    assert first_difference(a, a.copy()) == ""  # NaN equals NaN
+    b = a.copy()
+    b.loc[2, "k"] = 4
+    assert first_difference(a, b) == "k at row 2: 3 against 4"
+    c = a.copy()
+    c.loc[1, "x"] = 0.0
+    assert first_difference(a, c).startswith("x at row 1")
+    assert first_difference(a, a.iloc[:2]) == "3 rows against 2"
+    assert first_difference(a, a.assign(extra=1)) == ""  # only shared columns are compared
+
+
+def _db(root, seeds):
+    for seed in seeds:
+        cfg = RunConfig(seed=seed, runs_dir=str(root))
+        cfg.agent.name, cfg.agent.kind = "random", "random"
+        cfg.experiment.episodes, cfg.experiment.max_steps = 2, 15
+        assert rn.run(cfg, root / f"run{seed}") == st.COMPLETED
+    return root
+
+
+def test_two_databases_of_the_same_configs_compare_equal_until_a_value_changes(tmp_path):
+    a = _db(tmp_path / "a", [0, 1])
+    b = _db(tmp_path / "b", [1, 2])  # seed 1 is the one run they share
+    df = compare_run_dirs(a, b)
+    assert list(df.seed) == [1] and bool(df.equal.iloc[0]) and df.steps.iloc[0] > 0
+    res = CliRunner().invoke(app, ["compare", str(a), str(b)])
+    assert res.exit_code == 0 and "1 of 1 shared run(s) equal" in res.output
+    # change one logged value of the shared run: the comparison names it and exits 1
+    f = b / "run1" / "steps.parquet"
+    s = pq.read_table(f).to_pandas()
+    s.loc[3, "reward"] += 1e-9
+    pq.write_table(pa.Table.from_pandas(s, schema=st.STEP_SCHEMA, preserve_index=False), f)
+    df = compare_run_dirs(a, b)
+    assert not df.equal.iloc[0] and df.first_difference.iloc[0].startswith("steps: reward at row 3")
+    res = CliRunner().invoke(app, ["compare", str(a), str(b)])
+    assert res.exit_code == 1 and "0 of 1 shared run(s) equal" in res.output
+
+
+def test_compare_without_shared_runs_is_one_line_exit_2(tmp_path):
+    a = _db(tmp_path / "a", [0])
+    b = _db(tmp_path / "b", [1])
+    res = CliRunner().invoke(app, ["compare", str(a), str(b)])
+    assert res.exit_code == 2 and res.output.count("\n") == 1 and "no COMPLETED run" in res.output
