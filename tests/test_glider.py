@@ -116,7 +116,8 @@ def test_energy_loss_equals_drag_work_and_frames_agree():
         x, y, alt, v, phi, gam, psi = states[i]
         y0 = [y, x, -alt, v, phi, gam, psi, 0.0]  # box -> NED: swap x, y; z = -alt
         sol = solve_ivp(
-            _ned_rhs(AF, PARAMS, roll_cmd * 30 * DEG, pitch_cmd * 10 * DEG),
+            _ned_rhs(AF, PARAMS, roll_cmd * PARAMS.roll_rate_cmd_dps * DEG,
+                     pitch_cmd * PARAMS.pitch_rate_cmd_dps * DEG),
             (0.0, 1.0),
             y0,
             method="DOP853",
@@ -234,13 +235,14 @@ def test_stall_guard_zeroes_pitch_up_below_stall_speed():
     # Over a whole step the airspeed stays below stall, so pitch-up equals hold exactly.
     out_up = guarded.step(slow, np.array([5]))
     np.testing.assert_array_equal(out_up, guarded.step(slow, np.array([4])))
-    assert unguarded.step(slow, np.array([5]))[0, 5] > out_up[0, 5] + 2 * DEG
+    rate = PARAMS.pitch_rate_cmd_dps * DEG  # the commanded flight-path rate, for 1 s
+    assert unguarded.step(slow, np.array([5]))[0, 5] > out_up[0, 5] + 0.2 * rate
     # Above stall speed the guard does nothing; pitch-down is never blocked.
     fast = _state(v=12.0)
     np.testing.assert_array_equal(
         guarded.step(fast, np.array([5])), unguarded.step(fast, np.array([5]))
     )
-    assert guarded.step(slow, np.array([3]))[0, 5] < -5 * DEG
+    assert guarded.step(slow, np.array([3]))[0, 5] < -0.5 * rate
 
 
 # ---------------------------------------------------------------------------- batching
