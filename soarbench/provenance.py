@@ -25,6 +25,19 @@ def git_commit() -> str:
     return sha + ("+dirty" if git("status", "--porcelain", "--untracked-files=no") else "")
 
 
+def run_commits(runs_dir: str) -> str:
+    """The commits of the code the runs imported (their records' ``git_commit``), comma-joined.
+
+    These, not HEAD when the note is written, are what produced the logs: a docs commit made while
+    a long protocol ran must not be named as its code.
+    """
+    from soarbench.store import load_runs
+
+    runs = load_runs(runs_dir)
+    commits = sorted({str(c) for c in runs.get("git_commit", []) if c}) if len(runs) else []
+    return ", ".join(f"`{c}`" for c in commits) or "unknown"
+
+
 def machine() -> str:
     """Cores, CPU model, memory, OS and Python, in one line."""
     cpu = platform.processor() or platform.machine()
@@ -70,7 +83,8 @@ def main(argv: list[str] | None = None) -> None:
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(
         "# Provenance of these results\n\n"
-        f"- command: `{a.command}`\n- commit: `{git_commit()}`\n"
+        f"- command: `{a.command}`\n- code of the runs (their records): {run_commits(a.runs)}\n"
+        f"- HEAD when this note was written: `{git_commit()}`\n"
         f"- training wall time: {a.wall_s / 60:.1f} min (both cores, joblib launcher)\n"
         f"- machine: {machine()}\n- runs: `{a.runs}`\n\n"
         f"## Per agent\n\n{agent_times(a.runs)}\n")
