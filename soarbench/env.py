@@ -11,7 +11,8 @@ paper's setting (``gymnasium.make("soarbench.env:soarbench/ThermalSoaring-v0")``
 ## Action space
 
 ``Discrete(9)``: ``a = 3 * roll_index + pitch_index``, each index 0, 1, 2 for -, 0, +; roll rate
-+-30 deg/s, flight-path rate +-10 deg/s (PHYSICS.md section 4). Bank saturates at +-45 deg and the
++-30 deg/s, flight-path rate +-2.5 deg/s (PHYSICS.md section 4 says 10, a DECISION; the
+issue-8 sweep in docs/tuning chose 2.5, ``pitch_rate_cmd_dps``). Bank saturates at +-45 deg and the
 flight-path angle at +-50 deg; with ``stall_guard`` no command asks a glider below stall speed to
 climb.
 
@@ -94,7 +95,7 @@ class EnvParams:
     dt_s: float = 1.0  # one RL step
     substep_s: float = 0.05  # RK4 substep inside a step
     roll_rate_cmd_dps: float = 30.0  # roll-rate command magnitude
-    pitch_rate_cmd_dps: float = 10.0  # flight-path-rate command magnitude
+    pitch_rate_cmd_dps: float = 2.5  # flight-path-rate command magnitude (docs/tuning sweep)
     bank_limit_deg: float = 45.0  # bank saturation
     gamma_limit_deg: float = 50.0  # flight-path-angle saturation
     stall_guard: bool = True  # zero a pitch-up command while below stall speed

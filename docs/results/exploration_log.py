@@ -27,6 +27,7 @@ import numpy as np
 import pandas as pd
 
 from soarbench import store
+from soarbench.report.tables import to_markdown
 
 COLUMNS = ["episode", "action", "greedy_action", "info_action", "omega"]
 LEARNERS = ("egp_full", "igp_full", "egp_greedy", "sparse_egp", "epsilon_greedy")
@@ -69,7 +70,7 @@ def main(argv: list[str]) -> None:
         n_trials = steps["seed"].nunique()
         table = block_table(steps)
         parts.append(f"### {agent} ({n_trials} trials)\n\n"
-                     + table.to_markdown(floatfmt=".3f") + "\n")
+                     + to_markdown(table.reset_index(), digits=3))
     text = "\n".join(parts)
     print(text)
     if out_file:
