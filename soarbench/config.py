@@ -102,7 +102,7 @@ class AgentConfig:
     selection: str = "energy"  # "energy" (w_e, eqs. 17-19), "time" (w_t, eq. 15) or "epsilon"
     rollout: str = "full"  # "full" (eq. 12), "greedy" (eq. 20) or "none"
     gp_kind: str = "exact"  # "exact" or "sparse" (Csato-Opper, section 6.2)
-    alpha: float = 0.15  # SARSA step size (DECISION: docs/tuning, sweep under gp=fitted)
+    alpha: float = 0.5  # SARSA step size (DECISION: docs/tuning, sweeps under gp=fitted)
     gamma: float = 0.9  # discount (DECISION: docs/tuning)
     lam: float = 0.8  # trace decay lambda (DECISION: docs/tuning)
     epsilon: float = 0.01  # epsilon-greedy exploration rate (paper 8)

@@ -5,7 +5,7 @@ kind: gp_sarsa
 selection: energy
 rollout: full
 gp_kind: exact
-alpha: 0.15
+alpha: 0.5
 gamma: 0.9
 lam: 0.8
 epsilon: 0.01
