@@ -223,8 +223,18 @@ class SoaringEnv(gym.Env):
         heading_rad = float(np.mod(heading, 2.0 * np.pi))
         return np.array([x_m, y_m, alt_m, p.start_airspeed_mps, 0.0, 0.0, heading_rad])
 
+    def observe_state(self, state: np.ndarray) -> tuple[np.ndarray, dict]:
+        """(observation, info) the env returns at full state ``state`` (7,) mid-episode (no
+        stall, no end, zero gain), without changing the env: for re-evaluating logged states."""
+        state = np.asarray(state, dtype=np.float64)
+        return (relative_state(state, self.centre_xy_m),
+                self._info_at(state, False, False, "", 0.0))
+
     def _info(self, stall: bool, crash: bool, termination: str, gain_jpkg: float) -> dict:
-        s = self.state
+        return self._info_at(self.state, stall, crash, termination, gain_jpkg)
+
+    def _info_at(self, s: np.ndarray, stall: bool, crash: bool, termination: str,
+                 gain_jpkg: float) -> dict:
         rel = relative_state(s, self.centre_xy_m)
         return {
             "state": s.copy(),

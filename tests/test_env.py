@@ -266,3 +266,19 @@ def test_expert_action_rules():
     assert expert_action(slow, centre, p) % 3 == 0
     assert expert_action(slow, centre, p, v_ref_mps=5.0) % 3 == 2
     assert dataclasses.is_dataclass(p)
+
+
+def test_observe_state_equals_what_reset_returns_and_leaves_the_env_alone():
+    env = SoaringEnv()
+    obs, info = env.reset(seed=3, options={"episode": 2})
+    other = np.array([40.0, 260.0, 120.0, 17.0, 0.3, -0.1, 4.0])
+    before = env.state.copy()
+    o2, i2 = env.observe_state(other)
+    assert np.array_equal(env.state, before)  # the env's own state is untouched
+    np.testing.assert_array_equal(o2, relative_state(other, env.centre_xy_m))
+    assert i2["alt_m"] == 120.0 and np.array_equal(i2["state"], other)
+    o3, i3 = env.observe_state(info["state"])  # at the start state: what reset returned
+    np.testing.assert_array_equal(o3, obs)
+    assert i3.keys() == info.keys()
+    for k, v in info.items():
+        assert np.array_equal(i3[k], v), k

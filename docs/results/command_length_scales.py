@@ -4,8 +4,8 @@ Usage, after the sweep the README names: ``python docs/results/command_length_sc
 (reads runs/diag_cmd; prints one row per agent and command length-scale setting).
 """
 
-import pandas as pd
-from soarbench.store import load_runs, load_episodes, load_steps
+from soarbench.store import load_episodes, load_runs, load_steps
+
 r = load_runs("runs/diag_cmd"); r = r[r.status == "COMPLETED"]
 r["cmd_ls"] = r["gp.length_scales"].map(lambda v: "fitted (3.44, 2.43)" if v[3] > 1 else "0.8, 0.8")
 e = load_episodes("runs/diag_cmd").merge(r[["run_id", "cmd_ls"]], on="run_id")

@@ -35,14 +35,12 @@ def analyse(runs_dir: str, agent_name: str, first: int, last: int) -> pd.DataFra
     rows = []
     for run in runs.itertuples():
         agent = store.load_agent(run.path)
-        env = build_env(store.load_config(run.path))
-        env.reset(seed=int(run.seed))
+        env = build_env(store.load_config(run.path)).unwrapped
         steps = store.load_steps(runs_dir, run_id=run.run_id)
         steps = steps[(steps["episode"] >= first) & (steps["episode"] <= last)
                       & (steps["termination"] == "")]
         for state in steps[list(STATE_COLUMNS)].to_numpy(dtype=float):
-            env.state = state
-            q, info_values, weight, _ = agent.evaluate(env._obs(), env._info(False, False, "", 0.0))
+            q, info_values, weight, _ = agent.evaluate(*env.observe_state(state))
             qh, ih = normalise(q), normalise(info_values)
             j = qh + weight * ih
             rows.append({"seed": run.seed, "q_spread": np.ptp(qh), "wi_spread": np.ptp(weight * ih),
