@@ -350,12 +350,9 @@ def train(
     if not force:
         for j in jobs:
             path, rec = index.get(j.config_hash, (None, {}))
-            written = str(rec.get("schema_version", st.SCHEMA_VERSION))
-            if (rec.get("status") != st.COMPLETED and rec.get("episodes_done")
-                    and written != st.SCHEMA_VERSION):
-                _fail(f"{path}: started with step-log schema {written}, this soarbench writes "
-                      f"schema {st.SCHEMA_VERSION}, so it cannot resume: rerun with --force or "
-                      "into another runs_dir")
+            why = st.schema_mismatch(path, rec)
+            if why:
+                _fail(why)
     _print_jobs(jobs, index, force, str(sweep_dir))
     if dry_run:
         raise typer.Exit(0)

@@ -48,8 +48,8 @@ def first_difference(a: pd.DataFrame, b: pd.DataFrame) -> str:
 
 
 def _logs(path: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
-    s = st.RunStore(path).read_steps().to_pandas()
-    e = st.RunStore(path).read_episodes().to_pandas()
+    store = st.RunStore(path)
+    s, e = store.read_steps().to_pandas(), store.read_episodes().to_pandas()
     drop = list(st.TIMING_COLUMNS)
     return s.drop(columns=[c for c in drop if c in s]), e.drop(columns=[c for c in drop if c in e])
 

@@ -305,13 +305,10 @@ def run(cfg: Any, run_dir: str | Path, overrides: list[str] | tuple[str, ...] = 
     if c.force:
         store.wipe()
     else:
+        why = st.schema_mismatch(run_dir, rec)
+        if why:  # appending would mix two schemas in one run's logs
+            raise st.CheckpointError(why)
         ckpt = store.load_checkpoint()
-        written = str(rec.get("schema_version", st.SCHEMA_VERSION))
-        if ckpt is not None and written != st.SCHEMA_VERSION:
-            # its logs so far have other columns: appending would mix two schemas in one run
-            raise st.CheckpointError(
-                f"{run_dir}: started with step-log schema {written}, this soarbench writes "
-                f"schema {st.SCHEMA_VERSION}: rerun with --force or into another runs_dir")
     done = int(ckpt[2]["episodes_done"]) if ckpt else 0
     (run_dir / st.STEPS_FILE).unlink(missing_ok=True)  # rebuilt from steps/ at the end
     store.truncate(done)

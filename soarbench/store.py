@@ -72,6 +72,17 @@ TIMING_COLUMNS = ("decision_ms", "wall_s")  # the only columns two runs of one c
 _F64, _I32, _I64, _I8 = pa.float64(), pa.int32(), pa.int64(), pa.int8()
 
 
+def schema_mismatch(run_dir: str | Path, record: dict[str, Any]) -> str | None:
+    """Why the unfinished run in ``run_dir`` cannot resume under this code's step-log schema (its
+    logs so far have other columns), or None when it can (or has nothing to resume)."""
+    written = str(record.get("schema_version", SCHEMA_VERSION))
+    if (record.get("status") == COMPLETED or not record.get("episodes_done")
+            or written == SCHEMA_VERSION):
+        return None
+    return (f"{run_dir}: started with step-log schema {written}, this soarbench writes schema "
+            f"{SCHEMA_VERSION}, so it cannot resume: rerun with --force or into another runs_dir")
+
+
 def _schema(kind: str, fields: list[tuple[str, pa.DataType]]) -> pa.Schema:
     meta = {"soarbench.table": kind, "soarbench.schema_version": SCHEMA_VERSION}
     return pa.schema(fields, metadata=meta)
