@@ -1,12 +1,13 @@
-"""Physics benchmark: one batched glider step against a Python loop over the same states.
+"""Physics benchmark: the compiled glider step, one state (the env) and batched (the look-ahead).
 
 Usage: ``python -m benchmarks.bench_physics [OUT_DIR] [--quick]``; writes ``OUT_DIR/physics.md``.
 
-One RL step (1 s, 20 RK4 substeps, the toroidal thermal's wind and Jacobian at every stage) of
-N = 1,000 glider states with random actions, taken (a) as one batched call and (b) as N calls of one
-state each. Both give the same bytes (checked here too). Reported: medians over repeats measured in
-this one run, the speed-up ratio (target >= 30x) and glider-steps per second of each. Also the
-no-wind look-ahead model on the 819 states of one default look-ahead decision.
+One RL step (1 s, 20 RK4 substeps, the toroidal thermal's wind and Jacobian at every stage):
+(a) of one state, the env's call, once per RL step of every agent; (b) of the 1 + 9 + 81 no-wind
+states of one default look-ahead tree (the two model calls of ``rollout.full_tree``); (c) of
+N = 1,000 states with random actions as one batched call and as N calls of one state each (the
+same bytes, checked here; the loop's extra cost is the per-call Python overhead only). Reported:
+medians over repeats measured in this one run.
 """
 
 from __future__ import annotations
@@ -62,10 +63,16 @@ def main(out_dir: pathlib.Path, quick: bool = False) -> dict[str, float]:
     t_batch = _median_s(batched, repeats_batch)
     t_loop = _median_s(looped, repeats_loop)
 
+    t_one = _median_s(lambda: model.step(states[:1], actions[:1]), 20 * repeats_batch)
+
     look = GliderModel(Airframe(), EnvParams(), wind=None)
-    tree = _states(rng, 819)
-    tree_actions = rng.integers(0, 9, 819)
-    t_look = _median_s(lambda: look.step(tree, tree_actions), repeats_batch)
+    root = _states(rng, 1)
+
+    def tree():  # rollout.full_tree's two model calls: 1 state x 9 actions, then 9 x 9
+        level1 = look.step(np.repeat(root, 9, axis=0), np.arange(9))
+        return look.step(np.repeat(level1, 9, axis=0), np.tile(np.arange(9), 9))
+
+    t_tree = _median_s(tree, repeats_batch)
 
     result = {
         "n_states": n,
@@ -74,23 +81,25 @@ def main(out_dir: pathlib.Path, quick: bool = False) -> dict[str, float]:
         "ratio": t_loop / t_batch,
         "batched_steps_per_s": n / t_batch,
         "looped_steps_per_s": n / t_loop,
-        "lookahead_819_ms": 1e3 * t_look,
+        "one_state_ms": 1e3 * t_one,
+        "tree_ms": 1e3 * t_tree,
         "identical": float(same),
     }
     lines = [
         "# Physics benchmark",
         "",
         f"One RL step (1 s, 20 RK4 substeps, toroidal thermal) of N = {n} glider states;",
-        f"medians over {repeats_batch} (batched) and {repeats_loop} (looped) repeats in one run.",
+        f"medians over {repeats_batch} (batched) and {repeats_loop} (looped) repeats in one run;",
+        "the equations are compiled (numba), one state at a time.",
         "",
         "| quantity | value |",
         "|---|---|",
+        f"| one state, with wind (the env's step) | {1e3 * t_one:.3f} ms |",
+        f"| one look-ahead tree: 9 + 81 no-wind state steps | {1e3 * t_tree:.2f} ms |",
         f"| batched step of N states | {1e3 * t_batch:.1f} ms |",
-        f"| Python loop over the N states | {1e3 * t_loop:.1f} ms |",
-        f"| speed-up (target >= 30x) | {t_loop / t_batch:.0f}x |",
-        f"| glider-steps per second, batched | {n / t_batch:,.0f} |",
-        f"| glider-steps per second, looped | {n / t_loop:,.0f} |",
-        f"| no-wind look-ahead step of 819 states | {1e3 * t_look:.1f} ms |",
+        f"| per state-step, batched | {1e6 * t_batch / n:.1f} us |",
+        f"| Python loop over the N states, one call each | {1e3 * t_loop:.1f} ms |",
+        f"| loop / batched (per-call overhead) | {t_loop / t_batch:.1f}x |",
         f"| batched and looped results identical | {same} |",
         "",
     ]

@@ -64,6 +64,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
+
+from .thermal import JIT, WIND_NONE, wind_at
 
 N_STATE = 7
 N_ACTIONS = 9
@@ -135,8 +138,132 @@ def wrap_heading(heading_rad: np.ndarray) -> np.ndarray:
     return np.where(out >= 2.0 * np.pi, 0.0, out)
 
 
+# Constant vector of the compiled model: its entries, by index.
+(_MASS, _G, _RHO, _AREA, _CD0, _K_IND, _CL_MAX, _N_MIN, _N_MAX, _V_STALL, _BANK_LIM, _GAMMA_LIM,
+ _STALL_GUARD, _JAC_T, _N_CONSTS) = range(15)
+
+
+@njit(**JIT)
+def _zero_past_limit(rate: float, angle: float, limit: float) -> float:
+    """A rate pushing an angle past its limit is zeroed (PHYSICS.md 4)."""
+    if (angle >= limit and rate > 0.0) or (angle <= -limit and rate < 0.0):
+        return 0.0
+    return rate
+
+
+@njit(**JIT)
+def _aero(x, pitch_cmd, c, wind_kind, wp, wind, jac, dwdt):
+    """Lift, drag, e_n . dW/dt and (cos, sin) of gamma and psi of one state x (7,).
+
+    Wind and dW/dt are written in place. ``pitch_cmd`` is the flight-path-rate command after
+    the stall guard and saturation.
+    """
+    v, phi, gam, psi = x[3], x[4], x[5], x[6]
+    cg, sg, cp, sp = np.cos(gam), np.sin(gam), np.cos(psi), np.sin(psi)
+    wind_at(wind_kind, wp, x[0], x[1], x[2], wind, jac)
+    # Ground velocity dR/dt, then dW/dt = J_w dR/dt (J_w^T with the source code's transpose).
+    vel0 = v * cg * sp + wind[0]
+    vel1 = v * cg * cp + wind[1]
+    vel2 = v * sg + wind[2]
+    for i in range(3):
+        if c[_JAC_T] != 0.0:
+            dwdt[i] = jac[0, i] * vel0 + jac[1, i] * vel1 + jac[2, i] * vel2
+        else:
+            dwdt[i] = jac[i, 0] * vel0 + jac[i, 1] * vel1 + jac[i, 2] * vel2
+    en_dw = sg * sp * dwdt[0] + sg * cp * dwdt[1] - cg * dwdt[2]
+
+    q_s = 0.5 * c[_RHO] * v**2 * c[_AREA]
+    weight = c[_MASS] * c[_G]
+    lift_req = c[_MASS] / np.cos(phi) * (v * pitch_cmd + c[_G] * cg - en_dw)
+    lift_lo = max(c[_N_MIN] * weight, -c[_CL_MAX] * q_s)
+    lift_hi = min(c[_N_MAX] * weight, c[_CL_MAX] * q_s)
+    lift = min(max(lift_req, lift_lo), lift_hi)
+    drag = q_s * c[_CD0] + c[_K_IND] * lift**2 / max(q_s, 1e-12)
+    return lift, drag, en_dw, cg, sg, cp, sp
+
+
+@njit(**JIT)
+def _derivative(x, roll_cmd, pitch_cmd, c, wind_kind, wp, wind, jac, dwdt, out) -> None:
+    """Time derivative (7,) of one state x (7,) under held rate commands (rad/s), in ``out``."""
+    v, phi, gam = x[3], x[4], x[5]
+    if c[_STALL_GUARD] != 0.0 and v < c[_V_STALL] and pitch_cmd > 0.0:
+        pitch_cmd = 0.0
+    # A command pushing past its limit is zeroed so the lift holds the angle there.
+    pitch_cmd = _zero_past_limit(pitch_cmd, gam, c[_GAMMA_LIM])
+    roll_rate = _zero_past_limit(roll_cmd, phi, c[_BANK_LIM])
+    lift, drag, en_dw, cg, sg, cp, sp = _aero(x, pitch_cmd, c, wind_kind, wp, wind, jac, dwdt)
+    ea_dw = cg * sp * dwdt[0] + cg * cp * dwdt[1] + sg * dwdt[2]
+    el_dw = -cp * dwdt[0] + sp * dwdt[1]
+    v_den = max(v, _MIN_AIRSPEED_MPS)
+    m = c[_MASS]
+    out[0] = v * cg * sp + wind[0]
+    out[1] = v * cg * cp + wind[1]
+    out[2] = v * sg + wind[2]
+    out[3] = -drag / m - c[_G] * sg - ea_dw
+    out[4] = roll_rate
+    gamma_dot = (lift * np.cos(phi) / m - c[_G] * cg + en_dw) / v_den
+    # Lift limits can leave a residual rate past the limit; zero it too (PHYSICS.md 4).
+    out[5] = _zero_past_limit(gamma_dot, gam, c[_GAMMA_LIM])
+    out[6] = (lift * np.sin(phi) / m + el_dw) / (v_den * cg)
+
+
+@njit(**JIT)
+def _forces_batch(states, pitch_cmd, c, wind_kind, wp):
+    n = states.shape[0]
+    lift, drag = np.empty(n), np.empty(n)
+    wind, dwdt = np.empty((n, 3)), np.empty((n, 3))
+    jac = np.empty((3, 3))
+    for i in range(n):
+        lift[i], drag[i] = _aero(states[i], pitch_cmd[i], c, wind_kind, wp, wind[i], jac,
+                                 dwdt[i])[:2]
+    return lift, drag, wind, dwdt
+
+
+@njit(**JIT)
+def _derivatives_batch(states, roll_cmd, pitch_cmd, c, wind_kind, wp):
+    out = np.empty_like(states)
+    wind, dwdt, jac = np.empty(3), np.empty(3), np.empty((3, 3))
+    for i in range(states.shape[0]):
+        _derivative(states[i], roll_cmd[i], pitch_cmd[i], c, wind_kind, wp, wind, jac, dwdt,
+                    out[i])
+    return out
+
+
+@njit(**JIT)
+def _rk4_batch(states, roll_cmd, pitch_cmd, n_substeps, h, c, wind_kind, wp):
+    """``n_substeps`` classical RK4 substeps of ``h`` s for each row of states (n, 7)."""
+    out = states.copy()
+    wind, dwdt, jac = np.empty(3), np.empty(3), np.empty((3, 3))
+    k = np.empty((5, N_STATE))  # the four RK4 stages and the stage input
+    k1, k2, k3, k4, tmp = k[0], k[1], k[2], k[3], k[4]
+    for i in range(states.shape[0]):
+        x = out[i]
+        r, p = roll_cmd[i], pitch_cmd[i]
+        for _ in range(n_substeps):
+            _derivative(x, r, p, c, wind_kind, wp, wind, jac, dwdt, k1)
+            for j in range(N_STATE):
+                tmp[j] = x[j] + 0.5 * h * k1[j]
+            _derivative(tmp, r, p, c, wind_kind, wp, wind, jac, dwdt, k2)
+            for j in range(N_STATE):
+                tmp[j] = x[j] + 0.5 * h * k2[j]
+            _derivative(tmp, r, p, c, wind_kind, wp, wind, jac, dwdt, k3)
+            for j in range(N_STATE):
+                tmp[j] = x[j] + h * k3[j]
+            _derivative(tmp, r, p, c, wind_kind, wp, wind, jac, dwdt, k4)
+            for j in range(N_STATE):
+                x[j] = x[j] + (h / 6.0) * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            # the angles are clipped after every substep (module docstring)
+            x[4] = min(max(x[4], -c[_BANK_LIM]), c[_BANK_LIM])
+            x[5] = min(max(x[5], -c[_GAMMA_LIM]), c[_GAMMA_LIM])
+    return out
+
+
 class GliderModel:
-    """Batched point-mass glider; see the module docstring."""
+    """Batched point-mass glider; see the module docstring.
+
+    The equations run compiled (numba), one state at a time: a batch of one (the env) costs
+    microseconds, not the per-call overhead of some hundred small numpy operations.
+    """
 
     def __init__(
         self,
@@ -161,6 +288,22 @@ class GliderModel:
         self.g = float(env_params.g_mps2)
         self.rho = float(env_params.rho_kgpm3)
         self.stall_guard = bool(env_params.stall_guard)
+        if wind is None:
+            self._wind_kind, self._wind_params = WIND_NONE, np.zeros(0)
+        elif hasattr(wind, "jit_params"):
+            self._wind_kind, self._wind_params = wind.jit_params()
+        else:
+            raise TypeError(f"wind must be a field of soarbench.physics.thermal (with jit_params) "
+                            f"or None, got {type(wind).__name__}")
+        consts = np.zeros(_N_CONSTS)
+        af = airframe
+        consts[[_MASS, _G, _RHO, _AREA, _CD0, _K_IND, _CL_MAX, _N_MIN, _N_MAX, _V_STALL]] = (
+            af.mass_kg, self.g, self.rho, af.wing_area_m2, af.cd0, af.k_induced, af.cl_max,
+            af.n_min, af.n_max, af.stall_speed_mps)
+        consts[[_BANK_LIM, _GAMMA_LIM, _STALL_GUARD, _JAC_T]] = (
+            self.bank_limit_rad, self.gamma_limit_rad, float(self.stall_guard),
+            float(self.jacobian_transposed))
+        self._consts = consts
 
     # ------------------------------------------------------------------ commands and limits
     def commands(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -171,11 +314,8 @@ class GliderModel:
         cmd = ACTION_COMMANDS[actions.astype(np.int64)]
         return cmd[..., 0] * self.roll_rate_rps, cmd[..., 1] * self.pitch_rate_rps
 
-    def _wind(self, pos_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        if self.wind_field is None:
-            n = pos_m.shape[0]
-            return np.zeros((n, 3)), np.zeros((n, 3, 3))
-        return self.wind_field.wind(pos_m)
+    def _jit_args(self) -> tuple:
+        return self._consts, self._wind_kind, self._wind_params
 
     def forces(
         self, states: np.ndarray, pitch_cmd_rps: np.ndarray
@@ -184,89 +324,26 @@ class GliderModel:
 
         ``pitch_cmd_rps`` is the flight-path-rate command after the stall guard and saturation.
         """
-        return self._aero(states, pitch_cmd_rps)[:4]
-
-    def _aero(self, states: np.ndarray, pitch_cmd_rps: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Forces plus the terms derivatives() reuses (e_n . dW/dt and the trig of gamma, psi)."""
-        af, g = self.airframe, self.g
-        v, phi, gam, psi = states[:, 3], states[:, 4], states[:, 5], states[:, 6]
-        cg, sg, cp, sp = np.cos(gam), np.sin(gam), np.cos(psi), np.sin(psi)
-        wind, jac = self._wind(states[:, :3])
-        # Ground velocity dR/dt, then dW/dt = J_w dR/dt (written out: exact for any batch size).
-        vel = np.stack([v * cg * sp + wind[:, 0], v * cg * cp + wind[:, 1], v * sg + wind[:, 2]], 1)
-        if self.jacobian_transposed:
-            jac = np.swapaxes(jac, 1, 2)
-        dwdt = jac[:, :, 0] * vel[:, 0:1] + jac[:, :, 1] * vel[:, 1:2] + jac[:, :, 2] * vel[:, 2:3]
-        en_dw = sg * sp * dwdt[:, 0] + sg * cp * dwdt[:, 1] - cg * dwdt[:, 2]
-
-        q_s = 0.5 * self.rho * v**2 * af.wing_area_m2
-        weight = af.mass_kg * g
-        lift_req = af.mass_kg / np.cos(phi) * (v * pitch_cmd_rps + g * cg - en_dw)
-        lift_lo = np.maximum(af.n_min * weight, -af.cl_max * q_s)
-        lift_hi = np.minimum(af.n_max * weight, af.cl_max * q_s)
-        lift = np.minimum(np.maximum(lift_req, lift_lo), lift_hi)
-        q_s_safe = np.maximum(q_s, 1e-12)
-        drag = q_s * af.cd0 + af.k_induced * lift**2 / q_s_safe
-        return lift, drag, wind, dwdt, en_dw, cg, sg, cp, sp
+        states, (pitch,) = _rows(states, pitch_cmd_rps)
+        return _forces_batch(states, pitch, *self._jit_args())
 
     def derivatives(
         self, states: np.ndarray, roll_cmd_rps: np.ndarray, pitch_cmd_rps: np.ndarray
     ) -> np.ndarray:
         """Time derivative (n, 7) of states (n, 7) under held rate commands (n,) in rad/s."""
-        af, g = self.airframe, self.g
-        v, phi, gam = states[:, 3], states[:, 4], states[:, 5]
-
-        if self.stall_guard:
-            pitch_cmd_rps = np.where(
-                (v < af.stall_speed_mps) & (pitch_cmd_rps > 0), 0.0, pitch_cmd_rps
-            )
-        # A command pushing past its limit is zeroed so the lift holds the angle there.
-        pitch_cmd_rps = self._zero_past_limit(pitch_cmd_rps, gam, self.gamma_limit_rad)
-        roll_rate = self._zero_past_limit(roll_cmd_rps, phi, self.bank_limit_rad)
-
-        lift, drag, wind, dwdt, en_dw, cg, sg, cp, sp = self._aero(states, pitch_cmd_rps)
-        ea_dw = cg * sp * dwdt[:, 0] + cg * cp * dwdt[:, 1] + sg * dwdt[:, 2]
-        el_dw = -cp * dwdt[:, 0] + sp * dwdt[:, 1]
-        v_den = np.maximum(v, _MIN_AIRSPEED_MPS)
-        m = af.mass_kg
-
-        out = np.empty_like(states)
-        out[:, 0] = v * cg * sp + wind[:, 0]
-        out[:, 1] = v * cg * cp + wind[:, 1]
-        out[:, 2] = v * sg + wind[:, 2]
-        out[:, 3] = -drag / m - g * sg - ea_dw
-        out[:, 4] = roll_rate
-        gamma_dot = (lift * np.cos(phi) / m - g * cg + en_dw) / v_den
-        # Lift limits can leave a residual rate past the limit; zero it too (PHYSICS.md 4).
-        out[:, 5] = self._zero_past_limit(gamma_dot, gam, self.gamma_limit_rad)
-        out[:, 6] = (lift * np.sin(phi) / m + el_dw) / (v_den * cg)
-        return out
-
-    @staticmethod
-    def _zero_past_limit(rate: np.ndarray, angle: np.ndarray, limit: float) -> np.ndarray:
-        past = ((angle >= limit) & (rate > 0)) | ((angle <= -limit) & (rate < 0))
-        return np.where(past, 0.0, rate)
+        states, (roll, pitch) = _rows(states, roll_cmd_rps, pitch_cmd_rps)
+        return _derivatives_batch(states, roll, pitch, *self._jit_args())
 
     # ------------------------------------------------------------------ integration
-    def _clip_angles(self, states: np.ndarray) -> np.ndarray:
-        states[:, 4] = np.clip(states[:, 4], -self.bank_limit_rad, self.bank_limit_rad)
-        states[:, 5] = np.clip(states[:, 5], -self.gamma_limit_rad, self.gamma_limit_rad)
-        return states
-
     def step_commands(
         self, states: np.ndarray, roll_cmd_rps: np.ndarray, pitch_cmd_rps: np.ndarray
     ) -> np.ndarray:
         """One RL step (dt_s) of states (n, 7) under held rate commands (n,) in rad/s."""
-        x = np.array(states, dtype=np.float64, copy=True)
+        x = np.asarray(states, dtype=np.float64)
         if x.ndim != 2 or x.shape[1] != N_STATE:
             raise ValueError(f"states must have shape (n, 7), got {x.shape}")
-        h = self.h_s
-        for _ in range(self.n_substeps):
-            k1 = self.derivatives(x, roll_cmd_rps, pitch_cmd_rps)
-            k2 = self.derivatives(x + 0.5 * h * k1, roll_cmd_rps, pitch_cmd_rps)
-            k3 = self.derivatives(x + 0.5 * h * k2, roll_cmd_rps, pitch_cmd_rps)
-            k4 = self.derivatives(x + h * k3, roll_cmd_rps, pitch_cmd_rps)
-            x = self._clip_angles(x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4))
+        x, (roll, pitch) = _rows(x, roll_cmd_rps, pitch_cmd_rps)
+        x = _rk4_batch(x, roll, pitch, self.n_substeps, self.h_s, *self._jit_args())
         x[:, 6] = wrap_heading(x[:, 6])
         return x
 
@@ -278,3 +355,11 @@ class GliderModel:
         actions = np.broadcast_to(np.asarray(actions), lead).reshape(-1)
         roll_cmd, pitch_cmd = self.commands(actions)
         return self.step_commands(flat, roll_cmd, pitch_cmd).reshape(states.shape)
+
+
+def _rows(states: np.ndarray, *per_row: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+    """States (n, 7) and per-row values (n,) as contiguous float64 arrays for the compiled code."""
+    states = np.ascontiguousarray(states, dtype=np.float64)
+    n = states.shape[0]
+    return states, [np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=np.float64), (n,)))
+                    for v in per_row]

@@ -39,29 +39,105 @@ in 1/s.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
+
+# Compiled once per machine and cached beside the source; numpy's error model (inf/nan, no
+# exceptions) and no fast-math, so the arithmetic is IEEE as in plain numpy.
+JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 # Below this horizontal distance (m) the radial direction is treated as undefined.
 _AXIS_EPS_M = 1e-9
 # Below this |x| the sinc derivative uses its Taylor series (cancellation otherwise).
 _SINC_EPS = 1e-4
 
+# Wind kinds understood by the compiled glider model (glider.py), with their parameter vectors.
+WIND_NONE = 0  # no parameters
+WIND_TOROIDAL = 1  # [w_core_mps, radius_m, k, centre_x_m, centre_y_m, centre_alt_m]
 
-def _sinc(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Normalised sinc sin(pi x) / (pi x) and its derivative, elementwise."""
-    y = np.pi * np.where(x == 0.0, 1.0e-20, x)  # as numpy.sinc does, without its overhead
+
+@njit(**JIT)
+def _sinc(x: float) -> tuple[float, float]:
+    """Normalised sinc sin(pi x) / (pi x) and its derivative."""
+    y = np.pi * (1.0e-20 if x == 0.0 else x)
     sinc = np.sin(y) / y
-    small = np.abs(x) < _SINC_EPS
-    safe = np.where(small, 1.0, x)
-    # Near 0 the exact form cancels; its Taylor series is -pi^2 x / 3.
-    dsinc = np.where(small, -(np.pi**2) * x / 3.0, (np.cos(np.pi * safe) - sinc) / safe)
-    return sinc, dsinc
+    if abs(x) < _SINC_EPS:  # the exact form cancels near 0; its Taylor series is -pi^2 x / 3
+        return sinc, -(np.pi**2) * x / 3.0
+    return sinc, (np.cos(np.pi * x) - sinc) / x
+
+
+@njit(**JIT)
+def toroidal_wind_at(px, py, pz, p, wind, jac) -> None:
+    """Wind (3,) and Jacobian (3, 3) of the toroidal thermal ``p`` at one point, written in place.
+
+    ``p`` = [w_core_mps, radius_m, k, centre_x_m, centre_y_m, centre_alt_m] (``WIND_TOROIDAL``).
+    """
+    wc, big_r, k = p[0], p[1], p[2]
+    dx, dy, s = px - p[3], py - p[4], pz - p[5]
+    d = np.hypot(dx, dy)
+    wind[:] = 0.0
+    jac[:, :] = 0.0
+    if d**2 + (2.0 * s / k) ** 2 > (2.0 * big_r) ** 2:  # outside the active region: still air
+        return
+    arg = np.pi * s / (k * big_r)
+    taper = 0.5 * (1.0 + np.cos(arg))
+    dtaper_ds = -0.5 * np.sin(arg) * np.pi / (k * big_r)
+    sinc_u, dsinc_u = _sinc(d / big_r)
+    sinc_u1, dsinc_u1 = _sinc(d / big_r - 1.0)
+    wind[2] = wc * taper * sinc_u
+    dwup_ds = wc * dtaper_ds * sinc_u
+    jac[2, 2] = dwup_ds
+    if d < _AXIS_EPS_M:  # on the axis the radial direction is undefined: no horizontal terms
+        return
+    cos_t = dx / d  # radial unit vector, east
+    sin_t = dy / d  # radial unit vector, north
+    dwup_dd = wc * taper * dsinc_u / big_r
+    # Radial wind F(d, s) = c(s) * g(d), c = wc T s / k^2, g = sinc(u - 1) / d.
+    c = wc * taper * s / k**2
+    dc_ds = wc * (taper + s * dtaper_ds) / k**2
+    g = sinc_u1 / d
+    dg_dd = dsinc_u1 / (big_r * d) - sinc_u1 / d**2
+    f_r = c * g
+    df_dd = c * dg_dd
+    df_ds = dc_ds * g
+    f_over_d = f_r / d
+    wind[0] = f_r * cos_t
+    wind[1] = f_r * sin_t
+    # Horizontal block of a radial field F(d) e_r: F' e_r e_r^T + (F / d) (I - e_r e_r^T).
+    jac[0, 0] = df_dd * cos_t * cos_t + f_over_d * sin_t * sin_t
+    jac[0, 1] = (df_dd - f_over_d) * cos_t * sin_t
+    jac[1, 0] = jac[0, 1]
+    jac[1, 1] = df_dd * sin_t * sin_t + f_over_d * cos_t * cos_t
+    jac[0, 2] = df_ds * cos_t
+    jac[1, 2] = df_ds * sin_t
+    jac[2, 0] = dwup_dd * cos_t
+    jac[2, 1] = dwup_dd * sin_t
+
+
+@njit(**JIT)
+def wind_at(kind, p, px, py, pz, wind, jac) -> None:
+    """Wind and Jacobian of a field of ``kind`` (WIND_*) with parameters ``p``, in place."""
+    if kind == WIND_TOROIDAL:
+        toroidal_wind_at(px, py, pz, p, wind, jac)
+    else:
+        wind[:] = 0.0
+        jac[:, :] = 0.0
+
+
+@njit(**JIT)
+def _wind_batch(kind, p, pos):
+    n = pos.shape[0]
+    wind = np.zeros((n, 3))
+    jac = np.zeros((n, 3, 3))
+    for i in range(n):
+        wind_at(kind, p, pos[i, 0], pos[i, 1], pos[i, 2], wind[i], jac[i])
+    return wind, jac
 
 
 def _as_points(pos_m: np.ndarray) -> np.ndarray:
     pos = np.asarray(pos_m, dtype=np.float64)
     if pos.ndim != 2 or pos.shape[1] != 3:
         raise ValueError(f"pos_m must have shape (n, 3), got {pos.shape}")
-    return pos
+    return np.ascontiguousarray(pos)
 
 
 class ToroidalThermal:
@@ -88,72 +164,18 @@ class ToroidalThermal:
             f"k={self.k}, centre_m={c})"
         )
 
-    def _parts(self, pos_m: np.ndarray):
-        pos = _as_points(pos_m)
-        rel = pos - self.centre_m
-        dx, dy, s = rel[:, 0], rel[:, 1], rel[:, 2]
-        d = np.hypot(dx, dy)
-        active = d**2 + (2.0 * s / self.k) ** 2 <= (2.0 * self.radius_m) ** 2
-        return dx, dy, s, d, active
+    def jit_params(self) -> tuple[int, np.ndarray]:
+        """(WIND_TOROIDAL, parameter vector) for the compiled glider model."""
+        return WIND_TOROIDAL, np.concatenate([[self.w_core_mps, self.radius_m, self.k],
+                                              self.centre_m])
 
     def w_up(self, pos_m: np.ndarray) -> np.ndarray:
         """Updraft (m/s, positive up) at each point of ``pos_m`` (n, 3)."""
-        _, _, s, d, active = self._parts(pos_m)
-        taper = 0.5 * (1.0 + np.cos(np.pi * s / (self.k * self.radius_m)))
-        return np.where(active, self.w_core_mps * taper * _sinc(d / self.radius_m)[0], 0.0)
+        return self.wind(pos_m)[0][:, 2]
 
     def wind(self, pos_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Wind ``W`` (n, 3) in m/s and its Jacobian ``J`` (n, 3, 3) in 1/s at ``pos_m`` (n, 3)."""
-        dx, dy, s, d, active = self._parts(pos_m)
-        big_r, k, wc = self.radius_m, self.k, self.w_core_mps
-        n = d.shape[0]
-
-        arg = np.pi * s / (k * big_r)
-        taper = 0.5 * (1.0 + np.cos(arg))
-        dtaper_ds = -0.5 * np.sin(arg) * np.pi / (k * big_r)
-        u = d / big_r
-        sinc_u, dsinc_u = _sinc(u)
-        sinc_u1, dsinc_u1 = _sinc(u - 1.0)
-
-        on_axis = d < _AXIS_EPS_M
-        d_safe = np.where(on_axis, 1.0, d)
-        cos_t = np.where(on_axis, 0.0, dx / d_safe)  # radial unit vector, east
-        sin_t = np.where(on_axis, 0.0, dy / d_safe)  # radial unit vector, north
-
-        w_up = wc * taper * sinc_u
-        dwup_dd = wc * taper * dsinc_u / big_r
-        dwup_ds = wc * dtaper_ds * sinc_u
-
-        # Radial wind F(d, s) = c(s) * g(d), c = wc T s / k^2, g = sinc(u - 1) / d.
-        c = wc * taper * s / k**2
-        dc_ds = wc * (taper + s * dtaper_ds) / k**2
-        g = sinc_u1 / d_safe
-        dg_dd = dsinc_u1 / (big_r * d_safe) - sinc_u1 / d_safe**2
-        f_r = np.where(on_axis, 0.0, c * g)
-        df_dd = np.where(on_axis, 0.0, c * dg_dd)
-        df_ds = np.where(on_axis, 0.0, dc_ds * g)
-        f_over_d = np.where(on_axis, 0.0, f_r / d_safe)
-
-        wind = np.zeros((n, 3))
-        wind[:, 0] = f_r * cos_t
-        wind[:, 1] = f_r * sin_t
-        wind[:, 2] = w_up
-
-        jac = np.zeros((n, 3, 3))
-        # Horizontal block of a radial field F(d) e_r: F' e_r e_r^T + (F / d) (I - e_r e_r^T).
-        jac[:, 0, 0] = df_dd * cos_t * cos_t + f_over_d * sin_t * sin_t
-        jac[:, 0, 1] = (df_dd - f_over_d) * cos_t * sin_t
-        jac[:, 1, 0] = jac[:, 0, 1]
-        jac[:, 1, 1] = df_dd * sin_t * sin_t + f_over_d * cos_t * cos_t
-        jac[:, 0, 2] = df_ds * cos_t
-        jac[:, 1, 2] = df_ds * sin_t
-        jac[:, 2, 0] = dwup_dd * cos_t
-        jac[:, 2, 1] = dwup_dd * sin_t
-        jac[:, 2, 2] = dwup_ds
-
-        wind *= active[:, None]
-        jac *= active[:, None, None]
-        return wind, jac
+        return _wind_batch(*self.jit_params(), _as_points(pos_m))
 
 
 class StillAir:
@@ -169,6 +191,10 @@ class StillAir:
     def w_up(self, pos_m: np.ndarray) -> np.ndarray:
         """Zero updraft (n,)."""
         return np.zeros(_as_points(pos_m).shape[0])
+
+    def jit_params(self) -> tuple[int, np.ndarray]:
+        """(WIND_NONE, no parameters) for the compiled glider model."""
+        return WIND_NONE, np.zeros(0)
 
     def wind(self, pos_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Zero wind (n, 3) and zero Jacobian (n, 3, 3)."""
