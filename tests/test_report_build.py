@@ -217,6 +217,8 @@ def test_compute_table_from_hand_set_wall_and_decision_times(tmp_path):
     top = steps[steps["n_obs"] >= 0.95 * n_max]
     assert row["decision_ms_median_at_max_n"] == pytest.approx(np.median(top["decision_ms"]))
     assert row["decision_ms_mean"] == pytest.approx(steps["decision_ms"].mean())
+    # decisions' share of the wall time: total decision seconds over 330 s of wall
+    assert row["decision_share"] == pytest.approx(steps["decision_ms"].sum() / 1e3 / 330.0)
     final_n = [pd.read_parquet(p)["n_obs"].iloc[-1]
                for p in sorted(tmp_path.glob("sweep_egp/*/episodes.parquet"))]
     assert row["n_obs_final_mean"] == pytest.approx(np.mean(final_n))

@@ -171,8 +171,9 @@ def build_report(runs_dir="runs", out_dir="report", ci: str = "t", skip_bad: boo
     comp = tables.compute_table(runset, _group_steps(runset, skip_bad))
     cap = ("Wall time of a trial (run records, all attempts), core time of the group, and the "
            "decision time per step: mean, median, and median over the steps with n_obs within "
-           f"{100 * (1 - tables.MAX_N_FRACTION):.0f} % of the group's largest n_obs. Timings "
-           "depend on the machine and its load.")
+           f"{100 * (1 - tables.MAX_N_FRACTION):.0f} % of the group's largest n_obs; "
+           "decision_share: the decisions' part of the wall time (the rest: env step, learning "
+           "update, logging, checkpoints). Timings depend on the machine and its load.")
     files = tables.write_table(comp, out, "compute", f"Compute. {cap}", digits=2)
     res.files += files
     sections.append(Section("Compute", cap, table=comp, files=tuple(files)))

@@ -151,7 +151,8 @@ MAX_N_FRACTION = 0.95  # "at the largest N": steps whose n_obs is within 5 % of 
 
 def compute_table(runset: RunSet, group_steps: dict[str, pd.DataFrame]) -> pd.DataFrame:
     """Cost per group: wall time of a trial, core time in all, decision time overall and at the
-    largest training-set size the group reached.
+    largest training-set size the group reached, and the decisions' share of the wall time (the
+    rest is the env step, the learning update, logging and checkpoints).
 
     ``group_steps`` maps a group_hash to its trials' step rows (columns ``n_obs``,
     ``decision_ms``). Wall times are the run records' ``wall_s`` (all attempts of a run).
@@ -177,6 +178,8 @@ def compute_table(runset: RunSet, group_steps: dict[str, pd.DataFrame]) -> pd.Da
             "decision_ms_mean": float(ms.mean()),
             "decision_ms_median": float(np.median(ms)),
             "decision_ms_median_at_max_n": float(np.median(ms[at_max])) if at_max.any()
+            else np.nan,
+            "decision_share": float(ms.sum() / 1e3 / wall_s.sum()) if wall_s.sum() > 0
             else np.nan,
         })
     return pd.DataFrame(rows)
