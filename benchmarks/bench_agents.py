@@ -5,7 +5,7 @@ All timings are medians measured in this one run, with one BLAS thread; ratios c
 from the same run only.
 
 One decision of ``egp_full`` (default p = 2: 819 candidate state-actions in 27 sets) at
-N = 1000, 2000, 3000 training points, split into
+N = 1000 to 5000 training points (the protocol reaches about 4000-5000), split into
 - simulation: the no-wind model steps of the tree (1 + 9 states) and the relative states,
 - kernel: Qbar of the 9 actions from the shared state part of the kernel (one row per state),
 - gains: the one batched joint-gain call of the GP (inside it, the candidate kernel block
@@ -82,7 +82,7 @@ def main(out_dir: pathlib.Path, quick: bool = False) -> str:
     out_dir.mkdir(parents=True, exist_ok=True)
     limiter = _limit_threads()
     rng = np.random.default_rng(2015)
-    sizes = (500, 1000) if quick else (1000, 2000, 3000)
+    sizes = (500, 1000) if quick else (1000, 2000, 3000, 4000, 5000)
     reps = 3 if quick else 7
     rows = [bench_decision(N, reps, rng) for N in sizes]
     lines = [

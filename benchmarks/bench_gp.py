@@ -4,7 +4,7 @@ Usage: ``python -m benchmarks.bench_gp [OUT_DIR] [--quick]``; writes ``OUT_DIR/g
 All timings are medians measured in this one run, with one BLAS thread; ratios compare numbers
 from the same run only.
 
-1. Learning step (add a point, move all targets, refresh alpha) at N = 1000, 2000, 3000, against
+1. Learning step (add a point, move all targets, refresh alpha) at N = 1000 to 5000, against
    a from-scratch Cholesky refit and scikit-learn's ``GaussianProcessRegressor(optimizer=None)``.
    The step is timed over whole flush cycles, so the amortised rank-m updates of K_y^-1 and B
    are included.
@@ -155,7 +155,7 @@ def main(out_dir: pathlib.Path, quick: bool = False) -> str:
     out_dir.mkdir(parents=True, exist_ok=True)
     limiter = _limit_threads()
     rng = np.random.default_rng(12345)
-    sizes = (500, 1000) if quick else (1000, 2000, 3000)
+    sizes = (500, 1000) if quick else (1000, 2000, 3000, 4000, 5000)
     reps = 3 if quick else 5
     steps = [bench_step(N, rng, reps) for N in sizes]
     gains = [bench_gain(N, rng, reps) for N in sizes]
