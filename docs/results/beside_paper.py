@@ -13,23 +13,13 @@ from __future__ import annotations
 
 import sys
 
-import numpy as np
 import pandas as pd
-import scipy.stats as sst
 
 from soarbench import store
+from soarbench.report.stats import mean_t_interval
 from soarbench.report.tables import load_reference, to_markdown
 
 ORDER = ("egp_full", "igp_full", "egp_greedy", "sparse_egp", "epsilon_greedy", "expert", "random")
-
-
-def t_interval(x: np.ndarray) -> tuple[float, float, float]:
-    """(mean, lo, hi) of a 95 % Student-t interval over the entries of x (n,)."""
-    m = float(np.mean(x))
-    if len(x) < 2:
-        return m, np.nan, np.nan
-    lo, hi = sst.t.interval(0.95, len(x) - 1, loc=m, scale=sst.sem(x))
-    return m, float(lo), float(hi)
 
 
 def summary(runs_dir: str) -> tuple[pd.DataFrame, dict[str, list[int]]]:
@@ -42,7 +32,7 @@ def summary(runs_dir: str) -> tuple[pd.DataFrame, dict[str, list[int]]]:
         term = e["termination"].value_counts()
         last = e.loc[e.groupby("run_id")["episode"].idxmax()]
         late = e[e["episode"] >= 41].groupby("run_id")["mean_energy_gain_per_step"].mean()
-        mean, lo, hi = t_interval(late.to_numpy())
+        mean, lo, hi = (float(v[0]) for v in mean_t_interval(late.to_numpy()[:, None]))
         paper = agent in t2.index
 
         def cell(ours, key, table=t2, agent=agent, paper=paper):
