@@ -6,17 +6,42 @@ checked in code by :func:`validate` before any job starts. Every field has a one
 marked DECISION is a choice the paper does not make (the README's "Where the paper is silent" table
 lists them with their defaults).
 
-Modules never read these objects directly: the runner turns them into plain constructor arguments.
+Only :mod:`soarbench.build` reads these objects: it turns them into plain constructor arguments
+for the env and the agents, so no model reads a config node.
+
+## Schema evolution
+
+A field added after runs exist must not orphan them. Such a field is declared with
+:func:`added_later` and a *neutral* value, the value under which the code computes exactly what it
+did before the field existed. While a field holds its neutral value it is left out of the config
+hash (:func:`hashed_dict`), so every earlier run keeps its identity; any other value is hashed like
+every field. A nested config that only one agent kind uses (``None`` for the others) follows the same
+rule with ``None`` as its neutral value. Test: ``tests/test_config.py``.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any
 
 from omegaconf import MISSING
+
+
+NEUTRAL = "hash_neutral"  # field metadata key: the value that leaves the config hash unchanged
+
+
+def added_later(neutral: Any, default: Any = MISSING) -> Any:
+    """A dataclass field added after runs existed: hashed only when it differs from ``neutral``.
+
+    ``neutral`` is the value under which the code computes what it did before the field existed;
+    ``default`` (``neutral`` unless given) is what a new run gets.
+    """
+    value = neutral if default is MISSING else default
+    if isinstance(value, list | dict):
+        return field(default_factory=lambda: type(value)(value), metadata={NEUTRAL: neutral})
+    return field(default=value, metadata={NEUTRAL: neutral})
 
 
 @dataclass
@@ -189,6 +214,31 @@ def as_run_config(cfg: Any) -> RunConfig:
     data = {k: v for k, v in dict(cfg).items() if k != "hydra"}
     merged = OmegaConf.merge(OmegaConf.structured(RunConfig), data)
     return OmegaConf.to_object(merged)
+
+
+def hashed_dict(cfg: Any) -> dict[str, Any]:
+    """The resolved config as plain data, as hashed into a run's identity.
+
+    The runtime keys (how to run, not what) are left out, and so is every field declared with
+    :func:`added_later` while it holds its neutral value (the schema-evolution rule above).
+    """
+    from omegaconf import OmegaConf
+
+    c = as_run_config(cfg)
+    data = OmegaConf.to_container(OmegaConf.structured(c), resolve=True)
+    _drop_neutral(c, data)
+    for key in RUNTIME_KEYS:
+        data.pop(key, None)
+    return data
+
+
+def _drop_neutral(node: Any, data: dict[str, Any]) -> None:
+    for f in fields(node):
+        value = getattr(node, f.name)
+        if NEUTRAL in f.metadata and value == f.metadata[NEUTRAL]:
+            data.pop(f.name, None)
+        elif is_dataclass(value):
+            _drop_neutral(value, data[f.name])
 
 
 def _finite(x: float) -> bool:

@@ -57,7 +57,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from soarbench.config import RUNTIME_KEYS, RunConfig, as_run_config
+from soarbench.config import RunConfig, as_run_config, hashed_dict
 
 SCHEMA_VERSION = "2"  # 2: step columns greedy_action, info_action
 RUNNING, COMPLETED, FAILED, INTERRUPTED = "RUNNING", "COMPLETED", "FAILED", "INTERRUPTED"
@@ -132,15 +132,13 @@ def _digest(data: dict[str, Any]) -> str:
 
 
 def config_hash(cfg: Any) -> str:
-    """SHA-256 of the config that decides what a run computes (runtime keys left out)."""
-    d = config_dict(cfg)
-    return _digest({k: v for k, v in d.items() if k not in RUNTIME_KEYS})
+    """SHA-256 of the config that decides what a run computes (``config.hashed_dict``)."""
+    return _digest(hashed_dict(cfg))
 
 
 def group_hash(cfg: Any) -> str:
     """Like :func:`config_hash` without the seed: every trial of one configuration shares it."""
-    d = config_dict(cfg)
-    return _digest({k: v for k, v in d.items() if k not in RUNTIME_KEYS and k != "seed"})
+    return _digest({k: v for k, v in hashed_dict(cfg).items() if k != "seed"})
 
 
 def run_id_of(cfg_hash: str) -> str:
