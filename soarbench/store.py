@@ -57,7 +57,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from soarbench.config import RunConfig, as_run_config, hashed_dict
+from soarbench.config import RUNTIME_KEYS, RunConfig, as_run_config, hashed_dict
 
 SCHEMA_VERSION = "2"  # 2: step columns greedy_action, info_action
 RUNNING, COMPLETED, FAILED, INTERRUPTED = "RUNNING", "COMPLETED", "FAILED", "INTERRUPTED"
