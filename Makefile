@@ -17,8 +17,12 @@ $(STAMP): pyproject.toml
 test: install
 	$(BIN)/python -m pytest -q
 
+# Style (ruff), the import layers and no cycles (import-linter, contracts in pyproject.toml),
+# and types in basic mode on the package (mypy).
 lint: install
-	$(BIN)/ruff check soarbench tests benchmarks
+	$(BIN)/ruff check soarbench tests benchmarks scripts
+	$(BIN)/lint-imports
+	$(BIN)/mypy
 
 # The main job: the paper's five agents x 2 seeds x 10 short episodes, then the report.
 RUNS   ?= runs
@@ -27,7 +31,7 @@ run: install
 	$(BIN)/soarbench train agent=$(AGENTS) seed=0..1 experiment=demo runs_dir=$(RUNS)
 	$(BIN)/soarbench report $(RUNS) --out report
 
-# The paper protocol (issue 8): five learners and two reference policies x 10 seeds x 50
+# The paper protocol: five learners and two reference policies x 10 seeds x 50
 # episodes on both cores, then the report into docs/results with the provenance of the run.
 # Seed is the outer loop, so an interrupted protocol has whole seeds done; rerun to resume.
 REPRO_RUNS   ?= runs/paper

@@ -164,7 +164,8 @@ def expand_jobs(overrides: list[str]) -> tuple[list[Job], list[str], list[str]]:
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
     from soarbench import store as st
-    from soarbench.config import CONF_DIR, register_configs, validate
+    from soarbench.build import check
+    from soarbench.config import CONF_DIR, register_configs
 
     register_configs()
     try:
@@ -182,7 +183,7 @@ def expand_jobs(overrides: list[str]) -> tuple[list[Job], list[str], list[str]]:
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3", job_name="train"):
         for num, job_ov in enumerate(batches):
             try:
-                cfg = validate(compose("config", overrides=[*hydra_ov, *job_ov]))
+                cfg = check(compose("config", overrides=[*hydra_ov, *job_ov]))
             except Exception as exc:  # noqa: BLE001
                 raise UsageError(explain(exc)) from exc
             h = st.config_hash(cfg)
@@ -510,12 +511,13 @@ def fit_hypers(
     import yaml
 
     from soarbench import store as st
+    from soarbench.build import load_agent
     from soarbench.gp import fit_hyperparameters
 
     if not (run_path / st.RECORD).exists():
         _fail(f"{run_path} is not a run folder (no {st.RECORD})")
     try:
-        agent = st.load_agent(run_path)
+        agent = load_agent(run_path)
     except (FileNotFoundError, st.CheckpointError) as exc:
         _fail(str(exc))
     gp = getattr(agent, "gp", None)

@@ -14,9 +14,9 @@ for the env and the agents, so no model reads a config node.
 A field added after runs exist must not orphan them. Such a field is declared with
 :func:`added_later` and a *neutral* value, the value under which the code computes exactly what it
 did before the field existed. While a field holds its neutral value it is left out of the config
-hash (:func:`hashed_dict`), so every earlier run keeps its identity; any other value is hashed like
-every field. A nested config that only one agent kind uses (``None`` for the others) follows the same
-rule with ``None`` as its neutral value. Test: ``tests/test_config.py``.
+hash (:func:`hashed_dict`), so every earlier run keeps its identity; any other value is hashed
+like every field. A nested config that only one agent kind uses (``None`` for the others) follows
+the same rule with ``None`` as its neutral value. Test: ``tests/test_config.py``.
 """
 
 from __future__ import annotations
@@ -27,7 +27,6 @@ from pathlib import Path
 from typing import Any
 
 from omegaconf import MISSING
-
 
 NEUTRAL = "hash_neutral"  # field metadata key: the value that leaves the config hash unchanged
 
@@ -104,15 +103,14 @@ class EnvConfig:
 class GPConfig:
     """Gaussian-process value function (paper section 3, eq. 8)."""
 
-    # Defaults: conf/gp/fitted.yaml, fitted offline as paper 3.1 (docs/tuning/README.md); the
-    # starting guesses of the initial run are conf/gp/default.yaml (gp=default).
-    name: str = "fitted"  # label of the hyperparameter set (and where it came from)
+    # The defaults are the starting guesses of the initial run (gp=default; DECISION). The
+    # protocol's set is gp=fitted (conf/gp/fitted.yaml, fitted offline as paper 3.1, with its
+    # provenance: docs/tuning); `soarbench fit-hypers` writes new sets there.
+    name: str = "default"  # label of the hyperparameter set (and where it came from)
     # order: r_therm (m), psi_therm (rad), V_a (m/s), roll_cmd, pitch_cmd
-    length_scales: list[float] = field(default_factory=lambda: [
-        64.72480594190286, 0.31473098668105975, 5.254954163997159, 3.443833788567814,
-        2.434914041525949])
-    signal_var: float = 516740.5830734788  # sigma_f^2 in (J/kg)^2 (fitted)
-    noise_var: float = 1.0e5  # sigma_n^2 in (J/kg)^2 (DECISION: fit gave 8561; raised, stable)
+    length_scales: list[float] = field(default_factory=lambda: [25.0, 0.8, 3.0, 0.8, 0.8])
+    signal_var: float = 1.0e6  # sigma_f^2 in (J/kg)^2
+    noise_var: float = 900.0  # sigma_n^2 in (J/kg)^2 (gp=fitted raises it: see its comments)
     periodic: str = "images"  # bearing kernel: "images" (sum over 2 pi shifts, positive definite;
     # DECISION) or "wrapped" (squared wrapped difference, the paper's wording; can go indefinite)
     check_every: int = 0  # refactor from scratch and compare every K adds (0: never)
@@ -271,7 +269,8 @@ def validate(cfg: Any) -> RunConfig:
     """Check every range the schema's types cannot express; return the config as a RunConfig.
 
     Raises :class:`ConfigError` with one line naming the first bad key, its value and what is
-    allowed. Types and unknown keys are the schema's job (at composition), not this function's.
+    allowed. Types and unknown keys are the schema's job (at composition), not this function's;
+    checks that need the agents' code are :func:`soarbench.build.check`'s.
     """
     c = as_run_config(cfg)
     _check(isinstance(c.seed, int) and c.seed >= 0, "seed", c.seed, "must be an integer >= 0")
@@ -299,24 +298,6 @@ def validate(cfg: Any) -> RunConfig:
     _check(_finite(a.gamma_thres) and 0 < a.gamma_thres < 1, "agent.gamma_thres",
            a.gamma_thres, "must lie in (0, 1)")
     _one_of("agent.level_gain", a.level_gain, LEVEL_GAINS)
-    if a.kind == "gp_sarsa" and a.rollout != "none":
-        from soarbench.agents.rollout import MAX_DEPTH, rollout_depth
-
-        try:
-            rollout_depth(a.gamma_r, a.gamma_thres)
-        except ValueError:
-            _check(False, "agent.gamma_thres", a.gamma_thres,
-                   f"gives a look-ahead deeper than {MAX_DEPTH} levels with "
-                   f"agent.gamma_r={a.gamma_r}: raise it")
-    if a.kind == "expert" and a.params:
-        import inspect
-
-        from soarbench.physics.expert import expert_action
-
-        known = [q.name for q in inspect.signature(expert_action).parameters.values()
-                 if q.kind is inspect.Parameter.KEYWORD_ONLY]
-        unknown = sorted(set(a.params) - set(known))
-        _check(not unknown, "agent.params", unknown, f"expert constants are: {', '.join(known)}")
     _check(a.sparse_budget >= 1, "agent.sparse_budget", a.sparse_budget,
            "must be an integer >= 1")
     if a.beta_tol is not None:

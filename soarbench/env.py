@@ -4,9 +4,10 @@
 
 A glider starts somewhere in a 300 m cubic box holding one toroidal thermal and must gain enough
 energy to leave through the top. Each step it chooses one of nine roll-rate x flight-path-rate
-commands, held for ``dt_s`` (1 s). Importing this module registers the id
-``soarbench/ThermalSoaring-v0``, so ``gymnasium.make("soarbench/ThermalSoaring-v0")`` gives the
-paper's setting (``gymnasium.make("soarbench.env:soarbench/ThermalSoaring-v0")`` imports it first).
+commands, held for ``dt_s`` (1 s). ``import soarbench`` registers the id
+``soarbench/ThermalSoaring-v0`` with a lazy entry point, so
+``gymnasium.make("soarbench/ThermalSoaring-v0")`` gives the paper's setting and only then loads
+this module and the compiled physics.
 
 ## Action space
 
@@ -64,13 +65,14 @@ reset).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from soarbench import ENV_ID  # noqa: F401  (re-exported: the id this env is registered under)
+from soarbench.config import EnvConfig
 from soarbench.physics.glider import (
     ACTION_COMMANDS,
     N_ACTIONS,
@@ -80,34 +82,15 @@ from soarbench.physics.glider import (
 )
 from soarbench.physics.thermal import ToroidalThermal
 
-ENV_ID = "soarbench/ThermalSoaring-v0"
-TERMINATIONS = ("", "success", "crash", "lateral", "timeout")
+# How an episode ends (the episode table's `termination`; "" while it goes on).
+TERMINATIONS = ("success", "crash", "lateral", "timeout")
 # Upper bound of the observed airspeed (m/s): the box's whole potential energy turned into speed
 # gives under 80 m/s, so no reachable state exceeds it (keeps the observation Box finite).
 OBS_AIRSPEED_MAX_MPS = 100.0
 
 
-@dataclass(frozen=True)
-class EnvParams:
-    """The soaring task's constants; fields exactly those of ``soarbench.config.EnvConfig``."""
-
-    box_m: float = 300.0  # side of the cubic flight box (x, y, altitude in [0, box_m])
-    dt_s: float = 1.0  # one RL step
-    substep_s: float = 0.05  # RK4 substep inside a step
-    roll_rate_cmd_dps: float = 30.0  # roll-rate command magnitude
-    pitch_rate_cmd_dps: float = 2.5  # flight-path-rate command magnitude (docs/tuning sweep)
-    bank_limit_deg: float = 45.0  # bank saturation
-    gamma_limit_deg: float = 50.0  # flight-path-angle saturation
-    stall_guard: bool = True  # zero a pitch-up command while below stall speed
-    rho_kgpm3: float = 1.225  # air density, constant
-    g_mps2: float = 9.81  # gravity
-    start_xy_min_m: float = 20.0  # start x, y drawn uniformly from [min, max]
-    start_xy_max_m: float = 280.0
-    start_alt_min_m: float = 50.0  # start altitude drawn uniformly from [min, max]
-    start_alt_max_m: float = 250.0
-    start_airspeed_mps: float = 15.0  # start airspeed, wings level, heading at the centre
-    stall_penalty_frac: float = 0.25  # r_stall = -frac * v_stall^2 / 2 (paper eq. 24)
-    crash_penalty_mult: float = 2.0  # r_crash = -mult * E_max / m (paper eq. 25)
+# The task's constants: the schema's EnvConfig is their only definition (fields, units, defaults).
+EnvParams = EnvConfig
 
 
 def wrap_pi(angle_rad: np.ndarray) -> np.ndarray:
@@ -307,6 +290,3 @@ class SoaringEnv(gym.Env):
         info = self._info(stall, crash, termination, gain)
         return self._obs(), float(reward), terminated, truncated, info
 
-
-if ENV_ID not in gym.registry:
-    gym.register(id=ENV_ID, entry_point="soarbench.env:SoaringEnv")

@@ -39,7 +39,6 @@ import threading
 import time
 import traceback
 from collections.abc import Iterator
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -48,46 +47,20 @@ import numpy as np
 import pyarrow as pa
 from omegaconf import DictConfig
 
+from soarbench import build
 from soarbench import store as st
-from soarbench.config import CONF_DIR, RunConfig, register_configs, validate
+from soarbench.agents import empty_decision
+from soarbench.config import CONF_DIR, RunConfig, register_configs
 
 log = logging.getLogger("soarbench.runner")
 
 STATE_COLUMNS = ("x_m", "y_m", "alt_m", "airspeed_mps", "bank_rad", "gamma_rad", "heading_rad")
 # decision record keys logged per step, with the value an agent that does not report one gets
-DECISION_DEFAULTS = {"q_value": np.nan, "info_value": np.nan, "omega": np.nan,
-                     "decision_ms": np.nan, "greedy_action": -1, "info_action": -1}
+DECISION_DEFAULTS = {k: v for k, v in empty_decision().items() if k != "n_train"}
 
 
 class Interrupted(Exception):
     """SIGTERM (a scheduler's stop) turned into an exception so the run records INTERRUPTED."""
-
-
-# ---------------------------------------------------------------------------------------------
-# Building the pieces from the config
-# ---------------------------------------------------------------------------------------------
-
-def build_env(cfg: RunConfig):
-    """SoaringEnv from the thermal, airframe, env and experiment configs."""
-    from soarbench.env import EnvParams, SoaringEnv
-    from soarbench.physics.glider import Airframe
-    from soarbench.physics.thermal import StillAir, ToroidalThermal
-
-    t = cfg.thermal
-    if t.kind == "toroidal":
-        thermal = ToroidalThermal(t.w_core_mps, t.radius_m, t.k,
-                                  centre_m=(t.centre_x_m, t.centre_y_m, t.centre_alt_m))
-    else:
-        thermal = StillAir()
-    return SoaringEnv(thermal, Airframe(**asdict(cfg.airframe)), EnvParams(**asdict(cfg.env)),
-                      max_steps=cfg.experiment.max_steps)
-
-
-def build_agent(cfg: RunConfig, env):
-    """The configured agent, planning on the environment's no-wind look-ahead model."""
-    from soarbench.agents import make_agent
-
-    return make_agent(cfg, env.unwrapped.lookahead_model())
 
 
 # ---------------------------------------------------------------------------------------------
@@ -284,7 +257,7 @@ def run(cfg: Any, run_dir: str | Path, overrides: list[str] | tuple[str, ...] = 
     """
     from threadpoolctl import threadpool_limits
 
-    c = validate(cfg)
+    c = build.check(cfg)
     h, g = st.config_hash(c), st.group_hash(c)
     run_id = st.run_id_of(h)
     run_dir = Path(run_dir)
@@ -318,10 +291,9 @@ def run(cfg: Any, run_dir: str | Path, overrides: list[str] | tuple[str, ...] = 
     try:
         with st.Heartbeat(store), threadpool_limits(limits=c.blas_threads), \
                 _sigterm_as_exception():
-            env = build_env(c)
-            agent = build_agent(c, env)
+            env, agent = build.make_env_and_agent(c)
             if ckpt is not None:
-                st.restore_agent(agent, ckpt[0], ckpt[1], run_dir)
+                build.restore_agent(agent, ckpt[0], ckpt[1], run_dir)
             with make_progress(label, c.experiment.episodes, done, interactive) as progress:
                 run_episodes(c, run_id, env, agent, store, done + 1, progress)
             store.compact()
@@ -348,7 +320,7 @@ def job(cfg: DictConfig) -> str:
     from hydra.core.hydra_config import HydraConfig
 
     hc = HydraConfig.get()
-    c = validate(cfg)
+    c = build.check(cfg)
     out_dir = Path(hc.runtime.output_dir)
     run_dir = out_dir
     h = st.config_hash(c)

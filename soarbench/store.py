@@ -569,29 +569,3 @@ def load_config(run_path: str | Path) -> RunConfig:
 
 class CheckpointError(RuntimeError):
     """A checkpoint this version of soarbench cannot restore (one line: what and what to do)."""
-
-
-def restore_agent(agent, arrays: dict, meta: dict, run_path: str | Path) -> None:
-    """``agent.load_state_dict(arrays, meta)``, with a clear error for an incompatible checkpoint
-    (written by another soarbench version, or by another agent kind)."""
-    try:
-        agent.load_state_dict(arrays, meta)
-    except (KeyError, ValueError) as exc:
-        raise CheckpointError(
-            f"{run_path}: its checkpoint cannot be restored by this soarbench ({exc!r}); it was "
-            "written by another version or agent: rerun with --force to recompute") from exc
-
-
-def load_agent(run_path: str | Path):
-    """The agent of a run as it stood after its last finished episode (from the checkpoint)."""
-    from soarbench.runner import build_agent, build_env
-
-    cfg = load_config(run_path)
-    ckpt = RunStore(run_path).load_checkpoint()
-    if ckpt is None:
-        raise FileNotFoundError(f"{run_path} has no checkpoint yet (no finished episode)")
-    env = build_env(cfg)
-    agent = build_agent(cfg, env)
-    arrays, meta, _ = ckpt
-    restore_agent(agent, arrays, meta, run_path)
-    return agent

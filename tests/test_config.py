@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import fnmatch
 import tomllib
 from pathlib import Path
@@ -9,10 +10,24 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
-from omegaconf import OmegaConf
+from omegaconf import MISSING, OmegaConf
 
 import soarbench
-from soarbench.config import CONF_DIR, ConfigError, RunConfig, register_configs, validate
+from soarbench.config import (
+    CONF_DIR,
+    RUNTIME_KEYS,
+    AgentConfig,
+    AirframeConfig,
+    ConfigError,
+    ExperimentConfig,
+    GPConfig,
+    RunConfig,
+    ThermalConfig,
+    added_later,
+    hashed_dict,
+    register_configs,
+    validate,
+)
 
 
 @pytest.fixture()
@@ -41,21 +56,79 @@ def test_defaults_are_the_paper_protocol(compose_cfg):
     assert (q.experiment.episodes, q.experiment.max_steps) == (2, 30)
 
 
-@pytest.mark.parametrize("name", ["egp_full", "igp_full", "egp_greedy", "sparse_egp",
-                                  "epsilon_greedy", "random", "expert"])
-def test_agent_yaml_equals_the_preset(compose_cfg, name):
-    from soarbench.agents import AGENT_PRESETS
+# Run ids of the protocol's seeds 0-1, as recorded by `soarbench train seed=0..1 agent=...` at
+# commit d35c459, before the agent YAMLs were cut down to their differences from the schema: the
+# resolved configs, and so every run's identity, must not move.
+RECORDED_RUN_IDS = {
+    ("egp_full", 0): "230df7a04ada", ("egp_full", 1): "065830dd6763",
+    ("igp_full", 0): "c0d71af48fa9", ("igp_full", 1): "c5aca98b563f",
+    ("egp_greedy", 0): "cbe77d6cdaa4", ("egp_greedy", 1): "6c3eea89bbf3",
+    ("sparse_egp", 0): "45a7ef426ec5", ("sparse_egp", 1): "2256b1d1c25f",
+    ("epsilon_greedy", 0): "80bd3ce29fae", ("epsilon_greedy", 1): "5556aad48106",
+    ("random", 0): "20fc5041b854", ("random", 1): "6e990503ab7c",
+    ("expert", 0): "85ba6a972895", ("expert", 1): "b260ec8aa0aa",
+}
 
-    composed = OmegaConf.to_container(compose_cfg(f"agent={name}").agent, resolve=True)
-    assert composed == AGENT_PRESETS[name]
+
+@pytest.mark.parametrize("agent, seed", sorted(RECORDED_RUN_IDS))
+def test_run_ids_of_the_protocol_are_those_recorded_before(compose_cfg, agent, seed):
+    from soarbench import store as st
+
+    c = validate(compose_cfg(f"agent={agent}", f"seed={seed}"))
+    assert st.run_id_of(st.config_hash(c)) == RECORDED_RUN_IDS[agent, seed]
 
 
-def test_schema_defaults_equal_the_yaml_groups(compose_cfg):
-    """The YAML groups restate the dataclass defaults; a drift between them would be silent."""
-    c = validate(compose_cfg())
-    ref = RunConfig()
-    for group in ("thermal", "airframe", "gp", "env", "experiment"):
-        assert getattr(c, group) == getattr(ref, group), group
+def _schema_defaults(cls) -> dict:
+    out = {}
+    for f in dataclasses.fields(cls):
+        if f.default_factory is not dataclasses.MISSING:
+            out[f.name] = f.default_factory()
+        elif f.default is not MISSING:
+            out[f.name] = f.default
+    return out
+
+
+@pytest.mark.parametrize("group, schema", [
+    ("agent", AgentConfig), ("thermal", ThermalConfig), ("airframe", AirframeConfig),
+    ("experiment", ExperimentConfig), ("gp", GPConfig)])
+def test_group_yamls_hold_only_what_differs_from_the_schema(group, schema):
+    """One home per default: a preset restating a schema default would drift from it silently."""
+    defaults = _schema_defaults(schema)
+    for f in sorted((Path(CONF_DIR) / group).glob("*.yaml")):
+        data = OmegaConf.to_container(OmegaConf.load(f))
+        restated = [k for k, v in data.items() if k != "name" and k in defaults
+                    and defaults[k] == v]
+        assert not restated, f"{f.name} restates schema defaults: {restated}"
+
+
+# The schema-evolution rule, on a schema grown by one field the way a later version would grow it.
+@dataclasses.dataclass
+class _AgentV2(AgentConfig):
+    prior_mean: float = added_later(neutral=0.0)  # a field added after runs existed
+
+
+@dataclasses.dataclass
+class _RunV2(RunConfig):
+    agent: _AgentV2 = dataclasses.field(default_factory=_AgentV2)
+
+
+def test_a_field_added_later_leaves_the_hash_unchanged_while_neutral(compose_cfg):
+    from soarbench import store as st
+
+    old = validate(compose_cfg("agent=egp_full", "seed=3"))
+    grown = _RunV2(seed=3, agent=_AgentV2(**dataclasses.asdict(old.agent)), gp=old.gp)
+    assert hashed_dict(grown) == hashed_dict(old)
+    assert st.config_hash(grown) == st.config_hash(old)
+    grown.agent.prior_mean = -55.0
+    assert hashed_dict(grown)["agent"]["prior_mean"] == -55.0
+    assert st.config_hash(grown) != st.config_hash(old)
+
+
+def test_hashed_dict_leaves_out_the_runtime_keys_only(compose_cfg):
+    c = validate(compose_cfg("runs_dir=elsewhere", "blas_threads=2"))
+    d = hashed_dict(c)
+    assert not set(RUNTIME_KEYS) & set(d)
+    assert set(d) == {f.name for f in dataclasses.fields(RunConfig)} - set(RUNTIME_KEYS)
 
 
 @pytest.mark.parametrize("override", ["nonsense=1", "agent.nonsense=1", "seed=abc",
@@ -105,3 +178,21 @@ def test_launcher_presets_compose():
     assert default.job.env_set.OPENBLAS_NUM_THREADS == "1"
     launcher = slurm.hydra.launcher
     assert launcher._target_.endswith("SlurmLauncher") and launcher.cpus_per_task == 1
+
+
+@pytest.mark.parametrize("override, key", [
+    ("agent.gamma_thres=0.01", "agent.gamma_thres"),  # a look-ahead deeper than MAX_DEPTH
+    ("agent.params.v_ref_mps=-3", "agent.params.v_ref_mps"),
+    ("agent.params.steer_gain=nan", "agent.params.steer_gain"),
+    ("agent.params.capture_radius_m=far", "agent.params.capture_radius_m"),
+    ("+agent.params.wing_flex=1", "agent.params"),
+    ("~agent.params.v_ref_mps", "agent.params"),
+])
+def test_agent_checks_of_build_name_the_key(compose_cfg, override, key):
+    from soarbench.build import check
+
+    agent = "agent=expert" if "params" in override else "agent=egp_full"
+    with pytest.raises(ConfigError) as e:
+        check(compose_cfg(agent, override))
+    msg = str(e.value)
+    assert msg.startswith(f"{key}=") and "\n" not in msg and "must" in msg

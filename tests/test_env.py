@@ -2,16 +2,22 @@
 
 import dataclasses
 import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
+from omegaconf import OmegaConf
 
+from soarbench.agents.expert import expert_action
+from soarbench.config import CONF_DIR
 from soarbench.env import ENV_ID, EnvParams, LookaheadModel, SoaringEnv, relative_state
-from soarbench.physics.expert import expert_action
 from soarbench.physics.glider import Airframe, GliderModel
 from soarbench.physics.thermal import ToroidalThermal
+
+# The expert's constants, read from their one home (conf/agent/expert.yaml).
+EXPERT = dict(OmegaConf.load(Path(CONF_DIR) / "agent" / "expert.yaml").params)
 
 G = 9.81
 R_STALL = -0.25 * 0.5 * 9.54**2  # paper eq. 24: -11.38 J/kg
@@ -234,7 +240,8 @@ def test_expert_climbs_out_through_the_top():
         live = np.flatnonzero(ends == "")
         if live.size == 0:
             break
-        actions = np.array([expert_action(states[i], env.centre_xy_m, env.params) for i in live])
+        actions = np.array([expert_action(states[i], env.centre_xy_m, env.params, **EXPERT)
+                            for i in live])
         if ends[0] == "":
             first_actions.append(actions[0])
         states[live] = env.model.step(states[live], actions)
@@ -254,17 +261,17 @@ def test_expert_action_rules():
     centre = (150.0, 150.0)
     # Far away, centre dead ahead, wings level, fast: hold the bank, pitch up (trade speed).
     far = np.array([150.0, 20.0, 100.0, 16.0, 0.0, 0.0, 0.0])
-    assert expert_action(far, centre, p) == 3 * 1 + 2
+    assert expert_action(far, centre, p, **EXPERT) == 3 * 1 + 2
     # Centre to the right: roll right.
     right = np.array([20.0, 150.0, 100.0, 12.0, 0.0, -2 * np.pi / 180, 0.0])
-    assert expert_action(right, centre, p) // 3 == 2
+    assert expert_action(right, centre, p, **EXPERT) // 3 == 2
     # Inside the capture radius: roll right toward 45 deg bank even with the centre on the left.
     near = np.array([180.0, 150.0, 100.0, 12.0, 0.0, -2 * np.pi / 180, 0.0])
-    assert expert_action(near, centre, p) // 3 == 2
-    # Slow: pitch down; the constants are keyword defaults.
+    assert expert_action(near, centre, p, **EXPERT) // 3 == 2
+    # Slow: pitch down; a lower reference airspeed turns it into pitch up.
     slow = np.array([150.0, 20.0, 100.0, 10.0, 0.0, 0.0, 0.0])
-    assert expert_action(slow, centre, p) % 3 == 0
-    assert expert_action(slow, centre, p, v_ref_mps=5.0) % 3 == 2
+    assert expert_action(slow, centre, p, **EXPERT) % 3 == 0
+    assert expert_action(slow, centre, p, **(EXPERT | {"v_ref_mps": 5.0})) % 3 == 2
     assert dataclasses.is_dataclass(p)
 
 
@@ -282,3 +289,16 @@ def test_observe_state_equals_what_reset_returns_and_leaves_the_env_alone():
     assert i3.keys() == info.keys()
     for k, v in info.items():
         assert np.array_equal(i3[k], v), k
+
+
+def test_import_soarbench_registers_the_id_and_loads_the_physics_lazily():
+    import subprocess
+    import sys
+
+    code = ("import sys, gymnasium, soarbench\n"
+            "assert 'soarbench.env' not in sys.modules and 'numba' not in sys.modules\n"
+            "env = gymnasium.make('soarbench/ThermalSoaring-v0')\n"
+            "obs, info = env.reset(seed=0)\n"
+            "assert 'soarbench.env' in sys.modules and obs.shape == (3,)\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from soarbench.config import AirframeConfig
 from soarbench.env import EnvParams
 from soarbench.physics.glider import (
     ACTION_COMMANDS,
@@ -39,20 +38,13 @@ def _random_states(rng, n, v=(9.0, 30.0)):
 
 
 # ---------------------------------------------------------------------------- airframe
-def test_airframe_fields_are_the_config_fields():
-    ours = [(f.name, f.default) for f in dataclasses.fields(Airframe)]
-    theirs = [(f.name, f.default) for f in dataclasses.fields(AirframeConfig)]
-    assert ours == theirs
-    cfg = AirframeConfig()
-    assert Airframe(**dataclasses.asdict(cfg)) == AF
-
-
-def test_env_params_fields_are_the_config_fields():
-    from soarbench.config import EnvConfig
-
-    ours = [(f.name, f.default) for f in dataclasses.fields(EnvParams)]
-    theirs = [(f.name, f.default) for f in dataclasses.fields(EnvConfig)]
-    assert ours == theirs
+def test_airframe_data_is_the_papers_appendix_table():
+    # Appendix Table 3 (RnR SBXC), read off the paper, against the schema's defaults (their home).
+    table = {"cd0": 0.012, "wing_area_m2": 0.95677, "aspect_ratio": 19.54, "oswald": 0.85,
+             "mass_kg": 5.44, "n_max": 2.0, "n_min": 0.0, "cl_max": 1.2,
+             "max_roll_rate_dps": 30.0, "max_bank_deg": 60.0, "max_climb_angle_deg": 50.0,
+             "stall_speed_mps": 9.54, "max_airspeed_mps": 36.6}
+    assert {k: getattr(AF, k) for k in table} == table
 
 
 def test_derived_airframe_figures():

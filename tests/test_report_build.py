@@ -113,7 +113,7 @@ def test_table1_is_the_last_episode_row_averaged_over_trials(runs, report):
 @pytest.mark.parametrize("name", ["paper_table1_observations.csv",
                                   "paper_table2_terminations.csv"])
 def test_reference_copy_equals_the_shared_tables(name):
-    ours = Path(__file__).resolve().parents[1] / "soarbench" / "reference" / name
+    ours = Path(__file__).resolve().parents[1] / "soarbench" / "paper_values" / name
     pd.testing.assert_frame_equal(pd.read_csv(ours), pd.read_csv(SHARED_REF / name))
 
 

@@ -14,6 +14,7 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
+from soarbench import build
 from soarbench import runner as rn
 from soarbench import store as st
 from soarbench.cli import app
@@ -80,7 +81,7 @@ class ScriptedAgent:
 
 
 def test_step_rows_pair_each_action_with_the_decision_that_chose_it(tmp_path, monkeypatch):
-    monkeypatch.setattr(rn, "build_agent", lambda cfg, env: ScriptedAgent())
+    monkeypatch.setattr(build, "make_agent", lambda cfg, lookahead: ScriptedAgent())
     cfg = RunConfig(seed=4, runs_dir=str(tmp_path))
     cfg.agent.name, cfg.agent.kind = "scripted", "random"
     cfg.experiment.episodes, cfg.experiment.max_steps = 2, 12
@@ -91,7 +92,7 @@ def test_step_rows_pair_each_action_with_the_decision_that_chose_it(tmp_path, mo
     assert list(s.info_value) == list(-s.q_value) and (s.omega == 0.5).all()
     assert list(s.n_obs) == list(range(1, len(s) + 1))  # read after observe()
     # The state columns are the state after the transition: replay it with a fresh env.
-    env = rn.build_env(cfg)
+    env = build.make_env(cfg)
     for k, grp in s.groupby("episode"):
         env.reset(seed=4, options={"episode": int(k)})
         for _, row in grp.iterrows():
@@ -107,10 +108,10 @@ def test_step_rows_pair_each_action_with_the_decision_that_chose_it(tmp_path, mo
 _KILLABLE = """
 import sys, time
 from pathlib import Path
-import soarbench.runner as r
-marker, real = Path(sys.argv[1]), r.build_agent
-def build_agent(cfg, env):
-    agent, at = real(cfg, env), {"episode": 0, "step": 0}
+import soarbench.build as b
+marker, real = Path(sys.argv[1]), b.make_agent
+def make_agent(cfg, lookahead):
+    agent, at = real(cfg, lookahead), {"episode": 0, "step": 0}
     begin, observe = agent.begin_episode, agent.observe
     def begin_episode(obs, info):
         at["episode"] += 1
@@ -124,7 +125,7 @@ def build_agent(cfg, env):
         return observe(*args)
     agent.begin_episode, agent.observe = begin_episode, hang_then_observe
     return agent
-r.build_agent = build_agent
+b.make_agent = make_agent
 from soarbench.cli import app
 app(sys.argv[2:])
 """
@@ -235,14 +236,14 @@ def test_the_same_seed_gives_every_agent_the_same_start_states(basic_sweep):
 # ---------------------------------------------------------------------------------------------
 
 def test_a_failing_job_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch):
-    real = rn.build_agent
+    real = build.make_agent
 
-    def flaky(cfg, env):
+    def flaky(cfg, lookahead):
         if cfg.seed == 0:
             raise RuntimeError("boom in seed 0")
-        return real(cfg, env)
+        return real(cfg, lookahead)
 
-    monkeypatch.setattr(rn, "build_agent", flaky)
+    monkeypatch.setattr(build, "make_agent", flaky)
     runs = tmp_path / "runs"
     res = _train("agent=random", "seed=0..1", *QUICK, "hydra/launcher=basic",
                  f"runs_dir={runs}")
@@ -250,7 +251,7 @@ def test_a_failing_job_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch):
     df = st.load_runs(runs).set_index("seed")
     assert df.loc[0, "status"] == st.FAILED and df.loc[1, "status"] == st.COMPLETED
     assert "Traceback" in df.loc[0, "error"] and "boom in seed 0" in df.loc[0, "error"]
-    monkeypatch.setattr(rn, "build_agent", real)
+    monkeypatch.setattr(build, "make_agent", real)
     res = _train("agent=random", "seed=0..1", *QUICK, "hydra/launcher=basic",
                  f"runs_dir={runs}")
     assert res.exit_code == 0 and set(st.load_runs(runs).status) == {st.COMPLETED}

@@ -222,7 +222,8 @@ def test_reading_api_filters_runs_episodes_and_steps(tmp_path):
 
 
 def test_an_incompatible_checkpoint_is_one_clear_error():
-    from soarbench.store import CheckpointError, restore_agent
+    from soarbench.build import restore_agent
+    from soarbench.store import CheckpointError
 
     class Agent:
         def load_state_dict(self, arrays, meta):

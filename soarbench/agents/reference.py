@@ -5,7 +5,7 @@ Both follow the Agent protocol of the learners so the runner, store and report t
 
 - ``RandomAgent``: every action uniform over the 9 from the agent's own seeded generator; a
   floor that any learner should beat.
-- ``ExpertAgent``: wraps ``soarbench.physics.expert.expert_action`` (a scripted thermalling
+- ``ExpertAgent``: wraps ``soarbench.agents.expert.expert_action`` (a scripted thermalling
   pilot that knows the thermal centre, PHYSICS.md section 6); a ceiling of sorts.
 
 ### Reported per decision
@@ -19,8 +19,8 @@ import time
 
 import numpy as np
 
-N_ACTIONS = 9
-NAN = float("nan")
+from soarbench.agents import NAN, empty_decision
+from soarbench.physics.glider import N_ACTIONS
 
 
 class _ReferenceAgent:
@@ -37,8 +37,7 @@ class _ReferenceAgent:
 
     @staticmethod
     def _record(decision_ms: float) -> dict:
-        return {"q_value": NAN, "info_value": NAN, "omega": NAN, "greedy_action": -1,
-                "info_action": -1, "decision_ms": decision_ms, "n_train": 0}
+        return empty_decision(decision_ms)
 
     def _act(self, obs: np.ndarray, info: dict) -> int:
         raise NotImplementedError
@@ -87,7 +86,7 @@ class RandomAgent(_ReferenceAgent):
 
 
 class ExpertAgent(_ReferenceAgent):
-    """The scripted thermalling pilot of ``soarbench.physics.expert``.
+    """The scripted thermalling pilot of ``soarbench.agents.expert``.
 
     Parameters
     ----------
@@ -101,7 +100,7 @@ class ExpertAgent(_ReferenceAgent):
 
     def __init__(self, centre_xy_m, env_params, constants: dict, rng: np.random.Generator):
         super().__init__(rng)
-        from soarbench.physics.expert import expert_action
+        from soarbench.agents.expert import expert_action
 
         self._expert_action = expert_action
         self.centre_xy_m = np.asarray(centre_xy_m, dtype=float)

@@ -34,8 +34,8 @@ from collections.abc import Callable
 import numpy as np
 
 from soarbench.agents.selection import argmax_random_ties, objective
+from soarbench.physics.glider import N_ACTIONS
 
-N_ACTIONS = 9
 MAX_DEPTH = 4  # 9^5 = 59049 candidates at the last level: beyond this the tree is not affordable
 
 

@@ -1,11 +1,9 @@
-"""Physics of the soaring task: wind fields, the point-mass glider, a scripted reference pilot.
+"""Physics of the soaring task: wind fields and the point-mass glider.
 
 - :mod:`soarbench.physics.thermal`: toroidal thermal and still air (wind and Jacobian, box frame)
 - :mod:`soarbench.physics.glider`: airframe data and the batched RK4 point-mass model
-- :mod:`soarbench.physics.expert`: a simple scripted thermalling policy (a sanity check)
 """
 
-from soarbench.physics.expert import expert_action
 from soarbench.physics.glider import (
     ACTION_COMMANDS,
     N_ACTIONS,
@@ -20,7 +18,6 @@ __all__ = [
     "ACTION_COMMANDS",
     "N_ACTIONS",
     "Airframe",
-    "expert_action",
     "GliderModel",
     "StillAir",
     "ToroidalThermal",

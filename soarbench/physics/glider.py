@@ -60,11 +60,12 @@ limit is zeroed in the derivative, and the angle is clipped after every substep.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numba import njit
+
+from soarbench.config import AirframeConfig
 
 from .thermal import JIT, WIND_NONE, wind_at
 
@@ -78,24 +79,9 @@ ACTION_COMMANDS = np.array([[r - 1, p - 1] for r in range(3) for p in range(3)],
 _MIN_AIRSPEED_MPS = 0.5
 
 
-@dataclass(frozen=True)
-class Airframe:
-    """Glider platform: the paper's Appendix Table 3 (RnR SBXC); fields as ``AirframeConfig``."""
-
-    name: str = "sbxc"  # airframe label
-    cd0: float = 0.012  # parasitic drag coefficient
-    wing_area_m2: float = 0.95677  # wing reference area
-    aspect_ratio: float = 19.54  # wing aspect ratio
-    oswald: float = 0.85  # Oswald's efficiency factor
-    mass_kg: float = 5.44  # vehicle mass
-    n_max: float = 2.0  # maximum positive load factor
-    n_min: float = 0.0  # maximum negative load factor (0: no negative lift)
-    cl_max: float = 1.2  # maximum lift coefficient
-    max_roll_rate_dps: float = 30.0  # maximum roll rate (deg/s)
-    max_bank_deg: float = 60.0  # platform maximum roll angle
-    max_climb_angle_deg: float = 50.0  # maximum air-relative climb angle
-    stall_speed_mps: float = 9.54  # stall speed (1-g stall at CL = 1.0)
-    max_airspeed_mps: float = 36.6  # maximum allowable airspeed
+class Airframe(AirframeConfig):
+    """Glider platform: the fields (paper Appendix Table 3, RnR SBXC) are the schema's
+    ``soarbench.config.AirframeConfig``; this class adds the quantities derived from them."""
 
     @property
     def k_induced(self) -> float:

@@ -47,7 +47,7 @@ log = logging.getLogger(__name__)
 
 TRAJECTORY_EPISODES = (1, 20, 50)  # paper Figures 8-9; 50 becomes the last episode if fewer
 FIG7_GRID = (61, 73)  # distance x bearing points of Figure 7
-# paper section 8.3, one eGP-SARSA(lambda) trial (soarbench/reference/README.md)
+# paper section 8.3, one eGP-SARSA(lambda) trial (soarbench/paper_values/README.md)
 PAPER_EPISODES = {20: "107 steps, 12.6 J/kg per step, success",
                   50: "107 steps, 15.1 J/kg per step"}
 

@@ -23,7 +23,6 @@ import pandas as pd
 from soarbench import store
 
 REFERENCE_KINDS = ("random", "expert")  # reference policies: drawn dashed, "(not learning)"
-TERMINATIONS = ("success", "crash", "lateral", "timeout")
 EPISODE_COLUMNS = (
     "run_id", "episode", "steps", "total_reward", "mean_reward_per_step",
     "mean_energy_gain_per_step", "termination", "n_obs", "bv_size", "start_x_m", "start_y_m",

@@ -13,7 +13,7 @@
   time, beside the training-set size it reached (the cost of a GP decision grows with N^2).
 
 Reference policies (random, expert) appear as reference rows, marked "(not learning)"; the paper has
-no value for them. Paper values come from ``soarbench/reference/`` (Chung, Lawrance & Sukkarieh,
+no value for them. Paper values come from ``soarbench/paper_values/`` (Chung, Lawrance & Sukkarieh,
 IJRR 2015, section 8).
 """
 
@@ -25,8 +25,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from soarbench.env import TERMINATIONS
 from soarbench.report import stats
-from soarbench.report.data import TERMINATIONS, Group, RunSet
+from soarbench.report.data import Group, RunSet
 
 CITATION = "Chung, Lawrance & Sukkarieh (IJRR 2015), section 8"
 NOT_LEARNING = "(not learning)"
@@ -42,7 +43,7 @@ METRICS = {
 
 def load_reference() -> tuple[pd.DataFrame, pd.DataFrame]:
     """The paper's Table 1 and Table 2 as DataFrames indexed by agent config name."""
-    ref = resources.files("soarbench.reference")
+    ref = resources.files("soarbench.paper_values")
     t1 = pd.read_csv(ref / "paper_table1_observations.csv").set_index("agent")
     t2 = pd.read_csv(ref / "paper_table2_terminations.csv").set_index("agent")
     return t1, t2

@@ -5,7 +5,7 @@ The agent's checkpoint (``checkpoint/agent.npz`` + ``agent.json``) holds the GP'
 arrays as they are, under the key prefix ``gp/``. :func:`load_q_values` returns a function
 ``q_values(rel_states (m, 3)) -> (m, 9)``, trying in turn:
 
-1. ``soarbench.store.load_agent(run_path)``: the restored agent's own ``q_values``;
+1. ``soarbench.build.load_agent(run_path)``: the restored agent's own ``q_values``;
 2. ``soarbench.gp.ExactGP`` / ``SparseGP.from_state_dict`` (by the saved ``kind``) on the
    ``gp/`` arrays of ``agent.npz``, the GP's posterior mean at each of the 9 actions.
 
@@ -44,14 +44,14 @@ def load_q_values(run_path: str | Path):
         return None, f"no agent checkpoint in {run_path} (checkpoint/agent.npz)"
     reasons = []
     try:
-        from soarbench.store import load_agent
+        from soarbench.build import load_agent
 
         agent = load_agent(run_path)
         if hasattr(agent, "q_values"):
             return agent.q_values, ""
         reasons.append("the restored agent has no q_values (not a learner)")
     except Exception as exc:  # e.g. a checkpoint older than the agent code: try the raw arrays
-        reasons.append(f"store.load_agent failed: {exc}")
+        reasons.append(f"build.load_agent failed: {exc}")
     try:
         return gp_q_values(gp_from_checkpoint(ckpt)), ""
     except Exception as exc:

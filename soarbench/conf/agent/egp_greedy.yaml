@@ -1,20 +1,3 @@
-# eGP-SARSA(lambda) with greedy rollout (paper section 6.1, eq. 20).
-# Every AgentConfig field, as in soarbench.agents.AGENT_PRESETS (tests keep them equal).
+# eGP-SARSA(lambda) with the greedy one-path look-ahead of paper eq. 20.
 name: egp_greedy
-kind: gp_sarsa
-selection: energy
 rollout: greedy
-gp_kind: exact
-alpha: 0.5
-gamma: 0.9
-lam: 0.8
-epsilon: 0.01
-tau_steps: 100.0
-time_clock: episode
-gamma_r: 0.5
-gamma_thres: 0.2
-level_gain: joint
-sparse_budget: 1000
-beta_tol: null
-sparse_score: loo
-params: {}

@@ -1,20 +1,4 @@
-# GP-SARSA(lambda) with epsilon-greedy exploration, epsilon = 0.01 (the paper's baseline).
-# Every AgentConfig field, as in soarbench.agents.AGENT_PRESETS (tests keep them equal).
+# GP-SARSA(lambda) with epsilon-greedy exploration, epsilon = 0.01 (paper section 8).
 name: epsilon_greedy
-kind: gp_sarsa
 selection: epsilon
 rollout: none
-gp_kind: exact
-alpha: 0.5
-gamma: 0.9
-lam: 0.8
-epsilon: 0.01
-tau_steps: 100.0
-time_clock: episode
-gamma_r: 0.5
-gamma_thres: 0.2
-level_gain: joint
-sparse_budget: 1000
-beta_tol: null
-sparse_score: loo
-params: {}

@@ -1,26 +1,13 @@
-# Reference policy: the scripted thermalling policy (PHYSICS.md section 6, issue 7).
-# Every AgentConfig field, as in soarbench.agents.AGENT_PRESETS (tests keep them equal).
+# Reference policy: the scripted thermalling pilot (soarbench/agents/expert.py). Its constants
+# live here and only here (checked by soarbench.build.check: all six, finite, signs).
 name: expert
 kind: expert
 selection: epsilon
 rollout: none
-gp_kind: exact
-alpha: 0.5
-gamma: 0.9
-lam: 0.8
-epsilon: 0.01
-tau_steps: 100.0
-time_clock: episode
-gamma_r: 0.5
-gamma_thres: 0.2
-level_gain: joint
-sparse_budget: 1000
-beta_tol: null
-sparse_score: loo
 params:
-  capture_radius_m: 45.0
-  circle_bank_deg: 45.0
-  steer_gain: 1.0
-  gamma_base_deg: -2.0
-  gamma_per_mps_deg: 3.0
-  v_ref_mps: 12.5
+  capture_radius_m: 45.0  # inside this radius of the centre, circle; outside, steer to it
+  circle_bank_deg: 45.0  # bank while circling (positive: to the right)
+  steer_gain: 1.0  # target bank per radian of bearing to the centre
+  gamma_base_deg: -2.0  # flight-path angle held at v_ref_mps
+  gamma_per_mps_deg: 3.0  # flight-path angle per m/s above v_ref_mps (trades speed for height)
+  v_ref_mps: 12.5  # reference airspeed

@@ -1,20 +1,3 @@
-# iGP-SARSA(lambda) with full rollout, tau = 100 (paper eq. 15): time-weighted exploration.
-# Every AgentConfig field, as in soarbench.agents.AGENT_PRESETS (tests keep them equal).
+# iGP-SARSA(lambda) with full look-ahead (paper eq. 15): time-weighted exploration, tau = 100.
 name: igp_full
-kind: gp_sarsa
 selection: time
-rollout: full
-gp_kind: exact
-alpha: 0.5
-gamma: 0.9
-lam: 0.8
-epsilon: 0.01
-tau_steps: 100.0
-time_clock: episode
-gamma_r: 0.5
-gamma_thres: 0.2
-level_gain: joint
-sparse_budget: 1000
-beta_tol: null
-sparse_score: loo
-params: {}

@@ -1,20 +1,5 @@
-# Reference policy: an action drawn uniformly from the 9 at every step.
-# Every AgentConfig field, as in soarbench.agents.AGENT_PRESETS (tests keep them equal).
+# Reference policy: uniform over the 9 actions (a floor any learner should beat).
 name: random
 kind: random
 selection: epsilon
 rollout: none
-gp_kind: exact
-alpha: 0.5
-gamma: 0.9
-lam: 0.8
-epsilon: 0.01
-tau_steps: 100.0
-time_clock: episode
-gamma_r: 0.5
-gamma_thres: 0.2
-level_gain: joint
-sparse_budget: 1000
-beta_tol: null
-sparse_score: loo
-params: {}

@@ -1,4 +1,2 @@
-# The paper's protocol (section 8): 50 episodes per trial.
+# The paper's protocol (section 8): 50 episodes per trial, the schema's ExperimentConfig defaults.
 name: paper
-episodes: 50
-max_steps: 500

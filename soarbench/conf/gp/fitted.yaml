@@ -9,5 +9,3 @@ signal_var: 516740.5830734788
 # The fit gave noise_var 8560.98; raised to 1e5 (DECISION, docs/tuning/README.md): below about
 # sigma_n = 0.3 sigma_f a target move overshoots the value at the next state and the targets diverge.
 noise_var: 1.0e5
-periodic: images
-check_every: 0

@@ -1,13 +1,15 @@
 """Diagnostic: the command length scales' effect on tuning seeds (docs/results/README.md).
 
-Usage, after the sweep the README names: ``python docs/results/command_length_scales.py``
+Usage, after the sweep the README names: ``python scripts/command_length_scales.py``
 (reads runs/diag_cmd; prints one row per agent and command length-scale setting).
 """
 
 from soarbench.store import load_episodes, load_runs, load_steps
 
-r = load_runs("runs/diag_cmd"); r = r[r.status == "COMPLETED"]
-r["cmd_ls"] = r["gp.length_scales"].map(lambda v: "fitted (3.44, 2.43)" if v[3] > 1 else "0.8, 0.8")
+r = load_runs("runs/diag_cmd")
+r = r[r.status == "COMPLETED"]
+r["cmd_ls"] = r["gp.length_scales"].map(
+    lambda v: "fitted (3.44, 2.43)" if v[3] > 1 else "0.8, 0.8")
 e = load_episodes("runs/diag_cmd").merge(r[["run_id", "cmd_ls"]], on="run_id")
 s = load_steps("runs/diag_cmd", columns=["action"]).merge(r[["run_id", "cmd_ls"]], on="run_id")
 s["corner"] = s.action.isin([0, 2, 6, 8])

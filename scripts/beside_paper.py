@@ -1,6 +1,6 @@
 """The protocol's headline numbers beside the paper's Tables 1-2, one row per agent, from the runs.
 
-Usage: ``python docs/results/beside_paper.py RUNS_DIR``; prints a Markdown table (the one at the
+Usage: ``python scripts/beside_paper.py RUNS_DIR``; prints a Markdown table (the one at the
 top of docs/results/README.md) and, for each learner, its successes per trial.
 
 Per agent, over its COMPLETED trials: terminations summed over trials and episodes (paper's

@@ -1,6 +1,6 @@
 """Why the information term steers egp_full: Qhat and w * Ihat of the 9 actions at flown states.
 
-Usage: ``python docs/results/selection_analysis.py RUNS_DIR [AGENT] [--episodes 41..50]``.
+Usage: ``python scripts/selection_analysis.py RUNS_DIR [AGENT] [--episodes 41..50]``.
 
 For every trial of AGENT (default egp_full) under RUNS_DIR, the final agent (its last checkpoint)
 evaluates, at each state the trial flew in the chosen episodes, the 9 actions' Qbar and total
@@ -24,7 +24,8 @@ import pandas as pd  # noqa: E402
 
 from soarbench import store  # noqa: E402
 from soarbench.agents.selection import normalise  # noqa: E402
-from soarbench.runner import STATE_COLUMNS, build_env  # noqa: E402
+from soarbench.build import load_agent, make_env  # noqa: E402
+from soarbench.runner import STATE_COLUMNS  # noqa: E402
 
 CORNER_ACTIONS = (0, 2, 6, 8)  # full roll and full pitch command together
 
@@ -34,8 +35,8 @@ def analyse(runs_dir: str, agent_name: str, first: int, last: int) -> pd.DataFra
     runs = runs[runs["status"] == store.COMPLETED]
     rows = []
     for run in runs.itertuples():
-        agent = store.load_agent(run.path)
-        env = build_env(store.load_config(run.path)).unwrapped
+        agent = load_agent(run.path)
+        env = make_env(store.load_config(run.path)).unwrapped
         steps = store.load_steps(runs_dir, run_id=run.run_id)
         steps = steps[(steps["episode"] >= first) & (steps["episode"] <= last)
                       & (steps["termination"] == "")]

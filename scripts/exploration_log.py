@@ -1,6 +1,6 @@
 """Where the information term changed the choice, over whole trials, read from the step logs.
 
-Usage: ``python docs/results/exploration_log.py RUNS_DIR [AGENT ...] [--out=FILE.md]``.
+Usage: ``python scripts/exploration_log.py RUNS_DIR [AGENT ...] [--out=FILE.md]``.
 
 Step-log schema 2 records, for each decision, the arg-max of Qbar alone (``greedy_action``) and
 of I_total alone (``info_action``), beside the action taken. This script needs no agent state and

@@ -32,6 +32,17 @@ from typing import Any
 
 import numpy as np
 
+# The keyword constants of expert_action and the sign each must have ("positive" or "any"). Their
+# values live in one place, conf/agent/expert.yaml (agent.params), checked by soarbench.build.check.
+EXPERT_CONSTANTS = {
+    "capture_radius_m": "positive",
+    "circle_bank_deg": "any",
+    "steer_gain": "any",
+    "gamma_base_deg": "any",
+    "gamma_per_mps_deg": "any",
+    "v_ref_mps": "positive",
+}
+
 
 def _closest_command(angle_rad: float, target_rad: float, rate_rps: float, limit_rad: float) -> int:
     """Index 0, 1, 2 (-, 0, +) of the rate command whose clipped one-step angle is nearest."""
@@ -47,12 +58,12 @@ def expert_action(
     centre_xy: Any,
     params: Any,
     *,
-    capture_radius_m: float = 45.0,
-    circle_bank_deg: float = 45.0,
-    steer_gain: float = 1.0,
-    gamma_base_deg: float = -2.0,
-    gamma_per_mps_deg: float = 3.0,
-    v_ref_mps: float = 12.5,
+    capture_radius_m: float,
+    circle_bank_deg: float,
+    steer_gain: float,
+    gamma_base_deg: float,
+    gamma_per_mps_deg: float,
+    v_ref_mps: float,
 ) -> int:
     """Action (0..8) of the scripted pilot at full state (7,); see the module docstring."""
     x_m, y_m, _, airspeed_mps, bank_rad, gamma_rad, heading_rad = np.asarray(state, float)

@@ -1,0 +1,175 @@
+"""Config to objects: the one place a resolved config becomes an env, an agent or a restored agent.
+
+Everything below this module takes plain constructor arguments and never reads a config node;
+everything above it (runner, report, CLI) asks this module for objects. The agent-specific checks
+that need the agents' own code (the look-ahead depth, the expert's constants) live here too, so the
+CLI can run them on every job before anything is launched (:func:`check`).
+
+- :func:`make_env`: ``SoaringEnv`` from ``thermal``, ``airframe``, ``env`` and ``experiment``.
+- :func:`make_agent`: the learner or reference policy of ``agent`` (with ``gp``), planning on the
+  env's no-wind look-ahead model; its generator derives from ``seed`` alone.
+- :func:`make_env_and_agent`: both, as a run uses them.
+- :func:`restore_agent` / :func:`load_agent`: an agent as it stood after a run's last finished
+  episode, from the run's checkpoint.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from soarbench.config import ConfigError, RunConfig, validate
+from soarbench.store import CheckpointError
+
+# The agent's generator: SeedSequence(seed, spawn_key=(7,)). The spawn key keeps it apart from
+# every start-state stream default_rng([seed, episode]) of the env (an entropy-only sequence).
+AGENT_SEED_STREAM = 7
+
+
+# ---------------------------------------------------------------------------------------------
+# Checks that need the agents' code
+# ---------------------------------------------------------------------------------------------
+
+def check(cfg: Any) -> RunConfig:
+    """:func:`soarbench.config.validate`, then the checks only the agent code can make.
+
+    Raises :class:`soarbench.config.ConfigError` (one line: the key, its value, what is allowed).
+    """
+    c = validate(cfg)
+    a = c.agent
+    if a.kind == "gp_sarsa" and a.rollout != "none":
+        from soarbench.agents.rollout import MAX_DEPTH, rollout_depth
+
+        try:
+            rollout_depth(a.gamma_r, a.gamma_thres)
+        except ValueError:
+            raise ConfigError(
+                f"agent.gamma_thres={a.gamma_thres!r} is out of range: must not give a look-ahead "
+                f"deeper than {MAX_DEPTH} levels with agent.gamma_r={a.gamma_r} (raise it)"
+            ) from None
+    if a.kind == "expert":
+        _check_expert_constants(dict(a.params))
+    return c
+
+
+def _check_expert_constants(params: dict[str, Any]) -> None:
+    from soarbench.agents.expert import EXPERT_CONSTANTS
+
+    names = ", ".join(EXPERT_CONSTANTS)
+    unknown = sorted(set(params) - set(EXPERT_CONSTANTS))
+    missing = [k for k in EXPERT_CONSTANTS if k not in params]
+    if unknown or missing:
+        raise ConfigError(f"agent.params={sorted(params)!r} is out of range: must hold exactly "
+                          f"the expert's constants: {names}")
+    for key, sign in EXPERT_CONSTANTS.items():
+        value = params[key]
+        ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+        ok = ok and (sign != "positive" or value > 0)
+        if not ok:
+            allowed = "a finite number > 0" if sign == "positive" else "a finite number"
+            raise ConfigError(f"agent.params.{key}={value!r} is out of range: must be {allowed}")
+
+
+# ---------------------------------------------------------------------------------------------
+# Env and agent
+# ---------------------------------------------------------------------------------------------
+
+def make_env(cfg: RunConfig):
+    """``SoaringEnv`` of the config's thermal, airframe, env and experiment nodes."""
+    from soarbench.env import EnvParams, SoaringEnv
+    from soarbench.physics.glider import Airframe
+    from soarbench.physics.thermal import StillAir, ToroidalThermal
+
+    t = cfg.thermal
+    if t.kind == "toroidal":
+        thermal = ToroidalThermal(t.w_core_mps, t.radius_m, t.k,
+                                  centre_m=(t.centre_x_m, t.centre_y_m, t.centre_alt_m))
+    else:
+        thermal = StillAir()
+    return SoaringEnv(thermal, Airframe(**asdict(cfg.airframe)), EnvParams(**asdict(cfg.env)),
+                      max_steps=cfg.experiment.max_steps)
+
+
+def agent_rng(seed: int) -> np.random.Generator:
+    """The agent's own generator: ``default_rng(SeedSequence(seed, spawn_key=(7,)))``."""
+    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(AGENT_SEED_STREAM,)))
+
+
+def make_agent(cfg: RunConfig, lookahead):
+    """The configured agent, planning on ``lookahead`` (the env's ``lookahead_model()``)."""
+    a, g = cfg.agent, cfg.gp
+    rng = agent_rng(cfg.seed)
+    if a.kind == "random":
+        from soarbench.agents.reference import RandomAgent
+
+        return RandomAgent(rng)
+    if a.kind == "expert":
+        from soarbench.agents.reference import ExpertAgent
+        from soarbench.env import EnvParams
+
+        centre_xy_m = (cfg.thermal.centre_x_m, cfg.thermal.centre_y_m)
+        return ExpertAgent(centre_xy_m, EnvParams(**asdict(cfg.env)), dict(a.params), rng)
+
+    from soarbench.agents.sarsa import GPSarsaAgent
+    from soarbench.gp import ExactGP, SparseGP, SquaredExponential
+
+    kernel = SquaredExponential(
+        list(g.length_scales), g.signal_var, periods=[None, 2.0 * np.pi, None, None, None],
+        periodic=g.periodic,
+    )
+    lo, hi = lookahead.state_box()
+    if a.gp_kind == "exact":
+        gp = ExactGP(kernel, g.noise_var, lo, hi, check_every=g.check_every)
+        loader = ExactGP.from_state_dict
+    else:
+        beta_tol = g.noise_var if a.beta_tol is None else a.beta_tol
+        gp = SparseGP(
+            kernel, g.noise_var, lo, hi, budget=a.sparse_budget, beta_tol=beta_tol,
+            score=a.sparse_score, check_every=g.check_every,
+        )
+        loader = SparseGP.from_state_dict
+    return GPSarsaAgent(
+        gp=gp, gp_loader=loader, lookahead=lookahead, alpha=a.alpha, gamma=a.gamma, lam=a.lam,
+        selection=a.selection, rollout=a.rollout, epsilon=a.epsilon, tau_steps=a.tau_steps,
+        time_clock=a.time_clock, gamma_r=a.gamma_r, gamma_thres=a.gamma_thres,
+        level_gain=a.level_gain, rng=rng,
+    )
+
+
+def make_env_and_agent(cfg: RunConfig):
+    """``(env, agent)`` of one run: the agent plans on the env's own look-ahead model."""
+    env = make_env(cfg)
+    return env, make_agent(cfg, env.unwrapped.lookahead_model())
+
+
+# ---------------------------------------------------------------------------------------------
+# Restoring an agent from a run
+# ---------------------------------------------------------------------------------------------
+
+def restore_agent(agent, arrays: dict, meta: dict, run_path: str | Path) -> None:
+    """``agent.load_state_dict(arrays, meta)``, with one clear line for an incompatible checkpoint
+    (written by another soarbench version, or by another agent kind)."""
+    try:
+        agent.load_state_dict(arrays, meta)
+    except (KeyError, ValueError) as exc:
+        raise CheckpointError(
+            f"{run_path}: its checkpoint cannot be restored by this soarbench ({exc!r}); it was "
+            "written by another version or agent: rerun with --force to recompute") from exc
+
+
+def load_agent(run_path: str | Path):
+    """The agent of a run as it stood after its last finished episode (from the checkpoint)."""
+    from soarbench.store import RunStore, load_config
+
+    cfg = load_config(run_path)
+    ckpt = RunStore(run_path).load_checkpoint()
+    if ckpt is None:
+        raise FileNotFoundError(f"{run_path} has no checkpoint yet (no finished episode)")
+    agent = make_agent(cfg, make_env(cfg).unwrapped.lookahead_model())
+    arrays, meta, _ = ckpt
+    restore_agent(agent, arrays, meta, run_path)
+    return agent
