@@ -27,7 +27,7 @@ run: install
 	$(BIN)/soarbench train agent=$(AGENTS) seed=0..1 experiment=demo runs_dir=$(RUNS)
 	$(BIN)/soarbench report $(RUNS) --out report
 
-# The paper protocol (issue 8): five learners and two reference policies x 10 seeds x 50
+# The paper protocol (paper section 8): five learners and two reference policies x 10 seeds x 50
 # episodes on both cores, then the report into docs/results with the provenance of the run.
 # Seed is the outer loop, so an interrupted protocol has whole seeds done; rerun to resume.
 REPRO_RUNS   ?= runs/paper

@@ -33,7 +33,8 @@ from benchmarks._common import limit_threads as _limit_threads  # noqa: E402
 from benchmarks._common import median_time as _median_time  # noqa: E402
 from soarbench.gp import ExactGP, SquaredExponential, box_measure  # noqa: E402
 
-# the GP input box of the glider task (DESIGN.md 1): r_therm, psi_therm, V_a, roll, pitch
+# the GP input box of the glider task (docs/design.md section 2):
+# r_therm, psi_therm, V_a, roll, pitch
 LO = np.array([0.0, -np.pi, 9.54, -1.0, -1.0])
 HI = np.array([150.0 * np.sqrt(2.0), np.pi, 36.6, 1.0, 1.0])
 LS = np.array([25.0, 0.8, 3.0, 0.8, 0.8])

@@ -447,7 +447,7 @@ def sweep_table(
     episodes: Annotated[str, typer.Option(help="Objective window a..b (episodes).")] = "41..50",
     out: Annotated[Path | None, typer.Option(help="Also write the table here (Markdown).")] = None,
 ) -> None:
-    """Rank a sweep's settings by mean energy gain per step over late episodes (issue 8)."""
+    """Rank a sweep's settings by the tuning objective: mean energy gain per step, late episodes."""
     from soarbench.report.sweep import sweep_table as table_of
     from soarbench.report.tables import to_markdown
 

@@ -1,7 +1,7 @@
 """Are two run databases the same computation? Compare the logs of runs with one config hash.
 
-A run is a pure function of its resolved config (DESIGN.md section 4): two COMPLETED runs with the
-same config hash, whatever the launcher, machine, resume history or soarbench commit, must hold
+A run is a pure function of its resolved config (docs/design.md section 6): two COMPLETED runs with
+the same config hash, whatever the launcher, machine, resume history or soarbench commit, must hold
 the same values in every log column but the timing ones (``store.TIMING_COLUMNS``). This module
 checks that for every config hash that two run databases share.
 

@@ -46,7 +46,7 @@ def added_later(neutral: Any, default: Any = MISSING) -> Any:
 
 @dataclass
 class ThermalConfig:
-    """The wind field (PHYSICS.md section 2)."""
+    """The wind field (docs/physics.md section 2)."""
 
     kind: str = "toroidal"  # "toroidal" (Lawrance & Sukkarieh 2011) or "none" (still air)
     w_core_mps: float = 3.0  # core updraft speed at the thermal's centre height (paper 7.1)
@@ -79,7 +79,7 @@ class AirframeConfig:
 
 @dataclass
 class EnvConfig:
-    """The soaring task: box, actions, limits, reward and episode ends (PHYSICS.md sections 4-5)."""
+    """The task: box, actions, limits, reward and episode ends (docs/physics.md sections 4-5)."""
 
     box_m: float = 300.0  # side of the cubic flight box (x, y, altitude in [0, box_m])
     dt_s: float = 1.0  # one RL step (DERIVED from the paper's 5.50 J/kg per timestep)
@@ -120,7 +120,7 @@ class GPConfig:
 
 @dataclass
 class AgentConfig:
-    """A learner or reference policy (paper sections 2, 4-6; DESIGN.md section 2)."""
+    """A learner or reference policy (paper sections 2, 4-6; docs/design.md section 3)."""
 
     name: str = MISSING  # config name: egp_full, igp_full, egp_greedy, sparse_egp, epsilon_greedy
     kind: str = "gp_sarsa"  # "gp_sarsa" (Algorithm 1), "random" or "expert" (reference policies)

@@ -1,4 +1,4 @@
-"""The thermal-soaring task as a Gymnasium environment (paper section 7, PHYSICS.md sections 4-5).
+"""The thermal-soaring task as a Gymnasium env (paper section 7, docs/physics.md sections 4-5).
 
 ## Description
 
@@ -11,10 +11,10 @@ paper's setting (``gymnasium.make("soarbench.env:soarbench/ThermalSoaring-v0")``
 ## Action space
 
 ``Discrete(9)``: ``a = 3 * roll_index + pitch_index``, each index 0, 1, 2 for -, 0, +; roll rate
-+-30 deg/s, flight-path rate +-2.5 deg/s (PHYSICS.md section 4 says 10, a DECISION; the
-issue-8 sweep in docs/tuning chose 2.5, ``pitch_rate_cmd_dps``). Bank saturates at +-45 deg and the
-flight-path angle at +-50 deg; with ``stall_guard`` no command asks a glider below stall speed to
-climb.
++-30 deg/s, flight-path rate +-2.5 deg/s (a DECISION, docs/physics.md section 4: the tuning sweep in
+docs/tuning chose 2.5 over the earlier 10, ``pitch_rate_cmd_dps``). Bank saturates at +-45 deg and
+the flight-path angle at +-50 deg; with ``stall_guard`` no command asks a glider below stall speed
+to climb.
 
 ## Observation space
 
@@ -52,7 +52,7 @@ outside [0, box], terminated), ``timeout`` (``max_steps`` steps, truncated).
 
 - ``thermal``: wind field (default :class:`ToroidalThermal` with the paper's values)
 - ``airframe``: :class:`Airframe` (default the SBXC of the paper's Table 3)
-- ``params``: :class:`EnvParams` (default the PHYSICS.md values)
+- ``params``: :class:`EnvParams` (default the values of docs/physics.md)
 - ``max_steps``: step cap per episode (default 500)
 
 ## Info
@@ -155,7 +155,7 @@ class LookaheadModel:
         return relative_state(states, self.centre_xy_m)
 
     def state_box(self) -> tuple[np.ndarray, np.ndarray]:
-        """(lo (5,), hi (5,)) of the GP input box (DESIGN.md section 1)."""
+        """(lo (5,), hi (5,)) of the GP input box (docs/design.md section 2)."""
         box = self.params.box_m
         corners = np.array([[0.0, 0.0], [0.0, box], [box, 0.0], [box, box]])
         r_max = float(np.max(np.hypot(*(corners - self.centre_xy_m).T)))

@@ -88,7 +88,7 @@ def _schema(kind: str, fields: list[tuple[str, pa.DataType]]) -> pa.Schema:
     return pa.schema(fields, metadata=meta)
 
 
-# DESIGN.md section 4: one row per transition; state columns are the state after it.
+# docs/design.md section 4: one row per transition; state columns are the state after it.
 STEP_SCHEMA = _schema("steps", [
     ("run_id", pa.string()), ("episode", _I32), ("step", _I32),
     ("x_m", _F64), ("y_m", _F64), ("alt_m", _F64), ("airspeed_mps", _F64), ("bank_rad", _F64),
@@ -98,7 +98,7 @@ STEP_SCHEMA = _schema("steps", [
     ("stall", pa.bool_()), ("crash", pa.bool_()), ("termination", pa.string()),
     ("q_value", _F64), ("info_value", _F64), ("omega", _F64), ("n_obs", _I64),
     ("decision_ms", _F64),
-    # soarbench's additions after DESIGN.md's columns (schema 2): which action each term alone picks
+    # added after the contract's original columns (schema 2): which action each term alone picks
     ("greedy_action", _I8), ("info_action", _I8),
 ])
 EPISODE_SCHEMA = _schema("episodes", [

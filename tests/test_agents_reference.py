@@ -1,4 +1,5 @@
-"""Reference policies (issue 7): the scripted expert soars, the random pilot does not.
+"""Reference policies (docs/design.md section 3): the scripted expert soars, the random pilot
+does not.
 
 Many episodes are flown side by side: each episode has its own agent, and all episodes step
 together through the env's own windy model in one batched call, with the env's own start states

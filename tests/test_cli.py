@@ -138,7 +138,7 @@ def test_train_epsilon_greedy_two_seeds_quick(tmp_path):
             assert row.steps == len(grp) and row.termination == grp.termination.iloc[-1]
             assert row.total_reward == pytest.approx(grp.reward.sum())
         assert list(s.n_obs) == list(range(1, len(s) + 1))  # exact GP: one point per transition
-        assert ((s.action // 3 - 1) == s.roll_cmd).all()  # PHYSICS.md section 4 ordering
+        assert ((s.action // 3 - 1) == s.roll_cmd).all()  # docs/physics.md section 4 ordering
         assert ((s.action % 3 - 1) == s.pitch_cmd).all()
         assert np.isfinite(s.q_value).all() and (s.info_value.isna() | (s.info_value == 0)).all()
         assert (s.info_action == -1).all() and s.greedy_action.between(-1, 8).all()

@@ -222,9 +222,9 @@ def test_lookahead_model_contract():
 
 # ---------------------------------------------------------------------------- expert pilot
 def test_expert_climbs_out_through_the_top():
-    # PHYSICS.md 6: the scripted pilot leaves through the top in most random starts. All 60
-    # episodes (3 seeds x 20) fly as one batch of the env's own model; one is replayed through
-    # the env API to show the batch is the same flight.
+    # docs/physics.md section 6: the scripted pilot leaves through the top in most random starts.
+    # All 60 episodes (3 seeds x 20) fly as one batch of the env's own model; one is replayed
+    # through the env API to show the batch is the same flight.
     env = SoaringEnv()
     starts = np.array([env.start_state(s, k) for s in range(3) for k in range(1, 21)])
     states, steps = starts.copy(), np.zeros(60, int)

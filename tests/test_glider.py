@@ -56,7 +56,7 @@ def test_env_params_fields_are_the_config_fields():
 
 
 def test_derived_airframe_figures():
-    # PHYSICS.md sections 1 and 6, by hand from Table 3.
+    # docs/physics.md sections 1 and 8, by hand from Table 3.
     assert AF.k_induced == pytest.approx(1 / (np.pi * 0.85 * 19.54))
     assert AF.k_induced == pytest.approx(0.019165, abs=1e-6)
     assert AF.max_lift_to_drag == pytest.approx(32.97, abs=0.01)
@@ -67,7 +67,7 @@ def test_derived_airframe_figures():
 
 # ---------------------------------------------------------------------------- still air
 def _ned_rhs(af, params, roll_rate, gdot_cmd):
-    """Independent still-air NED model (PHYSICS.md 3) with the drag work as an 8th state."""
+    """Independent still-air NED model (docs/physics.md section 3), the drag work an 8th state."""
     s_area, m = af.wing_area_m2, af.mass_kg
     k_ind = 1 / (np.pi * af.oswald * af.aspect_ratio)
 
@@ -318,10 +318,11 @@ def test_circling_on_the_core_climbs_about_2_4_mps():
 
 @pytest.mark.parametrize("offset_m", [35.0, 40.0])
 def test_circling_off_the_core_climbs_less(offset_m):
-    # PHYSICS.md 6: a circle centred about 45 m from the core, ranging 20-60 m, climbs about
-    # 1.6-1.9 m/s, about 15 J/kg per step. The vertical-wind gradient makes the circle drift a few
-    # metres outward, so the flown circle is measured. By the hand formula the 1.6-1.9 band holds
-    # for circles centred 30-40 m out; 15 J/kg (1.55 m/s) for one centred about 43 m out.
+    # docs/physics.md section 8: a circle centred about 45 m from the core, ranging 20-60 m,
+    # climbs about 1.6-1.9 m/s, about 15 J/kg per step. The vertical-wind gradient makes the
+    # circle drift a few metres outward, so the flown circle is measured. By the hand formula the
+    # 1.6-1.9 band holds for circles centred 30-40 m out; 15 J/kg (1.55 m/s) for one centred about
+    # 43 m out.
     climb, gain, d_core, track, _ = _circle(offset_m)
     flown_centre_m = np.hypot(*(track[:, :2].mean(axis=0) - 150.0))
     assert np.all((track[:, 3] > 11.0) & (track[:, 3] < 13.0))
@@ -357,7 +358,7 @@ def test_far_outside_the_thermal_the_glider_sinks():
 
 
 def test_wind_rate_and_energy_rate_in_the_thermal():
-    # dW/dt = J_w dR/dt with dR/dt the ground velocity, and PHYSICS.md 6:
+    # dW/dt = J_w dR/dt with dR/dt the ground velocity, and docs/physics.md section 8:
     # de/dt = -V D / m + g w_up - V e_a . dW/dt, with e_a from the NED formula mapped to the box.
     thermal = ToroidalThermal(3.0, 100.0, 2.0)  # small k: a real radial flow and gradient
     rng = np.random.default_rng(15)

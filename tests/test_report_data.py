@@ -1,6 +1,6 @@
 """Synthetic run directories for the report tests, and the tests of reading and grouping them.
 
-``write_runs`` builds runs/<sweep>/<job>/ exactly as DESIGN.md section 4 describes: run.json,
+``write_runs`` builds runs/<sweep>/<job>/ exactly as docs/design.md section 4 describes: run.json,
 .hydra/config.yaml, steps.parquet with every step-log column and episodes.parquet derived from the
 steps (so every episode figure can be recomputed independently from the step log).
 """
@@ -61,7 +61,7 @@ def synth_steps(run_id: str, seed: int, n_episodes: int, shift: float) -> pd.Dat
 
 
 def episodes_from_steps(steps: pd.DataFrame, budget: int | None) -> pd.DataFrame:
-    """The episode table of DESIGN.md section 4, derived from a step log."""
+    """The episode table of docs/design.md section 4, derived from a step log."""
     g = steps.groupby("episode")
     ep = pd.DataFrame({
         "run_id": g["run_id"].first(), "steps": g.size(), "total_reward": g["reward"].sum(),

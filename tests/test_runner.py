@@ -226,7 +226,8 @@ def test_the_same_seed_gives_every_agent_the_same_start_states(basic_sweep):
         assert len(grp) == 3 and (grp[cols].nunique() == 1).all(), grp
     firsts = e[e.agent == "random"].set_index(["seed", "episode"])[cols]
     assert not np.allclose(firsts.loc[0].to_numpy(), firsts.loc[1].to_numpy())  # seeds differ
-    assert firsts[["start_x_m", "start_y_m"]].stack().between(20, 280).all()  # PHYSICS.md 5
+    # start ranges: docs/physics.md section 5
+    assert firsts[["start_x_m", "start_y_m"]].stack().between(20, 280).all()
     assert firsts["start_alt_m"].between(50, 250).all()
 
 

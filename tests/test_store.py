@@ -17,7 +17,7 @@ import pytest
 from soarbench import store as st
 from soarbench.config import RunConfig
 
-# Typed out from DESIGN.md section 4, not imported: the contract, independently of the code.
+# Typed out from docs/design.md section 4, not imported: the contract, independently of the code.
 DESIGN_STEP_COLUMNS = (
     "run_id, episode, step, x_m, y_m, alt_m, airspeed_mps, bank_rad, gamma_rad, heading_rad, "
     "r_therm_m, psi_therm_rad, w_up_mps, action, roll_cmd, pitch_cmd, reward, energy_jpkg, "

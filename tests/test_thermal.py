@@ -18,7 +18,7 @@ def _points_at_distance(d_m, alt_m=150.0, bearing_rad=0.3):
 
 
 def test_updraft_profile_matches_physics_table():
-    # PHYSICS.md section 2, paper values w_core = 3, R = 100, k = 100.
+    # docs/physics.md section 2, paper values w_core = 3, R = 100, k = 100.
     d = np.array([0.0, 25.0, 50.0, 75.0, 100.0, 143.0, 200.0])
     published = np.array([3.00, 2.70, 1.91, 0.90, 0.00, -0.65, 0.00])
     thermal = ToroidalThermal(3.0, 100.0, 100.0)

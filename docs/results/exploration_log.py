@@ -16,7 +16,7 @@ no recomputation: for every learner under RUNS_DIR (or the named agents) it prin
   lower than the greedy one (a dive instead of a climb, or level instead of a climb);
 - ``omega``: the mean weight of the information term.
 
-Pitch index: ``action % 3`` (0 down, 1 hold, 2 up; PHYSICS.md section 4).
+Pitch index: ``action % 3`` (0 down, 1 hold, 2 up; docs/physics.md section 4).
 """
 
 from __future__ import annotations

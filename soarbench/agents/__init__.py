@@ -10,7 +10,7 @@
 - ``state_dict() -> (arrays, meta)`` and ``load_state_dict(arrays, meta)``, bit for bit.
 
 ### Presets
-``AGENT_PRESETS`` holds every ``AgentConfig`` field of each named agent (DESIGN.md section 2);
+``AGENT_PRESETS`` holds every ``AgentConfig`` field of each named agent (docs/design.md section 3);
 ``conf/agent/<name>.yaml`` is written from it.
 """
 

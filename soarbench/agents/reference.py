@@ -6,7 +6,7 @@ Both follow the Agent protocol of the learners so the runner, store and report t
 - ``RandomAgent``: every action uniform over the 9 from the agent's own seeded generator; a
   floor that any learner should beat.
 - ``ExpertAgent``: wraps ``soarbench.physics.expert.expert_action`` (a scripted thermalling
-  pilot that knows the thermal centre, PHYSICS.md section 6); a ceiling of sorts.
+  pilot that knows the thermal centre, docs/physics.md section 6); a ceiling of sorts.
 
 ### Reported per decision
 q_value, info_value and omega are NaN (not defined); decision_ms is timed; ``n_obs`` counts the

@@ -7,11 +7,11 @@ magnitude (eqs. 13-14), the energy weight w_e (eqs. 18-19), the time weight w_t 
 epsilon-greedy rule of the baseline agent.
 
 ### Ties
-Ties are broken uniformly at random by the caller's generator, never by index order (with the
-PHYSICS.md action order, index 0 is "roll left, pitch down": a dive). Values within `TIE_ATOL` of
-the row maximum count as tied, so mirror-image actions whose values differ only by rounding are
-treated alike. The generator is drawn from only when a row has a tie, so a run without ties draws
-nothing here.
+Ties are broken uniformly at random by the caller's generator, never by index order (in the action
+order of docs/physics.md section 4, index 0 is "roll left, pitch down": a dive). Values within
+`TIE_ATOL` of the row maximum count as tied, so mirror-image actions whose values differ only by
+rounding are treated alike. The generator is drawn from only when a row has a tie, so a run without
+ties draws nothing here.
 
 ### Zero maxima
 A row whose values are all zero (the empty GP at the start of a trial) normalises to zeros rather

@@ -1,4 +1,4 @@
-"""Gaussian-process core of the learner: independent of gliders (DESIGN.md section 1).
+"""Gaussian-process core of the learner: independent of gliders (docs/design.md section 1).
 
 ### Public API
 - ``SquaredExponential(length_scales (d,), signal_var, periods=None)``: eq. 8 with wrapped

@@ -1,4 +1,4 @@
-"""A scripted thermalling pilot: the sanity check that the task is solvable (PHYSICS.md section 6).
+"""A scripted thermalling pilot: the check that the task is solvable (docs/physics.md section 6).
 
 ## Description
 

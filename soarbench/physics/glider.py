@@ -4,7 +4,7 @@
 
 A coordinated-flight point mass (no sideslip) flying through a wind field ``W(R)`` with local
 gradient ``J_w``. Lift is whatever holds the commanded flight-path rate, limited by the lift
-coefficient and the load factor; drag is parabolic (PHYSICS.md section 3). One call to
+coefficient and the load factor; drag is parabolic (docs/physics.md section 3). One call to
 :meth:`GliderModel.step` advances a batch of any size by one RL step ``dt_s`` with classical RK4
 substeps of ``substep_s``, the wind and its Jacobian evaluated at every stage.
 
@@ -38,7 +38,7 @@ velocity), ``e_n = [sg sp, sg cp, -cg]`` (the NED ``e_n``, pointing down when le
 - ``psi_dot = (L sin(phi) / m + e_l . dW/dt) / (V cos(gamma))``
 - ``phi_dot = roll-rate command``
 
-## Actions and limits (PHYSICS.md section 4)
+## Actions and limits (docs/physics.md section 4)
 
 Action ``a`` in 0..8: ``roll_index = a // 3``, ``pitch_index = a % 3``, each 0, 1, 2 for -, 0, +;
 the roll-rate command is ``(roll_index - 1) * roll_rate_cmd_dps`` and the flight-path-rate command
@@ -145,7 +145,7 @@ def wrap_heading(heading_rad: np.ndarray) -> np.ndarray:
 
 @njit(**JIT)
 def _zero_past_limit(rate: float, angle: float, limit: float) -> float:
-    """A rate pushing an angle past its limit is zeroed (PHYSICS.md 4)."""
+    """A rate pushing an angle past its limit is zeroed (docs/physics.md section 4)."""
     if (angle >= limit and rate > 0.0) or (angle <= -limit and rate < 0.0):
         return 0.0
     return rate
@@ -202,7 +202,7 @@ def _derivative(x, roll_cmd, pitch_cmd, c, wind_kind, wp, wind, jac, dwdt, out) 
     out[3] = -drag / m - c[_G] * sg - ea_dw
     out[4] = roll_rate
     gamma_dot = (lift * np.cos(phi) / m - c[_G] * cg + en_dw) / v_den
-    # Lift limits can leave a residual rate past the limit; zero it too (PHYSICS.md 4).
+    # Lift limits can leave a residual rate past the limit; zero it too (docs/physics.md section 4).
     out[5] = _zero_past_limit(gamma_dot, gam, c[_GAMMA_LIM])
     out[6] = (lift * np.sin(phi) / m + el_dw) / (v_den * cg)
 

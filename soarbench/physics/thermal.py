@@ -3,7 +3,7 @@
 ## Description
 
 A thermal is a torus of rising air: a core updraft surrounded by a ring of slow sink, with an
-outflow above its centre height and an inflow below it (PHYSICS.md section 2, paper section 7.1).
+outflow above its centre height and an inflow below it (docs/physics.md section 2, paper 7.1).
 With the paper's elliptical factor k = 100 the field is in effect a vertical column, so the updraft
 depends on the horizontal distance d from the core only:
 ``w_up(d) = w_core sin(pi d / R) / (pi d / R)`` (3.00, 2.70, 1.91, 0.90, 0.00, -0.65, 0.00 m/s at
@@ -141,7 +141,7 @@ def _as_points(pos_m: np.ndarray) -> np.ndarray:
 
 
 class ToroidalThermal:
-    """Toroidal thermal (PHYSICS.md section 2); see the module docstring."""
+    """Toroidal thermal (docs/physics.md section 2); see the module docstring."""
 
     def __init__(
         self,

@@ -1,7 +1,7 @@
 """``soarbench report``: finished runs -> the paper's tables and figures, with intervals.
 
 ### Description
-:func:`build_report` reads a run database (DESIGN.md section 4), groups the COMPLETED runs by
+:func:`build_report` reads a run database (docs/design.md section 4), groups the COMPLETED runs by
 their seed-free group hash (trials of one configuration), and writes into ``out_dir``:
 
 | file | what |
@@ -207,7 +207,7 @@ def _figure7(res: ReportResult, out: Path, run_path, steps: pd.DataFrame | None,
         return []
     thermal, box_m = _thermal_and_box(cfg)
     cx, cy = thermal["centre_x_m"], thermal["centre_y_m"]
-    # r_therm spans 0 to the farthest box corner (DESIGN.md 1, the GP input box)
+    # r_therm spans 0 to the farthest box corner (docs/design.md section 2, the GP input box)
     r_max = max(np.hypot(cx - x, cy - y) for x in (0, box_m) for y in (0, box_m))
     r_m = np.linspace(0.0, r_max, FIG7_GRID[0])
     psi = np.linspace(-np.pi, np.pi, FIG7_GRID[1])

@@ -1,7 +1,7 @@
 """The report's input: finished runs, grouped into trials of one configuration.
 
 ### Description
-Reads the run database (DESIGN.md section 4) through ``soarbench.store``'s reading API
+Reads the run database (docs/design.md section 4) through ``soarbench.store``'s reading API
 (load_runs, load_episodes, load_config, RunStore.read_steps); a Parquet file is opened on its own
 only to name it when the store's bulk read fails. Runs are grouped by their seed-free
 ``group_hash``: two groups that differ in anything but the seed are never pooled. Runs that are
@@ -28,7 +28,7 @@ EPISODE_COLUMNS = (
     "run_id", "episode", "steps", "total_reward", "mean_reward_per_step",
     "mean_energy_gain_per_step", "termination", "n_obs", "bv_size", "start_x_m", "start_y_m",
     "start_alt_m",
-)  # the columns the report uses (of DESIGN.md section 4's episode table)
+)  # the columns the report uses (of the episode table, docs/design.md section 4)
 STEP_COLUMNS = ("episode", "step", "x_m", "y_m", "alt_m", "airspeed_mps", "termination")
 
 

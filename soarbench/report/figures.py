@@ -111,7 +111,7 @@ def _thermal_ring(thermal: dict, n: int = 96) -> tuple[np.ndarray, np.ndarray]:
 def flight_path(steps: pd.DataFrame, episode: int, starts: pd.DataFrame | None) -> pd.DataFrame:
     """x_m, y_m, alt_m of one episode: its start state, then the state after each step.
 
-    The step log holds states after each transition (DESIGN.md section 4); the start comes from
+    The step log holds states after each transition (docs/design.md section 4); the start comes from
     the episode table's start_*_m columns when given.
     """
     s = steps[steps["episode"] == episode].sort_values("step")[["x_m", "y_m", "alt_m"]]

@@ -1,8 +1,8 @@
 """A hyperparameter sweep's table: the objective of each swept setting, over trials and agents.
 
-The tuning protocol of the reproduction (issue 8): the objective of one run is its mean specific
-energy gain per step over a window of late episodes (41-50 of 50); a setting's objective is the
-mean over its runs (agents x tuning seeds), and settings are ranked by it.
+The tuning protocol of the reproduction (docs/design.md section 9): the objective of one run is
+its mean specific energy gain per step over a window of late episodes (41-50 of 50); a setting's
+objective is the mean over its runs (agents x tuning seeds), and settings are ranked by it.
 """
 
 from __future__ import annotations

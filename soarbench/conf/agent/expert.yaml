@@ -1,4 +1,4 @@
-# Reference policy: the scripted thermalling policy (PHYSICS.md section 6, issue 7).
+# Reference policy: the scripted thermalling policy (docs/physics.md section 6).
 # Every AgentConfig field, as in soarbench.agents.AGENT_PRESETS (tests keep them equal).
 name: expert
 kind: expert

@@ -1,4 +1,4 @@
-# Starting guesses (DESIGN.md section 1, DECISION) until `soarbench fit-hypers` replaces them.
+# Starting guesses (docs/design.md section 2, DECISION) until `soarbench fit-hypers` replaces them.
 # Order: r_therm (m), psi_therm (rad), V_a (m/s), roll_cmd, pitch_cmd.
 name: default
 length_scales: [25.0, 0.8, 3.0, 0.8, 0.8]
