@@ -1,3 +1,3 @@
-# The starting guesses (DECISION) of the initial run, before `soarbench fit-hypers`: the schema's
-# GPConfig defaults (soarbench/config.py), their only home.
+# The starting guesses (DECISION; docs/design.md section 2) of the initial run, before
+# `soarbench fit-hypers`: the schema's GPConfig defaults (soarbench/config.py), their only home.
 name: default
