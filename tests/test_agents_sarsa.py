@@ -11,11 +11,12 @@ import json
 
 import numpy as np
 import pytest
-from scipy.linalg import cho_factor, cho_solve
 
 from soarbench.agents import make_agent
 from soarbench.agents.rollout import full_information_values, gp_inputs
 from soarbench.config import AgentConfig, GPConfig, RunConfig
+from tests import _gp_oracle as ref
+from tests.test_dense import dense_agent
 
 CENTRE = np.array([150.0, 150.0])
 COMMANDS = np.array([[r, p] for r in (-1, 0, 1) for p in (-1, 0, 1)], dtype=int)
@@ -138,142 +139,41 @@ def test_chain_targets_equal_hand_computed_td_lambda():
 
 
 # ---------------------------------------------------------------- dense transcription
-# The oracle below writes the bearing kernel with the wrapped difference, so the agent uses that
-# form too (gp.periodic; with a few points it is positive definite).
+# The bearing kernel in its paper-literal wrapped form (with a few points it is positive
+# definite); tests/test_dense.py covers the default periodic-images form on the real env.
 INTERACTING = GPConfig(length_scales=[50.0, 0.8, 5.0, 1.5, 1.5], signal_var=1.0e6,
                        noise_var=900.0, periodic="wrapped")
 
 
-def wrapped(d):
-    return d - 2 * np.pi * np.floor(d / (2 * np.pi) + 0.5)
-
-
-def dense_kernel(A, B, ls, sf2):
-    d = A[:, None, :] - B[None, :, :]
-    d[..., 1] = wrapped(d[..., 1])
-    return sf2 * np.exp(-0.5 * np.sum((d / ls) ** 2, axis=-1))
-
-
-class DenseOracle:
-    """Algorithm 1 written plainly: fresh Cholesky solves, quadrature variance volumes."""
-
-    def __init__(self, gp_cfg, agent_cfg, lo, hi):
-        self.ls = np.array(gp_cfg.length_scales)
-        self.sf2, self.sn2 = gp_cfg.signal_var, gp_cfg.noise_var
-        self.a = agent_cfg
-        self.X = np.zeros((0, 5))
-        self.y = np.zeros(0)
-        # The SE kernel is a product over dimensions, so the box integral of k(x, a) k(x, b) is a
-        # product of 1-D integrals, done here by quadrature: Gauss-Legendre on the ordinary
-        # dimensions, the periodic trapezoid rule over the bearing's full turn.
-        self.grids, self.weights = [], []
-        for m in range(5):
-            if m == 1:
-                g = np.linspace(-np.pi, np.pi, 4000, endpoint=False)
-                w = np.full(g.size, 2 * np.pi / g.size)
-            else:
-                t, w = np.polynomial.legendre.leggauss(200)
-                g = lo[m] + (t + 1) * (hi[m] - lo[m]) / 2
-                w = w * (hi[m] - lo[m]) / 2
-            self.grids.append(g)
-            self.weights.append(w)
-
-    def W(self, X):
-        out = np.full((len(X), len(X)), self.sf2**2)
-        for m in range(5):
-            d = self.grids[m][:, None] - X[None, :, m]
-            if m == 1:
-                d = wrapped(d)
-            G = np.exp(-0.5 * (d / self.ls[m]) ** 2)
-            out *= (G * self.weights[m][:, None]).T @ G
-        return out
-
-    def trace_term(self, X):
-        """tr(K_y^-1 W): the part of V(X) that depends on X."""
-        if len(X) == 0:
-            return 0.0
-        K = dense_kernel(X, X, self.ls, self.sf2) + self.sn2 * np.eye(len(X))
-        return float(np.trace(cho_solve(cho_factor(K), self.W(X))))
-
-    def mean(self, Xs):
-        if len(self.X) == 0:
-            return np.zeros(len(Xs))
-        K = dense_kernel(self.X, self.X, self.ls, self.sf2) + self.sn2 * np.eye(len(self.X))
-        return dense_kernel(Xs, self.X, self.ls, self.sf2) @ cho_solve(cho_factor(K), self.y)
-
-    def info_values(self, state, depth):
-        base = self.trace_term(self.X)
-        total = np.zeros(9)
-        for j in range(9):  # each subtree on its own, each level on its own
-            states = MODEL.step(state[None], [j])
-            rel0 = MODEL.relative_state(state)
-            level_sets = [np.hstack([rel0, COMMANDS[j][None]])]
-            for _ in range(depth):
-                level_sets.append(gp_inputs(MODEL.relative_state(states), COMMANDS))
-                states = MODEL.step(np.repeat(states, 9, axis=0), np.tile(np.arange(9),
-                                                                           len(states)))
-            for k, S in enumerate(level_sets):
-                gain = self.trace_term(np.vstack([self.X, S])) - base  # V(X) - V(X u S)
-                total[j] += self.a.gamma_r**k * gain
-        return total
-
-    def decide(self, obs, state):
-        q = self.mean(gp_inputs(obs, COMMANDS))
-        info = self.info_values(state, depth=2)
-        w = (2 / np.pi) * np.arctan(100 * state[2] / 300) * (
-            (9.81 * state[2] + 0.5 * state[3] ** 2) / E_MAX)
-        qn = q / np.max(np.abs(q)) if np.any(q) else q
-        J = qn + w * info / np.max(np.abs(info))
-        a = int(np.argmax(J))
-        assert np.sum(J >= J[a] - 1e-9) == 1, "near-tie: the comparison would be ill-posed"
-        return a, q[a], info[a]
-
-    def run(self, states, rewards):
-        e = np.zeros(len(self.X))
-        obs = MODEL.relative_state(states[0])[0]
-        a, qa, _ = self.decide(obs, states[0])
-        actions, targets, infos = [a], [], []
-        for t, r in enumerate(rewards):
-            x = np.concatenate([obs, COMMANDS[a]])
-            delta = r - qa
-            terminal = t == len(rewards) - 1
-            if not terminal:
-                obs = MODEL.relative_state(states[t + 1])[0]
-                a, q_next, i_next = self.decide(obs, states[t + 1])
-                delta += self.a.gamma * q_next
-                actions.append(a)
-                infos.append(i_next)
-            self.X = np.vstack([self.X, x])
-            self.y = np.append(self.y, qa)
-            e = np.append(e, 1.0)
-            self.y = self.y + self.a.alpha * delta * e
-            e = e * self.a.gamma * self.a.lam
-            targets.append(self.y.copy())
-            if not terminal:
-                qa = q_next
-        return actions, targets, infos
-
-
 def test_interacting_points_match_dense_transcription():
+    # soarbench/agents/dense.py: Algorithm 1 by fresh Cholesky solves and quadrature volumes
     cfg = config(gp=INTERACTING, alpha=0.6, gamma=0.95, lam=0.7)
     agent = make_agent(cfg, MODEL)
-    oracle = DenseOracle(cfg.gp, cfg.agent, *MODEL.state_box())
+    dense = dense_agent(cfg, MODEL)
+    with ref.one_blas_thread():  # the dense solves are small: threads only contend
+        _match_dense(cfg, agent, dense)
+
+
+def _match_dense(cfg, agent, dense):
     states = trajectory(7, [140.0, 120.0, 180.0, 15.0, 0.2, 0.0, 0.4])
     rewards = [-5.5, 3.0, 12.0, -7.0, 20.0, 1.0, -2.0]
-    want_actions, want_targets, want_info = oracle.run(states, rewards)
 
     obs = MODEL.relative_state(states[0])[0]
-    got_actions = [agent.begin_episode(obs, info_of(states[0]))]
+    assert agent.begin_episode(obs, info_of(states[0])) == dense.begin_episode(
+        obs, info_of(states[0]))
     for t, r in enumerate(rewards):
         terminal = t == len(rewards) - 1
         s = states[t + 1]
-        a = agent.observe(r, MODEL.relative_state(s)[0], info_of(s), terminal, False)
-        np.testing.assert_allclose(agent.gp.y, want_targets[t], rtol=1e-9, atol=1e-9)
+        args = (r, MODEL.relative_state(s)[0], info_of(s), terminal, False)
+        a = agent.observe(*args)
+        assert dense.observe(*args) == a
+        np.testing.assert_allclose(agent.gp.y, dense.y, rtol=1e-9, atol=1e-9)
         if not terminal:
-            got_actions.append(a)
-            assert agent.last_decision["info_value"] == pytest.approx(want_info[t], rel=1e-6)
-    assert got_actions == want_actions
-    assert agent.n_obs == len(rewards)
+            # the wrapped kernel has a kink at the antipode, where the dense agent's bearing
+            # quadrature is only second order: measured agreement 3.5e-10
+            assert agent.last_decision["info_value"] == pytest.approx(
+                dense.last_decision["info_value"], rel=1e-8)
+    assert agent.n_obs == dense.n_obs == len(rewards)
     # the points interact: the targets are far from the isolated-point TD(lambda) formula
     gl = cfg.agent.gamma * cfg.agent.lam
     isolated = [cfg.agent.alpha * sum(gl ** (t - k) * rewards[t] for t in range(k, len(rewards)))
