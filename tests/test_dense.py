@@ -23,11 +23,10 @@ import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 
-from soarbench.agents import AGENT_SEED_STREAM
 from soarbench.agents.dense import DenseGPSarsa
+from soarbench.build import agent_rng, make_agent, make_env
 from soarbench.config import CONF_DIR, register_configs, validate
 from soarbench.gp import SquaredExponential
-from soarbench.runner import build_agent, build_env
 from tests import _gp_oracle as ref
 
 RTOL = 1e-8
@@ -62,12 +61,11 @@ def dense_agent(cfg, lookahead) -> DenseGPSarsa:
     g, a = cfg.gp, cfg.agent
     kernel = SquaredExponential(list(g.length_scales), g.signal_var,
                                 periods=[None, 2.0 * np.pi, None, None, None], periodic=g.periodic)
-    seq = np.random.SeedSequence(int(cfg.seed), spawn_key=(AGENT_SEED_STREAM,))
     return DenseGPSarsa(
         kernel=kernel, noise_var=g.noise_var, lookahead=lookahead, alpha=a.alpha, gamma=a.gamma,
         lam=a.lam, selection=a.selection, rollout=a.rollout, epsilon=a.epsilon,
         tau_steps=a.tau_steps, time_clock=a.time_clock, gamma_r=a.gamma_r,
-        gamma_thres=a.gamma_thres, level_gain=a.level_gain, rng=np.random.default_rng(seq))
+        gamma_thres=a.gamma_thres, level_gain=a.level_gain, rng=agent_rng(cfg.seed))
 
 
 def spy(agent, method: str) -> list:
@@ -86,8 +84,8 @@ def spy(agent, method: str) -> list:
 
 def record(cfg):
     """Fly the fast agent: [(event, args, action, decision, y)] and its decisions' values."""
-    env = build_env(cfg)
-    fast = build_agent(cfg, env)
+    env = make_env(cfg)
+    fast = make_agent(cfg, env.unwrapped.lookahead_model())
     values = spy(fast, "evaluate")
     steps = []
     for episode in range(1, cfg.experiment.episodes + 1):
