@@ -122,6 +122,8 @@ def make_agent(cfg: RunConfig, lookahead):
         periodic=g.periodic,
     )
     lo, hi = lookahead.state_box()
+    if g.box_lo is not None:  # eq. 9's integration box, when the config sets one
+        lo, hi = np.asarray(g.box_lo, dtype=float), np.asarray(g.box_hi, dtype=float)
     if a.gp_kind == "exact":
         gp = ExactGP(kernel, g.noise_var, lo, hi, check_every=g.check_every)
         loader = ExactGP.from_state_dict
@@ -136,7 +138,7 @@ def make_agent(cfg: RunConfig, lookahead):
         gp=gp, gp_loader=loader, lookahead=lookahead, alpha=a.alpha, gamma=a.gamma, lam=a.lam,
         selection=a.selection, rollout=a.rollout, epsilon=a.epsilon, tau_steps=a.tau_steps,
         time_clock=a.time_clock, gamma_r=a.gamma_r, gamma_thres=a.gamma_thres,
-        level_gain=a.level_gain, rng=rng,
+        level_gain=a.level_gain, prior_mean=g.prior_mean, info_scale=a.info_scale, rng=rng,
     )
 
 

@@ -111,6 +111,12 @@ class GPConfig:
     length_scales: list[float] = field(default_factory=lambda: [25.0, 0.8, 3.0, 0.8, 0.8])
     signal_var: float = 1.0e6  # sigma_f^2 in (J/kg)^2
     noise_var: float = 900.0  # sigma_n^2 in (J/kg)^2 (gp=fitted raises it: see its comments)
+    prior_mean: float = added_later(neutral=0.0)  # m0 in J/kg: the GP models y - m0 and Qbar
+    # adds m0 back (DECISION; 0 is Algorithm 1 line 1, an optimistic prior where Q is negative)
+    box_lo: list[float] | None = added_later(neutral=None)  # lower corner of eq. 9's integration
+    # box over the 5 inputs (DECISION; None: the state box, 0 m, -pi, stall speed, -1, -1)
+    box_hi: list[float] | None = added_later(neutral=None)  # upper corner (None: the farthest
+    # box corner's distance, pi, the maximum airspeed, 1, 1)
     periodic: str = "images"  # bearing kernel: "images" (sum over 2 pi shifts, positive definite;
     # DECISION) or "wrapped" (squared wrapped difference, the paper's wording; can go indefinite)
     check_every: int = 0  # refactor from scratch and compare every K adds (0: never)
@@ -136,7 +142,10 @@ class AgentConfig:
     level_gain: str = "joint"  # "joint" gain of each level or "sum" of single gains (DECISION)
     sparse_budget: int = 1000  # basis-vector budget of the sparse GP (paper 8)
     beta_tol: float | None = None  # novelty threshold; None means sigma_n^2 (paper 8)
-    sparse_score: str = "loo"  # deletion score: "loo" = |alpha_i| / (K_y^-1)_ii (DECISION)
+    sparse_score: str = "loo"  # deletion score: "loo" = |alpha_i| / (K_y^-1)_ii (DECISION) or
+    # "eq22" = |alpha_i| / (Q_ii - (K_y^-1)_ii), the paper's eq. 22 with Q the noise-free inverse
+    info_scale: float = added_later(neutral=1.0)  # multiplies the information weight w_e or w_t
+    # (0: the zero-information twin, greedy on Qbar with the same look-ahead logged)
     params: dict[str, Any] = field(default_factory=dict)  # extra constants of reference policies
 
 
@@ -179,7 +188,7 @@ ROLLOUTS = ("full", "greedy", "none")
 GP_KINDS = ("exact", "sparse")
 TIME_CLOCKS = ("episode", "trial")
 LEVEL_GAINS = ("joint", "sum")
-SPARSE_SCORES = ("loo",)  # leave-one-out |alpha_i| / (K_y^-1)_ii (the KL score is not built)
+SPARSE_SCORES = ("loo", "eq22")  # leave-one-out |alpha_i| / (K_y^-1)_ii; the paper's eq. 22
 PERIODIC_FORMS = ("images", "wrapped")
 THERMAL_KINDS = ("toroidal", "none")
 N_GP_INPUTS = 5  # [r_therm, psi_therm, V_a, roll_cmd, pitch_cmd]
@@ -303,6 +312,7 @@ def validate(cfg: Any) -> RunConfig:
     if a.beta_tol is not None:
         _positive("agent.beta_tol", a.beta_tol)
     _one_of("agent.sparse_score", a.sparse_score, SPARSE_SCORES)
+    _non_negative("agent.info_scale", a.info_scale)
 
     g = c.gp
     _check(len(g.length_scales) == N_GP_INPUTS, "gp.length_scales", list(g.length_scales),
@@ -313,6 +323,15 @@ def validate(cfg: Any) -> RunConfig:
     _positive("gp.noise_var", g.noise_var)
     _check(g.check_every >= 0, "gp.check_every", g.check_every, "must be an integer >= 0")
     _one_of("gp.periodic", g.periodic, PERIODIC_FORMS)
+    _check(_finite(g.prior_mean), "gp.prior_mean", g.prior_mean, "must be a finite number")
+    _check((g.box_lo is None) == (g.box_hi is None), "gp.box_lo", g.box_lo,
+           "gp.box_lo and gp.box_hi must be given together (or both null: the state box)")
+    if g.box_lo is not None and g.box_hi is not None:
+        for key, corner in (("gp.box_lo", g.box_lo), ("gp.box_hi", g.box_hi)):
+            _check(len(corner) == N_GP_INPUTS and all(_finite(v) for v in corner), key,
+                   list(corner), f"must hold {N_GP_INPUTS} finite numbers")
+        _check(all(lo < hi for lo, hi in zip(g.box_lo, g.box_hi, strict=True)), "gp.box_hi",
+               list(g.box_hi), "every upper bound must exceed gp.box_lo's")
 
     t = c.thermal
     _one_of("thermal.kind", t.kind, THERMAL_KINDS)

@@ -119,3 +119,27 @@ def test_state_dict_round_trip_continues_identically():
         y = rng.standard_normal()
         assert sp.add(x, y) == twin.add(x, y)
     assert np.array_equal(sp.alpha, twin.alpha) and sp.n_seen == twin.n_seen == 50
+
+
+def test_eq22_score_deletes_by_the_papers_formula_from_dense_inverses():
+    """score="eq22": |alpha_i| / (Q_ii - (K_y^-1)_ii), Q = K^-1, from dense inverses each step."""
+    rng = np.random.default_rng(5)
+    budget = 12
+    sp = SparseGP(kernel(), SN2, LO, HI, budget=budget, score="eq22", flush_every=4)
+    removed_count = 0
+    for _ in range(70):
+        x, y = draw(rng, 1)[0] * [4.0, 1.0], 3.0 * rng.standard_normal()
+        X, Y = sp.X.copy(), sp.y.copy()
+        ok, removed = sp.add(x, y)
+        if not ok or len(X) + 1 <= budget:
+            continue
+        X1, Y1 = np.vstack([X, x]), np.r_[Y, y]
+        K = ref.kernel(X1, X1, LS, SF2, PERIODIC)
+        Ky_inv = np.linalg.inv(K + SN2 * np.eye(len(X1)))
+        score = np.abs(Ky_inv @ Y1) / (np.diag(np.linalg.inv(K)) - np.diag(Ky_inv))
+        assert removed == int(np.argmin(score))
+        removed_count += 1
+        np.testing.assert_array_equal(sp.X, np.delete(X1, removed, 0))
+    assert removed_count > 10
+    with pytest.raises(ValueError, match="'loo' or 'eq22'"):
+        SparseGP(kernel(), SN2, LO, HI, score="kl")

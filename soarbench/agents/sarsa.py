@@ -107,6 +107,8 @@ class GPSarsaAgent:
         gamma_r: float = 0.5,
         gamma_thres: float = 0.2,
         level_gain: str = "joint",
+        prior_mean: float = 0.0,
+        info_scale: float = 1.0,
         rng: np.random.Generator,
     ):
         for value, allowed, name in (
@@ -128,6 +130,9 @@ class GPSarsaAgent:
         self.epsilon, self.tau_steps, self.time_clock = float(epsilon), float(tau_steps), time_clock
         self.gamma_r, self.level_gain = float(gamma_r), level_gain
         self.depth = rollout_depth(gamma_r, gamma_thres) if rollout != "none" else 0
+        # The GP models y - m0 (zero mean), Qbar adds m0 back; m0 = 0 (the paper) skips both.
+        self.prior_mean = float(prior_mean)
+        self.info_scale = float(info_scale)  # 0: the zero-information twin (J = Qhat)
         self.rng = rng
         self.sparse = isinstance(gp, SparseGP)
         # learning state
@@ -153,7 +158,8 @@ class GPSarsaAgent:
 
     def q_values(self, rel_states: np.ndarray) -> np.ndarray:
         """Qbar (m, 9) of the 9 actions at each relative state."""
-        return self.q_model(self.gp, rel_states)
+        q = self.q_model(self.gp, rel_states)
+        return q + self.prior_mean if self.prior_mean else q
 
     def _weight(self, info: dict) -> float:
         if self.selection == "energy":
@@ -202,7 +208,8 @@ class GPSarsaAgent:
         if self.selection == "epsilon":
             action, _ = epsilon_greedy(q, self.epsilon, self.rng)
         else:
-            action = argmax_random_ties(objective(q, info_values, weight), self.rng)
+            scaled = weight * self.info_scale if self.info_scale != 1.0 else weight
+            action = argmax_random_ties(objective(q, info_values, scaled), self.rng)
         record = {
             "q_value": float(q[action]),
             "info_value": float(info_values[action]),
@@ -253,6 +260,8 @@ class GPSarsaAgent:
     def _store_and_update(self, x: np.ndarray, qa: float, delta: float) -> None:
         """Append (s, a) with target Q_a and trace 1 (lines 20-31), then y += alpha delta e."""
         self.n_obs += 1
+        if self.prior_mean:
+            qa = qa - self.prior_mean  # the GP holds targets relative to the prior mean
         if not self.sparse:
             self.trace = np.append(self.trace, 1.0)
             # add and move every target in one pass over K_y^-1 (ExactGP.learn)

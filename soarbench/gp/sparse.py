@@ -8,11 +8,11 @@ whose removal changes the model least is deleted.
 
 ### Deletion score (DECISION)
 Eq. 22 as printed divides by a difference involving the noise-free inverse Gram matrix, which is
-numerically singular. The default score is the leave-one-out residual
-``|alpha_i| / (K_y^-1)_ii = |y_i - mean_{-i}(x_i)|``: how far the model's prediction at x_i moves
-when x_i is removed (Rasmussen & Williams eq. 5.12). The lowest score is deleted. The new point
-competes too: if it has the lowest score it is deleted at once (``removed_index`` is then its own
-index, n before removal) and the model is as before.
+numerically ill-conditioned; it is the option ``score="eq22"``. The default score is the
+leave-one-out residual ``|alpha_i| / (K_y^-1)_ii = |y_i - mean_{-i}(x_i)|``: how far the model's
+prediction at x_i moves when x_i is removed (Rasmussen & Williams eq. 5.12). The lowest score is
+deleted. The new point competes too: if it has the lowest score it is deleted at once
+(``removed_index`` is then its own index, n before removal) and the model is as before.
 
 ### State
 An ``ExactGP`` over the BV set (so each kept point keeps its own target and every query of the
@@ -38,15 +38,16 @@ class SparseGP:
         kernel, noise_var, box_lo, box_hi: as ExactGP.
         budget: maximum number of kept points (None: unlimited).
         beta_tol: novelty threshold of eq. 21 (None: sigma_n^2).
-        score: deletion score; "loo" = |alpha_i| / (K_y^-1)_ii (the only one implemented).
+        score: deletion score; "loo" = |alpha_i| / (K_y^-1)_ii, or "eq22" = the paper's eq. 22,
+            |alpha_i| / (Q_ii - (K_y^-1)_ii) with Q the noise-free inverse Gram matrix.
         check_every, capacity, flush_every: passed to the ExactGP.
     """
 
     def __init__(self, kernel: SquaredExponential, noise_var: float, box_lo, box_hi,
                  budget: int | None = 1000, beta_tol: float | None = None, score: str = "loo",
                  check_every: int = 0, capacity: int = 64, flush_every: int = 128):
-        if score != "loo":
-            raise ValueError(f"score must be 'loo', got {score!r}")
+        if score not in ("loo", "eq22"):
+            raise ValueError(f"score must be 'loo' or 'eq22', got {score!r}")
         if budget is not None and int(budget) < 1:
             raise ValueError(f"budget must be >= 1 or None, got {budget}")
         self.gp = ExactGP(kernel, noise_var, box_lo, box_hi, check_every=check_every,
@@ -100,7 +101,16 @@ class SparseGP:
         return beta
 
     def scores(self) -> np.ndarray:
-        """(n,) deletion scores |alpha_i| / (K_y^-1)_ii; the lowest is deleted."""
+        """(n,) deletion scores; the lowest is deleted.
+
+        "loo": |alpha_i| / (K_y^-1)_ii. "eq22": the paper's eq. 22 read as Csato & Opper's score
+        |alpha_i| / (Q_ii + C_ii) with C = -K_y^-1 for Gaussian noise: |alpha_i| / (Q_ii -
+        (K_y^-1)_ii). Its denominator is a difference of two large, close numbers when sigma_n^2
+        is small next to the kernel's eigenvalues, hence not the default.
+        """
+        if self.score == "eq22":
+            n = self.gp.n
+            return np.abs(self.gp.alpha) / (np.diag(self._Q[:n, :n]) - self.gp.ki_diag())
         return np.abs(self.gp.alpha) / self.gp.ki_diag()
 
     # ------------------------------------------------------------------ learning
