@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test lint bench run reproduce clean
+.PHONY: install test lint bench run reproduce headline clean
 
 install: $(STAMP)
 
@@ -44,6 +44,14 @@ reproduce: install
 	$(BIN)/soarbench report $(REPRO_RUNS) --out $(RESULTS) || exit $$?; \
 	$(BIN)/python -m soarbench.provenance --out $(RESULTS)/RUN.md --wall-s $$((end - start)) \
 	  --command "make reproduce" --runs $(REPRO_RUNS)
+
+# The headline comparison on 20 trials: egp_full and epsilon_greedy x seeds 0-19 (seeds 0-9 are
+# the protocol's own runs, found by their config hash), then the report, whose claims rows pair the
+# trials by seed (mean difference, 95 % t interval, against 0 and the paper's +17.4 successes).
+HEADLINE_OUT ?= docs/results/headline
+headline: install
+	$(BIN)/soarbench train seed=0..19 agent=egp_full,epsilon_greedy runs_dir=$(REPRO_RUNS)
+	$(BIN)/soarbench report $(REPRO_RUNS) --out $(HEADLINE_OUT)
 
 bench: install
 	$(BIN)/python -m benchmarks.run_all docs/bench

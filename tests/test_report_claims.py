@@ -73,3 +73,43 @@ def test_significance_uses_the_paired_wilcoxon_test():
 def test_a_tie_for_the_most_is_not_a_win():
     t2 = _t2([256, 256, 78, 8, 82], [33, 77, 18, 58, 22])
     assert claims._argmax_claim(t2, "success", "egp_full", "successes")[0] == "no"
+
+
+def _episodes(agent, seed, terminations, gains):
+    return pd.DataFrame({"agent": agent, "seed": seed, "episode": range(1, len(gains) + 1),
+                         "termination": terminations, "mean_energy_gain_per_step": gains})
+
+
+def test_per_trial_counts_successes_and_averages_the_late_episodes():
+    e = pd.concat([
+        _episodes("egp_full", 0, ["success", "crash", "success", "lateral"], [1.0, 2.0, 3.0, 5.0]),
+        _episodes("egp_full", 1, ["lateral", "lateral", "lateral", "success"], [0.0, 0, 0, 8.0]),
+    ])
+    t = claims.per_trial(e, late=2).set_index("seed")
+    assert list(t.successes) == [2, 1]
+    assert list(t.energy_late) == [4.0, 4.0]  # (3 + 5) / 2 and (0 + 8) / 2
+
+
+def test_paired_claim_by_hand():
+    # differences a - b per seed: 4, 5, 6 -> mean 5, sd 1, sem 1 / sqrt(3); t(0.975, 2) = 4.30265
+    # (tables), so the interval is 5 -+ 2.484 = [+2.52, +7.48]: above zero, below the paper's 17.4
+    trials = pd.DataFrame({"agent": ["a"] * 3 + ["b"] * 3 + ["a"],
+                           "seed": [0, 1, 2, 0, 1, 2, 9],  # seed 9 has no partner: left out
+                           "successes": [14, 15, 16, 10, 10, 10, 99]})
+    d = claims.paired_differences(trials, "a", "b", "successes")
+    assert list(d.index) == [0, 1, 2] and list(d) == [4.0, 5.0, 6.0]
+    holds, evidence = claims.paired_claim(trials, "a", "b", "successes", "successes",
+                                          paper=17.4)
+    assert holds == "yes"
+    assert "3 trials paired by seed" in evidence and "mean +5.00" in evidence
+    assert "[+2.52, +7.48]" in evidence and "excludes 0: yes" in evidence
+    assert "excludes the paper's +17.4: yes" in evidence
+    assert "per trial: +4, +5, +6" in evidence
+
+
+def test_paired_claim_does_not_hold_when_the_interval_holds_zero():
+    trials = pd.DataFrame({"agent": ["a"] * 3 + ["b"] * 3, "seed": [0, 1, 2] * 2,
+                           "successes": [10, 12, 8, 11, 10, 10]})  # differences -1, 2, -2
+    holds, evidence = claims.paired_claim(trials, "a", "b", "successes", "successes")
+    assert holds == "no" and "excludes 0: no" in evidence
+    assert claims.paired_claim(trials.iloc[:1], "a", "b", "successes", "s")[0] == "n/a"

@@ -102,6 +102,17 @@ def _groups_table(runset: RunSet, ci: str) -> pd.DataFrame:
     } for g in runset.groups])
 
 
+def _trial_episodes(runset) -> pd.DataFrame:
+    """Every group's episode rows with its label as ``agent`` and each trial's ``seed``."""
+    parts = []
+    for g in runset.groups:
+        seeds = g.runs.set_index("run_id")["seed"]
+        e = g.episodes[["run_id", "episode", "termination", "mean_energy_gain_per_step"]].copy()
+        e["agent"], e["seed"] = g.label, e["run_id"].map(seeds).astype(int)
+        parts.append(e)
+    return pd.concat(parts, ignore_index=True)
+
+
 def build_report(runs_dir="runs", out_dir="report", ci: str = "t", skip_bad: bool = False,
                  figure7_run: str | None = None,
                  n_resamples: int = BOOTSTRAP_RESAMPLES) -> ReportResult:
@@ -152,7 +163,8 @@ def build_report(runs_dir="runs", out_dir="report", ci: str = "t", skip_bad: boo
                                 "at the last episode; reference policies dashed.",
                                 image=files[0], files=(*files, csv)))
 
-    checked = claims.check_claims(t1, t2, t_curves["reward"], t_curves["energy"])
+    checked = claims.check_claims(t1, t2, t_curves["reward"], t_curves["energy"],
+                                  trials=claims.per_trial(_trial_episodes(runset)))
     cap = ("The paper's section-8 claims checked on these runs (Student-t intervals; 'n/a' when an "
            "agent the claim names is missing).")
     files = tables.write_table(checked, out, "claims", f"Claims of the paper. {cap}")

@@ -10,6 +10,8 @@ Inputs (as built by :mod:`soarbench.report.tables`, Student-t curves: the paper'
 - ``reward``, ``energy``: curve tables, one row per (agent, episode), columns ``agent``,
   ``role``, ``episode``, ``centre``, ``ci_lo``, ``ci_hi``.
 
+- ``trials`` (optional): :func:`per_trial` of the episode tables, for the paired headline rows.
+
 Interval widths are compared episode by episode (the width ``ci_hi - ci_lo`` across trials at each
 episode); "larger" means a larger mean width over the episodes, and "significantly smaller" a
 one-sided Wilcoxon signed-rank test on the paired per-episode widths at the 5 % level.
@@ -22,6 +24,11 @@ import pandas as pd
 from scipy import stats
 
 SIGNIFICANCE = 0.05  # level of the one-sided Wilcoxon test on paired interval widths
+CONFIDENCE = 0.95  # level of the paired per-trial difference's Student-t interval
+LATE_EPISODES = 10  # energy gain of a trial: mean over its last 10 episodes (41-50 in the paper)
+# The paper's headline difference, egp_full minus epsilon_greedy in successes per trial: Table 2
+# counts 256 and 82 successes over 10 trials each.
+PAPER_SUCCESS_DIFF = (256 - 82) / 10
 
 
 def _learners(df: pd.DataFrame) -> pd.DataFrame:
@@ -97,9 +104,59 @@ def significantly_narrower(curves: pd.DataFrame, agent: str, others: list[str]) 
     return ("yes" if holds else "no"), "; ".join(parts)
 
 
+def per_trial(episodes: pd.DataFrame, late: int = LATE_EPISODES) -> pd.DataFrame:
+    """One row per (agent, seed): successes and the late-episode energy gain per step.
+
+    episodes: episode-table rows with ``agent``, ``seed``, ``episode``, ``termination`` and
+    ``mean_energy_gain_per_step``. ``energy_late`` is the mean of the last ``late`` episodes'
+    ``mean_energy_gain_per_step`` of the trial (episodes 41-50 of a 50-episode trial).
+    """
+    e = episodes
+    last = e.groupby(["agent", "seed"])["episode"].transform("max")
+    late_rows = e[e["episode"] > last - late]
+    out = e.groupby(["agent", "seed"]).agg(
+        successes=("termination", lambda t: int((t == "success").sum())))
+    out["energy_late"] = late_rows.groupby(["agent", "seed"])["mean_energy_gain_per_step"].mean()
+    return out.reset_index()
+
+
+def paired_differences(trials: pd.DataFrame, a: str, b: str, column: str) -> pd.Series:
+    """``column`` of ``a`` minus that of ``b``, one value per seed both agents ran, by seed."""
+    wide = trials[trials["agent"].isin([a, b])].pivot(index="seed", columns="agent",
+                                                          values=column)
+    if a not in wide or b not in wide:
+        return pd.Series(dtype=float, name=column)
+    pairs = wide[[a, b]].dropna()
+    return (pairs[a] - pairs[b]).astype(float).rename(column)
+
+
+def paired_claim(trials: pd.DataFrame, a: str, b: str, column: str, what: str,
+                 paper: float | None = None) -> tuple[str, str]:
+    """Does ``a`` beat ``b`` in ``column``, paired by seed? Holds when the 95 % Student-t interval
+    of the per-trial differences lies above zero; the evidence says whether it excludes zero and
+    the paper's difference, and lists the per-trial differences."""
+    d = paired_differences(trials, a, b, column)
+    if len(d) < 2:
+        return "n/a", f"needs at least 2 seeds run by both {a} and {b} (have {len(d)})"
+    n = len(d)
+    half = stats.t.ppf(0.5 + CONFIDENCE / 2.0, n - 1) * stats.sem(d.to_numpy(), ddof=1)
+    lo, hi = d.mean() - half, d.mean() + half
+    excludes_zero = "yes" if lo > 0 or hi < 0 else "no"
+    parts = [f"{n} trials paired by seed; {what} {a} - {b}: mean {d.mean():+.2f}, "
+             f"95 % t interval [{lo:+.2f}, {hi:+.2f}], excludes 0: {excludes_zero}"]
+    if paper is not None:
+        excl = "yes" if paper < lo or paper > hi else "no"
+        parts.append(f"excludes the paper's {paper:+.1f}: {excl}")
+    parts.append("per trial: " + ", ".join(f"{v:+.3g}" for v in d.to_numpy()))
+    return ("yes" if lo > 0 else "no"), "; ".join(parts)
+
+
 def check_claims(t1: pd.DataFrame, t2: pd.DataFrame, reward: pd.DataFrame,
-                 energy: pd.DataFrame) -> pd.DataFrame:
-    """One row per claim of the paper's section 8: claim, holds, evidence."""
+                 energy: pd.DataFrame, trials: pd.DataFrame | None = None) -> pd.DataFrame:
+    """One row per claim of the paper's section 8: claim, holds, evidence.
+
+    ``trials`` (:func:`per_trial`) adds the headline comparison paired by seed.
+    """
     rows = [
         ("egp_full has the most successful episodes (Table 2)",
          *_argmax_claim(t2, "success", "egp_full", "successes")),
@@ -117,4 +174,15 @@ def check_claims(t1: pd.DataFrame, t2: pd.DataFrame, reward: pd.DataFrame,
          "epsilon_greedy (Fig. 5)",
          *significantly_narrower(energy, "egp_full", ["egp_greedy", "epsilon_greedy"])),
     ]
+    if trials is not None:
+        rows += [
+            ("egp_full has more successes per trial than epsilon_greedy, paired by seed "
+             f"(paper: {PAPER_SUCCESS_DIFF:+.1f})",
+             *paired_claim(trials, "egp_full", "epsilon_greedy", "successes", "successes",
+                           paper=PAPER_SUCCESS_DIFF)),
+            (f"egp_full gains more energy per step than epsilon_greedy over a trial's last "
+             f"{LATE_EPISODES} episodes, paired by seed",
+             *paired_claim(trials, "egp_full", "epsilon_greedy", "energy_late",
+                           "J/kg per step")),
+        ]
     return pd.DataFrame(rows, columns=["claim", "holds", "evidence"])
