@@ -499,43 +499,58 @@ def compare(
 
 @app.command("fit-hypers")
 def fit_hypers(
-    run_path: Annotated[Path, typer.Argument(help="A run folder with a checkpoint.")],
+    run_paths: Annotated[list[Path], typer.Argument(
+        help="One or more run folders with a checkpoint; several are fitted together (pooled).")],
     name: Annotated[str | None, typer.Option(help="Label (default: fit-<run_id>).")] = None,
     n_starts: Annotated[int, typer.Option(help="Optimiser restarts.")] = 5,
     seed: Annotated[int, typer.Option(help="Seed of the restarts.")] = 0,
     out: Annotated[Path | None, typer.Option(
         help="Also write the YAML here (e.g. soarbench/conf/gp/fitted.yaml).")] = None,
 ) -> None:
-    """Fit GP hyperparameters (paper 3.1) to a run's final training set; print conf/gp YAML."""
+    """Fit GP hyperparameters (paper 3.1) to runs' final training sets; print conf/gp YAML.
+
+    Several runs are pooled as independent GPs sharing the hyperparameters (summed NLML).
+    """
     import numpy as np
     import yaml
 
     from soarbench import store as st
     from soarbench.build import load_agent
-    from soarbench.gp import fit_hyperparameters
+    from soarbench.gp import fit_pooled
 
-    if not (run_path / st.RECORD).exists():
-        _fail(f"{run_path} is not a run folder (no {st.RECORD})")
-    try:
-        agent = load_agent(run_path)
-    except (FileNotFoundError, st.CheckpointError) as exc:
-        _fail(str(exc))
-    gp = getattr(agent, "gp", None)
-    if gp is None or gp.n < 2:
-        _fail(f"{run_path}: the agent holds no GP training set to fit (is it a GP-SARSA run?)")
-    hp, nlml = fit_hyperparameters(np.asarray(gp.X), np.asarray(gp.y),
-                                   periods=[None, 2.0 * np.pi, None, None, None],
-                                   n_starts=n_starts, seed=seed,
-                                   periodic=gp.kernel.periodic)
-    rec = st.read_json(run_path / st.RECORD) or {}
-    label = name or f"fit-{rec.get('run_id', run_path.name)}"
+    if n_starts < 1:
+        _fail(f"--n-starts={n_starts} is out of range: must be an integer >= 1")
+    sets, lines, kernel_forms = [], [], set()
+    for run_path in run_paths:
+        if not (run_path / st.RECORD).exists():
+            _fail(f"{run_path} is not a run folder (no {st.RECORD})")
+        try:
+            agent = load_agent(run_path)
+        except (FileNotFoundError, st.CheckpointError) as exc:
+            _fail(str(exc))
+        gp = getattr(agent, "gp", None)
+        if gp is None or gp.n < 2:
+            _fail(f"{run_path}: the agent holds no GP training set to fit (is it a GP-SARSA run?)")
+        sets.append((np.asarray(gp.X), np.asarray(gp.y)))
+        kernel_forms.add(gp.kernel.periodic)
+        rec = st.read_json(run_path / st.RECORD) or {}
+        lines.append(f"# Run {rec.get('run_id')} ({rec.get('agent')}, seed {rec.get('seed')}, "
+                     f"{gp.n} points), commit {rec.get('git_commit')}")
+    if len(kernel_forms) > 1:
+        _fail(f"the runs use different bearing kernels {sorted(kernel_forms)}: fit them apart")
+    periodic = kernel_forms.pop()
+    hp, nlml = fit_pooled(sets, periods=[None, 2.0 * np.pi, None, None, None],
+                          n_starts=n_starts, seed=seed, periodic=periodic)
+    first = st.read_json(run_paths[0] / st.RECORD) or {}
+    label = name or f"fit-{first.get('run_id', run_paths[0].name)}"
     data = {"name": label,
             "length_scales": [float(v) for v in np.asarray(hp.length_scales)],
             "signal_var": float(hp.signal_var), "noise_var": float(hp.noise_var),
-            "periodic": gp.kernel.periodic, "check_every": 0}
-    text = (f"# Fitted by: soarbench fit-hypers {run_path} --n-starts {n_starts} --seed {seed}\n"
-            f"# Run {rec.get('run_id')} ({rec.get('agent')}, seed {rec.get('seed')}, "
-            f"{gp.n} points), commit {rec.get('git_commit')}; NLML {float(nlml):.6g}\n"
+            "periodic": periodic}
+    paths = " ".join(str(p) for p in run_paths)
+    text = (f"# Fitted by: soarbench fit-hypers {paths} --n-starts {n_starts} --seed {seed}\n"
+            + "\n".join(lines) + f"\n# NLML {float(nlml):.6g} (summed over "
+            f"{len(sets)} training set(s), {sum(len(y) for _, y in sets)} points)\n"
             + yaml.safe_dump(data, sort_keys=False))
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)

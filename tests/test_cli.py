@@ -163,6 +163,12 @@ def test_train_epsilon_greedy_two_seeds_quick(tmp_path):
     cfg.agent.name = "egp_full"
     validate(cfg)  # five positive length scales, positive variances
     assert cfg.gp.name == f"fit-{df.run_id[0]}" and f"fit-hypers {df.path[0]}" in res.output
+    # two runs pooled: one set of hyperparameters for both training sets
+    res = runner.invoke(app, ["fit-hypers", df.path[0], df.path[1], "--n-starts", "1"])
+    assert res.exit_code == 0 and "summed over 2 training set(s)" in res.output
+    assert res.output.count("# Run ") == 2
+    res = runner.invoke(app, ["fit-hypers", df.path[0], "--n-starts", "0"])
+    assert res.exit_code == 2 and "--n-starts=0" in res.output
 
 
 def test_report_is_wired_and_its_errors_exit_2(tmp_path, monkeypatch):

@@ -54,3 +54,34 @@ def test_recovers_length_scales_of_a_known_gp():
     np.testing.assert_allclose(hp.length_scales, ls, rtol=0.2)
     assert 0.5 * sn2 < hp.noise_var < 2.0 * sn2
     assert np.isfinite(nlml) and hp.kernel().periods == [None, 2 * np.pi, None]
+
+
+def test_pooled_fit_of_independent_samples_recovers_the_shared_gp():
+    """Two independent draws of one GP (the training sets of two runs): the pooled NLML is the sum
+    of theirs, and its minimum recovers the generating hyperparameters."""
+    from soarbench.gp import fit_pooled
+    from soarbench.gp.hypers import pooled_nlml_and_grad
+
+    rng = np.random.default_rng(4)
+    ls, sf2, sn2 = np.array([1.5, 0.6, 3.0]), 2.0, 0.01
+    lo, span = np.array([0.0, -np.pi, 0.0]), np.array([10.0, 2 * np.pi, 20.0])
+    periods = [None, 2 * np.pi, None]
+    sets = []
+    for n in (260, 240):
+        X = lo + span * rng.random((n, 3))
+        K = ref.kernel(X, X, ls, sf2, {1}) + 1e-9 * np.eye(n)
+        y = np.linalg.cholesky(K) @ rng.standard_normal(n) + np.sqrt(sn2) * rng.standard_normal(n)
+        sets.append((X, y))
+    th = np.log([1.0, 1.0, 2.0, 1.5, 0.02])
+    f, g = pooled_nlml_and_grad(th, sets, periods)
+    parts = [nlml_and_grad(th, X, y, periods) for X, y in sets]
+    assert f == parts[0][0] + parts[1][0]
+    np.testing.assert_array_equal(g, parts[0][1] + parts[1][1])
+    hp, nlml = fit_pooled(sets, periods=periods, n_starts=2, seed=0)
+    np.testing.assert_allclose(hp.length_scales, ls, rtol=0.2)
+    assert 0.5 * sn2 < hp.noise_var < 2.0 * sn2 and 0.5 * sf2 < hp.signal_var < 2.0 * sf2
+    # one set through the pooled path is the single-set fit, bit for bit
+    single, single_nlml = fit_hyperparameters(*sets[0], periods=periods, n_starts=1, seed=0)
+    pooled_one, pooled_one_nlml = fit_pooled(sets[:1], periods=periods, n_starts=1, seed=0)
+    np.testing.assert_array_equal(single.length_scales, pooled_one.length_scales)
+    assert single_nlml == pooled_one_nlml

@@ -10,7 +10,8 @@
   ``remove(i)``; ``check(repair=False)``; ``state_dict()`` / ``ExactGP.from_state_dict(d)``.
 - ``SparseGP(kernel, noise_var, box_lo, box_hi, budget=1000, beta_tol=None, score="loo")``: the
   same API, ``add(x, y) -> (admitted, removed_index | None)``, ``.n_seen``.
-- ``fit_hyperparameters(X, y, periods=None, n_starts=5, seed=0) -> (HyperParameters, nlml)``.
+- ``fit_hyperparameters(X, y, periods=None, n_starts=5, seed=0) -> (HyperParameters, nlml)``;
+  ``fit_pooled([(X, y), ...], ...)`` for several runs' training sets at once.
 - ``HyperParameters(length_scales, signal_var, noise_var, periods)`` with ``.kernel()``.
 - ``ExactGP.fit(kernel, noise_var, box_lo, box_hi, X, y)``: an O(N^3) batch build.
 - ``box_measure``, ``w_cross``: the box integrals (eqs. 9-11), for tests and tools.
@@ -22,7 +23,7 @@ kernel.py (eq. 8), infogain.py (eqs. 9-11 box integrals, joint gain assembly), e
 """
 
 from .exact import ExactGP
-from .hypers import HyperParameters, fit_hyperparameters
+from .hypers import HyperParameters, fit_hyperparameters, fit_pooled
 from .infogain import box_measure, w_cross
 from .kernel import SquaredExponential
 from .sparse import SparseGP
@@ -34,5 +35,6 @@ __all__ = [
     "SquaredExponential",
     "box_measure",
     "fit_hyperparameters",
+    "fit_pooled",
     "w_cross",
 ]

@@ -9,6 +9,9 @@ scipy's L-BFGS-B runs from several starts: a data-driven one (length scale a qua
 dimension's range, sigma_f^2 = var(y), sigma_n^2 = var(y) / 100) and seeded log-uniform
 perturbations of it; the best local minimum wins.
 
+Several runs' training sets are fitted together by :func:`fit_pooled`: independent GPs sharing
+the hyperparameters, whose NLML is the sum of theirs.
+
 ### Bounds (DECISION)
 Length scales in [1e-3, 1e2] times the data range (at most one period on a periodic
 dimension, beyond which the bearing carries no information), sigma_f^2 in [1e-4, 1e4] var(y),
@@ -80,15 +83,44 @@ def fit_hyperparameters(X, y, periods=None, n_starts: int = 5, seed: int = 0,
 
     Returns the best ``HyperParameters`` and its NLML.
     """
-    X = np.atleast_2d(np.asarray(X, dtype=np.float64))
-    y = np.asarray(y, dtype=np.float64).reshape(-1)
-    n, d = X.shape
-    if y.size != n:
-        raise ValueError(f"X has {n} rows, y has {y.size} entries")
+    return fit_pooled([(X, y)], periods, n_starts, seed, periodic)
+
+
+def pooled_nlml_and_grad(theta: np.ndarray, datasets: list, periods=None,
+                         periodic: str = "images") -> tuple[float, np.ndarray]:
+    """Sum of :func:`nlml_and_grad` over independent data sets sharing the hyperparameters."""
+    total, grad = 0.0, np.zeros_like(theta)
+    for X, y in datasets:
+        f, g = nlml_and_grad(theta, X, y, periods, periodic)
+        total, grad = total + f, grad + g
+    return total, grad
+
+
+def fit_pooled(datasets: list, periods=None, n_starts: int = 5, seed: int = 0,
+               periodic: str = "images") -> tuple[HyperParameters, float]:
+    """One hyperparameter set for several data sets [(X_k (n_k, d), y_k (n_k,)), ...].
+
+    Each set is an independent GP with the shared hyperparameters (the training sets of several
+    runs: their joint likelihood is the product of theirs), so the NLML is the sum of theirs and
+    each set costs its own O(n_k^3), never one of the pooled size. Returns the best
+    ``HyperParameters`` and the summed NLML.
+    """
+    sets = []
+    for X, y in datasets:
+        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+        y = np.asarray(y, dtype=np.float64).reshape(-1)
+        if y.size != X.shape[0]:
+            raise ValueError(f"X has {X.shape[0]} rows, y has {y.size} entries")
+        sets.append((X, y))
+    if not sets:
+        raise ValueError("no data set to fit")
+    X_all = np.vstack([X for X, _ in sets])
+    y_all = np.concatenate([y for _, y in sets])
+    d = X_all.shape[1]
     periods = [None] * d if periods is None else list(periods)
-    span = np.ptp(X, axis=0)
+    span = np.ptp(X_all, axis=0)
     span = np.where(span > 0, span, 1.0)
-    var_y = float(np.var(y)) if np.var(y) > 0 else 1.0
+    var_y = float(np.var(y_all)) if np.var(y_all) > 0 else 1.0
     l_hi = np.array([100.0 * s if p is None else min(100.0 * s, p)
                      for s, p in zip(span, periods, strict=True)])
     lo = np.r_[np.log(1e-3 * span), np.log(1e-4 * var_y), np.log(1e-8 * var_y)]
@@ -99,7 +131,7 @@ def fit_hyperparameters(X, y, periods=None, n_starts: int = 5, seed: int = 0,
     for start in range(max(1, n_starts)):
         th0 = base if start == 0 else base + rng.uniform(-1.5, 1.5, base.size)
         th0 = np.clip(th0, lo, hi)
-        res = minimize(nlml_and_grad, th0, args=(X, y, periods, periodic), jac=True,
+        res = minimize(pooled_nlml_and_grad, th0, args=(sets, periods, periodic), jac=True,
                        method="L-BFGS-B", bounds=list(zip(lo, hi, strict=True)))
         if best is None or res.fun < best.fun:
             best = res
