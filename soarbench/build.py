@@ -85,6 +85,7 @@ def make_env(cfg: RunConfig):
     from soarbench.physics.thermal import StillAir, ToroidalThermal
 
     t = cfg.thermal
+    thermal: ToroidalThermal | StillAir
     if t.kind == "toroidal":
         thermal = ToroidalThermal(t.w_core_mps, t.radius_m, t.k,
                                   centre_m=(t.centre_x_m, t.centre_y_m, t.centre_alt_m))
@@ -124,6 +125,8 @@ def make_agent(cfg: RunConfig, lookahead):
     lo, hi = lookahead.state_box()
     if g.box_lo is not None:  # eq. 9's integration box, when the config sets one
         lo, hi = np.asarray(g.box_lo, dtype=float), np.asarray(g.box_hi, dtype=float)
+    gp: ExactGP | SparseGP
+    loader: Any
     if a.gp_kind == "exact":
         gp = ExactGP(kernel, g.noise_var, lo, hi, check_every=g.check_every)
         loader = ExactGP.from_state_dict

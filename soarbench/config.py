@@ -220,7 +220,9 @@ def as_run_config(cfg: Any) -> RunConfig:
         cfg = OmegaConf.to_container(cfg, resolve=True)
     data = {k: v for k, v in dict(cfg).items() if k != "hydra"}
     merged = OmegaConf.merge(OmegaConf.structured(RunConfig), data)
-    return OmegaConf.to_object(merged)
+    run = OmegaConf.to_object(merged)
+    assert isinstance(run, RunConfig)
+    return run
 
 
 def hashed_dict(cfg: Any) -> dict[str, Any]:
@@ -232,7 +234,8 @@ def hashed_dict(cfg: Any) -> dict[str, Any]:
     from omegaconf import OmegaConf
 
     c = as_run_config(cfg)
-    data = OmegaConf.to_container(OmegaConf.structured(c), resolve=True)
+    data: dict[str, Any] = OmegaConf.to_container(  # type: ignore[assignment]
+        OmegaConf.structured(c), resolve=True)
     _drop_neutral(c, data)
     for key in RUNTIME_KEYS:
         data.pop(key, None)

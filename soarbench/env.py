@@ -214,6 +214,7 @@ class SoaringEnv(gym.Env):
                 self._info_at(state, False, False, "", 0.0))
 
     def _info(self, stall: bool, crash: bool, termination: str, gain_jpkg: float) -> dict:
+        assert self.state is not None, "reset() first"
         return self._info_at(self.state, stall, crash, termination, gain_jpkg)
 
     def _info_at(self, s: np.ndarray, stall: bool, crash: bool, termination: str,
@@ -235,6 +236,7 @@ class SoaringEnv(gym.Env):
         }
 
     def _obs(self) -> np.ndarray:
+        assert self.state is not None, "reset() first"
         return relative_state(self.state, self.centre_xy_m)
 
     def episode_end(self, state: np.ndarray, steps: int) -> str:

@@ -54,6 +54,7 @@ retraining (lines 33-35; the paper fits them offline, gp/hypers.py).
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
@@ -124,7 +125,7 @@ def box_integrals(kernel: SquaredExponential, rules, GA: list, GB: list) -> np.n
     product of one 1-D integral per dimension, each a weighted sum over the rule's nodes
     (``GA``, ``GB``: ``node_values`` of A and B).
     """
-    W = kernel.signal_var**2
+    W: Any = kernel.signal_var**2
     for (_, weights), ga, gb in zip(rules, GA, GB, strict=True):
         W = W * ((weights[:, None] * ga).T @ gb)
     return W
@@ -454,6 +455,7 @@ class DenseGPSarsa:
         if terminal or truncated:
             self.in_episode = False
             return None
+        assert action is not None  # not terminal: a' was chosen above
         self.last_decision = record
         self.x, self.q_a = self._input(obs, action), q_next  # line 37: s, a <- s', a'
         return action

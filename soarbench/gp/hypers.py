@@ -135,6 +135,7 @@ def fit_pooled(datasets: list, periods=None, n_starts: int = 5, seed: int = 0,
                        method="L-BFGS-B", bounds=list(zip(lo, hi, strict=True)))
         if best is None or res.fun < best.fun:
             best = res
+    assert best is not None
     th = best.x
     hp = HyperParameters(np.exp(th[:d]), float(np.exp(th[d])), float(np.exp(th[d + 1])),
                          periods, periodic)

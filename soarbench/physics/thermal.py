@@ -38,12 +38,14 @@ in 1/s.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numba import njit
 
 # Compiled once per machine and cached beside the source; numpy's error model (inf/nan, no
 # exceptions) and no fast-math, so the arithmetic is IEEE as in plain numpy.
-JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+JIT: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 # Below this horizontal distance (m) the radial direction is treated as undefined.
 _AXIS_EPS_M = 1e-9

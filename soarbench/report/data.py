@@ -123,7 +123,7 @@ def load_config_dict(run_path: str | Path) -> dict:
         cfg = store.load_config(run_path)
     except FileNotFoundError:
         return {}
-    return OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)
+    return OmegaConf.to_container(OmegaConf.structured(cfg), resolve=True)  # type: ignore
 
 
 def load_steps(run_path: str | Path, skip_bad: bool = False,

@@ -19,6 +19,7 @@ With one trial there is no spread to estimate: the interval bounds are NaN, neve
 from __future__ import annotations
 
 import warnings
+from typing import Any
 
 import numpy as np
 from scipy import stats
@@ -78,6 +79,7 @@ def bootstrap_interval(
     gives the same value; BCa would divide by zero). lo, hi are NaN when n_trials < 2.
     """
     x = np.asarray(x, dtype=float)
+    fn: Any
     if statistic == "iqm":
         fn = _iqm_axis
     elif statistic == "mean":
