@@ -1,19 +1,10 @@
-"""Helpers shared by the benchmarks: thread limits, medians of repeated timings, the dgemm rate."""
+"""Helpers shared by the benchmarks: medians of repeated timings, the dgemm rate."""
 
 from __future__ import annotations
 
 import time
 
 import numpy as np
-
-
-def limit_threads():
-    """Cap BLAS at one thread, as each sweep job runs (None if threadpoolctl is missing)."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # the env vars set before numpy's import still apply
-        return None
-    return threadpool_limits(1)
 
 
 def median_time(fn, reps: int) -> float:

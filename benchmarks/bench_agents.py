@@ -27,15 +27,15 @@ import sys  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
+from threadpoolctl import threadpool_limits  # noqa: E402
 
 from benchmarks._common import dgemm_gflops as _dgemm_gflops  # noqa: E402
-from benchmarks._common import limit_threads as _limit_threads  # noqa: E402
 from benchmarks._common import median_time as _median_time  # noqa: E402
-from soarbench.agents import AGENT_PRESETS, make_agent  # noqa: E402
+from soarbench.agents import make_agent  # noqa: E402
 from soarbench.agents.rollout import full_tree, n_candidates  # noqa: E402
-from soarbench.config import AgentConfig, RunConfig  # noqa: E402
 from soarbench.env import SoaringEnv  # noqa: E402
 from soarbench.gp import ExactGP  # noqa: E402
+from tests._compose import compose  # noqa: E402
 
 
 def _training_set(rng, lo, hi, n):
@@ -47,7 +47,7 @@ def _training_set(rng, lo, hi, n):
 def bench_decision(N: int, reps: int, rng) -> dict:
     env = SoaringEnv(max_steps=500)
     model = env.lookahead_model()
-    cfg = RunConfig(seed=0, agent=AgentConfig(**AGENT_PRESETS["egp_full"]))
+    cfg = compose("agent=egp_full", "seed=0")
     agent = make_agent(cfg, model)
     lo, hi = model.state_box()
     X, y = _training_set(rng, lo, hi, N + reps)
@@ -80,11 +80,11 @@ def bench_decision(N: int, reps: int, rng) -> dict:
 def main(out_dir: pathlib.Path, quick: bool = False) -> str:
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    limiter = _limit_threads()
     rng = np.random.default_rng(2015)
     sizes = (500, 1000) if quick else (1000, 2000, 3000, 4000, 5000)
     reps = 3 if quick else 7
-    rows = [bench_decision(N, reps, rng) for N in sizes]
+    with threadpool_limits(limits=1):  # one BLAS thread, as each sweep job runs
+        rows = [bench_decision(N, reps, rng) for N in sizes]
     lines = [
         "# Agent benchmark" + (" (quick)" if quick else ""),
         "",
@@ -107,8 +107,6 @@ def main(out_dir: pathlib.Path, quick: bool = False) -> str:
     text = "\n".join(lines)
     (out_dir / "agents.md").write_text(text)
     print(text)
-    if limiter is not None and hasattr(limiter, "unregister"):
-        limiter.unregister()
     return text
 
 

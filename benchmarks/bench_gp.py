@@ -27,9 +27,9 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 import scipy.linalg as sla  # noqa: E402
+from threadpoolctl import threadpool_limits  # noqa: E402
 
 from benchmarks._common import dgemm_gflops as bench_dgemm  # noqa: E402
-from benchmarks._common import limit_threads as _limit_threads  # noqa: E402
 from benchmarks._common import median_time as _median_time  # noqa: E402
 from soarbench.gp import ExactGP, SquaredExponential, box_measure  # noqa: E402
 
@@ -154,13 +154,13 @@ def bench_volume(rng, n_train: int, n_mc: int, reps: int) -> dict:
 def main(out_dir: pathlib.Path, quick: bool = False) -> str:
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    limiter = _limit_threads()
     rng = np.random.default_rng(12345)
     sizes = (500, 1000) if quick else (1000, 2000, 3000, 4000, 5000)
     reps = 3 if quick else 5
-    steps = [bench_step(N, rng, reps) for N in sizes]
-    gains = [bench_gain(N, rng, reps) for N in sizes]
-    vol = bench_volume(rng, 300, 100_000, 3)
+    with threadpool_limits(limits=1):  # one BLAS thread, as each sweep job runs
+        steps = [bench_step(N, rng, reps) for N in sizes]
+        gains = [bench_gain(N, rng, reps) for N in sizes]
+        vol = bench_volume(rng, 300, 100_000, 3)
     lines = [
         "# GP core benchmark" + (" (quick)" if quick else ""),
         "",
@@ -216,8 +216,6 @@ def main(out_dir: pathlib.Path, quick: bool = False) -> str:
     text = "\n".join(lines)
     (out_dir / "gp.md").write_text(text)
     print(text)
-    if limiter is not None:
-        limiter.unregister() if hasattr(limiter, "unregister") else None
     return text
 
 

@@ -50,13 +50,3 @@ def posterior(X, y, Xs, ls, sf2, sn2, periodic, form="images"):
     var = sf2 - np.einsum("ij,ji->i", Ks, sla.solve(Ky, Ks.T, assume_a="pos"))
     return mean, var, alpha
 
-
-def one_blas_thread():
-    """Context limiting BLAS to one thread: the shared 2-core machine oversubscribes otherwise."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # without threadpoolctl the tests still run, only slower
-        import contextlib
-
-        return contextlib.nullcontext()
-    return threadpool_limits(1)

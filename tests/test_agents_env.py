@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from soarbench.agents import AGENT_PRESETS, make_agent
-from soarbench.config import AgentConfig, RunConfig
+from soarbench.agents import make_agent
 from soarbench.env import SoaringEnv
+from tests._compose import compose
 
 LEARNERS = ["egp_full", "igp_full", "egp_greedy", "sparse_egp", "epsilon_greedy"]
 
@@ -13,7 +13,7 @@ LEARNERS = ["egp_full", "igp_full", "egp_greedy", "sparse_egp", "epsilon_greedy"
 @pytest.mark.parametrize("name", LEARNERS)
 def test_learner_completes_two_episodes(name):
     env = SoaringEnv(max_steps=30)
-    cfg = RunConfig(seed=11, agent=AgentConfig(**AGENT_PRESETS[name]))
+    cfg = compose(f"agent={name}", "seed=11")
     agent = make_agent(cfg, env.lookahead_model())
     exact = cfg.agent.gp_kind == "exact"
     total_steps = 0

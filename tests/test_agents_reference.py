@@ -10,10 +10,10 @@ batched flight is the same flight.
 import numpy as np
 import pytest
 
-from soarbench.agents import AGENT_PRESETS, make_agent
-from soarbench.config import AgentConfig, RunConfig
+from soarbench.agents import make_agent
 from soarbench.env import SoaringEnv, relative_state
 from soarbench.physics.glider import specific_energy_jpkg
+from tests._compose import compose
 
 SEEDS = (0, 1, 2)
 EPISODES = 20
@@ -22,8 +22,9 @@ MAX_STEPS = 500
 
 def agent_for(kind, seed):
     env = SoaringEnv(max_steps=MAX_STEPS)
-    return make_agent(RunConfig(seed=seed, agent=AgentConfig(**AGENT_PRESETS[kind])),
-                      env.lookahead_model())
+    cfg = compose(f"agent={kind}")  # one composition per policy (cached), then the seed
+    cfg.seed = seed
+    return make_agent(cfg, env.lookahead_model())
 
 
 def info_of(env, state, gain):

@@ -16,6 +16,7 @@ from soarbench.agents import make_agent
 from soarbench.agents.rollout import full_information_values, gp_inputs
 from soarbench.config import AgentConfig, GPConfig, RunConfig
 from tests import _gp_oracle as ref
+from tests._compose import compose
 from tests.test_dense import dense_agent
 
 CENTRE = np.array([150.0, 150.0])
@@ -282,10 +283,9 @@ def roundtrip(agent):
 
 @pytest.mark.parametrize("preset", ["egp_full", "egp_greedy", "epsilon_greedy", "sparse_egp"])
 def test_save_restore_continue_is_bit_for_bit(preset):
-    from soarbench.agents import AGENT_PRESETS
-
-    fields = AGENT_PRESETS[preset] | {"epsilon": 0.3}  # many random draws to desynchronise
-    cfg = RunConfig(seed=5, agent=AgentConfig(**fields), gp=INTERACTING)
+    # epsilon 0.3: many random draws to desynchronise
+    cfg = compose(f"agent={preset}", "seed=5", "agent.epsilon=0.3")
+    cfg.gp = INTERACTING
     if preset == "sparse_egp":
         cfg.agent.sparse_budget = 6
     states = trajectory(16, [120.0, 110.0, 200.0, 15.0, 0.0, 0.0, 0.7], actions_seed=4)
@@ -312,16 +312,22 @@ def test_save_restore_continue_is_bit_for_bit(preset):
     assert a.n_obs == b.n_obs and a.bv_size == b.bv_size
 
 
-def test_presets_are_agent_configs():
-    from soarbench.agents import AGENT_PRESETS
-
-    names = {f.name for f in dataclasses.fields(AgentConfig)}
-    for name, fields in AGENT_PRESETS.items():
-        assert set(fields) == names and fields["name"] == name
-    assert AGENT_PRESETS["igp_full"]["selection"] == "time"
-    assert AGENT_PRESETS["sparse_egp"]["gp_kind"] == "sparse"
-    assert AGENT_PRESETS["egp_greedy"]["rollout"] == "greedy"
-    assert AGENT_PRESETS["epsilon_greedy"]["selection"] == "epsilon"
+@pytest.mark.parametrize("name, differs", [
+    ("egp_full", {}),
+    ("igp_full", {"selection": "time"}),
+    ("egp_greedy", {"rollout": "greedy"}),
+    ("sparse_egp", {"gp_kind": "sparse"}),
+    ("epsilon_greedy", {"selection": "epsilon", "rollout": "none"}),
+])
+def test_each_learner_config_differs_from_egp_full_in_its_paper_variable_only(name, differs):
+    """Paper section 8: the learners are eGP-SARSA(lambda) with one part changed each."""
+    base = dataclasses.asdict(compose("agent=egp_full").agent)
+    got = dataclasses.asdict(compose(f"agent={name}").agent)
+    assert got["name"] == name and base["name"] == "egp_full"
+    assert (base["kind"], base["selection"], base["rollout"], base["gp_kind"]) == (
+        "gp_sarsa", "energy", "full", "exact")
+    changed = {k: v for k, v in got.items() if k != "name" and v != base[k]}
+    assert changed == differs
 
 
 def test_sparse_rejected_state_action_is_not_stored_and_its_credit_is_dropped():

@@ -12,7 +12,8 @@ from typer.testing import CliRunner
 
 from soarbench import store as st
 from soarbench.cli import UsageError, app, expand_ranges
-from soarbench.config import GPConfig, RunConfig, validate
+from soarbench.config import GPConfig, validate
+from tests._compose import compose
 
 runner = CliRunner()
 
@@ -159,8 +160,8 @@ def test_train_epsilon_greedy_two_seeds_quick(tmp_path):
     res = runner.invoke(app, ["fit-hypers", df.path[0], "--n-starts", "1", "--out", str(out)])
     assert res.exit_code == 0, res.output
     fitted = OmegaConf.merge(OmegaConf.structured(GPConfig), OmegaConf.load(out))
-    cfg = RunConfig(gp=OmegaConf.to_object(fitted))
-    cfg.agent.name = "egp_full"
+    cfg = compose("agent=egp_full")
+    cfg.gp = OmegaConf.to_object(fitted)
     validate(cfg)  # five positive length scales, positive variances
     assert cfg.gp.name == f"fit-{df.run_id[0]}" and f"fit-hypers {df.path[0]}" in res.output
     # two runs pooled: one set of hyperparameters for both training sets

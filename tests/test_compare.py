@@ -10,7 +10,7 @@ from soarbench import runner as rn
 from soarbench import store as st
 from soarbench.cli import app
 from soarbench.compare import compare_run_dirs, first_difference
-from soarbench.config import RunConfig
+from tests._compose import compose
 
 
 def test_first_difference_on_hand_frames():
@@ -28,9 +28,8 @@ def test_first_difference_on_hand_frames():
 
 def _db(root, seeds):
     for seed in seeds:
-        cfg = RunConfig(seed=seed, runs_dir=str(root))
-        cfg.agent.name, cfg.agent.kind = "random", "random"
-        cfg.experiment.episodes, cfg.experiment.max_steps = 2, 15
+        cfg = compose("agent=random", f"seed={seed}", f"runs_dir={root}",
+                      "experiment.episodes=2", "experiment.max_steps=15")
         assert rn.run(cfg, root / f"run{seed}") == st.COMPLETED
     return root
 

@@ -6,12 +6,6 @@ import pytest
 from soarbench.gp import ExactGP, SquaredExponential
 from tests import _gp_oracle as ref
 
-
-@pytest.fixture(autouse=True)
-def _one_blas_thread():
-    with ref.one_blas_thread():
-        yield
-
 LS = np.array([2.0, 0.7, 1.5])
 SF2, SN2 = 4.0, 0.05
 LO = np.array([0.0, -np.pi, 0.0])

@@ -9,12 +9,6 @@ from soarbench.gp.hypers import nlml_and_grad
 from tests import _gp_oracle as ref
 
 
-@pytest.fixture(autouse=True)
-def _one_blas_thread():
-    with ref.one_blas_thread():
-        yield
-
-
 @pytest.mark.parametrize("form", ["images", "wrapped"])
 def test_gradient_matches_finite_differences(form):
     rng = np.random.default_rng(0)

@@ -8,12 +8,6 @@ from soarbench.gp import ExactGP, SquaredExponential
 from soarbench.gp.infogain import dim_factor
 from tests import _gp_oracle as ref
 
-
-@pytest.fixture(autouse=True)
-def _one_blas_thread():
-    with ref.one_blas_thread():
-        yield
-
 LS = np.array([1.5, 0.9, 1.0])
 SF2, SN2 = 2.0, 0.04
 LO = np.array([0.0, -np.pi, -1.0])

@@ -1,17 +1,10 @@
 """SparseGP: equals ExactGP without limits; novelty test and deletion score by brute force."""
 
 import numpy as np
-import pytest
 import scipy.linalg as sla
 
 from soarbench.gp import ExactGP, SparseGP, SquaredExponential
 from tests import _gp_oracle as ref
-
-
-@pytest.fixture(autouse=True)
-def _one_blas_thread():
-    with ref.one_blas_thread():
-        yield
 
 LS = np.array([1.0, 0.8])
 SF2, SN2 = 1.0, 0.01

@@ -3,14 +3,13 @@
 from soarbench import provenance
 from soarbench import runner as rn
 from soarbench import store as st
-from soarbench.config import RunConfig
+from tests._compose import compose
 
 
 def test_note_names_the_commit_of_the_run_records_and_each_agents_times(tmp_path):
     runs = tmp_path / "runs"
-    cfg = RunConfig(seed=0, runs_dir=str(runs))
-    cfg.agent.name, cfg.agent.kind = "random", "random"
-    cfg.experiment.episodes, cfg.experiment.max_steps = 2, 10
+    cfg = compose("agent=random", "seed=0", f"runs_dir={runs}", "experiment.episodes=2",
+                  "experiment.max_steps=10")
     assert rn.run(cfg, runs / "r0") == st.COMPLETED
     rec = st.read_json(runs / "r0" / "run.json")
     rec["git_commit"] = "f" * 40  # as if run by another commit than this checkout's HEAD

@@ -7,9 +7,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from soarbench.agents import AGENT_PRESETS
-from soarbench.config import AgentConfig, ExperimentConfig, RunConfig
 from soarbench.report import build_report, figures
+from tests._compose import compose
 
 EPISODES, MAX_STEPS = 3, 12
 
@@ -21,9 +20,8 @@ def real_runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("runs")
     for j, (agent, seed) in enumerate([("egp_full", 0), ("egp_full", 1), ("random", 0),
                                        ("random", 1)]):
-        cfg = RunConfig(seed=seed, agent=AgentConfig(**AGENT_PRESETS[agent]),
-                        experiment=ExperimentConfig(name="tiny", episodes=EPISODES,
-                                                    max_steps=MAX_STEPS))
+        cfg = compose(f"agent={agent}", f"seed={seed}", "experiment.name=tiny",
+                      f"experiment.episodes={EPISODES}", f"experiment.max_steps={MAX_STEPS}")
         assert runner.run(cfg, root / "sweep" / str(j)) == "COMPLETED"
     return root
 

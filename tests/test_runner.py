@@ -19,6 +19,7 @@ from soarbench import runner as rn
 from soarbench import store as st
 from soarbench.cli import app
 from soarbench.config import RunConfig
+from tests._compose import compose
 
 cli = CliRunner()
 QUICK = ["experiment=quick"]
@@ -82,9 +83,8 @@ class ScriptedAgent:
 
 def test_step_rows_pair_each_action_with_the_decision_that_chose_it(tmp_path, monkeypatch):
     monkeypatch.setattr(build, "make_agent", lambda cfg, lookahead: ScriptedAgent())
-    cfg = RunConfig(seed=4, runs_dir=str(tmp_path))
-    cfg.agent.name, cfg.agent.kind = "scripted", "random"
-    cfg.experiment.episodes, cfg.experiment.max_steps = 2, 12
+    cfg = compose("agent=random", "agent.name=scripted", "seed=4", f"runs_dir={tmp_path}",
+                  "experiment.episodes=2", "experiment.max_steps=12")
     assert rn.run(cfg, tmp_path / "r") == st.COMPLETED
     s = pd.read_parquet(tmp_path / "r" / "steps.parquet")
     assert list(s.q_value) == list(range(1, len(s) + 1))  # decisions in order, none skipped
@@ -259,10 +259,8 @@ def test_a_failing_job_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch):
 
 
 def _cfg(tmp_path) -> RunConfig:
-    cfg = RunConfig(seed=2, runs_dir=str(tmp_path))
-    cfg.agent.name, cfg.agent.kind = "random", "random"
-    cfg.experiment.episodes, cfg.experiment.max_steps = 2, 10
-    return cfg
+    return compose("agent=random", "seed=2", f"runs_dir={tmp_path}", "experiment.episodes=2",
+                   "experiment.max_steps=10")
 
 
 def test_a_stale_running_record_is_resumed_a_live_one_left_alone(tmp_path):
