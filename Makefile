@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test lint bench run reproduce headline clean
+.PHONY: install test test-fast lint bench run reproduce headline clean
 
 install: $(STAMP)
 
@@ -14,8 +14,13 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e '.[dev,bench]'
 	touch $(STAMP)
 
+# Every test. test-fast leaves out the ones marked slow (under 30 s on an idle 2-core machine):
+# run it after every edit, and make test before a commit that others build on.
 test: install
 	$(BIN)/python -m pytest -q
+
+test-fast: install
+	$(BIN)/python -m pytest -q -m "not slow"
 
 # Style (ruff), the import layers and no cycles (import-linter, contracts in pyproject.toml),
 # and types in basic mode on the package (mypy).

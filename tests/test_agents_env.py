@@ -10,6 +10,7 @@ from tests._compose import compose
 LEARNERS = ["egp_full", "igp_full", "egp_greedy", "sparse_egp", "epsilon_greedy"]
 
 
+@pytest.mark.slow  # about 3 s for the five; the golden runs fly two learners in the fast tier
 @pytest.mark.parametrize("name", LEARNERS)
 def test_learner_completes_two_episodes(name):
     env = SoaringEnv(max_steps=30)

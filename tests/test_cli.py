@@ -112,6 +112,7 @@ EXPECTED_STEP_TYPES = {  # the README's "Run database" table, typed out
 }
 
 
+@pytest.mark.slow
 def test_train_epsilon_greedy_two_seeds_quick(tmp_path):
     runs = tmp_path / "runs"
     res = runner.invoke(app, ["train", "agent=epsilon_greedy", "seed=0..1", "experiment=quick",

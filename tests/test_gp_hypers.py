@@ -34,6 +34,7 @@ def test_gradient_matches_finite_differences(form):
         assert abs(g[j] - fd) < 1e-5 * max(1.0, abs(fd))
 
 
+@pytest.mark.slow
 def test_recovers_length_scales_of_a_known_gp():
     rng = np.random.default_rng(1)
     ls = np.array([1.5, 0.6, 3.0])

@@ -29,6 +29,7 @@ def draw(rng, n, lo=LO, hi=HI):
     return lo + (hi - lo) * rng.random((n, 3))
 
 
+@pytest.mark.slow
 def test_volume_matches_monte_carlo():
     rng = np.random.default_rng(0)
     X = draw(rng, 25, LO - 0.5, HI + 0.5)  # some points outside the box: still learned from

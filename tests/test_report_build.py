@@ -62,6 +62,7 @@ def _agent_of(run_path: str) -> str:
     return Path(run_path).parent.name.removeprefix("sweep_")
 
 
+@pytest.mark.slow  # the report fixture: build_report with 500 resamples
 def test_table2_counts_equal_the_termination_counts_in_the_logs(runs, report):
     res, _ = report
     t2 = pd.read_csv(res.out_dir / "table2_terminations.csv").set_index("agent")
@@ -83,6 +84,7 @@ def test_table2_counts_equal_the_termination_counts_in_the_logs(runs, report):
     assert t2.loc["random", "role"] == "reference"
 
 
+@pytest.mark.slow  # the report fixture: build_report with 500 resamples
 def test_table1_is_the_last_episode_row_averaged_over_trials(runs, report):
     res, _ = report
     t1 = pd.read_csv(res.out_dir / "table1_observations.csv").set_index("agent")
@@ -130,6 +132,7 @@ def _independent_curve(runs: Path, agent: str, column: str) -> np.ndarray:
     return np.array(rows)
 
 
+@pytest.mark.slow  # the report fixture: build_report with 500 resamples
 @pytest.mark.parametrize("key,num", [("reward", 4), ("energy", 5), ("cumsteps", 6)])
 def test_curve_tables_match_the_logs_and_figures_draw_the_tables(runs, report, key, num):
     res, drawn = report
@@ -169,6 +172,7 @@ def test_curve_tables_match_the_logs_and_figures_draw_the_tables(runs, report, k
         assert list(shown["episode"]) == sorted({*range(first, N_EP + 1, 5), N_EP})
 
 
+@pytest.mark.slow
 def test_bootstrap_view_centres_on_the_iqm(runs, tmp_path):
     res = build_report(runs, tmp_path, ci="bootstrap", n_resamples=300)
     curves = pd.read_csv(tmp_path / "curves_reward.csv")
@@ -181,6 +185,7 @@ def test_bootstrap_view_centres_on_the_iqm(runs, tmp_path):
     assert res.out_dir == tmp_path
 
 
+@pytest.mark.slow  # the report fixture: build_report with 500 resamples
 def test_final_episode_table_beside_both_statistics(runs, report):
     res, _ = report
     fin = pd.read_csv(res.out_dir / "final_episode.csv")
@@ -193,6 +198,7 @@ def test_final_episode_table_beside_both_statistics(runs, report):
     assert row["boot_lo"] <= row["iqm"] <= row["boot_hi"]
 
 
+@pytest.mark.slow
 def test_compute_table_from_hand_set_wall_and_decision_times(tmp_path):
     import json
 
@@ -224,6 +230,7 @@ def test_compute_table_from_hand_set_wall_and_decision_times(tmp_path):
     assert row["n_obs_final_mean"] == pytest.approx(np.mean(final_n))
 
 
+@pytest.mark.slow  # the report fixture: build_report with 500 resamples
 def test_trajectory_figures_draw_the_step_log(runs, report):
     res, drawn = report
     path = runs / "sweep_egp_full" / "0"  # the default trial: lowest seed of egp_full
@@ -247,6 +254,7 @@ def test_trajectory_figures_draw_the_step_log(runs, report):
         assert ax2.get_title().startswith(f"episode {ep}: {len(s)} steps, ")
 
 
+@pytest.mark.slow  # the report fixture: build_report with 500 resamples
 def test_index_is_self_contained_and_states_groups(report):
     res, _ = report
     page = (res.out_dir / "index.html").read_text()
@@ -282,6 +290,7 @@ def test_value_grid_is_max_over_actions():
     np.testing.assert_allclose(np.asarray(mesh.get_array()), g)  # row = bearing, col = distance
 
 
+@pytest.mark.slow
 def test_figure7_from_a_checkpointed_gp(runs, tmp_path):
     import soarbench.gp as gpmod
 
@@ -331,6 +340,7 @@ def test_empty_runs_directory(tmp_path):
     assert not (tmp_path / "out").exists()  # nothing written
 
 
+@pytest.mark.slow
 def test_runs_not_completed_are_listed_and_left_out(tmp_path):
     write_runs(tmp_path / "r", agents=(("egp_full", 3, 0.0),), n_episodes=6)
     write_run(tmp_path / "r", "sweep_egp_full", 7, "egp_full", 7, n_episodes=3, status="FAILED")
@@ -342,6 +352,7 @@ def test_runs_not_completed_are_listed_and_left_out(tmp_path):
     assert "egp_full-sweep_egp_full-7 (FAILED)" in (tmp_path / "o" / "index.md").read_text()
 
 
+@pytest.mark.slow
 def test_corrupt_parquet_stops_unless_skip_bad(tmp_path):
     write_runs(tmp_path / "r", agents=(("egp_full", 3, 0.0),), n_episodes=6)
     bad = tmp_path / "r" / "sweep_egp_full" / "2" / "episodes.parquet"

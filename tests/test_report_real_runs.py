@@ -10,6 +10,7 @@ import pytest
 from soarbench.report import build_report, figures
 from tests._compose import compose
 
+pytestmark = pytest.mark.slow  # four real runs and a report: about 5 s
 EPISODES, MAX_STEPS = 3, 12
 
 

@@ -131,6 +131,7 @@ app(sys.argv[2:])
 """
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("agent", ["epsilon_greedy", "sparse_egp", "egp_full"])
 def test_sigkill_mid_episode_then_resume_equals_an_uninterrupted_run(tmp_path, agent):
     args = [f"agent={agent}", "seed=0", *QUICK, "experiment.episodes=3"]
@@ -162,6 +163,7 @@ def test_sigkill_mid_episode_then_resume_equals_an_uninterrupted_run(tmp_path, a
     _assert_same_logs(_by_run_id(ref)[rec["run_id"]], run_dir)
 
 
+@pytest.mark.slow
 def test_sigterm_records_interrupted_and_the_rerun_resumes(tmp_path):
     args = ["agent=random", "seed=0", *QUICK, f"runs_dir={tmp_path / 'runs'}"]
     marker = tmp_path / "in-episode-2"
@@ -195,6 +197,7 @@ def basic_sweep(tmp_path_factory) -> Path:
     return runs
 
 
+@pytest.mark.slow
 def test_joblib_sweep_writes_the_same_logs_as_the_basic_launcher(basic_sweep, tmp_path):
     runs = tmp_path / "runs"
     res = _train("agent=epsilon_greedy,random", "seed=0..1", *QUICK, f"runs_dir={runs}")
@@ -208,6 +211,7 @@ def test_joblib_sweep_writes_the_same_logs_as_the_basic_launcher(basic_sweep, tm
         assert st.run_id_of(st.config_hash(cfg)) == run_id
 
 
+@pytest.mark.slow
 def test_submitit_local_runs_a_two_job_sweep(basic_sweep, tmp_path):
     runs = tmp_path / "runs"
     res = _train("agent=random", "seed=0..1", *QUICK, "hydra/launcher=submitit_local",
@@ -219,6 +223,7 @@ def test_submitit_local_runs_a_two_job_sweep(basic_sweep, tmp_path):
         _assert_same_logs(basic[run_id], path)
 
 
+@pytest.mark.slow
 def test_the_same_seed_gives_every_agent_the_same_start_states(basic_sweep):
     e = st.load_episodes(basic_sweep)
     cols = ["start_x_m", "start_y_m", "start_alt_m"]
@@ -236,6 +241,7 @@ def test_the_same_seed_gives_every_agent_the_same_start_states(basic_sweep):
 # Failures, liveness, force
 # ---------------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_a_failing_job_is_recorded_and_the_sweep_goes_on(tmp_path, monkeypatch):
     real = build.make_agent
 
