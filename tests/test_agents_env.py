@@ -5,14 +5,13 @@ import pytest
 
 from soarbench.agents import make_agent
 from soarbench.env import SoaringEnv
-from tests._compose import compose
 
 LEARNERS = ["egp_full", "igp_full", "egp_greedy", "sparse_egp", "epsilon_greedy"]
 
 
 @pytest.mark.slow  # about 3 s for the five; the golden runs fly two learners in the fast tier
 @pytest.mark.parametrize("name", LEARNERS)
-def test_learner_completes_two_episodes(name):
+def test_learner_completes_two_episodes(name, compose):
     env = SoaringEnv(max_steps=30)
     cfg = compose(f"agent={name}", "seed=11")
     agent = make_agent(cfg, env.lookahead_model())

@@ -45,12 +45,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"unknown golden case(s) {', '.join(unknown)}: choose from {', '.join(gt.CASES)}",
               file=sys.stderr)
         return 2
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(limits=1):  # as the tests fly them
-        for name in names:
-            for path in regenerate(name):
-                print(f"wrote {path}")
+    for name in names:  # the runner caps BLAS at the config's blas_threads (1) itself
+        for path in regenerate(name):
+            print(f"wrote {path}")
     return 0
 
 
