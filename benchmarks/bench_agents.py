@@ -31,8 +31,8 @@ from threadpoolctl import threadpool_limits  # noqa: E402
 
 from benchmarks._common import dgemm_gflops as _dgemm_gflops  # noqa: E402
 from benchmarks._common import median_time as _median_time  # noqa: E402
-from soarbench.agents import make_agent  # noqa: E402
 from soarbench.agents.rollout import full_tree, n_candidates  # noqa: E402
+from soarbench.build import make_agent  # noqa: E402
 from soarbench.env import SoaringEnv  # noqa: E402
 from soarbench.gp import ExactGP  # noqa: E402
 from tests._compose import compose  # noqa: E402

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from soarbench.agents import make_agent
+from soarbench.build import make_agent
 from soarbench.env import SoaringEnv
 
 LEARNERS = ["egp_full", "igp_full", "egp_greedy", "sparse_egp", "epsilon_greedy"]

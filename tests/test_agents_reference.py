@@ -10,7 +10,7 @@ batched flight is the same flight.
 import numpy as np
 import pytest
 
-from soarbench.agents import make_agent
+from soarbench.build import make_agent
 from soarbench.env import SoaringEnv, relative_state
 from soarbench.physics.glider import specific_energy_jpkg
 from tests._compose import compose

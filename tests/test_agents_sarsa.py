@@ -12,10 +12,9 @@ import json
 import numpy as np
 import pytest
 
-from soarbench.agents import make_agent
 from soarbench.agents.rollout import full_information_values, gp_inputs
+from soarbench.build import make_agent
 from soarbench.config import AgentConfig, GPConfig, RunConfig
-from tests import _gp_oracle as ref
 from tests._compose import compose
 from tests.test_dense import dense_agent
 
@@ -151,8 +150,7 @@ def test_interacting_points_match_dense_transcription():
     cfg = config(gp=INTERACTING, alpha=0.6, gamma=0.95, lam=0.7)
     agent = make_agent(cfg, MODEL)
     dense = dense_agent(cfg, MODEL)
-    with ref.one_blas_thread():  # the dense solves are small: threads only contend
-        _match_dense(cfg, agent, dense)
+    _match_dense(cfg, agent, dense)  # one BLAS thread (conftest): the solves are small
 
 
 def _match_dense(cfg, agent, dense):

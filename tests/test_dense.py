@@ -21,13 +21,12 @@ import json
 
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
 
 from soarbench.agents.dense import DenseGPSarsa
 from soarbench.build import agent_rng, make_agent, make_env
-from soarbench.config import CONF_DIR, register_configs, validate
+from soarbench.config import validate
 from soarbench.gp import SquaredExponential
-from tests import _gp_oracle as ref
+from tests._compose import compose
 
 RTOL = 1e-8
 SHORT = ("experiment.episodes=3", "experiment.max_steps=12")  # 3 episodes, ~35 steps
@@ -44,16 +43,8 @@ CASES = {
 }
 
 
-@pytest.fixture(autouse=True)
-def _one_blas_thread():
-    with ref.one_blas_thread():
-        yield
-
-
-def compose_cfg(overrides):
-    register_configs()
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-        return validate(compose("config", overrides=["experiment=quick", *overrides]))
+def case_config(name: str):
+    return validate(compose("experiment=quick", *CASES[name]))
 
 
 def dense_agent(cfg, lookahead) -> DenseGPSarsa:
@@ -111,7 +102,7 @@ def replay(agent, steps):
 
 @pytest.fixture(scope="module", params=list(CASES))
 def recorded(request):
-    cfg = compose_cfg(CASES[request.param])
+    cfg = case_config(request.param)
     env, steps, values = record(cfg)
     return cfg, env, steps, values
 
@@ -149,7 +140,7 @@ def test_dense_agent_makes_the_fast_agents_choices_with_its_values(recorded):
 
 def test_dense_agent_save_restore_continues_bit_for_bit():
     # the exploring baseline: generator draws at every step, so a lost generator state shows
-    cfg = compose_cfg(CASES["epsilon_0.3"])
+    cfg = case_config("epsilon_0.3")
     env, steps, _ = record(cfg)
     lookahead = env.unwrapped.lookahead_model()
     first = dense_agent(cfg, lookahead)

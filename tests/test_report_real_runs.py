@@ -41,9 +41,9 @@ def test_report_of_real_runs(real_runs, tmp_path, monkeypatch):
     assert t2.loc["egp_full", "episodes"] == 2 * EPISODES
     assert t2.loc["random", "role"] == "reference"
     # Figure 7 equals the restored agent's own action values, max over actions
-    from soarbench import store
+    from soarbench.build import load_agent
 
-    agent = store.load_agent(real_runs / "sweep" / "0")
+    agent = load_agent(real_runs / "sweep" / "0")
     fig = drawn["figure7_value"]
     (panel,) = [a for a in fig.axes if a.get_title() == "V = 20 m/s"]
     vals = np.asarray(panel.images[0].get_array())
