@@ -86,6 +86,7 @@ def flights():
     return {kind: [fly(kind, s) for s in SEEDS] for kind in ("expert", "random")}
 
 
+@pytest.mark.slow  # the flights fixture: 120 episodes
 def test_batched_flight_is_the_env_flight(flights):
     for kind, episode in (("expert", 3), ("random", 5)):
         ends, steps, gain = flights[kind][0]
@@ -94,6 +95,7 @@ def test_batched_flight_is_the_env_flight(flights):
         assert gain[episode - 1] == pytest.approx(g, rel=1e-9)
 
 
+@pytest.mark.slow  # the flights fixture: 120 episodes
 def test_expert_soars(flights):
     ends = [e for seed_ends, _, _ in flights["expert"] for e in seed_ends]
     success = np.mean([e == "success" for e in ends])
@@ -103,6 +105,7 @@ def test_expert_soars(flights):
     assert gains.mean() > 0.0
 
 
+@pytest.mark.slow  # the flights fixture: 120 episodes
 def test_random_pilot_exits_or_crashes_and_never_beats_expert(flights):
     ends = [e for seed_ends, _, _ in flights["random"] for e in seed_ends]
     lateral_or_crash = np.mean([e in ("lateral", "crash") for e in ends])

@@ -55,6 +55,7 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, words):
     assert not runs.exists() and list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_an_unfinished_run_of_another_log_schema_is_refused_before_launch(tmp_path):
     from soarbench import store as st
 
@@ -83,6 +84,7 @@ def test_a_runs_path_that_is_a_file_is_refused(tmp_path):
     assert res.exit_code == 2
 
 
+@pytest.mark.slow
 def test_dry_run_prints_the_expanded_job_list(tmp_path):
     runs = tmp_path / "runs"
     res = runner.invoke(app, ["train", "agent=random,expert", "seed=0..2", "experiment=quick",

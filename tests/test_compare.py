@@ -4,6 +4,7 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
+import pytest
 from typer.testing import CliRunner
 
 from soarbench import runner as rn
@@ -34,6 +35,7 @@ def _db(root, seeds):
     return root
 
 
+@pytest.mark.slow
 def test_two_databases_of_the_same_configs_compare_equal_until_a_value_changes(tmp_path):
     a = _db(tmp_path / "a", [0, 1])
     b = _db(tmp_path / "b", [1, 2])  # seed 1 is the one run they share

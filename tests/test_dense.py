@@ -100,7 +100,13 @@ def replay(agent, steps):
         yield i, action, agent.y.copy()
 
 
-@pytest.fixture(scope="module", params=list(CASES))
+# The fast tier keeps egp_full (the main learner, about 2 s) and the two epsilon cases (0.3 s);
+# the other learners' cases cost 1-2 s each and run in make test.
+FAST_CASES = ("egp_full", "epsilon_greedy", "epsilon_0.3")
+
+
+@pytest.fixture(scope="module", params=[
+    name if name in FAST_CASES else pytest.param(name, marks=pytest.mark.slow) for name in CASES])
 def recorded(request):
     cfg = case_config(request.param)
     env, steps, values = record(cfg)
