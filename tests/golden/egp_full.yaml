@@ -24,6 +24,7 @@ agent:
   sparse_budget: 1000
   beta_tol: null
   sparse_score: loo
+  info_scale: 1.0  # added later; 1.0 is its neutral value
   params: {}
 experiment:
   name: golden
@@ -80,5 +81,8 @@ gp:
   - 2.434914041525949
   signal_var: 516740.5830734788
   noise_var: 100000.0
+  prior_mean: 0.0  # added later, neutral
+  box_lo: null  # added later, neutral (the state box)
+  box_hi: null  # added later, neutral
   periodic: images
   check_every: 0
