@@ -5,17 +5,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
 
 from soarbench import store as st
 from soarbench.build import check, make_agent, make_env
-from soarbench.config import CONF_DIR, ConfigError, register_configs
+from soarbench.config import ConfigError
+from tests._compose import compose
 
 
 def cfg_of(*overrides: str):
-    register_configs()
-    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
-        return check(compose("config", overrides=["experiment=quick", *overrides]))
+    return check(compose("experiment=quick", *overrides))
 
 
 def fly(cfg, episodes: int = 2):
@@ -35,7 +33,8 @@ def fly(cfg, episodes: int = 2):
 
 def test_prior_mean_by_hand_on_one_transition():
     """Empty GP: Qbar = m0 everywhere. After one terminal step with reward r from x, the stored
-    target relative to m0 is alpha (r - m0), so Qbar(x) = m0 + k(x,x)/(k(x,x)+sn2) alpha (r - m0)."""
+    target relative to m0 is alpha (r - m0), so
+    Qbar(x) = m0 + k(x,x)/(k(x,x)+sn2) alpha (r - m0)."""
     m0, r = -55.0, 7.0
     cfg = cfg_of("agent=epsilon_greedy", "agent.epsilon=0.0", f"gp.prior_mean={m0}")
     env = make_env(cfg)

@@ -1,6 +1,7 @@
 """SparseGP: equals ExactGP without limits; novelty test and deletion score by brute force."""
 
 import numpy as np
+import pytest
 import scipy.linalg as sla
 
 from soarbench.gp import ExactGP, SparseGP, SquaredExponential
