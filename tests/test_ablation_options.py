@@ -58,6 +58,7 @@ def test_prior_mean_zero_is_the_paper_and_leaves_the_run_identity():
     assert st.config_hash(cfg_of("seed=3", "gp.prior_mean=-55")) != st.config_hash(base)
 
 
+@pytest.mark.slow
 def test_zero_information_twin_is_greedy_on_qbar_and_still_logs_the_information():
     _, twin = fly(cfg_of("agent=egp_full_noinfo", "seed=2"))
     assert len(twin) > 10
