@@ -51,6 +51,7 @@ def test_recovers_length_scales_of_a_known_gp():
     assert np.isfinite(nlml) and hp.kernel().periods == [None, 2 * np.pi, None]
 
 
+@pytest.mark.slow
 def test_pooled_fit_of_independent_samples_recovers_the_shared_gp():
     """Two independent draws of one GP (the training sets of two runs): the pooled NLML is the sum
     of theirs, and its minimum recovers the generating hyperparameters."""
