@@ -232,21 +232,12 @@ def _fmt_wall(s: Any) -> str:
     return f"{h}h{m:02d}m{sec:02d}s" if h else f"{m}m{sec:02d}s" if m else f"{s:.1f}s"
 
 
-def _state_of(job: Job, index: dict, force: bool) -> str:
+def _plan_of(job: Job, index: dict, force: bool):
+    """What the runner will do with this job's run (the store's one rule)."""
     from soarbench import store as st
 
-    hit = index.get(job.config_hash)
-    if hit is None:
-        return "new"
-    rec = hit[1]
-    if st.is_alive(rec):
-        return "running elsewhere (left alone)"
-    if force:
-        return "recompute (--force)"
-    if rec.get("status") == st.COMPLETED:
-        return "completed (skip)"
-    done = rec.get("episodes_done") or 0
-    return f"resume after episode {done}" if done else "restart"
+    path, rec = index.get(job.config_hash, (None, None))
+    return st.plan(rec, force, path)
 
 
 def _print_jobs(jobs: list[Job], index: dict, force: bool, sweep_dir: str) -> None:
@@ -261,7 +252,7 @@ def _print_jobs(jobs: list[Job], index: dict, force: bool, sweep_dir: str) -> No
     for j in jobs:
         own = [o for o in j.overrides if o not in common]
         t.add_row(str(j.num), j.run_id, j.cfg.agent.name, str(j.cfg.seed), " ".join(own),
-                  _state_of(j, index, force))
+                  str(_plan_of(j, index, force)))
     _console().print(t)
 
 
@@ -348,17 +339,14 @@ def train(
     if force:
         extra.append("force=true")
     index = st.index_runs(runs_dir)
-    if not force:
-        for j in jobs:
-            path, rec = index.get(j.config_hash, (None, {}))
-            why = st.schema_mismatch(path, rec)
-            if why:
-                _fail(why)
+    plans = [_plan_of(j, index, force) for j in jobs]
+    for p in plans:
+        if p.action is st.Action.REFUSE:
+            _fail(p.reason)
     _print_jobs(jobs, index, force, str(sweep_dir))
     if dry_run:
         raise typer.Exit(0)
-    if not force and all(index.get(j.config_hash, (None, {}))[1].get("status") == st.COMPLETED
-                         for j in jobs):
+    if all(p.action is st.Action.SKIP for p in plans):
         typer.echo("every run is COMPLETED already: nothing to do (--force recomputes)")
         raise typer.Exit(0)
     for var in BLAS_ENV:
@@ -406,7 +394,7 @@ def runs(
         filters["status"] = status.upper()
     df = st.load_runs(runs_dir)
     if len(df) and filters:
-        df = st._apply_filters(df, filters)
+        df = st.apply_filters(df, filters)
     if not len(df):
         typer.echo(f"no runs under {runs_dir}")
         return

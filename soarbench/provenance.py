@@ -10,19 +10,11 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import subprocess
 from pathlib import Path
 
 import numpy as np
 
-
-def git_commit() -> str:
-    """HEAD's commit, with '+dirty' when the work tree differs from it."""
-    def git(*args: str) -> str:
-        return subprocess.run(["git", *args], capture_output=True, text=True).stdout.strip()
-
-    sha = git("rev-parse", "HEAD") or "unknown"
-    return sha + ("+dirty" if git("status", "--porcelain", "--untracked-files=no") else "")
+from soarbench.store.identity import git_commit_text
 
 
 def run_commits(runs_dir: str) -> str:
@@ -84,7 +76,7 @@ def main(argv: list[str] | None = None) -> None:
     a.out.write_text(
         "# Provenance of these results\n\n"
         f"- command: `{a.command}`\n- code of the runs (their records): {run_commits(a.runs)}\n"
-        f"- HEAD when this note was written: `{git_commit()}`\n"
+        f"- HEAD when this note was written: `{git_commit_text()}`\n"
         f"- training wall time: {a.wall_s / 60:.1f} min (both cores, joblib launcher)\n"
         f"- machine: {machine()}\n- runs: `{a.runs}`\n\n"
         f"## Per agent\n\n{agent_times(a.runs)}\n")

@@ -265,22 +265,22 @@ def run(cfg: Any, run_dir: str | Path, overrides: list[str] | tuple[str, ...] = 
     store = st.RunStore(run_dir)
     rec = store.record
     label = f"{run_id} {c.agent.name} seed={c.seed}"
-    if rec.get("status") == st.COMPLETED and not c.force:
+    todo = st.plan(rec, c.force, run_dir)
+    if todo.action == st.Action.SKIP:
         shutil.rmtree(run_dir / st.STEPS_DIR, ignore_errors=True)  # leftover of a late kill
         log.info("%s: COMPLETED already in %s (use --force to recompute)", label, run_dir)
         return st.COMPLETED
-    if st.is_alive(rec):
+    if todo.action == st.Action.ELSEWHERE:
         log.warning("%s: RUNNING in pid %s on %s (heartbeat %s); left alone", label,
                     rec.get("pid"), rec.get("host"), rec.get("heartbeat_at"))
         return st.RUNNING
+    if todo.action == st.Action.REFUSE:
+        raise st.CheckpointError(todo.reason)
 
     ckpt = None
-    if c.force:
+    if todo.action == st.Action.RECOMPUTE:
         store.wipe()
     else:
-        why = st.schema_mismatch(run_dir, rec)
-        if why:  # appending would mix two schemas in one run's logs
-            raise st.CheckpointError(why)
         ckpt = store.load_checkpoint()
     done = int(ckpt[2]["episodes_done"]) if ckpt else 0
     (run_dir / st.STEPS_FILE).unlink(missing_ok=True)  # rebuilt from steps/ at the end

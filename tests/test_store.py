@@ -231,3 +231,40 @@ def test_an_incompatible_checkpoint_is_one_clear_error():
 
     with pytest.raises(CheckpointError, match="rerun with --force"):
         restore_agent(Agent(), {}, {}, "runs/x/0")
+
+
+def test_plan_is_the_one_rule_for_an_existing_run(tmp_path):
+    now = time.time()
+    alive = {"status": st.RUNNING, "heartbeat_unix": now, "host": "elsewhere", "pid": 1,
+             "episodes_done": 3}
+    dead = alive | {"heartbeat_unix": now - st.STALE_S - 1}
+    done = {"status": st.COMPLETED, "episodes_done": 5, "schema_version": st.SCHEMA_VERSION}
+    old_schema = dead | {"schema_version": "1"}
+    cases = [
+        (None, False, st.Action.NEW, "new"),
+        ({}, True, st.Action.NEW, "new"),
+        (alive, False, st.Action.ELSEWHERE, "running elsewhere (left alone)"),
+        (alive, True, st.Action.ELSEWHERE, "running elsewhere (left alone)"),  # even --force
+        (done, False, st.Action.SKIP, "completed (skip)"),
+        (done, True, st.Action.RECOMPUTE, "recompute (--force)"),
+        (dead, False, st.Action.RESUME, "resume after episode 3"),
+        (dead | {"episodes_done": 0}, False, st.Action.RESTART, "restart"),
+        ({"status": st.FAILED, "episodes_done": 2}, False, st.Action.RESUME,
+         "resume after episode 2"),
+        (old_schema, True, st.Action.RECOMPUTE, "recompute (--force)"),
+    ]
+    for rec, force, action, text in cases:
+        p = st.plan(rec, force, tmp_path)
+        assert (p.action, str(p)) == (action, text), (rec, force)
+    refused = st.plan(old_schema, False, tmp_path)
+    assert refused.action is st.Action.REFUSE and not refused.computes
+    assert "schema 1" in refused.reason and str(tmp_path) in refused.reason
+
+
+def test_the_store_does_not_import_the_runner_agents_or_env():
+    code = ("import sys, soarbench.store\n"
+            "bad = [m for m in ('soarbench.runner', 'soarbench.agents', 'soarbench.env',"
+            " 'soarbench.build') if m in sys.modules]\n"
+            "print(','.join(bad))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == ""

@@ -1,0 +1,90 @@
+"""The run database: run records, Parquet logs, agent checkpoints, resume state and reading.
+
+One folder per job, in Hydra's sweep layout ``runs/<sweep dir>/<job num>/``. The package is split
+by concern; every name other modules use is re-exported here (``from soarbench import store as
+st; st.load_runs(...)``):
+
+| module | concern |
+|---|---|
+| ``schemas`` | the Parquet step and episode schemas, ``SCHEMA_VERSION``, file names, statuses |
+| ``identity`` | config hash, group hash, run id; provenance (``git_commit``, package versions) |
+| ``atomic`` | atomic file writes (hidden temporary file, then ``os.replace``) |
+| ``liveness`` | heartbeats and the rules deciding whether a RUNNING record's job still runs |
+| ``rundir`` | ``RunStore``: one run folder's record, logs and checkpoint |
+| ``queries`` | finding runs under a root; ``load_runs``, ``load_episodes``, ``load_steps`` |
+| ``plan`` | ``plan(record, force)``: what happens to an existing run |
+
+## Status lifecycle
+
+``RUNNING -> COMPLETED | FAILED | INTERRUPTED``. A RUNNING record whose heartbeat is older than
+``STALE_S`` seconds, or whose process on this host no longer exists, is dead: a rerun resumes it.
+"""
+
+from __future__ import annotations
+
+from soarbench.store.atomic import (
+    atomic_write_bytes,
+    atomic_write_json,
+    read_json,
+    write_parquet,
+)
+from soarbench.store.identity import (
+    config_dict,
+    config_hash,
+    git_commit,
+    git_commit_text,
+    group_hash,
+    package_versions,
+    run_id_of,
+)
+from soarbench.store.liveness import (
+    HEARTBEAT_S,
+    STALE_S,
+    Heartbeat,
+    is_alive,
+    scheduler_job_id,
+)
+from soarbench.store.plan import Action, CheckpointError, Plan, plan, schema_mismatch
+from soarbench.store.queries import (
+    apply_filters,
+    find_run,
+    index_runs,
+    iter_run_dirs,
+    load_config,
+    load_episodes,
+    load_runs,
+    load_steps,
+)
+from soarbench.store.rundir import RunStore
+from soarbench.store.schemas import (
+    CHECKPOINT,
+    COMPLETED,
+    EPISODE_COLUMNS,
+    EPISODE_SCHEMA,
+    EPISODES_FILE,
+    FAILED,
+    INTERRUPTED,
+    RECORD,
+    RUN_COLUMNS,
+    RUNNING,
+    SCHEMA_VERSION,
+    STATUSES,
+    STEP_COLUMNS,
+    STEP_SCHEMA,
+    STEPS_DIR,
+    STEPS_FILE,
+    TIMING_COLUMNS,
+)
+
+__all__ = [
+    "CHECKPOINT", "COMPLETED", "EPISODES_FILE", "EPISODE_COLUMNS", "EPISODE_SCHEMA", "FAILED",
+    "HEARTBEAT_S", "INTERRUPTED", "RECORD", "RUNNING", "RUN_COLUMNS", "SCHEMA_VERSION",
+    "STALE_S", "STATUSES", "STEPS_DIR", "STEPS_FILE", "STEP_COLUMNS", "STEP_SCHEMA",
+    "TIMING_COLUMNS", "Action", "CheckpointError", "Heartbeat", "Plan", "RunStore", "apply_filters",
+    "atomic_write_bytes", "atomic_write_json", "config_dict", "config_hash", "find_run",
+    "git_commit", "git_commit_text", "group_hash", "index_runs", "is_alive", "iter_run_dirs",
+    "load_config", "load_episodes", "load_runs", "load_steps", "package_versions",
+    "plan", "read_json", "run_id_of", "schema_mismatch", "scheduler_job_id",
+    "write_parquet",
+]
+

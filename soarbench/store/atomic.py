@@ -1,0 +1,55 @@
+"""Atomic files: a reader sees the old file or the new one, never a torn one.
+
+Parquet files cannot be appended to and a killed writer leaves an unreadable file, so every file
+is written whole to a hidden temporary name beside its target (``.<name>.<pid>-<thread>.tmp``),
+flushed to disk, and moved into place with ``os.replace`` (atomic on one filesystem).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+TMP_SUFFIX = ".tmp"
+
+
+def tmp_path(path: Path) -> Path:
+    # pid and thread in the name: two writers of one file never share a temporary file
+    return path.with_name(f".{path.name}.{os.getpid()}-{threading.get_ident()}{TMP_SUFFIX}")
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to a hidden temporary file beside ``path``, then ``os.replace`` it."""
+    path = Path(path)
+    tmp = tmp_path(path)
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def atomic_write_json(path: str | Path, obj: Any) -> None:
+    atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
+
+
+def write_parquet(table: pa.Table, path: str | Path) -> None:
+    """Write a whole Parquet file atomically (schema metadata kept)."""
+    buf = pa.BufferOutputStream()
+    pq.write_table(table, buf)
+    atomic_write_bytes(path, buf.getvalue().to_pybytes())
+
+
+def read_json(path: str | Path) -> dict[str, Any] | None:
+    """The JSON object in ``path``; None when it is missing, unreadable or not an object."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    return data if isinstance(data, dict) else None

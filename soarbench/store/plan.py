@@ -1,0 +1,92 @@
+"""What happens to an existing run when a command asks for it: the one rule.
+
+``plan(record, force)`` is read by the runner before it touches a run folder and by ``soarbench
+train`` to print the job list, so the printed plan is what happens.
+
+| plan | when | the runner |
+|---|---|---|
+| ``new`` | no record | starts at episode 1 |
+| ``running elsewhere`` | a live RUNNING record (the liveness rules) | leaves it alone |
+| ``recompute`` | ``--force`` | wipes the logs, starts at episode 1 |
+| ``completed (skip)`` | COMPLETED | nothing |
+| ``refuse`` | it cannot resume under this code (another step-log schema) | stops, one line |
+| ``resume after episode k`` | unfinished, k episodes done | continues at k + 1 |
+| ``restart`` | unfinished, no episode done | starts at episode 1 |
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
+from pathlib import Path
+from typing import Any
+
+from soarbench.store.liveness import is_alive
+from soarbench.store.schemas import COMPLETED, SCHEMA_VERSION
+
+
+class Action(StrEnum):
+    NEW = "new"
+    ELSEWHERE = "running elsewhere"
+    RECOMPUTE = "recompute"
+    SKIP = "skip"
+    REFUSE = "refuse"
+    RESUME = "resume"
+    RESTART = "restart"
+
+
+NEW, ELSEWHERE, RECOMPUTE, SKIP, REFUSE, RESUME, RESTART = Action
+
+
+class CheckpointError(RuntimeError):
+    """A run this soarbench cannot continue (one line: what and what to do)."""
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What the runner does with one run: ``action``, the episodes it keeps and, for
+    ``refuse``, why (one line naming the run)."""
+
+    action: Action
+    episodes_done: int = 0
+    reason: str = ""
+
+    @property
+    def computes(self) -> bool:
+        """Whether the runner runs episodes (as opposed to skipping or leaving it alone)."""
+        return self.action in (NEW, RECOMPUTE, RESUME, RESTART)
+
+    def __str__(self) -> str:
+        return {NEW: "new", ELSEWHERE: "running elsewhere (left alone)",
+                RECOMPUTE: "recompute (--force)", SKIP: "completed (skip)",
+                REFUSE: f"refused: {self.reason}",
+                RESUME: f"resume after episode {self.episodes_done}",
+                RESTART: "restart"}[self.action]
+
+
+def schema_mismatch(run_dir: str | Path | None, record: dict[str, Any]) -> str | None:
+    """Why the unfinished run in ``run_dir`` cannot resume under this code's step-log schema (its
+    logs so far have other columns), or None when it can (or has nothing to resume)."""
+    written = str(record.get("schema_version", SCHEMA_VERSION))
+    if (record.get("status") == COMPLETED or not record.get("episodes_done")
+            or written == SCHEMA_VERSION):
+        return None
+    return (f"{run_dir}: started with step-log schema {written}, this soarbench writes schema "
+            f"{SCHEMA_VERSION}, so it cannot resume: rerun with --force or into another runs_dir")
+
+
+def plan(record: dict[str, Any] | None, force: bool, run_dir: str | Path | None = None) -> Plan:
+    """The plan for a run whose record is ``record`` (None or {} when there is none yet)."""
+    if not record:
+        return Plan(NEW)
+    if is_alive(record):
+        return Plan(ELSEWHERE)
+    if force:
+        return Plan(RECOMPUTE)
+    if record.get("status") == COMPLETED:
+        return Plan(SKIP, int(record.get("episodes_done") or 0))
+    why = schema_mismatch(run_dir, record)
+    if why:  # appending would mix two schemas in one run's logs
+        return Plan(REFUSE, reason=why)
+    done = int(record.get("episodes_done") or 0)
+    return Plan(RESUME, done) if done else Plan(RESTART)

@@ -1,0 +1,196 @@
+"""One run folder: its record, its logs and its checkpoint; every write atomic.
+
+```
+run.json               the run record (status lifecycle, heartbeat, hashes, provenance)
+.hydra/                Hydra's composed config and overrides
+steps/episode_0001.parquet ...   one step log per finished episode, while the run is going
+steps.parquet          the step log, compacted from steps/ when the run ends
+episodes.parquet       one row per finished episode (rewritten atomically after each)
+checkpoint/            agent.npz + agent.json (the agent's state_dict) + progress.json
+```
+
+The checkpoint is several files, so it is written as a whole folder ``.checkpoint.tmp`` and
+swapped in by two renames; a kill between them is repaired on the next read. Only the latest
+checkpoint is kept.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import io
+import os
+import shutil
+import socket
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from soarbench.config import RunConfig
+from soarbench.store.atomic import atomic_write_bytes, atomic_write_json, read_json, write_parquet
+from soarbench.store.identity import config_dict, git_commit, package_versions, run_id_of
+from soarbench.store.liveness import scheduler_job_id
+from soarbench.store.schemas import (
+    ARRAYS_FILE,
+    CHECKPOINT,
+    CHECKPOINT_OLD,
+    CHECKPOINT_TMP,
+    EPISODE_SCHEMA,
+    EPISODES_FILE,
+    META_FILE,
+    PROGRESS_FILE,
+    RECORD,
+    RUNNING,
+    SCHEMA_VERSION,
+    STEP_SCHEMA,
+    STEPS_DIR,
+    STEPS_FILE,
+)
+
+
+def now_text() -> str:
+    return dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
+
+
+def episode_of(step_file: Path) -> int:
+    """The episode number of ``steps/episode_0007.parquet`` (7)."""
+    return int(step_file.stem.split("_")[1])
+
+
+class RunStore:
+    """Reading and writing inside one run directory; every write is atomic."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.record: dict[str, Any] = read_json(self.path / RECORD) or {}
+        self._lock = threading.Lock()
+
+    # -- record ------------------------------------------------------------------------------
+    def write_record(self, **fields: Any) -> dict[str, Any]:
+        """Update fields of run.json (and the heartbeat) and rewrite it atomically."""
+        with self._lock:
+            self.record.update(fields)
+            self.record["updated_at"] = now_text()
+            self.record["heartbeat_at"] = self.record["updated_at"]
+            self.record["heartbeat_unix"] = time.time()
+            atomic_write_json(self.path / RECORD, self.record)
+            return dict(self.record)
+
+    def heartbeat(self) -> None:
+        self.write_record()
+
+    def start(self, cfg: RunConfig, cfg_hash: str, grp_hash: str, overrides: list[str],
+              episodes_done: int) -> dict[str, Any]:
+        """Mark the run RUNNING (a new attempt), keeping the creation time of earlier attempts."""
+        commit, dirty = git_commit()
+        rec = self.record
+        return self.write_record(
+            schema_version=SCHEMA_VERSION, run_id=run_id_of(cfg_hash), status=RUNNING,
+            agent=cfg.agent.name, seed=cfg.seed, experiment=cfg.experiment.name,
+            config_hash=cfg_hash, group_hash=grp_hash, episodes_total=cfg.experiment.episodes,
+            episodes_done=episodes_done, created_at=rec.get("created_at", now_text()),
+            started_at=now_text(), finished_at=None, attempts=int(rec.get("attempts", 0)) + 1,
+            host=socket.gethostname(), pid=os.getpid(), scheduler_job_id=scheduler_job_id(),
+            git_commit=commit, git_dirty=dirty,
+            versions=package_versions(), error=None, overrides=list(overrides),
+            config=config_dict(cfg), wall_s=float(rec.get("wall_s", 0.0)) if episodes_done else 0.0,
+        )
+
+    def finish(self, status: str, error: str | None = None) -> dict[str, Any]:
+        return self.write_record(status=status, error=error, finished_at=now_text())
+
+    # -- logs --------------------------------------------------------------------------------
+    def episode_file(self, episode: int) -> Path:
+        return self.path / STEPS_DIR / f"episode_{episode:04d}.parquet"
+
+    def step_files(self) -> list[Path]:
+        """The per-episode step files so far, in episode order."""
+        return sorted((self.path / STEPS_DIR).glob("episode_*.parquet"))
+
+    def write_episode_steps(self, episode: int, table: pa.Table) -> None:
+        (self.path / STEPS_DIR).mkdir(exist_ok=True)
+        write_parquet(table.cast(STEP_SCHEMA), self.episode_file(episode))
+
+    def read_episodes(self) -> pa.Table:
+        f = self.path / EPISODES_FILE
+        return pq.read_table(f) if f.exists() else EPISODE_SCHEMA.empty_table()
+
+    def append_episode(self, row: dict[str, Any]) -> None:
+        """Rewrite episodes.parquet with one more row (it holds at most a few hundred)."""
+        new = pa.Table.from_pylist([row], schema=EPISODE_SCHEMA)
+        table = pa.concat_tables([self.read_episodes().cast(EPISODE_SCHEMA), new])
+        write_parquet(table, self.path / EPISODES_FILE)
+
+    def truncate(self, episodes_done: int) -> None:
+        """Drop every log of an episode after ``episodes_done`` (a killed attempt's leftovers)."""
+        for f in self.step_files():
+            if episode_of(f) > episodes_done:
+                f.unlink()
+        for f in (self.path / STEPS_DIR).glob(".*"):
+            f.unlink()  # temporary files of a killed writer
+        eps = self.read_episodes()
+        if eps.num_rows and max(eps.column("episode").to_pylist()) > episodes_done:
+            keep = np.asarray(eps.column("episode")) <= episodes_done
+            write_parquet(eps.filter(pa.array(keep)), self.path / EPISODES_FILE)
+
+    def wipe(self) -> None:
+        """Remove every log and checkpoint (a recompute); the record and .hydra/ stay."""
+        for name in (STEPS_DIR, CHECKPOINT, CHECKPOINT_TMP, CHECKPOINT_OLD):
+            shutil.rmtree(self.path / name, ignore_errors=True)
+        for name in (STEPS_FILE, EPISODES_FILE):
+            (self.path / name).unlink(missing_ok=True)
+
+    def compact(self) -> None:
+        """Join the per-episode step files into steps.parquet (steps/ is removed by the caller
+        once the run is marked COMPLETED, so a kill in between loses nothing)."""
+        tables = [pq.read_table(f).cast(STEP_SCHEMA) for f in self.step_files()]
+        table = pa.concat_tables(tables) if tables else STEP_SCHEMA.empty_table()
+        write_parquet(table, self.path / STEPS_FILE)
+
+    def read_steps(self, columns: list[str] | None = None) -> pa.Table:
+        """The step log: steps.parquet once compacted, else the per-episode files so far."""
+        if (self.path / STEPS_FILE).exists():
+            return pq.read_table(self.path / STEPS_FILE, columns=columns)
+        files = self.step_files()
+        if not files:
+            schema = STEP_SCHEMA if columns is None else pa.schema(
+                [STEP_SCHEMA.field(c) for c in columns])
+            return schema.empty_table()
+        return pa.concat_tables([pq.read_table(f, columns=columns) for f in files])
+
+    # -- checkpoint --------------------------------------------------------------------------
+    def save_checkpoint(self, arrays: dict[str, np.ndarray], meta: dict[str, Any],
+                        progress: dict[str, Any]) -> None:
+        """Write agent.npz, agent.json and progress.json as one folder, swapped in atomically."""
+        tmp, old, cur = (self.path / n for n in (CHECKPOINT_TMP, CHECKPOINT_OLD, CHECKPOINT))
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+        buf = io.BytesIO()
+        np.savez(buf, **arrays)
+        atomic_write_bytes(tmp / ARRAYS_FILE, buf.getvalue())
+        atomic_write_json(tmp / META_FILE, meta)
+        atomic_write_json(tmp / PROGRESS_FILE, progress)
+        shutil.rmtree(old, ignore_errors=True)
+        if cur.exists():
+            os.rename(cur, old)
+        os.rename(tmp, cur)
+        shutil.rmtree(old, ignore_errors=True)
+
+    def load_checkpoint(self) -> tuple[dict[str, np.ndarray], dict, dict] | None:
+        """(arrays, meta, progress) of the latest finished episode, or None before the first."""
+        tmp, old, cur = (self.path / n for n in (CHECKPOINT_TMP, CHECKPOINT_OLD, CHECKPOINT))
+        if not cur.exists() and old.exists() and tmp.exists():
+            os.rename(tmp, cur)  # killed between the two renames: tmp was complete
+        if not cur.exists():
+            return None
+        progress = read_json(cur / PROGRESS_FILE)
+        meta = read_json(cur / META_FILE)
+        if progress is None or meta is None or not (cur / ARRAYS_FILE).exists():
+            return None
+        with np.load(cur / ARRAYS_FILE, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+        return arrays, meta, progress
