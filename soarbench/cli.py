@@ -21,6 +21,7 @@ INTERRUPTED; 2 bad input (nothing written); 130 interrupted from the keyboard.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
 import re
@@ -39,6 +40,7 @@ BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 _RANGE = re.compile(r"^(?P<key>[^=]+)=(?P<a>[^=]*?)\.\.(?P<b>[^=]*)$")
 _INT = re.compile(r"^[+-]?\d+$")
 _NUM = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
+MAX_JOBS = 10_000  # jobs of one command: a larger sweep is refused before it is expanded
 
 
 class UsageError(Exception):
@@ -72,6 +74,9 @@ def expand_ranges(args: list[str]) -> list[str]:
         lo, hi = int(a), int(b)
         if hi < lo:
             raise UsageError(f"{arg}: empty range; {key}=a..b needs a <= b")
+        if hi - lo + 1 > MAX_JOBS:
+            raise UsageError(f"{arg}: {hi - lo + 1} values; one command takes at most "
+                             f"{MAX_JOBS} jobs (split the sweep)")
         out.append(f"{key}=" + ",".join(str(i) for i in range(lo, hi + 1)))
     return out
 
@@ -178,20 +183,43 @@ def expand_jobs(overrides: list[str]) -> tuple[list[Job], list[str], list[str]]:
         batches = BasicSweeper.split_arguments(task, None)[0] if task else [[]]
     except Exception as exc:  # noqa: BLE001
         raise UsageError(explain(exc)) from exc
+    if len(batches) > MAX_JOBS:
+        raise UsageError(f"{len(batches)} jobs; one command takes at most {MAX_JOBS} "
+                         "(split the sweep)")
     jobs: list[Job] = []
-    seen: dict[str, int] = {}
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3", job_name="train"):
+        # Hydra's composition is the slow part (about 0.1 s a job): the jobs that differ only in
+        # their seed share one composed, validated config, copied with each seed
+        groups: dict[tuple[str, ...], list[tuple[int, list[str], int | None]]] = {}
         for num, job_ov in enumerate(batches):
+            seeds = [o.split("=", 1)[1] for o in job_ov if o.startswith("seed=")]
+            rest = tuple(o for o in job_ov if not o.startswith("seed="))
+            if len(seeds) == 1 and _INT.match(seeds[0]):
+                groups.setdefault(rest, []).append((num, job_ov, int(seeds[0])))
+            else:
+                groups[("#job", str(num), *job_ov)] = [(num, job_ov, None)]
+        for key, members in groups.items():
+            job_ov = members[0][1] if key[:1] == ("#job",) else list(key)
             try:
-                cfg = check(compose("config", overrides=[*hydra_ov, *job_ov]))
+                base = check(compose("config", overrides=[*hydra_ov, *job_ov]))
             except Exception as exc:  # noqa: BLE001
                 raise UsageError(explain(exc)) from exc
-            h = st.config_hash(cfg)
-            if h in seen:
-                raise UsageError(f"jobs {seen[h]} and {num} have the same config "
-                                 f"({' '.join(job_ov)}): drop the repeated sweep value")
-            seen[h] = num
-            jobs.append(Job(num, list(job_ov), cfg, h))
+            if members[0][2] is None:
+                jobs.append(Job(members[0][0], list(members[0][1]), base, st.config_hash(base)))
+                continue
+            for _, _ov, seed in members:
+                if seed < 0:
+                    raise UsageError(f"seed={seed} is out of range: must be an integer >= 0")
+            hashes = st.seed_hashes(base, [seed for _, _, seed in members])
+            for (num, ov, seed), h in zip(members, hashes, strict=True):
+                jobs.append(Job(num, list(ov), dataclasses.replace(base, seed=seed), h))
+    jobs.sort(key=lambda j: j.num)
+    seen: dict[str, int] = {}
+    for j in jobs:
+        if j.config_hash in seen:
+            raise UsageError(f"jobs {seen[j.config_hash]} and {j.num} have the same config "
+                             f"({' '.join(j.overrides)}): drop the repeated sweep value")
+        seen[j.config_hash] = j.num
     dirs = {str(Path(j.cfg.runs_dir).resolve()) for j in jobs}
     if len(dirs) > 1:
         raise UsageError("runs_dir cannot be swept: all jobs of one command share one database")
@@ -232,15 +260,30 @@ def _fmt_wall(s: Any) -> str:
     return f"{h}h{m:02d}m{sec:02d}s" if h else f"{m}m{sec:02d}s" if m else f"{s:.1f}s"
 
 
-def _plan_of(job: Job, index: dict, force: bool):
-    """What the runner will do with this job's run (the store's one rule)."""
+def _job_states(jobs: list[Job], runs_dir: Path, sweep_dir: Path) -> list:
+    """The checked state of each job's existing run (None: no run yet).
+
+    A run is found by its config hash anywhere under runs_dir (its record's, or for an unreadable
+    record its .hydra config's), else in the job's own Hydra folder ``sweep_dir/<num>``.
+    """
     from soarbench import store as st
 
-    path, rec = index.get(job.config_hash, (None, None))
-    return st.plan(rec, force, path)
+    where = st.locate_runs(runs_dir)
+    out = []
+    for j in jobs:
+        path = where.get(j.config_hash)
+        own = sweep_dir / str(j.num)
+        if path is None and (own / st.RECORD).exists():
+            state = st.check_run(own)
+            if state.config_hash in (None, j.config_hash):
+                state.config_hash = j.config_hash
+                out.append(state)
+                continue
+        out.append(st.check_run(path) if path is not None else None)
+    return out
 
 
-def _print_jobs(jobs: list[Job], index: dict, force: bool, sweep_dir: str) -> None:
+def _print_jobs(jobs: list[Job], plans: list, sweep_dir: str) -> None:
     from rich.table import Table
 
     common = [o for o in jobs[0].overrides if all(o in j.overrides for j in jobs)]
@@ -249,32 +292,76 @@ def _print_jobs(jobs: list[Job], index: dict, force: bool, sweep_dir: str) -> No
     t = Table(title=title, title_justify="left")
     for col in ("job", "run_id", "agent", "seed", "sweep values", "state"):
         t.add_column(col, overflow="fold")
-    for j in jobs:
+    for j, p in zip(jobs, plans, strict=True):
         own = [o for o in j.overrides if o not in common]
-        t.add_row(str(j.num), j.run_id, j.cfg.agent.name, str(j.cfg.seed), " ".join(own),
-                  str(_plan_of(j, index, force)))
+        t.add_row(str(j.num), j.run_id, j.cfg.agent.name, str(j.cfg.seed), " ".join(own), str(p))
     _console().print(t)
 
 
-def _print_runs(df, title: str) -> None:
+def _state_text(state) -> str:
+    """Status shown for a checked run: BROKEN with its reason, RUNNING (dead), or the record's."""
+    if state.broken:
+        return f"BROKEN: {state.reason()}"
+    status = str((state.record or {}).get("status"))
+    return "RUNNING (dead)" if state.dead_running else status
+
+
+def _print_states(states: list, title: str) -> None:
     from rich.table import Table
 
     t = Table(title=title, title_justify="left")
     for col in ("run_id", "agent", "seed", "status", "episodes", "wall time", "path"):
         t.add_column(col, overflow="fold")
     cwd = Path.cwd()
-    for _, r in df.iterrows():
-        status = str(r["status"])
-        if status == "RUNNING" and not r["alive"]:
-            status = "RUNNING (dead)"
-        path = Path(r["path"])
+    for s in states:
+        rec = s.record or {}
+        path = s.path
         try:
             path = path.resolve().relative_to(cwd)
         except ValueError:
             pass
-        t.add_row(str(r["run_id"]), str(r["agent"]), str(r["seed"]), status,
-                  f"{r['episodes_done']}/{r['episodes_total']}", _fmt_wall(r["wall_s"]), str(path))
+        t.add_row(str(s.run_id or "?"), str(rec.get("agent", "?")), str(rec.get("seed", "?")),
+                  _state_text(s), f"{rec.get('episodes_done', '?')}/"
+                  f"{rec.get('episodes_total', '?')}", _fmt_wall(rec.get("wall_s")), str(path))
     _console().print(t)
+
+
+def _check_writable(path: Path, what: str) -> None:
+    """Bad input when ``path`` (a folder, made if missing) cannot be written: probe the nearest
+    existing folder with a temporary file (as root, permission bits alone do not tell)."""
+    import tempfile
+
+    for p in (path, *path.parents):
+        if p.exists():
+            if not p.is_dir():
+                where = "is a file" if p == path else f"lies under the file {p}"
+                raise UsageError(f"{what}={path}: {where}; it must be a folder (made if missing)")
+            try:
+                with tempfile.TemporaryFile(dir=p):
+                    pass
+            except OSError as exc:
+                raise UsageError(f"{what}={path}: {p} is not writable ({exc.strerror}); give "
+                                 "a folder you can write") from None
+            return
+
+
+def _check_hydra_overrides(hydra_ov: list[str], runs_dir: Path) -> Path | None:
+    """The user's hydra.sweep.dir (None if not given), refused outside runs_dir; a bad
+    hydra.launcher.n_jobs refused."""
+    sweep_dir = None
+    for o in hydra_ov:
+        key, _, value = o.partition("=")
+        key = key.lstrip("+~")
+        if key == "hydra.launcher.n_jobs":
+            if not _INT.match(value.strip()) or int(value) == 0:
+                raise UsageError(f"{o}: n_jobs takes a non-zero integer (-1: one job per core, "
+                                 "n > 0: at most n at once)")
+        if key == "hydra.sweep.dir":
+            sweep_dir = Path(value).resolve()
+            if runs_dir != sweep_dir and runs_dir not in sweep_dir.parents:
+                raise UsageError(f"{o}: outside runs_dir={runs_dir}; the sweep folder must lie "
+                                 "inside the run database (or leave hydra.sweep.dir out)")
+    return sweep_dir
 
 
 # ---------------------------------------------------------------------------------------------
@@ -283,13 +370,18 @@ def _print_runs(df, title: str) -> None:
 
 def _launch(argv: list[str]) -> int:
     """Run the Hydra app with ``argv`` as its command line; its exit code."""
-    from soarbench.runner import hydra_main
+    from soarbench.runner import EXIT_SIGTERM, Interrupted, hydra_main, sigterm_as_exception
 
     old = sys.argv
     sys.argv = ["soarbench", *argv]
     try:
-        hydra_main()
+        # SIGTERM to this process (or its whole group) stops the launcher, whose workers get it
+        # too, and comes back here so the summary is printed
+        with sigterm_as_exception():
+            hydra_main()
         return 0
+    except Interrupted:
+        return EXIT_SIGTERM
     except SystemExit as exc:
         return exc.code if isinstance(exc.code, int) else 1
     finally:
@@ -304,6 +396,9 @@ _PASSTHROUGH_FLAGS = ("--cfg", "-c", "--info", "-i", "--resolve", "--package", "
 def train(
     ctx: typer.Context,
     force: Annotated[bool, typer.Option("--force", help="Recompute COMPLETED runs too.")] = False,
+    force_run: Annotated[list[str] | None, typer.Option(
+        "--force-run", metavar="RUN_ID",
+        help="Recompute this run alone, damaged or not (repeatable).")] = None,
     dry_run: Annotated[bool, typer.Option("--dry-run", help="Print the job list, stop.")] = False,
     multirun: Annotated[bool, typer.Option(
         "-m", "--multirun", help="Accepted for Hydra habits; every launch is a sweep.")] = False,
@@ -312,9 +407,11 @@ def train(
 
     key=value sets a value; key=a,b,c sweeps it; key=a..b sweeps the integers a to b
     (seed=0..9). Example: soarbench train agent=egp_full,random seed=0..9 experiment=quick.
-    COMPLETED runs are skipped, the others resume from their last finished episode.
+    COMPLETED runs are skipped, the others resume from their last finished episode; a damaged
+    run stops the command before anything starts (--force-run RUN_ID recomputes it).
     """
     from soarbench import store as st
+    from soarbench.runner import EXIT_SIGTERM
 
     args = list(ctx.args)
     if any(a.split("=")[0] in _PASSTHROUGH_FLAGS for a in args):
@@ -322,55 +419,89 @@ def train(
     try:
         overrides = expand_ranges(args)
         jobs, hydra_ov, task_ov = expand_jobs(overrides)
+        runs_dir = Path(jobs[0].cfg.runs_dir).resolve()
+        _check_writable(runs_dir, "runs_dir")
+        sweep_dir = _check_hydra_overrides(hydra_ov, runs_dir) or runs_dir / sweep_name(jobs)
+        by_id = {j.run_id: j for j in jobs}
+        unknown = sorted(set(force_run or ()) - set(by_id))
+        if unknown:
+            raise UsageError(f"--force-run {', '.join(unknown)}: not a run of this command "
+                             f"(its run ids: {', '.join(sorted(by_id)[:10])}"
+                             + (", ..." if len(by_id) > 10 else "") + ")")
     except UsageError as exc:
         _fail(str(exc))
-    runs_dir = Path(jobs[0].cfg.runs_dir).resolve()
     user_keys = {o.split("=")[0].lstrip("+~") for o in overrides}
-    sweep_dir = runs_dir / sweep_name(jobs)
     extra = [f"runs_dir={runs_dir}"]
     if "hydra.sweep.dir" not in user_keys:
         extra.append(f"hydra.sweep.dir={sweep_dir}")
-    else:
-        sweep_dir = Path(next(o for o in overrides if o.startswith("hydra.sweep.dir=")
-                              ).split("=", 1)[1])
     launcher_set = any(k == "hydra/launcher" or k.startswith("hydra.launcher.") for k in user_keys)
     if not launcher_set and len(jobs) == 1:
         extra.append("hydra/launcher=basic")  # one job: in this process, with a progress bar
     if force:
         extra.append("force=true")
-    index = st.index_runs(runs_dir)
-    plans = [_plan_of(j, index, force) for j in jobs]
-    for p in plans:
-        if p.action is st.Action.REFUSE:
-            _fail(p.reason)
-    _print_jobs(jobs, index, force, str(sweep_dir))
+    states = _job_states(jobs, runs_dir, sweep_dir)
+    plans = [st.plan_run(s, force, force_run=j.run_id in (force_run or ()))
+             for j, s in zip(jobs, states, strict=True)]
+    refused = [p.reason for p in plans if p.action is st.Action.REFUSE]
+    if refused:  # one line per damaged run; nothing launched, nothing changed
+        for reason in refused:
+            typer.echo(f"error: {reason}", err=True)
+        raise typer.Exit(2)
+    _print_jobs(jobs, plans, str(sweep_dir))
     if dry_run:
         raise typer.Exit(0)
     if all(p.action is st.Action.SKIP for p in plans):
         typer.echo("every run is COMPLETED already: nothing to do (--force recomputes)")
         raise typer.Exit(0)
+    for j, s, p in zip(jobs, states, plans, strict=True):
+        if p.action is st.Action.RECOMPUTE and p.reason == "--force-run" and s is not None:
+            _reset_run(j, s.path)
     for var in BLAS_ENV:
         os.environ.setdefault(var, "1")  # inherited by worker processes started from here
     keep = [o for o in task_ov if o.split("=")[0].lstrip("+~") != "runs_dir"]
     try:
         code = _launch([*hydra_ov, *keep, *extra])
     except KeyboardInterrupt:
-        typer.echo("interrupted", err=True)
-        raise typer.Exit(130) from None
-    index = st.index_runs(runs_dir)
-    df = st.load_runs(runs_dir, config_hash=[j.config_hash for j in jobs])
-    if len(df):
-        df = df.set_index("config_hash").loc[
-            [j.config_hash for j in jobs if j.config_hash in set(df["config_hash"])]
-        ].reset_index()
-        _print_runs(df, "results")
-    statuses = [index[j.config_hash][1].get("status") if j.config_hash in index else None
-                for j in jobs]
-    bad = sum(s not in (st.COMPLETED, st.RUNNING) for s in statuses)
-    if bad or code not in (0, None):
+        code = 130
+    _summary(jobs, runs_dir, sweep_dir, code)
+    if code in (130, EXIT_SIGTERM):
+        typer.echo("interrupted" + (" (SIGTERM)" if code == EXIT_SIGTERM else ""), err=True)
+        raise typer.Exit(code)
+
+
+def _reset_run(job: Job, path: Path) -> None:
+    """--force-run: discard the run's logs and record (under its lock), keep its identity."""
+    from soarbench import store as st
+
+    lock = st.RunLock(path)
+    if not lock.acquire():
+        _fail(f"{path}: running elsewhere; --force-run leaves a live run alone")
+    try:
+        st.RunStore(path).reset({
+            "run_id": job.run_id, "config_hash": job.config_hash, "agent": job.cfg.agent.name,
+            "seed": job.cfg.seed, "experiment": job.cfg.experiment.name,
+            "episodes_total": job.cfg.experiment.episodes})
+    finally:
+        lock.release()
+
+
+def _summary(jobs: list[Job], runs_dir: Path, sweep_dir: Path, code: int | None) -> None:
+    """The results table of the command's runs; exit 1 when one did not complete."""
+    from soarbench import store as st
+
+    states = _job_states(jobs, runs_dir, sweep_dir)
+    found = [s for s in states if s is not None]
+    if found:
+        _print_states(found, "results")
+    # complete: COMPLETED and whole; a live run of another process is left alone, not failed;
+    # a dead RUNNING record (a killed worker) did not complete
+    bad = sum(1 for s in states if s is None or s.broken
+              or (s.status != st.COMPLETED and not s.alive))
+    if bad or code not in (0, None, 130, 143):
         typer.echo(f"{max(bad, 1)} of {len(jobs)} run(s) did not complete; see run.json 'error'",
                    err=True)
-        raise typer.Exit(1)
+        if code in (0, None):
+            raise typer.Exit(1)
 
 
 @app.command()
@@ -378,28 +509,73 @@ def runs(
     runs_dir: Annotated[Path, typer.Argument(help="Root of the run database.")] = Path("runs"),
     agent: Annotated[str | None, typer.Option(help="Only this agent.")] = None,
     status: Annotated[str | None, typer.Option(
-        help="Only this status (RUNNING, COMPLETED, FAILED, INTERRUPTED).")] = None,
+        help="Only this status (RUNNING, COMPLETED, FAILED, INTERRUPTED, BROKEN).")] = None,
 ) -> None:
-    """List the runs under RUNS_DIR: agent, seed, status, episodes, wall time, path."""
+    """List the runs under RUNS_DIR: agent, seed, status, episodes, wall time, path.
+
+    Every run is read through the store's checked loader: a damaged one is listed as BROKEN
+    with the reason (the file and what is wrong with it).
+    """
     from soarbench import store as st
 
-    if runs_dir.exists() and not runs_dir.is_dir():
+    if not runs_dir.exists():
+        _fail(f"{runs_dir} does not exist; give the folder of the run database")
+    if not runs_dir.is_dir():
         _fail(f"{runs_dir} is a file; give the folder of the run database")
-    filters: dict[str, Any] = {}
+    allowed = (*st.STATUSES, st.BROKEN)
+    if status and status.upper() not in allowed:
+        _fail(f"--status {status}: choose one of {', '.join(allowed)}")
+    states = st.check_runs(runs_dir)
     if agent:
-        filters["agent"] = agent
+        states = [s for s in states if (s.record or {}).get("agent") == agent]
     if status:
-        if status.upper() not in st.STATUSES:
-            _fail(f"--status {status}: choose one of {', '.join(st.STATUSES)}")
-        filters["status"] = status.upper()
-    df = st.load_runs(runs_dir)
-    if len(df) and filters:
-        df = st.apply_filters(df, filters)
-    if not len(df):
+        states = [s for s in states if s.status == status.upper()]
+    if not states:
         typer.echo(f"no runs under {runs_dir}")
         return
-    df = df.sort_values(["agent", "seed", "path"], kind="stable")
-    _print_runs(df, f"{len(df)} run(s) under {runs_dir}")
+    states.sort(key=lambda s: (str((s.record or {}).get("agent", "")),
+                               (s.record or {}).get("seed", -1)
+                               if isinstance((s.record or {}).get("seed"), int) else -1,
+                               str(s.path)))
+    _print_states(states, f"{len(states)} run(s) under {runs_dir}")
+
+
+@app.command()
+def verify(
+    runs_dir: Annotated[Path, typer.Argument(help="Root of the run database.")],
+    clean: Annotated[bool, typer.Option(
+        "--clean", help="Remove leftover temporary files (nothing else).")] = False,
+) -> None:
+    """Check every run under RUNS_DIR, like a file-system check: one line per problem.
+
+    Reads every file whole: records, episode tables, step logs (rows against the episode table),
+    checkpoints (run id, seed, episode, size and SHA-256 of the arrays); also lists leftover
+    temporary files of killed writers and RUNNING records whose job is dead. Exit 1 if any.
+    """
+    from soarbench import store as st
+
+    if not runs_dir.is_dir():
+        _fail(f"{runs_dir} is not a folder; give the folder of the run database")
+    states = st.check_runs(runs_dir, deep=True)
+    n_problems = 0
+    for s in states:
+        for p in s.problems:
+            typer.echo(f"BROKEN {p}")
+            n_problems += 1
+        if s.dead_running:
+            typer.echo(f"DEAD {s.path / st.RECORD}: RUNNING, but its job is dead (not complete;"
+                       " the next train resumes it)")
+            n_problems += 1
+        if clean:
+            for f in st.remove_leftovers(s):
+                typer.echo(f"removed {f}")
+        else:
+            for f in s.leftovers:
+                typer.echo(f"LEFTOVER {f}: temporary file of a killed writer (--clean removes)")
+                n_problems += 1
+    typer.echo(f"{len(states)} run(s) checked, {n_problems} problem(s)")
+    if n_problems:
+        raise typer.Exit(1)
 
 
 class CI(StrEnum):
@@ -414,13 +590,19 @@ def report(
         "report"),
     ci: Annotated[CI, typer.Option("--ci", help="Interval: t (the paper's) or bootstrap.")] = CI.t,
     skip_bad: Annotated[bool, typer.Option(
-        "--skip-bad", help="Skip unreadable or partial runs.")] = False,
+        "--skip-bad", help="Leave damaged runs out (each listed in the report's notes).")] = False,
 ) -> None:
-    """Rebuild the paper's tables and figures from the run database."""
+    """Rebuild the paper's tables and figures from the run database.
+
+    Damaged runs stop it (exit 2, each named) unless --skip-bad. The report is built beside
+    --out and moved in when whole: a failure leaves --out as it was.
+    """
     from soarbench.report import ReportError, build_report
 
-    if out.exists() and not out.is_dir():
-        _fail(f"--out {out}: is a file; it must be a folder (made if missing)")
+    try:
+        _check_writable(out, "--out")
+    except UsageError as exc:
+        _fail(str(exc))
     try:
         build_report(runs_dir, out, ci=ci.value, skip_bad=skip_bad)
     except ReportError as exc:
@@ -467,21 +649,38 @@ def compare(
     """Check that runs of the same config in two databases logged the same values.
 
     Every COMPLETED run of RUNS_A is compared with the COMPLETED run of RUNS_B that has its config
-    hash, in every step and episode column but the timing ones. Exit 1 if any differs.
+    hash, in every step and episode column but the timing ones. Runs COMPLETED on one side only,
+    and damaged runs, are listed. Exit 1 if any differs, is one-sided or is damaged.
     """
+    from soarbench import store as st
     from soarbench.compare import compare_run_dirs
     from soarbench.report.tables import to_markdown
 
     for d in (runs_a, runs_b):
         if not d.is_dir():
             _fail(f"{d} is not a folder")
+    problems = 0
+    done: dict[Path, set[str]] = {}
+    for d in (runs_a, runs_b):  # damaged runs are named and left out of the comparison
+        done[d] = set()
+        for s in st.check_runs(d):
+            if s.broken:
+                typer.echo(f"damaged in {d}: {s.reason()}")
+                problems += 1
+            elif s.status == st.COMPLETED:
+                done[d].add(s.config_hash)
     df = compare_run_dirs(runs_a, runs_b)
-    if df.empty:
+    if df.empty and not problems:
         _fail(f"no COMPLETED run of {runs_a} has the config hash of a COMPLETED run of {runs_b}")
-    typer.echo(to_markdown(df, digits=0))
-    n_diff = int((~df["equal"]).sum())
+    if not df.empty:
+        typer.echo(to_markdown(df, digits=0))
+    for d, other in ((runs_a, runs_b), (runs_b, runs_a)):
+        for h in sorted(done[d] - done[other]):
+            typer.echo(f"only in {d}: run {h[:12]}")
+            problems += 1
+    n_diff = int((~df["equal"]).sum()) if len(df) else 0
     typer.echo(f"{len(df) - n_diff} of {len(df)} shared run(s) equal in every non-timing column")
-    if n_diff:
+    if n_diff or problems:
         raise typer.Exit(1)
 
 
@@ -509,9 +708,23 @@ def fit_hypers(
     if n_starts < 1:
         _fail(f"--n-starts={n_starts} is out of range: must be an integer >= 1")
     sets, lines, kernel_forms = [], [], set()
+    try:
+        if out is not None:
+            if out.is_dir():
+                raise UsageError(f"--out {out}: is a folder; give a file name")
+            under = next((p for p in out.parents if p.exists()), None)
+            if under is not None and not under.is_dir():
+                raise UsageError(f"--out {out}: lies under the file {under}; give a file in a "
+                                 "folder")
+            _check_writable(out.parent, "--out's folder")
+    except UsageError as exc:
+        _fail(str(exc))
     for run_path in run_paths:
         if not (run_path / st.RECORD).exists():
             _fail(f"{run_path} is not a run folder (no {st.RECORD})")
+        state = st.check_run(run_path)
+        if state.broken:
+            _fail(f"{run_path} is damaged: {state.reason()}")
         try:
             agent = load_agent(run_path)
         except (FileNotFoundError, st.CheckpointError) as exc:

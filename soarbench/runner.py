@@ -59,8 +59,15 @@ STATE_COLUMNS = ("x_m", "y_m", "alt_m", "airspeed_mps", "bank_rad", "gamma_rad",
 DECISION_DEFAULTS = {k: v for k, v in empty_decision().items() if k != "n_train"}
 
 
-class Interrupted(Exception):
-    """SIGTERM (a scheduler's stop) turned into an exception so the run records INTERRUPTED."""
+EXIT_SIGTERM = 143  # 128 + SIGTERM, the shell's code for a process stopped by SIGTERM
+
+
+class Interrupted(BaseException):
+    """SIGTERM (a scheduler's stop) turned into an exception so the run records INTERRUPTED.
+
+    A BaseException, like KeyboardInterrupt: it passes Hydra's and the launchers' ``except
+    Exception`` (no traceback report, no next job of a sweep) up to the command line.
+    """
 
 
 # ---------------------------------------------------------------------------------------------
@@ -232,7 +239,8 @@ def run_episodes(cfg: RunConfig, run_id: str, env, agent, store: st.RunStore, fi
 
 
 @contextlib.contextmanager
-def _sigterm_as_exception() -> Iterator[None]:
+def sigterm_as_exception() -> Iterator[None]:
+    """SIGTERM raises :class:`Interrupted` in the main thread while inside (else nothing)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -251,49 +259,83 @@ def run(cfg: Any, run_dir: str | Path, overrides: list[str] | tuple[str, ...] = 
         interactive: bool = False) -> str:
     """Do (or resume, or skip) one run in ``run_dir``; return its final status.
 
-    COMPLETED runs are skipped unless ``cfg.force``; a run whose job is still alive elsewhere is
-    left alone; anything else resumes from its last finished episode (or starts afresh with
-    ``force``). A failure is recorded as FAILED with its traceback and re-raised.
+    The run's lock is taken before anything is written (a live holder: RUNNING is returned and
+    the run left alone), the folder is read through the store's checked loader, and the store's
+    ``plan`` decides: skip a COMPLETED run (unless ``cfg.force``), refuse a damaged one
+    (:class:`store.RunDamaged`, nothing changed), else resume from the last finished episode (or
+    start afresh). A failure is recorded as FAILED with its traceback and re-raised; SIGTERM and
+    Ctrl-C are recorded as INTERRUPTED and re-raised.
     """
-    from threadpoolctl import threadpool_limits
-
     c = build.check(cfg)
-    h, g = st.config_hash(c), st.group_hash(c)
-    run_id = st.run_id_of(h)
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    store = st.RunStore(run_dir)
-    rec = store.record
-    label = f"{run_id} {c.agent.name} seed={c.seed}"
-    todo = st.plan(rec, c.force, run_dir)
-    if todo.action == st.Action.SKIP:
-        shutil.rmtree(run_dir / st.STEPS_DIR, ignore_errors=True)  # leftover of a late kill
-        log.info("%s: COMPLETED already in %s (use --force to recompute)", label, run_dir)
-        return st.COMPLETED
-    if todo.action == st.Action.ELSEWHERE:
+    h = st.config_hash(c)
+    label = f"{st.run_id_of(h)} {c.agent.name} seed={c.seed}"
+    lock = st.RunLock(run_dir)
+    if not lock.acquire():
+        holder = lock.holder() or {}
+        log.warning("%s: running elsewhere (pid %s on %s holds %s); left alone", label,
+                    holder.get("pid"), holder.get("host"), lock.file)
+        return st.RUNNING
+    try:
+        return _run_locked(c, run_dir, lock, list(overrides), interactive, label)
+    finally:
+        lock.release()
+
+
+def _run_locked(c: RunConfig, run_dir: Path, lock: st.RunLock, overrides: list[str],
+                interactive: bool, label: str) -> str:
+    from threadpoolctl import threadpool_limits
+
+    h, g = st.config_hash(c), st.group_hash(c)
+    run_id = st.run_id_of(h)
+    state = st.check_run(run_dir)
+    if state.config_hash not in (None, h):
+        raise st.RunDamaged(f"{run_dir} holds run {state.run_id}, not {run_id}: give it its own "
+                            "folder")
+    todo = st.plan_run(state, c.force)
+    if todo.action is st.Action.ELSEWHERE:  # a live record without a lock (an older soarbench)
+        rec = state.record or {}
         log.warning("%s: RUNNING in pid %s on %s (heartbeat %s); left alone", label,
                     rec.get("pid"), rec.get("host"), rec.get("heartbeat_at"))
         return st.RUNNING
-    if todo.action == st.Action.REFUSE:
-        raise st.CheckpointError(todo.reason)
+    if todo.action is st.Action.REFUSE:
+        raise st.RunDamaged(todo.reason)
+    st.remove_leftovers(state)  # temporary files of killed writers (we hold the lock)
+    if todo.action is st.Action.SKIP:
+        log.info("%s: COMPLETED already in %s (use --force to recompute)", label, run_dir)
+        return st.COMPLETED
 
-    ckpt = None
-    if todo.action == st.Action.RECOMPUTE:
-        store.wipe()
-    else:
-        ckpt = store.load_checkpoint()
+    store = st.RunStore(run_dir)
+    ckpt = store.load_checkpoint() if todo.action is st.Action.RESUME else None
     done = int(ckpt[2]["episodes_done"]) if ckpt else 0
+    try:
+        # built and restored before any log is touched: a checkpoint this code cannot restore
+        # leaves the run as it was
+        env, agent = build.make_env_and_agent(c)
+        if ckpt is not None:
+            build.restore_agent(agent, ckpt[0], ckpt[1], run_dir)
+    except st.CheckpointError:
+        raise
+    except Exception:
+        store.start(c, h, g, overrides, done)
+        store.finish(st.FAILED, error=traceback.format_exc())
+        raise
+    if todo.action is st.Action.RECOMPUTE:
+        store.wipe()
     (run_dir / st.STEPS_FILE).unlink(missing_ok=True)  # rebuilt from steps/ at the end
     store.truncate(done)
-    store.start(c, h, g, list(overrides), done)
+    store.start(c, h, g, overrides, done)
     if done:
         log.info("%s: resuming after episode %d of %d", label, done, c.experiment.episodes)
+
+    def beat() -> None:
+        store.heartbeat()
+        lock.refresh()
+
     try:
-        with st.Heartbeat(store), threadpool_limits(limits=c.blas_threads), \
-                _sigterm_as_exception():
-            env, agent = build.make_env_and_agent(c)
-            if ckpt is not None:
-                build.restore_agent(agent, ckpt[0], ckpt[1], run_dir)
+        with st.Heartbeat(beat), threadpool_limits(limits=c.blas_threads), \
+                sigterm_as_exception():
             with make_progress(label, c.experiment.episodes, done, interactive) as progress:
                 run_episodes(c, run_id, env, agent, store, done + 1, progress)
             store.compact()
@@ -325,12 +367,17 @@ def job(cfg: DictConfig) -> str:
     run_dir = out_dir
     h = st.config_hash(c)
     own = st.read_json(out_dir / st.RECORD) or {}
-    existing = out_dir if own.get("config_hash") == h else st.find_run(c.runs_dir, h)
+    # found by its hash anywhere under runs_dir, a damaged record too (by its .hydra config)
+    existing = out_dir if own.get("config_hash") == h else st.locate_runs(c.runs_dir).get(h)
     if existing is not None and existing.resolve() != out_dir.resolve():
         run_dir = existing
         _discard_fresh_dir(out_dir)
     interactive = hc.runtime.choices.get("hydra/launcher") == "basic"
-    return run(c, run_dir, overrides=list(hc.overrides.task), interactive=interactive)
+    try:
+        return run(c, run_dir, overrides=list(hc.overrides.task), interactive=interactive)
+    except st.CheckpointError as exc:
+        log.error("%s", exc)  # one line; the run is left as it is
+        return st.BROKEN
 
 
 def _task(cfg: DictConfig) -> str:

@@ -42,7 +42,14 @@ def test_two_databases_of_the_same_configs_compare_equal_until_a_value_changes(t
     df = compare_run_dirs(a, b)
     assert list(df.seed) == [1] and bool(df.equal.iloc[0]) and df.steps.iloc[0] > 0
     res = CliRunner().invoke(app, ["compare", str(a), str(b)])
-    assert res.exit_code == 0 and "1 of 1 shared run(s) equal" in res.output
+    # seeds 0 and 2 are on one side only: listed, and the comparison is not a pass
+    assert res.exit_code == 1 and "1 of 1 shared run(s) equal" in res.output
+    ids = {seed: st.read_json(root / f"run{seed}" / "run.json")["run_id"]
+           for root, seed in ((a, 0), (b, 2))}
+    assert f"only in {a}: run {ids[0]}" in res.output
+    assert f"only in {b}: run {ids[2]}" in res.output
+    res = CliRunner().invoke(app, ["compare", str(a), str(a)])
+    assert res.exit_code == 0 and "2 of 2 shared run(s) equal" in res.output
     # change one logged value of the shared run: the comparison names it and exits 1
     f = b / "run1" / "steps.parquet"
     s = pq.read_table(f).to_pandas()

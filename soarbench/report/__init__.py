@@ -20,8 +20,15 @@ their seed-free group hash (trials of one configuration), and writes into ``out_
 ### Arguments
 - ``ci``: "t" (the paper's: mean over trials, 95 % Student-t) or "bootstrap" (the robustness
   view: interquartile mean, 95 % BCa bootstrap from a fixed random state) for Figures 4-6.
-- ``skip_bad``: leave out runs whose files are corrupt (each named in the notes) instead of
-  stopping with :class:`ReportError`.
+- ``skip_bad``: leave out damaged runs (the store's checked loader: unreadable or incomplete
+  records, row counts that disagree, a checkpoint of another run) and corrupt files, each named
+  in the report's notes, instead of stopping with :class:`ReportError` naming every one.
+
+### Atomic
+The report is built in a hidden folder beside ``out_dir`` and moved into place when whole: a
+failure or a kill while building leaves ``out_dir`` as it was. Into an existing ``out_dir`` the
+files are moved one by one (milliseconds) under a marker file ``.report-incomplete``, removed
+when the last is in; other files there (notes, scripts) stay.
 - ``figure7_run``: run_id or run directory of the trial for Figures 7-9; default the lowest-seed
   trial of ``egp_full`` (else of the first learner).
 """
@@ -29,12 +36,15 @@ their seed-free group hash (trials of one configuration), and writes into ``out_
 from __future__ import annotations
 
 import logging
+import os
+import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from soarbench import store
 from soarbench.report import claims, figures, tables
 from soarbench.report.data import ReportError, RunSet, load_config_dict, load_runset, load_steps
 from soarbench.report.html import Section, config_text, write_index
@@ -124,13 +134,70 @@ def build_report(runs_dir="runs", out_dir="report", ci: str = "t", skip_bad: boo
     if ci not in tables.CI_METHODS:
         raise ReportError(f"ci must be one of {', '.join(tables.CI_METHODS)}; got {ci!r}")
     # read and check every input before writing anything: a bad input leaves no half report
-    runset = load_runset(runs_dir, skip_bad=skip_bad)
+    damaged = {str(s.path): s.reason() for s in store.check_runs(runs_dir) if s.broken}
+    if damaged and not skip_bad:
+        raise ReportError(f"{len(damaged)} damaged run(s) under {runs_dir}: " + "; ".join(
+            damaged.values()) + " (soarbench verify lists them; --skip-bad reports without them)")
+    runset = load_runset(runs_dir, skip_bad=skip_bad, damaged=damaged)
     group, run = _pick_run(runset, figure7_run)
     who = f"{tables.display_label(group)}, seed {run.seed} ({run.run_id})"
     cfg = load_config_dict(run.path)
     steps = load_steps(run.path, skip_bad=skip_bad)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    final = Path(out_dir)
+    out = _building_dir(final)
+    try:
+        res = _write_report(out, runset, ci, skip_bad, n_resamples, group, run, who, cfg, steps)
+        _publish(out, final)
+    except BaseException:
+        shutil.rmtree(out, ignore_errors=True)
+        raise
+    res.out_dir = final
+    res.files = [final / f.name for f in res.files]
+    return res
+
+
+def _building_dir(final: Path) -> Path:
+    """A fresh hidden folder beside ``final`` for the report under construction."""
+    final.parent.mkdir(parents=True, exist_ok=True)
+    for old in final.parent.glob(f".{final.name}.building-*"):
+        pid = old.name.rsplit("-", 1)[-1]
+        if pid.isdigit() and not _pid_exists(int(pid)):
+            shutil.rmtree(old, ignore_errors=True)  # left by a killed report
+    out = final.parent / f".{final.name}.building-{os.getpid()}"
+    shutil.rmtree(out, ignore_errors=True)
+    out.mkdir()
+    return out
+
+
+def _pid_exists(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+INCOMPLETE_MARKER = ".report-incomplete"
+
+
+def _publish(built: Path, final: Path) -> None:
+    """Move the whole report in ``built`` to ``final`` (see the module docstring)."""
+    if not final.exists():
+        os.rename(built, final)  # one atomic rename
+        return
+    marker = final / INCOMPLETE_MARKER
+    marker.write_text("soarbench report was moving a new report into this folder when it "
+                      "stopped: its files are a mix of two reports; rerun soarbench report\n")
+    for f in sorted(built.iterdir()):
+        os.replace(f, final / f.name)
+    marker.unlink()
+    built.rmdir()
+
+
+def _write_report(out: Path, runset: RunSet, ci: str, skip_bad: bool, n_resamples: int, group,
+                  run, who: str, cfg: dict, steps) -> ReportResult:
     res = ReportResult(out, notes=list(runset.notes))
     sections: list[Section] = []
 

@@ -147,8 +147,10 @@ def load_steps(run_path: str | Path, skip_bad: bool = False,
 # grouping
 
 
-def load_runset(runs_dir: str | Path, skip_bad: bool = False) -> RunSet:
-    """Read, check and group every run under ``runs_dir``."""
+def load_runset(runs_dir: str | Path, skip_bad: bool = False,
+                damaged: dict[str, str] | None = None) -> RunSet:
+    """Read, check and group every run under ``runs_dir``; ``damaged`` (run folder -> reason,
+    the store's checked loader) are left out, each named in the notes."""
     runs_dir = Path(runs_dir)
     if not runs_dir.is_dir():
         raise ReportError(f"runs directory {runs_dir} does not exist")
@@ -162,6 +164,8 @@ def load_runset(runs_dir: str | Path, skip_bad: bool = False) -> RunSet:
     missing = {"run_id", "status", "agent", "seed", "group_hash", "path"} - set(records.columns)
     if missing:
         raise ReportError(f"run records in {runs_dir} lack field(s) {sorted(missing)}")
+    notes += [f"skipped damaged run {path}: {why}" for path, why in (damaged or {}).items()]
+    records = records[~records["path"].isin(list(damaged or {}))].reset_index(drop=True)
     all_episodes, bad = _read_episodes(runs_dir, records[records["status"] == "COMPLETED"],
                                        skip_bad)
 

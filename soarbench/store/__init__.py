@@ -12,6 +12,8 @@ st; st.load_runs(...)``):
 | ``liveness`` | heartbeats and the rules deciding whether a RUNNING record's job still runs |
 | ``rundir`` | ``RunStore``: one run folder's record, logs and checkpoint |
 | ``queries`` | finding runs under a root; ``load_runs``, ``load_episodes``, ``load_steps`` |
+| ``check`` | the checked loader: is a run folder whole? (``check_run``, ``RunState``) |
+| ``lock`` | ``RunLock``: one writer per run |
 | ``plan`` | ``plan(record, force)``: what happens to an existing run |
 
 ## Status lifecycle
@@ -28,6 +30,18 @@ from soarbench.store.atomic import (
     read_json,
     write_parquet,
 )
+from soarbench.store.check import (
+    BROKEN,
+    LOCK_FILE,
+    CheckpointError,
+    RunDamaged,
+    RunState,
+    check_run,
+    check_runs,
+    locate_runs,
+    remove_leftovers,
+    way_out,
+)
 from soarbench.store.identity import (
     config_dict,
     config_hash,
@@ -36,6 +50,7 @@ from soarbench.store.identity import (
     group_hash,
     package_versions,
     run_id_of,
+    seed_hashes,
 )
 from soarbench.store.liveness import (
     HEARTBEAT_S,
@@ -44,7 +59,8 @@ from soarbench.store.liveness import (
     is_alive,
     scheduler_job_id,
 )
-from soarbench.store.plan import Action, CheckpointError, Plan, plan, schema_mismatch
+from soarbench.store.lock import RunLock
+from soarbench.store.plan import Action, Plan, plan, plan_run, schema_mismatch
 from soarbench.store.queries import (
     apply_filters,
     find_run,
@@ -77,6 +93,9 @@ from soarbench.store.schemas import (
 )
 
 __all__ = [
+    "BROKEN", "LOCK_FILE", "RunDamaged", "RunLock", "RunState", "check_run", "check_runs",
+    "locate_runs", "seed_hashes",
+    "plan_run", "remove_leftovers", "way_out",
     "CHECKPOINT", "COMPLETED", "EPISODES_FILE", "EPISODE_COLUMNS", "EPISODE_SCHEMA", "FAILED",
     "HEARTBEAT_S", "INTERRUPTED", "RECORD", "RUNNING", "RUN_COLUMNS", "SCHEMA_VERSION",
     "STALE_S", "STATUSES", "STEPS_DIR", "STEPS_FILE", "STEP_COLUMNS", "STEP_SCHEMA",

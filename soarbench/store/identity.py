@@ -40,6 +40,17 @@ def config_hash(cfg: Any) -> str:
     return _digest(hashed_dict(cfg))
 
 
+def seed_hashes(cfg: Any, seeds: list[int]) -> list[str]:
+    """:func:`config_hash` of ``cfg`` with each of ``seeds`` in turn, the config read once (the
+    seed is a plain top-level value of the hashed data, so only it changes)."""
+    data = hashed_dict(cfg)
+    out = []
+    for seed in seeds:
+        data["seed"] = seed
+        out.append(_digest(data))
+    return out
+
+
 def group_hash(cfg: Any) -> str:
     """Like :func:`config_hash` without the seed: every trial of one configuration shares it."""
     return _digest({k: v for k, v in hashed_dict(cfg).items() if k != "seed"})

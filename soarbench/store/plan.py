@@ -6,7 +6,9 @@ train`` to print the job list, so the printed plan is what happens.
 | plan | when | the runner |
 |---|---|---|
 | ``new`` | no record | starts at episode 1 |
-| ``running elsewhere`` | a live RUNNING record (the liveness rules) | leaves it alone |
+| ``running elsewhere`` | a live RUNNING record (liveness rules) or lock | leaves it alone |
+| ``recompute`` | ``--force-run RUN_ID`` names it | wipes the logs, starts at episode 1 |
+| ``refuse`` | damaged (the checked loader's problems) | stops, one line, nothing changed |
 | ``recompute`` | ``--force`` | wipes the logs, starts at episode 1 |
 | ``completed (skip)`` | COMPLETED | nothing |
 | ``refuse`` | it cannot resume under this code (another step-log schema) | stops, one line |
@@ -21,6 +23,7 @@ from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
+from soarbench.store.check import RunState, way_out
 from soarbench.store.liveness import is_alive
 from soarbench.store.schemas import COMPLETED, SCHEMA_VERSION
 
@@ -36,10 +39,6 @@ class Action(StrEnum):
 
 
 NEW, ELSEWHERE, RECOMPUTE, SKIP, REFUSE, RESUME, RESTART = Action
-
-
-class CheckpointError(RuntimeError):
-    """A run this soarbench cannot continue (one line: what and what to do)."""
 
 
 @dataclass(frozen=True)
@@ -58,7 +57,7 @@ class Plan:
 
     def __str__(self) -> str:
         return {NEW: "new", ELSEWHERE: "running elsewhere (left alone)",
-                RECOMPUTE: "recompute (--force)", SKIP: "completed (skip)",
+                RECOMPUTE: f"recompute ({self.reason or '--force'})", SKIP: "completed (skip)",
                 REFUSE: f"refused: {self.reason}",
                 RESUME: f"resume after episode {self.episodes_done}",
                 RESTART: "restart"}[self.action]
@@ -75,18 +74,39 @@ def schema_mismatch(run_dir: str | Path | None, record: dict[str, Any]) -> str |
             f"{SCHEMA_VERSION}, so it cannot resume: rerun with --force or into another runs_dir")
 
 
-def plan(record: dict[str, Any] | None, force: bool, run_dir: str | Path | None = None) -> Plan:
-    """The plan for a run whose record is ``record`` (None or {} when there is none yet)."""
-    if not record:
+def plan(record: dict[str, Any] | None, force: bool, run_dir: str | Path | None = None,
+         damage: list[str] | tuple[str, ...] = (), episodes_done: int | None = None,
+         force_run: bool = False, run_id: str | None = None) -> Plan:
+    """The plan for a run whose record is ``record`` (None or {} when there is none yet).
+
+    ``damage``: the checked loader's problems (a damaged run is refused, never replanned as new);
+    ``episodes_done``: the episodes really done (the checkpoint's; default the record's);
+    ``force_run``: this run alone is to be recomputed, damaged or not.
+    """
+    if not record and not damage:
         return Plan(NEW)
-    if is_alive(record):
+    if record and is_alive(record):
         return Plan(ELSEWHERE)
+    if force_run:
+        return Plan(RECOMPUTE, reason="--force-run")
+    why = schema_mismatch(run_dir, record) if record else None
+    if why:  # appending would mix two schemas in one run's logs; its files are judged by theirs
+        return Plan(RECOMPUTE) if force else Plan(REFUSE, reason=why)
+    if damage:
+        rid = run_id or (record or {}).get("run_id")
+        more = f" (+{len(damage) - 1} more)" if len(damage) > 1 else ""
+        return Plan(REFUSE, reason=f"{damage[0]}{more}; the run is left as it is: {way_out(rid)}")
     if force:
         return Plan(RECOMPUTE)
     if record.get("status") == COMPLETED:
         return Plan(SKIP, int(record.get("episodes_done") or 0))
-    why = schema_mismatch(run_dir, record)
-    if why:  # appending would mix two schemas in one run's logs
-        return Plan(REFUSE, reason=why)
-    done = int(record.get("episodes_done") or 0)
+    done = int(record.get("episodes_done") or 0) if episodes_done is None else episodes_done
     return Plan(RESUME, done) if done else Plan(RESTART)
+
+
+def plan_run(state: RunState | None, force: bool, force_run: bool = False) -> Plan:
+    """:func:`plan` of what the checked loader found in a run folder (None: no folder)."""
+    if state is None:
+        return plan(None, force, force_run=force_run)
+    return plan(state.record, force, state.path, damage=state.problems,
+                episodes_done=state.episodes_done, force_run=force_run, run_id=state.run_id)

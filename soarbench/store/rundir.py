@@ -17,6 +17,7 @@ checkpoint is kept.
 from __future__ import annotations
 
 import datetime as dt
+import hashlib
 import io
 import os
 import shutil
@@ -32,6 +33,7 @@ import pyarrow.parquet as pq
 
 from soarbench.config import RunConfig
 from soarbench.store.atomic import atomic_write_bytes, atomic_write_json, read_json, write_parquet
+from soarbench.store.check import RunDamaged, way_out
 from soarbench.store.identity import config_dict, git_commit, package_versions, run_id_of
 from soarbench.store.liveness import scheduler_job_id
 from soarbench.store.schemas import (
@@ -171,9 +173,12 @@ class RunStore:
         tmp.mkdir()
         buf = io.BytesIO()
         np.savez(buf, **arrays)
-        atomic_write_bytes(tmp / ARRAYS_FILE, buf.getvalue())
+        data = buf.getvalue()
+        atomic_write_bytes(tmp / ARRAYS_FILE, data)
         atomic_write_json(tmp / META_FILE, meta)
-        atomic_write_json(tmp / PROGRESS_FILE, progress)
+        # size and checksum of the arrays: a check need not read the (large) file to trust it
+        atomic_write_json(tmp / PROGRESS_FILE, {**progress, "arrays_bytes": len(data),
+                                                "arrays_sha256": hashlib.sha256(data).hexdigest()})
         shutil.rmtree(old, ignore_errors=True)
         if cur.exists():
             os.rename(cur, old)
@@ -181,7 +186,11 @@ class RunStore:
         shutil.rmtree(old, ignore_errors=True)
 
     def load_checkpoint(self) -> tuple[dict[str, np.ndarray], dict, dict] | None:
-        """(arrays, meta, progress) of the latest finished episode, or None before the first."""
+        """(arrays, meta, progress) of the latest finished episode, or None before the first.
+
+        The arrays are checked against the size and SHA-256 in progress.json (when it records
+        them); a checkpoint that does not read back raises CheckpointError (one line).
+        """
         tmp, old, cur = (self.path / n for n in (CHECKPOINT_TMP, CHECKPOINT_OLD, CHECKPOINT))
         if not cur.exists() and old.exists() and tmp.exists():
             os.rename(tmp, cur)  # killed between the two renames: tmp was complete
@@ -189,8 +198,29 @@ class RunStore:
             return None
         progress = read_json(cur / PROGRESS_FILE)
         meta = read_json(cur / META_FILE)
-        if progress is None or meta is None or not (cur / ARRAYS_FILE).exists():
-            return None
-        with np.load(cur / ARRAYS_FILE, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
+        npz = cur / ARRAYS_FILE
+        if progress is None or meta is None or not npz.exists():
+            raise RunDamaged(f"{cur}: progress.json, agent.json or agent.npz missing or "
+                             f"unreadable; {way_out(self.record.get('run_id'))}")
+        data = npz.read_bytes()
+        if "arrays_sha256" in progress and (
+                len(data) != progress.get("arrays_bytes")
+                or hashlib.sha256(data).hexdigest() != progress["arrays_sha256"]):
+            raise RunDamaged(f"{npz}: not the arrays progress.json records (size or SHA-256); "
+                             f"{way_out(self.record.get('run_id'))}")
+        try:
+            with np.load(io.BytesIO(data), allow_pickle=False) as z:
+                arrays = {k: z[k] for k in z.files}
+        except Exception as exc:  # noqa: BLE001 -- zip and npy raise several types
+            raise RunDamaged(f"{npz}: unreadable ({type(exc).__name__}); "
+                             f"{way_out(self.record.get('run_id'))}") from exc
         return arrays, meta, progress
+
+    def reset(self, identity: dict[str, Any]) -> None:
+        """Discard every log, checkpoint and the record, keeping only the run's identity
+        (``--force-run``: the next launch computes the run anew in this folder)."""
+        self.wipe()
+        created = self.record.get("created_at") if self.record else None
+        self.record = {}
+        self.write_record(**identity, status="INTERRUPTED", episodes_done=0, wall_s=0.0,
+                          created_at=created or now_text(), error="reset by --force-run")

@@ -1,0 +1,378 @@
+"""The checked loader: is a run folder whole and consistent, before anything reads or changes it?
+
+``check_run(path)`` reads a run's record, its episode table, the row counts of its step files
+(Parquet footers) and its checkpoint's ``progress.json`` and ``agent.json``, and returns a
+:class:`RunState`: the record (None when unreadable), the episodes really done, and one line per
+problem, each naming the file. It never writes. ``deep=True`` (``soarbench verify``) also reads
+every step file whole and checks the checkpoint's arrays against the size and SHA-256 that
+``progress.json`` records; otherwise the large ``agent.npz`` (about 114 MB at N = 2,400) is only
+``stat``-ed, and read whole only on resume.
+
+What a whole run holds, with k the episodes done:
+
+- ``run.json``: a JSON object with ``run_id`` (the first 12 digits of ``config_hash``), a known
+  ``status``, ``seed``, ``episodes_done`` and ``episodes_total``.
+- ``episodes.parquet``: episodes 1..k once each, of this run id (an unfinished run may hold one
+  more, written before a kill; the resume drops it).
+- the step log: COMPLETED, ``steps.parquet`` with as many rows as the episode table's ``steps``
+  add up to; unfinished, ``steps/episode_000e.parquet`` for every e <= k, each with that episode's
+  steps.
+- ``checkpoint/progress.json``: this run's ``run_id`` and ``seed`` and k; ``agent.json`` of the
+  run's agent kind; ``agent.npz`` of the recorded size. The record is written after the
+  checkpoint, so an unfinished run's record may say k - 1: the checkpoint's k is what counts.
+
+A RUNNING record whose job is alive is not judged: its writer is between files.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import pyarrow.parquet as pq
+
+from soarbench.store.atomic import TMP_SUFFIX, read_json
+from soarbench.store.identity import RUN_ID_DIGITS
+from soarbench.store.liveness import is_alive
+from soarbench.store.schemas import (
+    ARRAYS_FILE,
+    CHECKPOINT,
+    CHECKPOINT_OLD,
+    CHECKPOINT_TMP,
+    COMPLETED,
+    EPISODE_COLUMNS,
+    EPISODES_FILE,
+    META_FILE,
+    PROGRESS_FILE,
+    RECORD,
+    RUNNING,
+    STATUSES,
+    STEPS_DIR,
+    STEPS_FILE,
+)
+
+BROKEN = "BROKEN"  # shown for a damaged run; never written into a record
+REQUIRED_FIELDS = ("run_id", "config_hash", "status", "seed", "episodes_done", "episodes_total")
+LOCK_FILE = "run.lock"
+
+
+class CheckpointError(RuntimeError):
+    """A run this soarbench cannot continue (one line: what and what to do)."""
+
+
+class RunDamaged(CheckpointError):
+    """A run folder whose files are damaged or inconsistent: left as it is (one line)."""
+
+
+def way_out(run_id: str | None) -> str:
+    """The way to recompute one damaged run alone."""
+    if not run_id:
+        return "move the folder away to recompute it"
+    return f"recompute this run alone with `soarbench train ... --force-run {run_id}`"
+
+
+@dataclass
+class RunState:
+    """What :func:`check_run` found in one run folder."""
+
+    path: Path
+    record: dict[str, Any] | None  # None: run.json unreadable
+    episodes_done: int = 0  # the checkpoint's count for an unfinished run
+    problems: list[str] = field(default_factory=list)  # one line each, naming the file
+    leftovers: list[Path] = field(default_factory=list)  # temporary files of killed writers
+    alive: bool = False  # a RUNNING record whose job still runs (not judged)
+    config_hash: str | None = None  # from the record, else from .hydra/config.yaml
+
+    @property
+    def broken(self) -> bool:
+        return bool(self.problems)
+
+    @property
+    def run_id(self) -> str | None:
+        return self.config_hash[:RUN_ID_DIGITS] if self.config_hash else None
+
+    @property
+    def status(self) -> str | None:
+        """The record's status, or BROKEN for a damaged run."""
+        if self.broken:
+            return BROKEN
+        return (self.record or {}).get("status")
+
+    @property
+    def dead_running(self) -> bool:
+        return (self.record or {}).get("status") == RUNNING and not self.alive
+
+    def reason(self) -> str:
+        return "; ".join(self.problems)
+
+
+def sha256_of(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 22), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def checkpoint_dir(run_dir: Path) -> Path | None:
+    """The folder holding the latest checkpoint: checkpoint/, or .checkpoint.tmp when a kill fell
+    between the swap's two renames (checkpoint/ gone, .checkpoint.old still there)."""
+    cur, tmp, old = run_dir / CHECKPOINT, run_dir / CHECKPOINT_TMP, run_dir / CHECKPOINT_OLD
+    if cur.is_dir():
+        return cur
+    if tmp.is_dir() and old.is_dir():
+        return tmp
+    return None
+
+
+def leftover_files(run_dir: Path, record: dict[str, Any] | None) -> list[Path]:
+    """Temporary files and folders a killed writer left (none while its job is alive)."""
+    out = [p for p in run_dir.glob(f".*{TMP_SUFFIX}") if p.is_file()]
+    out += [p for p in (run_dir / STEPS_DIR).glob(f".*{TMP_SUFFIX}")]
+    for d in (run_dir / CHECKPOINT, run_dir / CHECKPOINT_TMP):
+        out += [p for p in d.glob(f".*{TMP_SUFFIX}")]
+    if (run_dir / CHECKPOINT).is_dir():  # else they may be the swap in the middle
+        out += [p for p in (run_dir / CHECKPOINT_TMP, run_dir / CHECKPOINT_OLD) if p.exists()]
+    if (record or {}).get("status") == COMPLETED and (run_dir / STEPS_DIR).is_dir():
+        out.append(run_dir / STEPS_DIR)  # compacted into steps.parquet already
+    takeover = run_dir / f".{LOCK_FILE}.takeover"
+    if takeover.exists():
+        out.append(takeover)
+    return sorted(set(out))
+
+
+def _hash_from_hydra(run_dir: Path) -> str | None:
+    """The config hash of .hydra/config.yaml: a run whose record is unreadable is still found."""
+    f = run_dir / ".hydra" / "config.yaml"
+    if not f.exists():
+        return None
+    try:
+        from omegaconf import OmegaConf
+
+        from soarbench.store.identity import config_hash
+
+        return config_hash(OmegaConf.load(f))
+    except Exception:  # noqa: BLE001 -- any failure: the run is just not identified
+        return None
+
+
+def _int(value: Any) -> int | None:
+    return value if isinstance(value, int) and not isinstance(value, bool) else None
+
+
+def _check_record(path: Path, rec: dict[str, Any] | None, problems: list[str]) -> bool:
+    f = path / RECORD
+    if rec is None:
+        problems.append(f"{f}: unreadable (not a JSON object)")
+        return False
+    missing = [k for k in REQUIRED_FIELDS if rec.get(k) is None]
+    if missing:
+        problems.append(f"{f}: incomplete, lacks {', '.join(missing)}")
+        return False
+    if rec["status"] not in STATUSES:
+        problems.append(f"{f}: unknown status {rec['status']!r}")
+    if str(rec["config_hash"])[:RUN_ID_DIGITS] != rec["run_id"]:
+        problems.append(f"{f}: run_id {rec['run_id']} is not its config hash's")
+    for k in ("episodes_done", "episodes_total", "seed"):
+        if _int(rec[k]) is None or rec[k] < 0:
+            problems.append(f"{f}: {k}={rec[k]!r} is not a count")
+    return not problems
+
+
+def _check_checkpoint(path: Path, rec: dict[str, Any], deep: bool, problems: list[str]
+                      ) -> int | None:
+    """The checkpoint's episode count (None when there is none), problems appended."""
+    d = checkpoint_dir(path)
+    if d is None:
+        return None
+    progress = read_json(d / PROGRESS_FILE)
+    if progress is None:
+        problems.append(f"{d / PROGRESS_FILE}: unreadable")
+        return None
+    k = _int(progress.get("episodes_done"))
+    if k is None:
+        problems.append(f"{d / PROGRESS_FILE}: no episodes_done")
+        return None
+    if progress.get("run_id") != rec["run_id"]:
+        problems.append(f"{d / PROGRESS_FILE}: checkpoint of run {progress.get('run_id')}, "
+                        f"not of this run {rec['run_id']} (copied in from another run?)")
+    if "seed" in progress and progress["seed"] != rec["seed"]:
+        problems.append(f"{d / PROGRESS_FILE}: checkpoint of seed {progress['seed']}, the run "
+                        f"is seed {rec['seed']}")
+    meta = read_json(d / META_FILE)
+    kind = ((rec.get("config") or {}).get("agent") or {}).get("kind")
+    if meta is None:
+        problems.append(f"{d / META_FILE}: unreadable")
+    elif kind and meta.get("kind") not in (None, kind):
+        problems.append(f"{d / META_FILE}: checkpoint of agent kind {meta.get('kind')!r}, the "
+                        f"run's agent is {kind!r}")
+    npz = d / ARRAYS_FILE
+    if not npz.is_file():
+        problems.append(f"{npz}: missing")
+    elif "arrays_bytes" in progress:
+        size = npz.stat().st_size
+        if size != progress["arrays_bytes"]:
+            problems.append(f"{npz}: {size} bytes, progress.json records "
+                            f"{progress['arrays_bytes']}")
+        elif deep and sha256_of(npz) != progress.get("arrays_sha256"):
+            problems.append(f"{npz}: its SHA-256 differs from the one progress.json records")
+    elif deep:  # written before sizes were recorded: can it be read at all?
+        try:
+            import numpy as np
+
+            with np.load(npz, allow_pickle=False) as z:
+                for name in z.files:
+                    z[name]
+        except Exception as exc:  # noqa: BLE001 -- zip and npy raise several types
+            problems.append(f"{npz}: unreadable ({type(exc).__name__})")
+    return k
+
+
+def _rows(f: Path, deep: bool, problems: list[str]) -> int | None:
+    """Rows of a Parquet file from its footer (deep: read whole), None when unreadable."""
+    try:
+        if deep:
+            return pq.read_table(f).num_rows
+        return pq.ParquetFile(f).metadata.num_rows
+    except Exception as exc:  # noqa: BLE001 -- pyarrow raises several types for a torn file
+        problems.append(f"{f}: unreadable Parquet ({type(exc).__name__})")
+        return None
+
+
+def _check_logs(path: Path, rec: dict[str, Any], done: int, deep: bool,
+                problems: list[str]) -> None:
+    completed = rec["status"] == COMPLETED
+    f = path / EPISODES_FILE
+    if not f.exists():
+        if done or completed:
+            problems.append(f"{f}: missing ({done} episode(s) done)")
+        return
+    try:
+        eps = pq.read_table(f).to_pandas()
+    except Exception as exc:  # noqa: BLE001
+        problems.append(f"{f}: unreadable Parquet ({type(exc).__name__})")
+        return
+    lacking = [c for c in EPISODE_COLUMNS if c not in eps.columns]
+    if lacking:
+        problems.append(f"{f}: lacks column(s) {', '.join(lacking)}")
+        return
+    if (eps["run_id"] != rec["run_id"]).any():
+        problems.append(f"{f}: holds rows of another run ({sorted(set(eps['run_id']))})")
+    episodes = [int(e) for e in eps["episode"]]
+    twice = sorted({e for e in episodes if episodes.count(e) > 1})
+    if twice:
+        problems.append(f"{f}: episode(s) {twice} logged twice")
+    expected = list(range(1, done + 1))
+    # an unfinished run may hold one more episode, written before a kill (dropped at resume)
+    ok = episodes == expected or (not completed and episodes == [*expected, done + 1])
+    if not twice and not ok:
+        problems.append(f"{f}: holds episodes {_span(episodes)}, the run has done {done}")
+        return
+    steps_of = dict(zip(eps["episode"].astype(int), eps["steps"].astype(int), strict=True))
+    if completed:
+        s = path / STEPS_FILE
+        if not s.exists():
+            problems.append(f"{s}: missing")
+            return
+        rows = _rows(s, deep, problems)
+        want = sum(steps_of[e] for e in expected if e in steps_of)
+        if rows is not None and rows != want:
+            problems.append(f"{s}: {rows} rows, the episode table's steps add up to {want}")
+        return
+    for e in expected:
+        s = path / STEPS_DIR / f"episode_{e:04d}.parquet"
+        if not s.exists():
+            problems.append(f"{s}: missing (episode {e} is done)")
+            continue
+        rows = _rows(s, deep, problems)
+        if rows is not None and rows != steps_of.get(e):
+            problems.append(f"{s}: {rows} rows, episode {e} has {steps_of.get(e)} steps")
+
+
+def _span(episodes: list[int]) -> str:
+    if not episodes:
+        return "none"
+    return f"{episodes[0]}..{episodes[-1]} ({len(episodes)} rows)"
+
+
+def check_run(path: str | Path, deep: bool = False, now: float | None = None) -> RunState:
+    """Check the run folder ``path`` (see the module docstring); never writes."""
+    path = Path(path)
+    rec = read_json(path / RECORD)
+    state = RunState(path, rec, leftovers=leftover_files(path, rec))
+    if not (path / RECORD).exists():
+        logs = [n for n in (EPISODES_FILE, STEPS_FILE, STEPS_DIR, CHECKPOINT)
+                if (path / n).exists()]
+        if logs:  # a fresh folder (Hydra's .hydra/ only) is a new run; logs without one are not
+            state.problems.append(f"{path / RECORD}: missing, but the folder holds "
+                                  f"{', '.join(logs)}")
+        state.config_hash = _hash_from_hydra(path) if logs else None
+        return state
+    state.config_hash = (rec or {}).get("config_hash") or _hash_from_hydra(path)
+    if rec is not None and is_alive(rec, now):
+        state.alive, state.leftovers = True, []
+        state.episodes_done = _int(rec.get("episodes_done")) or 0
+        return state
+    if not _check_record(path, rec, state.problems):
+        return state
+    k = _check_checkpoint(path, rec, deep, state.problems)
+    recorded = rec["episodes_done"]
+    if rec["status"] == COMPLETED:
+        if recorded != rec["episodes_total"]:
+            state.problems.append(f"{path / RECORD}: COMPLETED with {recorded} of "
+                                  f"{rec['episodes_total']} episodes")
+        if k is not None and k != recorded:
+            state.problems.append(f"{checkpoint_dir(path) / PROGRESS_FILE}: checkpoint after "
+                                  f"episode {k}, the run completed {recorded}")
+        done = recorded
+    else:
+        if k is None and recorded and not any("progress.json" in p for p in state.problems):
+            state.problems.append(f"{path / CHECKPOINT}: missing, the record says {recorded} "
+                                  "episode(s) done")
+        if k is not None and recorded not in (k, k - 1):
+            state.problems.append(f"{checkpoint_dir(path) / PROGRESS_FILE}: checkpoint after "
+                                  f"episode {k}, the record says {recorded}")
+        done = k or 0
+    state.episodes_done = done
+    _check_logs(path, rec, done, deep, state.problems)
+    return state
+
+
+def check_runs(runs_dir: str | Path, deep: bool = False) -> list[RunState]:
+    """:func:`check_run` of every run folder under ``runs_dir`` (readable record or not)."""
+    from soarbench.store.queries import iter_run_dirs
+
+    now = time.time()
+    return [check_run(d, deep, now) for d in iter_run_dirs(runs_dir)]
+
+
+def remove_leftovers(state: RunState) -> list[Path]:
+    """Delete the leftover temporary files of a run that is not alive; the paths removed."""
+    if state.alive:
+        return []
+    # steps/ of a damaged COMPLETED run may be the only whole copy of its step log
+    gone = [p for p in state.leftovers if not (state.broken and p.name == STEPS_DIR)]
+    for p in gone:
+        if p.is_dir():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            p.unlink(missing_ok=True)
+    return gone
+
+
+def locate_runs(runs_dir: str | Path) -> dict[str, Path]:
+    """config_hash -> run folder under ``runs_dir``, from the record or, when that is
+    unreadable, from .hydra/config.yaml (a damaged run is still found by its hash)."""
+    from soarbench.store.queries import iter_run_dirs
+
+    out: dict[str, Path] = {}
+    for d in iter_run_dirs(runs_dir):
+        rec = read_json(d / RECORD)
+        h = (rec or {}).get("config_hash") or _hash_from_hydra(d)
+        if h:
+            out.setdefault(h, d)
+    return out

@@ -1,0 +1,115 @@
+"""One writer per run: an exclusive lock file in the run folder.
+
+``run.lock`` is created with ``O_CREAT | O_EXCL`` (exactly one process succeeds) and holds the
+holder's host, pid, scheduler job id and heartbeat, refreshed with the record's. A lock whose
+holder is dead by the liveness rules (heartbeat older than ``STALE_S``, process gone on this host,
+an earlier attempt of this SLURM job) is taken over; the takeover itself is guarded by a second
+exclusive file, ``.run.lock.takeover``, so two processes finding one stale lock cannot both take
+it. A process that finds a live lock leaves the run alone ("running elsewhere").
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import time
+import uuid
+from pathlib import Path
+from typing import Any
+
+from soarbench.store.atomic import atomic_write_json, read_json
+from soarbench.store.check import LOCK_FILE
+from soarbench.store.liveness import STALE_S, holder_alive, scheduler_job_id
+
+_HELD: set[str] = set()  # tokens of the locks this process holds
+
+
+def lock_alive(holder: dict[str, Any], now: float | None = None) -> bool:
+    """Whether the lock ``holder`` (its JSON) belongs to a live process."""
+    if holder.get("host") == socket.gethostname() and holder.get("pid") == os.getpid():
+        return holder.get("token") in _HELD  # this process: alive while it holds it
+    return holder_alive(holder, now)
+
+
+class RunLock:
+    """``acquire()`` -> bool; ``refresh()`` with the heartbeat; ``release()`` (or ``with``)."""
+
+    def __init__(self, run_dir: str | Path):
+        self.file = Path(run_dir) / LOCK_FILE
+        self.token = uuid.uuid4().hex
+        self.held = False
+
+    def _content(self) -> dict[str, Any]:
+        return {"host": socket.gethostname(), "pid": os.getpid(), "token": self.token,
+                "scheduler_job_id": scheduler_job_id(), "heartbeat_unix": time.time()}
+
+    def holder(self) -> dict[str, Any] | None:
+        return read_json(self.file)
+
+    def acquire(self) -> bool:
+        """Take the lock; False when a live process holds it."""
+        try:
+            fd = os.open(self.file, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            return self._take_over()
+        with os.fdopen(fd, "w") as f:
+            json.dump(self._content(), f)
+            f.flush()
+            os.fsync(f.fileno())
+        self._mark_held()
+        return True
+
+    def _mark_held(self) -> None:
+        self.held = True
+        _HELD.add(self.token)
+
+    def _take_over(self) -> bool:
+        seen = self.holder()
+        if seen is None:
+            # being written by its creator this instant, or torn: judge it by its age
+            try:
+                if time.time() - self.file.stat().st_mtime < STALE_S:
+                    return False
+            except FileNotFoundError:
+                return self.acquire()
+        elif lock_alive(seen):
+            return False
+        guard = self.file.with_name(f".{LOCK_FILE}.takeover")
+        try:
+            fd = os.open(guard, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            try:  # a takeover killed half-way leaves its guard: old ones do not count
+                if time.time() - guard.stat().st_mtime > STALE_S:
+                    guard.unlink(missing_ok=True)
+            except FileNotFoundError:
+                pass
+            return False
+        os.close(fd)
+        try:
+            if self.holder() != seen:  # someone else took it meanwhile
+                return False
+            atomic_write_json(self.file, self._content())
+            self._mark_held()
+            return True
+        finally:
+            guard.unlink(missing_ok=True)
+
+    def refresh(self) -> None:
+        """Renew the heartbeat (only while this lock is still ours)."""
+        if self.held and (self.holder() or {}).get("token") == self.token:
+            atomic_write_json(self.file, self._content())
+
+    def release(self) -> None:
+        if not self.held:
+            return
+        self.held = False
+        _HELD.discard(self.token)
+        if (self.holder() or {}).get("token") == self.token:
+            self.file.unlink(missing_ok=True)
+
+    def __enter__(self) -> RunLock:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.release()
