@@ -497,10 +497,10 @@ def _summary(jobs: list[Job], runs_dir: Path, sweep_dir: Path, code: int | None)
     # a dead RUNNING record (a killed worker) did not complete
     bad = sum(1 for s in states if s is None or s.broken
               or (s.status != st.COMPLETED and not s.alive))
-    if bad or code not in (0, None, 130, 143):
+    if bad or code not in (0, None):
         typer.echo(f"{max(bad, 1)} of {len(jobs)} run(s) did not complete; see run.json 'error'",
                    err=True)
-        if code in (0, None):
+        if code not in (130, 143):
             raise typer.Exit(1)
 
 

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import base64
+import json
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -306,6 +308,10 @@ def test_figure7_from_a_checkpointed_gp(runs, tmp_path):
     ck.mkdir(exist_ok=True)
     np.savez(ck / "agent.npz", **{f"gp/{k}": v for k, v in gp.state_dict().items()},
              trace=np.zeros(gp.n))
+    # a whole checkpoint of this run (the report checks its identity before reading it)
+    (ck / "progress.json").write_text(json.dumps(
+        {"episodes_done": N_EP, "run_id": "egp_full-sweep_egp_full-1", "seed": 1}))
+    (ck / "agent.json").write_text(json.dumps({"kind": "gp_sarsa"}))
     drawn = {}
     original = figures.save
     try:
@@ -314,7 +320,7 @@ def test_figure7_from_a_checkpointed_gp(runs, tmp_path):
                            n_resamples=200)
     finally:
         figures.save = original
-        (ck / "agent.npz").unlink()
+        shutil.rmtree(ck)
     assert "Figure 7" not in res.skipped
     fig = drawn["figure7_value"]
     panels = [a for a in fig.axes if a.images and a.get_title().startswith("V = ")]

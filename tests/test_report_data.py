@@ -94,7 +94,7 @@ def write_run(root: Path, sweep: str, job: int, agent: str, seed: int, n_episode
     record = {
         "run_id": run_id, "status": status, "agent": agent, "seed": seed,
         "config_hash": _hash(plain), "group_hash": _hash({**plain, "seed": None}),
-        "episodes_done": n_episodes, "wall_s": 1.0, "error": "",
+        "episodes_done": n_episodes, "episodes_total": n_episodes, "wall_s": 1.0, "error": "",
     }
     (path / "run.json").write_text(json.dumps(record))
     return path

@@ -168,16 +168,20 @@ def test_sigterm_records_interrupted_and_the_rerun_resumes(tmp_path):
     args = ["agent=random", "seed=0", *QUICK, f"runs_dir={tmp_path / 'runs'}"]
     marker = tmp_path / "in-episode-2"
     proc = subprocess.Popen([sys.executable, "-c", _KILLABLE, str(marker), "train", *args],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
     while not marker.exists() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.05)
     assert marker.exists(), "the child never reached episode 2"
     proc.send_signal(signal.SIGTERM)
-    assert proc.wait(timeout=60) == 1  # the exit status says a run did not complete
+    out, err = proc.communicate(timeout=60)
+    assert proc.returncode == rn.EXIT_SIGTERM == 143  # the README's exit-code table
+    assert "Traceback" not in out + err and "interrupted (SIGTERM)" in err
+    assert "INTERRUPTED" in out and "1 of 1 run(s) did not complete" in err  # the summary
     (rec,) = [st.read_json(Path(p) / "run.json") for p in st.load_runs(tmp_path / "runs").path]
     assert rec["status"] == st.INTERRUPTED and "signal 15" in rec["error"]
     assert rec["episodes_done"] == 1
+    assert not list((tmp_path / "runs").rglob(st.LOCK_FILE))  # released
     res = _train(*args)
     assert res.exit_code == 0 and "resume after episode 1" in res.output
 
@@ -274,7 +278,8 @@ def test_a_stale_running_record_is_resumed_a_live_one_left_alone(tmp_path):
     d = tmp_path / "r"
     d.mkdir()
     s = st.RunStore(d)
-    s.write_record(status=st.RUNNING, host="another-host", pid=1)
+    s.start(cfg, st.config_hash(cfg), st.group_hash(cfg), [], 0)  # as a job starting it does
+    s.write_record(host="another-host", pid=1)
     assert rn.run(cfg, d) == st.RUNNING  # fresh heartbeat elsewhere: alive
     rec = st.read_json(d / "run.json")
     rec["heartbeat_unix"] -= st.STALE_S + 1

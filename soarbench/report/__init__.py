@@ -134,10 +134,14 @@ def build_report(runs_dir="runs", out_dir="report", ci: str = "t", skip_bad: boo
     if ci not in tables.CI_METHODS:
         raise ReportError(f"ci must be one of {', '.join(tables.CI_METHODS)}; got {ci!r}")
     # read and check every input before writing anything: a bad input leaves no half report
-    damaged = {str(s.path): s.reason() for s in store.check_runs(runs_dir) if s.broken}
+    # the runs it would read: COMPLETED records, and records too damaged to tell (an unfinished
+    # run is left out whole or not)
+    damaged = {str(s.path): s.reason() for s in store.check_runs(runs_dir) if s.broken and (
+        s.record is None or s.record.get("status") == store.COMPLETED)}
     if damaged and not skip_bad:
-        raise ReportError(f"{len(damaged)} damaged run(s) under {runs_dir}: " + "; ".join(
-            damaged.values()) + " (soarbench verify lists them; --skip-bad reports without them)")
+        raise ReportError(f"{len(damaged)} corrupt or damaged run(s) under {runs_dir}: "
+                          + "; ".join(damaged.values())
+                          + " (soarbench verify lists them; --skip-bad reports without them)")
     runset = load_runset(runs_dir, skip_bad=skip_bad, damaged=damaged)
     group, run = _pick_run(runset, figure7_run)
     who = f"{tables.display_label(group)}, seed {run.seed} ({run.run_id})"

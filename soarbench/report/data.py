@@ -164,8 +164,12 @@ def load_runset(runs_dir: str | Path, skip_bad: bool = False,
     missing = {"run_id", "status", "agent", "seed", "group_hash", "path"} - set(records.columns)
     if missing:
         raise ReportError(f"run records in {runs_dir} lack field(s) {sorted(missing)}")
-    notes += [f"skipped damaged run {path}: {why}" for path, why in (damaged or {}).items()]
-    records = records[~records["path"].isin(list(damaged or {}))].reset_index(drop=True)
+    damaged = damaged or {}
+    known = set(records["path"])
+    # a damaged run without a readable record belongs to no group: named on its own
+    notes += [f"skipped damaged run {path}: {why}" for path, why in damaged.items()
+              if path not in known]
+    damaged_ids = {r.run_id: damaged[r.path] for r in records.itertuples() if r.path in damaged}
     all_episodes, bad = _read_episodes(runs_dir, records[records["status"] == "COMPLETED"],
                                        skip_bad)
 
@@ -173,10 +177,13 @@ def load_runset(runs_dir: str | Path, skip_bad: bool = False,
     for ghash, recs in records.groupby("group_hash", sort=True):
         recs = recs.sort_values(["seed", "run_id"])
         excluded = [f"{r.run_id} ({r.status})" for r in recs.itertuples()
-                    if r.status != "COMPLETED"]
+                    if r.status != "COMPLETED" and r.run_id not in damaged_ids]
+        excluded += [f"{r} (damaged, skipped: {damaged_ids[r]})"
+                     for r in recs["run_id"] if r in damaged_ids and r not in bad]
         excluded += [f"{r} (corrupt episodes.parquet, skipped)"
                      for r in recs["run_id"] if r in bad]
-        done = recs[(recs["status"] == "COMPLETED") & ~recs["run_id"].isin(bad)]
+        bad_or_damaged = bad | set(damaged_ids)
+        done = recs[(recs["status"] == "COMPLETED") & ~recs["run_id"].isin(bad_or_damaged)]
         empty = sorted(set(done["run_id"]) - set(all_episodes.get("run_id", ())))
         if empty and not skip_bad:
             raise ReportError(f"COMPLETED run(s) {', '.join(empty)} in {runs_dir} have no "

@@ -10,8 +10,8 @@ every step file whole and checks the checkpoint's arrays against the size and SH
 
 What a whole run holds, with k the episodes done:
 
-- ``run.json``: a JSON object with ``run_id`` (the first 12 digits of ``config_hash``), a known
-  ``status``, ``seed``, ``episodes_done`` and ``episodes_total``.
+- ``run.json``: a JSON object with ``run_id``, ``config_hash``, a known ``status``, ``seed``,
+  ``episodes_done`` and ``episodes_total``.
 - ``episodes.parquet``: episodes 1..k once each, of this run id (an unfinished run may hold one
   more, written before a kill; the resume drops it).
 - the step log: COMPLETED, ``steps.parquet`` with as many rows as the episode table's ``steps``
@@ -93,6 +93,9 @@ class RunState:
 
     @property
     def run_id(self) -> str | None:
+        rid = (self.record or {}).get("run_id")
+        if rid:
+            return str(rid)
         return self.config_hash[:RUN_ID_DIGITS] if self.config_hash else None
 
     @property
@@ -175,8 +178,6 @@ def _check_record(path: Path, rec: dict[str, Any] | None, problems: list[str]) -
         return False
     if rec["status"] not in STATUSES:
         problems.append(f"{f}: unknown status {rec['status']!r}")
-    if str(rec["config_hash"])[:RUN_ID_DIGITS] != rec["run_id"]:
-        problems.append(f"{f}: run_id {rec['run_id']} is not its config hash's")
     for k in ("episodes_done", "episodes_total", "seed"):
         if _int(rec[k]) is None or rec[k] < 0:
             problems.append(f"{f}: {k}={rec[k]!r} is not a count")
