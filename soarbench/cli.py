@@ -299,14 +299,17 @@ def _print_jobs(jobs: list[Job], plans: list, sweep_dir: str) -> None:
 
 
 def _state_text(state) -> str:
-    """Status shown for a checked run: BROKEN with its reason, RUNNING (dead), or the record's."""
+    """Status shown for a checked run: BROKEN, RUNNING (dead), or the record's."""
+    from soarbench import store as st
+
     if state.broken:
-        return f"BROKEN: {state.reason()}"
+        return st.BROKEN
     status = str((state.record or {}).get("status"))
     return "RUNNING (dead)" if state.dead_running else status
 
 
 def _print_states(states: list, title: str) -> None:
+    """The runs table; below it one line per damaged run with the reason."""
     from rich.table import Table
 
     t = Table(title=title, title_justify="left")
@@ -324,6 +327,9 @@ def _print_states(states: list, title: str) -> None:
                   _state_text(s), f"{rec.get('episodes_done', '?')}/"
                   f"{rec.get('episodes_total', '?')}", _fmt_wall(rec.get("wall_s")), str(path))
     _console().print(t)
+    for s in states:
+        if s.broken:
+            typer.echo(f"BROKEN {s.run_id or '?'}: {s.reason()}")
 
 
 def _check_writable(path: Path, what: str) -> None:

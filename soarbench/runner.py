@@ -290,7 +290,9 @@ def _run_locked(c: RunConfig, run_dir: Path, lock: st.RunLock, overrides: list[s
     h, g = st.config_hash(c), st.group_hash(c)
     run_id = st.run_id_of(h)
     state = st.check_run(run_dir)
-    if state.config_hash not in (None, h):
+    if state.config_hash is None:
+        state.config_hash = h  # an unidentified record in this job's own folder: this run's
+    if state.config_hash != h:
         raise st.RunDamaged(f"{run_dir} holds run {state.run_id}, not {run_id}: give it its own "
                             "folder")
     todo = st.plan_run(state, c.force)

@@ -65,7 +65,7 @@ def test_an_unfinished_run_of_another_log_schema_is_refused_before_launch(tmp_pa
     (rec_file,) = runs.rglob("run.json")
     rec = st.read_json(rec_file)
     rec.update(status=st.INTERRUPTED, schema_version="1")  # as if killed under schema 1
-    st.atomic_write_json(rec_file, rec)
+    st.atomic_write_checked_json(rec_file, rec)  # as a job writes it
     before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
     res = runner.invoke(app, args)
     assert res.exit_code == 2, res.output

@@ -283,7 +283,7 @@ def test_a_stale_running_record_is_resumed_a_live_one_left_alone(tmp_path):
     assert rn.run(cfg, d) == st.RUNNING  # fresh heartbeat elsewhere: alive
     rec = st.read_json(d / "run.json")
     rec["heartbeat_unix"] -= st.STALE_S + 1
-    st.atomic_write_json(d / "run.json", rec)
+    st.atomic_write_checked_json(d / "run.json", rec)  # as a job writes it
     assert rn.run(cfg, d) == st.COMPLETED  # stale: dead, so resumed
 
 
@@ -305,7 +305,7 @@ def test_a_run_started_under_another_log_schema_is_not_resumed(tmp_path):
     assert rn.run(cfg, d) == st.COMPLETED
     rec = st.read_json(d / "run.json")
     rec.update(status=st.INTERRUPTED, schema_version="1")  # as if killed under schema 1
-    st.atomic_write_json(d / "run.json", rec)
+    st.atomic_write_checked_json(d / "run.json", rec)  # as a job writes it
     before = {p: p.read_bytes() for p in d.rglob("*") if p.is_file()}
     with pytest.raises(st.CheckpointError, match="schema 1.*schema 2.*--force"):
         rn.run(cfg, d)

@@ -26,6 +26,8 @@ from __future__ import annotations
 
 from soarbench.store.atomic import (
     atomic_write_bytes,
+    atomic_write_checked_json,
+    checksum_ok,
     atomic_write_json,
     read_json,
     write_parquet,
@@ -94,7 +96,7 @@ from soarbench.store.schemas import (
 
 __all__ = [
     "BROKEN", "LOCK_FILE", "RunDamaged", "RunLock", "RunState", "check_run", "check_runs",
-    "locate_runs", "seed_hashes",
+    "locate_runs", "seed_hashes", "atomic_write_checked_json", "checksum_ok",
     "plan_run", "remove_leftovers", "way_out",
     "CHECKPOINT", "COMPLETED", "EPISODES_FILE", "EPISODE_COLUMNS", "EPISODE_SCHEMA", "FAILED",
     "HEARTBEAT_S", "INTERRUPTED", "RECORD", "RUNNING", "RUN_COLUMNS", "SCHEMA_VERSION",

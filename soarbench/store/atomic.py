@@ -40,10 +40,40 @@ def atomic_write_json(path: str | Path, obj: Any) -> None:
 
 
 def write_parquet(table: pa.Table, path: str | Path) -> None:
-    """Write a whole Parquet file atomically (schema metadata kept)."""
+    """Write a whole Parquet file atomically (schema metadata kept), each data page with its
+    CRC so that :func:`read_parquet` finds a page garbled on disk."""
     buf = pa.BufferOutputStream()
-    pq.write_table(table, buf)
+    pq.write_table(table, buf, write_page_checksum=True)
     atomic_write_bytes(path, buf.getvalue().to_pybytes())
+
+
+def read_parquet(path: str | Path, columns: list[str] | None = None) -> pa.Table:
+    """A whole Parquet file, its page CRCs verified where it has them."""
+    return pq.read_table(path, columns=columns, page_checksum_verification=True)
+
+
+SELF_SHA256 = "record_sha256"  # the key of a JSON record's checksum of its other fields
+
+
+def json_digest(obj: dict[str, Any]) -> str:
+    """SHA-256 of ``obj`` without its ``SELF_SHA256`` key, in a canonical JSON text."""
+    import hashlib
+
+    data = {k: v for k, v in obj.items() if k != SELF_SHA256}
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def atomic_write_checked_json(path: str | Path, obj: dict[str, Any]) -> None:
+    """:func:`atomic_write_json` with a checksum of the content inside (``SELF_SHA256``): a
+    byte garbled on disk that still leaves valid JSON is found by :func:`checksum_ok`."""
+    atomic_write_json(path, {**obj, SELF_SHA256: json_digest(obj)})
+
+
+def checksum_ok(obj: dict[str, Any]) -> bool:
+    """False when ``obj`` carries a checksum that does not match it (none: True, an older or
+    hand-written file)."""
+    return SELF_SHA256 not in obj or obj[SELF_SHA256] == json_digest(obj)
 
 
 def read_json(path: str | Path) -> dict[str, Any] | None:

@@ -33,9 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import pyarrow.parquet as pq
-
-from soarbench.store.atomic import TMP_SUFFIX, read_json
+from soarbench.store.atomic import TMP_SUFFIX, checksum_ok, read_json, read_parquet
 from soarbench.store.identity import RUN_ID_DIGITS
 from soarbench.store.liveness import is_alive
 from soarbench.store.schemas import (
@@ -176,6 +174,8 @@ def _check_record(path: Path, rec: dict[str, Any] | None, problems: list[str]) -
     if missing:
         problems.append(f"{f}: incomplete, lacks {', '.join(missing)}")
         return False
+    if not checksum_ok(rec):
+        problems.append(f"{f}: garbled or edited (its content differs from its checksum)")
     if rec["status"] not in STATUSES:
         problems.append(f"{f}: unknown status {rec['status']!r}")
     for k in ("episodes_done", "episodes_total", "seed"):
@@ -194,6 +194,9 @@ def _check_checkpoint(path: Path, rec: dict[str, Any], deep: bool, problems: lis
     if progress is None:
         problems.append(f"{d / PROGRESS_FILE}: unreadable")
         return None
+    if not checksum_ok(progress):
+        problems.append(f"{d / PROGRESS_FILE}: garbled or edited (its content differs from its "
+                        "checksum)")
     k = _int(progress.get("episodes_done"))
     if k is None:
         problems.append(f"{d / PROGRESS_FILE}: no episodes_done")
@@ -208,6 +211,8 @@ def _check_checkpoint(path: Path, rec: dict[str, Any], deep: bool, problems: lis
     kind = ((rec.get("config") or {}).get("agent") or {}).get("kind")
     if meta is None:
         problems.append(f"{d / META_FILE}: unreadable")
+    elif "meta_sha256" in progress and sha256_of(d / META_FILE) != progress["meta_sha256"]:
+        problems.append(f"{d / META_FILE}: not the file progress.json records (SHA-256)")
     elif kind and meta.get("kind") not in (None, kind):
         problems.append(f"{d / META_FILE}: checkpoint of agent kind {meta.get('kind')!r}, the "
                         f"run's agent is {kind!r}")
@@ -233,15 +238,19 @@ def _check_checkpoint(path: Path, rec: dict[str, Any], deep: bool, problems: lis
     return k
 
 
-def _rows(f: Path, deep: bool, problems: list[str]) -> int | None:
-    """Rows of a Parquet file from its footer (deep: read whole), None when unreadable."""
+def _rows(f: Path, run_id: str, deep: bool, problems: list[str]) -> int | None:
+    """Rows of a step file (its run_id column read, or deep: the whole file, page CRCs
+    verified); None when unreadable or of another run, problems appended."""
     try:
-        if deep:
-            return pq.read_table(f).num_rows
-        return pq.ParquetFile(f).metadata.num_rows
+        table = read_parquet(f) if deep else read_parquet(f, columns=["run_id"])
     except Exception as exc:  # noqa: BLE001 -- pyarrow raises several types for a torn file
         problems.append(f"{f}: unreadable Parquet ({type(exc).__name__})")
         return None
+    others = set(table.column("run_id").unique().to_pylist()) - {run_id}
+    if others:
+        problems.append(f"{f}: holds rows of another run ({', '.join(map(str, others))})")
+        return None
+    return table.num_rows
 
 
 def _check_logs(path: Path, rec: dict[str, Any], done: int, deep: bool,
@@ -253,7 +262,7 @@ def _check_logs(path: Path, rec: dict[str, Any], done: int, deep: bool,
             problems.append(f"{f}: missing ({done} episode(s) done)")
         return
     try:
-        eps = pq.read_table(f).to_pandas()
+        eps = read_parquet(f).to_pandas()
     except Exception as exc:  # noqa: BLE001
         problems.append(f"{f}: unreadable Parquet ({type(exc).__name__})")
         return
@@ -279,7 +288,7 @@ def _check_logs(path: Path, rec: dict[str, Any], done: int, deep: bool,
         if not s.exists():
             problems.append(f"{s}: missing")
             return
-        rows = _rows(s, deep, problems)
+        rows = _rows(s, rec["run_id"], deep, problems)
         want = sum(steps_of[e] for e in expected if e in steps_of)
         if rows is not None and rows != want:
             problems.append(f"{s}: {rows} rows, the episode table's steps add up to {want}")
@@ -289,7 +298,7 @@ def _check_logs(path: Path, rec: dict[str, Any], done: int, deep: bool,
         if not s.exists():
             problems.append(f"{s}: missing (episode {e} is done)")
             continue
-        rows = _rows(s, deep, problems)
+        rows = _rows(s, rec["run_id"], deep, problems)
         if rows is not None and rows != steps_of.get(e):
             problems.append(f"{s}: {rows} rows, episode {e} has {steps_of.get(e)} steps")
 

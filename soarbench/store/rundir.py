@@ -19,6 +19,7 @@ from __future__ import annotations
 import datetime as dt
 import hashlib
 import io
+import json
 import os
 import shutil
 import socket
@@ -29,10 +30,16 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 from soarbench.config import RunConfig
-from soarbench.store.atomic import atomic_write_bytes, atomic_write_json, read_json, write_parquet
+from soarbench.store.atomic import (
+    SELF_SHA256,
+    atomic_write_bytes,
+    atomic_write_checked_json,
+    read_json,
+    read_parquet,
+    write_parquet,
+)
 from soarbench.store.check import RunDamaged, way_out
 from soarbench.store.identity import config_dict, git_commit, package_versions, run_id_of
 from soarbench.store.liveness import scheduler_job_id
@@ -79,7 +86,8 @@ class RunStore:
             self.record["updated_at"] = now_text()
             self.record["heartbeat_at"] = self.record["updated_at"]
             self.record["heartbeat_unix"] = time.time()
-            atomic_write_json(self.path / RECORD, self.record)
+            self.record.pop(SELF_SHA256, None)
+            atomic_write_checked_json(self.path / RECORD, self.record)
             return dict(self.record)
 
     def heartbeat(self) -> None:
@@ -119,7 +127,7 @@ class RunStore:
 
     def read_episodes(self) -> pa.Table:
         f = self.path / EPISODES_FILE
-        return pq.read_table(f) if f.exists() else EPISODE_SCHEMA.empty_table()
+        return read_parquet(f) if f.exists() else EPISODE_SCHEMA.empty_table()
 
     def append_episode(self, row: dict[str, Any]) -> None:
         """Rewrite episodes.parquet with one more row (it holds at most a few hundred)."""
@@ -149,20 +157,20 @@ class RunStore:
     def compact(self) -> None:
         """Join the per-episode step files into steps.parquet (steps/ is removed by the caller
         once the run is marked COMPLETED, so a kill in between loses nothing)."""
-        tables = [pq.read_table(f).cast(STEP_SCHEMA) for f in self.step_files()]
+        tables = [read_parquet(f).cast(STEP_SCHEMA) for f in self.step_files()]
         table = pa.concat_tables(tables) if tables else STEP_SCHEMA.empty_table()
         write_parquet(table, self.path / STEPS_FILE)
 
     def read_steps(self, columns: list[str] | None = None) -> pa.Table:
         """The step log: steps.parquet once compacted, else the per-episode files so far."""
         if (self.path / STEPS_FILE).exists():
-            return pq.read_table(self.path / STEPS_FILE, columns=columns)
+            return read_parquet(self.path / STEPS_FILE, columns=columns)
         files = self.step_files()
         if not files:
             schema = STEP_SCHEMA if columns is None else pa.schema(
                 [STEP_SCHEMA.field(c) for c in columns])
             return schema.empty_table()
-        return pa.concat_tables([pq.read_table(f, columns=columns) for f in files])
+        return pa.concat_tables([read_parquet(f, columns=columns) for f in files])
 
     # -- checkpoint --------------------------------------------------------------------------
     def save_checkpoint(self, arrays: dict[str, np.ndarray], meta: dict[str, Any],
@@ -175,10 +183,14 @@ class RunStore:
         np.savez(buf, **arrays)
         data = buf.getvalue()
         atomic_write_bytes(tmp / ARRAYS_FILE, data)
-        atomic_write_json(tmp / META_FILE, meta)
-        # size and checksum of the arrays: a check need not read the (large) file to trust it
-        atomic_write_json(tmp / PROGRESS_FILE, {**progress, "arrays_bytes": len(data),
-                                                "arrays_sha256": hashlib.sha256(data).hexdigest()})
+        meta_text = (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode()
+        atomic_write_bytes(tmp / META_FILE, meta_text)
+        # sizes and checksums of the other two files: a check need not read the (large) arrays
+        # to trust them, and a file swapped in from another run is found
+        atomic_write_checked_json(tmp / PROGRESS_FILE, {
+            **progress, "arrays_bytes": len(data),
+            "arrays_sha256": hashlib.sha256(data).hexdigest(),
+            "meta_sha256": hashlib.sha256(meta_text).hexdigest()})
         shutil.rmtree(old, ignore_errors=True)
         if cur.exists():
             os.rename(cur, old)

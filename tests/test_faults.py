@@ -1,0 +1,227 @@
+"""Fault injection: every file of a run, truncated, garbled, swapped in from another run or
+duplicated, is found before anything reads or changes the run, and nothing is destroyed.
+
+Two small real runs of one agent (seeds 0 and 1; the second is the "other run" swaps come from)
+are made once, in-process, in two states: COMPLETED, and INTERRUPTED after 2 of 3 episodes.
+Each case copies one, damages one file and checks:
+
+- the deep check (``soarbench verify``) reports a problem, naming the file for every fault but a
+  swap (a swapped file may be found through the file it disagrees with);
+- the runner refuses it (``store.RunDamaged``) or, for a COMPLETED run whose fault only a whole
+  read finds, skips it; in no case does it change a byte of the folder.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from soarbench import runner as rn
+from soarbench import store as st
+from soarbench.cli import app, expand_jobs
+
+cli = CliRunner()
+ARGS = ["agent=epsilon_greedy", "experiment=quick", "experiment.episodes=3",
+        "experiment.max_steps=12"]
+
+
+def _cfg(seed: int, runs_dir: Path):
+    (job,), _, _ = expand_jobs([*ARGS, f"seed={seed}", f"runs_dir={runs_dir}"])
+    return job.cfg
+
+
+def _interrupt_at_episode(k: int):
+    real = rn.build_agent
+
+    def build(cfg, env):
+        agent = real(cfg, env)
+        begin, calls = agent.begin_episode, [0]
+
+        def begin_episode(obs, info):
+            calls[0] += 1
+            if calls[0] == k:
+                raise KeyboardInterrupt  # as Ctrl-C at the start of episode k
+            return begin(obs, info)
+
+        agent.begin_episode = begin_episode
+        return agent
+
+    return build
+
+
+@pytest.fixture(scope="module")
+def templates(tmp_path_factory) -> dict[tuple[str, int], Path]:
+    """(state, seed) -> run folder; state "done" (COMPLETED) or "part" (2 of 3 episodes)."""
+    root = tmp_path_factory.mktemp("faults")
+    out = {}
+    mp = pytest.MonkeyPatch()
+    try:
+        for seed in (0, 1):
+            cfg = _cfg(seed, root)
+            out["done", seed] = root / f"done{seed}"
+            assert rn.run(cfg, out["done", seed]) == st.COMPLETED
+            out["part", seed] = root / f"part{seed}"
+            mp.setattr(rn, "build_agent", _interrupt_at_episode(3))
+            with pytest.raises(KeyboardInterrupt):
+                rn.run(cfg, out["part", seed])
+            mp.undo()
+    finally:
+        mp.undo()
+    for key, path in out.items():
+        state = st.check_run(path, deep=True)
+        assert state.problems == [] and state.leftovers == [], (key, state.problems)
+    assert st.read_json(out["part", 0] / "run.json")["status"] == st.INTERRUPTED
+    return out
+
+
+FILES = {
+    "done": ["run.json", "episodes.parquet", "steps.parquet", "checkpoint/progress.json",
+             "checkpoint/agent.json", "checkpoint/agent.npz"],
+    "part": ["run.json", "episodes.parquet", "steps/episode_0001.parquet",
+             "steps/episode_0002.parquet", "checkpoint/progress.json", "checkpoint/agent.json",
+             "checkpoint/agent.npz"],
+}
+FAULTS = ("truncate", "garble", "swap", "duplicate")
+CASES = [(state, name, fault) for state, names in FILES.items() for name in names
+         for fault in FAULTS]
+# faults only a whole read finds, in a COMPLETED run: train skips it (reads neither file)
+# (a swapped agent.npz of the same size too: only its SHA-256 tells, read on resume and by verify)
+SKIPPED_BY_TRAIN = {("done", "steps.parquet", "garble"),
+                    ("done", "checkpoint/agent.npz", "garble"),
+                    ("done", "checkpoint/agent.npz", "swap")}
+
+
+def _damage(f: Path, fault: str, other: Path) -> None:
+    data = f.read_bytes()
+    if fault == "truncate":
+        f.write_bytes(data[: len(data) // 2])
+    elif fault == "garble":  # 16 bytes inverted in the middle
+        mid = len(data) // 2
+        f.write_bytes(data[:mid] + bytes(b ^ 0xFF for b in data[mid:mid + 16]) + data[mid + 16:])
+    elif fault == "swap":
+        f.write_bytes(other.read_bytes())
+    elif fault == "duplicate":
+        if f.suffix == ".parquet":  # the rows written twice, as a doubled writer would
+            df = pd.read_parquet(f)
+            pd.concat([df, df]).to_parquet(f, index=False)
+        else:
+            f.write_bytes(data + data)
+
+
+def _snapshot(d: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(d)): p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file()}
+
+
+@pytest.mark.parametrize("state, name, fault", CASES, ids=[f"{s}-{n}-{f}" for s, n, f in CASES])
+def test_a_damaged_file_is_found_and_nothing_is_destroyed(templates, tmp_path, state, name,
+                                                          fault):
+    run = tmp_path / "run"
+    shutil.copytree(templates[state, 0], run)
+    _damage(run / name, fault, templates[state, 1] / name)
+    found = st.check_run(run, deep=True)
+    assert found.broken, f"{name} {fault} not found"
+    if fault != "swap":
+        assert any(Path(name).name in p for p in found.problems), found.problems
+    before = _snapshot(run)
+    cfg = _cfg(0, tmp_path)
+    if (state, name, fault) in SKIPPED_BY_TRAIN:
+        assert rn.run(cfg, run) == st.COMPLETED
+    else:
+        with pytest.raises(st.RunDamaged, match="--force-run|another run|holds run"):
+            rn.run(cfg, run)
+    assert _snapshot(run) == before  # no log deleted, no record rewritten, lock released
+
+
+def test_a_checkpoint_of_another_seed_is_refused_before_any_change(templates, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(templates["part", 0], run)
+    shutil.rmtree(run / "checkpoint")
+    shutil.copytree(templates["part", 1] / "checkpoint", run / "checkpoint")
+    state = st.check_run(run)  # the cheap check: progress.json alone tells
+    other = st.read_json(templates["part", 1] / "run.json")["run_id"]
+    assert any(f"checkpoint of run {other}" in p for p in state.problems), state.problems
+    assert any("seed 1" in p for p in state.problems)
+    before = _snapshot(run)
+    with pytest.raises(st.RunDamaged):
+        rn.run(_cfg(0, tmp_path), run)
+    assert _snapshot(run) == before
+
+
+def _strip_checksums(run: Path) -> None:
+    """Rewrite the record and progress.json as a soarbench without checksums wrote them."""
+    for f in (run / "run.json", run / "checkpoint" / "progress.json"):
+        data = json.loads(f.read_text())
+        for key in ("record_sha256", "arrays_bytes", "arrays_sha256", "meta_sha256"):
+            data.pop(key, None)
+        f.write_text(json.dumps(data))
+
+
+def test_files_written_before_checksums_are_accepted_and_resume_exactly(templates, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(templates["part", 0], run)
+    _strip_checksums(run)
+    state = st.check_run(run, deep=True)
+    assert state.problems == [] and state.episodes_done == 2
+    assert st.plan_run(state, force=False).action is st.Action.RESUME
+    assert rn.run(_cfg(0, tmp_path), run) == st.COMPLETED
+    for table in ("steps.parquet", "episodes.parquet"):
+        a, b = (pd.read_parquet(d / table).drop(columns=list(st.TIMING_COLUMNS), errors="ignore")
+                for d in (templates["done", 0], run))
+        pd.testing.assert_frame_equal(a, b, check_exact=True)
+
+
+def test_old_files_with_a_torn_checkpoint_are_refused_at_resume(templates, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(templates["part", 0], run)
+    _strip_checksums(run)  # no size or checksum to compare: only a read finds it
+    npz = run / "checkpoint" / "agent.npz"
+    npz.write_bytes(npz.read_bytes()[:100])
+    before = _snapshot(run)
+    with pytest.raises(st.RunDamaged, match="agent.npz: unreadable"):
+        rn.run(_cfg(0, tmp_path), run)
+    assert _snapshot(run) == before
+
+
+def test_leftover_temporary_files_are_listed_and_cleaned_alone(templates, tmp_path):
+    runs = tmp_path / "runs"
+    shutil.copytree(templates["done", 0], runs / "a")
+    junk = [runs / "a" / ".run.json.123-456.tmp", runs / "a" / ".episodes.parquet.1-2.tmp"]
+    for f in junk:
+        f.write_bytes(b"half")
+    res = cli.invoke(app, ["verify", str(runs)])
+    assert res.exit_code == 1
+    assert sorted(ln.split()[1].rstrip(":") for ln in res.output.splitlines()
+                  if ln.startswith("LEFTOVER")) == sorted(map(str, junk))
+    keep = {p for p in (runs / "a").rglob("*") if p not in junk}
+    res = cli.invoke(app, ["verify", str(runs), "--clean"])
+    assert {p for p in (runs / "a").rglob("*")} == keep  # only the temporary files went
+    res = cli.invoke(app, ["verify", str(runs)])
+    assert res.exit_code == 0 and "1 run(s) checked, 0 problem(s)" in res.output
+
+
+def test_verify_names_every_damaged_run_and_dead_records(templates, tmp_path):
+    runs = tmp_path / "runs"
+    shutil.copytree(templates["done", 0], runs / "a")
+    shutil.copytree(templates["done", 1], runs / "b")
+    shutil.copytree(templates["part", 0], runs / "c")
+    (runs / "a" / "steps.parquet").write_bytes(b"PAR1")
+    rec = st.read_json(runs / "c" / "run.json")
+    rec.update(status=st.RUNNING, pid=2**22 + 1)  # a killed worker's record (no such pid)
+    st.atomic_write_checked_json(runs / "c" / "run.json", rec)
+    res = cli.invoke(app, ["verify", str(runs)])
+    assert res.exit_code == 1
+    lines = res.output.splitlines()
+    assert [ln for ln in lines if ln.startswith("BROKEN")] == [
+        f"BROKEN {runs / 'a' / 'steps.parquet'}: unreadable Parquet (ArrowInvalid)"]
+    assert [ln.split()[1] for ln in lines if ln.startswith("DEAD")] == [
+        str(runs / "c" / "run.json") + ":"]
+    res = cli.invoke(app, ["runs", str(runs)])
+    assert res.exit_code == 0
+    (row,) = [ln for ln in res.output.splitlines() if ln.startswith("BROKEN")]
+    assert row.endswith(f"{runs / 'a' / 'steps.parquet'}: unreadable Parquet (ArrowInvalid)")
+    assert "RUNNING (dead)" in res.output
