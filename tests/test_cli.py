@@ -198,3 +198,90 @@ def test_report_is_wired_and_its_errors_exit_2(tmp_path, monkeypatch):
 def test_fit_hypers_refuses_a_folder_that_is_not_a_run(tmp_path):
     res = runner.invoke(app, ["fit-hypers", str(tmp_path)])
     assert res.exit_code == 2 and "not a run folder" in res.output
+
+
+def _one_error_line(res) -> str:
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert res.exit_code == 2 and len(lines) == 1 and lines[0].startswith("error: "), res.output
+    return lines[0]
+
+
+@pytest.mark.parametrize("args, words", [
+    (["hydra.launcher.n_jobs=0"], ["n_jobs=0", "non-zero integer"]),
+    (["hydra.launcher.n_jobs=two"], ["n_jobs=two", "Integer"]),
+    (["seed=0..1000000"], ["1000001 values", "at most 10000 jobs"]),
+    (["seed=0..99", "agent=random,expert", "agent.alpha=0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,"
+      "1.0,0.15,0.25,0.35,0.45,0.55,0.65,0.75,0.85,0.95,0.05,0.01,0.02,0.03,0.04,0.06,0.07,"
+      "0.08,0.09,0.11,0.12,0.13,0.14,0.16,0.17,0.18,0.19,0.21,0.22,0.23,0.24,0.26,0.27,0.28,"
+      "0.29,0.31,0.32,0.33,0.34,0.36,0.37,0.38"], ["10200 jobs", "at most 10000"]),
+    (["seed=-1"], ["seed=-1", ">= 0"]),
+    (["runs_dir=a,b", "agent=random"], ["runs_dir"]),
+])
+def test_more_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, words):
+    res = runner.invoke(app, ["train", "experiment=quick", f"runs_dir={tmp_path / 'runs'}",
+                              *args])
+    line = _one_error_line(res)
+    for w in words:
+        assert w in line, line
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_sweep_folder_outside_runs_dir_is_refused_inside_honoured(tmp_path):
+    runs = tmp_path / "runs"
+    res = runner.invoke(app, ["train", "agent=random", "experiment=quick", f"runs_dir={runs}",
+                              f"hydra.sweep.dir={tmp_path / 'elsewhere'}"])
+    assert "outside runs_dir" in _one_error_line(res) and list(tmp_path.iterdir()) == []
+    res = runner.invoke(app, ["train", "agent=random", "experiment=quick", f"runs_dir={runs}",
+                              f"hydra.sweep.dir={runs / 'mine'}"])
+    assert res.exit_code == 0, res.output
+    (rec,) = list(runs.rglob("run.json"))
+    assert rec.parent.parent == runs / "mine" and st.read_json(rec)["status"] == st.COMPLETED
+
+
+@pytest.mark.skipif(os.access("/sys", os.W_OK) and not os.path.ismount("/sys"),
+                    reason="needs a folder nobody can write (/sys)")
+def test_an_unwritable_runs_dir_or_out_is_refused(tmp_path):
+    try:  # as root, permission bits do not stop a write: /sys does
+        open("/sys/soarbench-probe", "w").close()
+        pytest.skip("/sys is writable here")
+    except OSError:
+        pass
+    res = runner.invoke(app, ["train", "agent=random", "runs_dir=/sys/soarbench-runs"])
+    assert "is not writable" in _one_error_line(res)
+    res = runner.invoke(app, ["report", str(tmp_path), "--out", "/sys/soarbench-report"])
+    assert "is not writable" in _one_error_line(res)
+
+
+def test_runs_report_and_fit_hypers_refuse_bad_paths(tmp_path):
+    res = runner.invoke(app, ["runs", str(tmp_path / "missing")])
+    assert "does not exist" in _one_error_line(res)
+    f = tmp_path / "file"
+    f.write_text("x")
+    res = runner.invoke(app, ["report", str(tmp_path), "--out", str(f / "report")])
+    assert "lies under the file" in _one_error_line(res)
+    res = runner.invoke(app, ["fit-hypers", str(tmp_path), "--n-starts", "0"])
+    assert "--n-starts 0" in _one_error_line(res)
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "run.json").write_text("{}")
+    res = runner.invoke(app, ["fit-hypers", str(run), "--out", str(f / "gp.yaml")])
+    assert "lies under the file" in _one_error_line(res)
+    res = runner.invoke(app, ["fit-hypers", str(run)])
+    assert "is damaged" in _one_error_line(res) and "incomplete" in res.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "run"]
+
+
+def test_the_printed_plan_is_what_the_runner_does(tmp_path):
+    runs = tmp_path / "runs"
+    args = ["train", "agent=random", "seed=0..2", "experiment=quick", f"runs_dir={runs}"]
+    assert runner.invoke(app, [*args[:2], "seed=0", *args[3:]]).exit_code == 0  # seed 0 done
+    (rec_file,) = runs.rglob("run.json")
+    res = runner.invoke(app, [*args, "--dry-run"])
+    assert res.exit_code == 0
+    states = [ln.split("│")[-2].strip() for ln in res.output.splitlines()
+              if ln.count("│") > 5 and "random" in ln]
+    assert states == ["completed (skip)", "new", "new"]
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0
+    assert st.read_json(rec_file)["attempts"] == 1  # skipped, as printed
+    assert len(st.load_runs(runs)) == 3

@@ -225,3 +225,130 @@ def test_verify_names_every_damaged_run_and_dead_records(templates, tmp_path):
     (row,) = [ln for ln in res.output.splitlines() if ln.startswith("BROKEN")]
     assert row.endswith(f"{runs / 'a' / 'steps.parquet'}: unreadable Parquet (ArrowInvalid)")
     assert "RUNNING (dead)" in res.output
+
+
+# ---------------------------------------------------------------------------------------------
+# The commands on a damaged database
+# ---------------------------------------------------------------------------------------------
+
+TRAIN = ["train", "agent=random", "seed=0..1", "experiment=quick", "hydra/launcher=basic"]
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory) -> Path:
+    """Two COMPLETED runs made by the command line (sweep layout, .hydra/ in each)."""
+    runs = tmp_path_factory.mktemp("cli") / "runs"
+    res = cli.invoke(app, [*TRAIN, f"runs_dir={runs}"])
+    assert res.exit_code == 0, res.output
+    return runs
+
+
+def _copy(trained: Path, tmp_path: Path) -> tuple[Path, dict[int, Path]]:
+    runs = tmp_path / "runs"
+    shutil.copytree(trained, runs)
+    return runs, {int(r["seed"]): Path(r["path"]) for _, r in st.load_runs(runs).iterrows()}
+
+
+def test_train_stops_at_a_damaged_run_and_force_run_recomputes_it_alone(trained, tmp_path):
+    runs, by_seed = _copy(trained, tmp_path)
+    rec = st.read_json(by_seed[0] / "run.json")
+    original = pd.read_parquet(by_seed[0] / "steps.parquet")
+    f = by_seed[0] / "run.json"
+    f.write_bytes(f.read_bytes()[:100])  # a COMPLETED run's record, truncated
+    before = _snapshot(runs)
+    res = cli.invoke(app, [*TRAIN, f"runs_dir={runs}"])
+    assert res.exit_code == 2
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert lines == [f"error: {f}: unreadable (not a JSON object); the run is left as it is: "
+                     f"recompute this run alone with `soarbench train ... --force-run "
+                     f"{rec['run_id']}`"]
+    assert _snapshot(runs) == before  # never replanned as new, nothing launched
+    res = cli.invoke(app, ["runs", str(runs)])
+    assert res.exit_code == 0 and f"BROKEN {rec['run_id']}: {f}: unreadable" in res.output
+    res = cli.invoke(app, [*TRAIN, f"runs_dir={runs}", "--force-run", rec["run_id"],
+                           "--dry-run"])
+    assert res.exit_code == 0 and "recompute (--force-run)" in res.output
+    assert "completed (skip)" in res.output and _snapshot(runs) == before
+    res = cli.invoke(app, [*TRAIN, f"runs_dir={runs}", "--force-run", rec["run_id"]])
+    assert res.exit_code == 0, res.output
+    assert st.check_run(by_seed[0]).problems == [] and st.read_json(f)["status"] == st.COMPLETED
+    pd.testing.assert_frame_equal(
+        pd.read_parquet(by_seed[0] / "steps.parquet").drop(columns=["decision_ms"]),
+        original.drop(columns=["decision_ms"]), check_exact=True)
+    # the other run's logs and record untouched (Hydra rewrites .hydra/ and the job's log)
+    other = str(by_seed[1].relative_to(runs)) + "/"
+
+    def data(snap, prefix=""):
+        return {k[len(prefix):]: v for k, v in snap.items() if k.startswith(prefix)
+                and not k[len(prefix):].startswith(".hydra") and not k.endswith(".log")}
+
+    assert data(_snapshot(by_seed[1])) == data(before, other)
+    res = cli.invoke(app, [*TRAIN, f"runs_dir={runs}", "--force-run", "nope"])
+    assert res.exit_code == 2 and "--force-run nope: not a run of this command" in res.output
+
+
+def test_report_names_every_damaged_run_writes_nothing_and_skip_bad_lists_them(trained,
+                                                                                  tmp_path):
+    runs, by_seed = _copy(trained, tmp_path)
+    steps = by_seed[0] / "steps.parquet"
+    table = pd.read_parquet(steps)
+    table.iloc[:10].to_parquet(steps, index=False)  # a step log cut short, still readable
+    (by_seed[1] / "run.json").write_text("{")
+    out = tmp_path / "report"
+    res = cli.invoke(app, ["report", str(runs), "--out", str(out)])
+    assert res.exit_code == 2
+    (line,) = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert line.startswith(f"error: 2 corrupt or damaged run(s) under {runs}: ")
+    assert f"{steps}: 10 rows, the episode table's steps add up to {len(table)}" in line
+    assert f"{by_seed[1] / 'run.json'}: unreadable" in line
+    assert not out.exists() and not list(tmp_path.glob(".report*"))
+    # with a third, whole run the report is made without the two, naming them in the report
+    shutil.copytree(trained, runs / "more")
+    for d in list((runs / "more").rglob("run.json")):
+        if st.read_json(d)["seed"] != 1:
+            shutil.rmtree(d.parent)
+    res = cli.invoke(app, ["report", str(runs), "--out", str(out), "--skip-bad"])
+    assert res.exit_code == 0, res.output
+    index = (out / "index.md").read_text()
+    assert f"skipped damaged run {by_seed[1]}" in index
+    assert "(damaged, skipped: " in index and "steps.parquet: 10 rows" in index
+
+
+def test_a_failing_report_leaves_the_old_one_untouched(trained, tmp_path, monkeypatch):
+    from soarbench.report import figures
+
+    out = tmp_path / "report"
+    out.mkdir()
+    (out / "README.md").write_text("notes kept beside the report\n")
+    res = cli.invoke(app, ["report", str(trained), "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    before = _snapshot(out)
+    assert "index.md" in before and "README.md" in before
+    calls = []
+
+    def fail_late(fig, d, name):  # the report dies while writing its figures
+        calls.append(name)
+        if len(calls) == 3:
+            raise OSError("disk full")
+        return real(fig, d, name)
+
+    real = figures.save
+    monkeypatch.setattr(figures, "save", fail_late)
+    with pytest.raises(OSError, match="disk full"):
+        from soarbench.report import build_report
+
+        build_report(trained, out)
+    assert _snapshot(out) == before and len(calls) == 3
+    assert [p.name for p in tmp_path.iterdir()] == ["report"]  # no half-built folder left
+
+
+def test_compare_names_damaged_and_one_sided_runs_without_a_traceback(trained, tmp_path):
+    runs, by_seed = _copy(trained, tmp_path)
+    steps = by_seed[0] / "steps.parquet"
+    steps.write_bytes(steps.read_bytes()[:200])
+    res = cli.invoke(app, ["compare", str(trained), str(runs)])
+    assert res.exit_code == 1 and res.exception is None or isinstance(res.exception, SystemExit)
+    assert f"damaged in {runs}: {steps}: unreadable Parquet" in res.output
+    rid = st.read_json(by_seed[0] / "run.json")["run_id"]
+    assert f"only in {trained}: run {rid}" in res.output
+    assert "1 of 1 shared run(s) equal" in res.output

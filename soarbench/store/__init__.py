@@ -27,14 +27,13 @@ from __future__ import annotations
 from soarbench.store.atomic import (
     atomic_write_bytes,
     atomic_write_checked_json,
-    checksum_ok,
     atomic_write_json,
+    checksum_ok,
     read_json,
     write_parquet,
 )
 from soarbench.store.check import (
     BROKEN,
-    LOCK_FILE,
     CheckpointError,
     RunDamaged,
     RunState,
@@ -61,7 +60,7 @@ from soarbench.store.liveness import (
     is_alive,
     scheduler_job_id,
 )
-from soarbench.store.lock import RunLock
+from soarbench.store.lock import RunLock, locked_elsewhere
 from soarbench.store.plan import Action, Plan, plan, plan_run, schema_mismatch
 from soarbench.store.queries import (
     apply_filters,
@@ -82,6 +81,7 @@ from soarbench.store.schemas import (
     EPISODES_FILE,
     FAILED,
     INTERRUPTED,
+    LOCK_FILE,
     RECORD,
     RUN_COLUMNS,
     RUNNING,
@@ -96,7 +96,7 @@ from soarbench.store.schemas import (
 
 __all__ = [
     "BROKEN", "LOCK_FILE", "RunDamaged", "RunLock", "RunState", "check_run", "check_runs",
-    "locate_runs", "seed_hashes", "atomic_write_checked_json", "checksum_ok",
+    "locate_runs", "seed_hashes", "locked_elsewhere", "atomic_write_checked_json", "checksum_ok",
     "plan_run", "remove_leftovers", "way_out",
     "CHECKPOINT", "COMPLETED", "EPISODES_FILE", "EPISODE_COLUMNS", "EPISODE_SCHEMA", "FAILED",
     "HEARTBEAT_S", "INTERRUPTED", "RECORD", "RUNNING", "RUN_COLUMNS", "SCHEMA_VERSION",

@@ -21,7 +21,8 @@ What a whole run holds, with k the episodes done:
   run's agent kind; ``agent.npz`` of the recorded size. The record is written after the
   checkpoint, so an unfinished run's record may say k - 1: the checkpoint's k is what counts.
 
-A RUNNING record whose job is alive is not judged: its writer is between files.
+A run whose writer is alive (a live RUNNING record, or a live lock held by another process) is
+not judged: its writer is between files.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from typing import Any
 from soarbench.store.atomic import TMP_SUFFIX, checksum_ok, read_json, read_parquet
 from soarbench.store.identity import RUN_ID_DIGITS
 from soarbench.store.liveness import is_alive
+from soarbench.store.lock import locked_elsewhere
 from soarbench.store.schemas import (
     ARRAYS_FILE,
     CHECKPOINT,
@@ -44,6 +46,7 @@ from soarbench.store.schemas import (
     COMPLETED,
     EPISODE_COLUMNS,
     EPISODES_FILE,
+    LOCK_FILE,
     META_FILE,
     PROGRESS_FILE,
     RECORD,
@@ -55,7 +58,6 @@ from soarbench.store.schemas import (
 
 BROKEN = "BROKEN"  # shown for a damaged run; never written into a record
 REQUIRED_FIELDS = ("run_id", "config_hash", "status", "seed", "episodes_done", "episodes_total")
-LOCK_FILE = "run.lock"
 
 
 class CheckpointError(RuntimeError):
@@ -323,7 +325,7 @@ def check_run(path: str | Path, deep: bool = False, now: float | None = None) ->
         state.config_hash = _hash_from_hydra(path) if logs else None
         return state
     state.config_hash = (rec or {}).get("config_hash") or _hash_from_hydra(path)
-    if rec is not None and is_alive(rec, now):
+    if (rec is not None and is_alive(rec, now)) or locked_elsewhere(path, now):
         state.alive, state.leftovers = True, []
         state.episodes_done = _int(rec.get("episodes_done")) or 0
         return state

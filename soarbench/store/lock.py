@@ -19,8 +19,8 @@ from pathlib import Path
 from typing import Any
 
 from soarbench.store.atomic import atomic_write_json, read_json
-from soarbench.store.check import LOCK_FILE
 from soarbench.store.liveness import STALE_S, holder_alive, scheduler_job_id
+from soarbench.store.schemas import LOCK_FILE
 
 _HELD: set[str] = set()  # tokens of the locks this process holds
 
@@ -30,6 +30,12 @@ def lock_alive(holder: dict[str, Any], now: float | None = None) -> bool:
     if holder.get("host") == socket.gethostname() and holder.get("pid") == os.getpid():
         return holder.get("token") in _HELD  # this process: alive while it holds it
     return holder_alive(holder, now)
+
+
+def locked_elsewhere(run_dir: str | Path, now: float | None = None) -> bool:
+    """Whether another live process holds the lock of ``run_dir``."""
+    holder = read_json(Path(run_dir) / LOCK_FILE)
+    return holder is not None and holder.get("token") not in _HELD and lock_alive(holder, now)
 
 
 class RunLock:

@@ -21,6 +21,7 @@ STEPS_DIR, STEPS_FILE, EPISODES_FILE = "steps", "steps.parquet", "episodes.parqu
 CHECKPOINT = "checkpoint"
 CHECKPOINT_TMP, CHECKPOINT_OLD = ".checkpoint.tmp", ".checkpoint.old"
 ARRAYS_FILE, META_FILE, PROGRESS_FILE = "agent.npz", "agent.json", "progress.json"
+LOCK_FILE = "run.lock"  # held by the one process writing the run
 
 TIMING_COLUMNS = ("decision_ms", "wall_s")  # the only columns two runs of one config may differ in
 
