@@ -268,3 +268,52 @@ def test_the_store_does_not_import_the_runner_agents_or_env():
             "print(','.join(bad))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
+
+
+def _other_process_lock(run_dir, **fields):
+    """A lock file as another process writes it (its token is not this process's)."""
+    holder = {"host": socket.gethostname(), "pid": os.getppid(), "token": "other",
+              "scheduler_job_id": None, "heartbeat_unix": time.time(), **fields}
+    (run_dir / st.LOCK_FILE).write_text(json.dumps(holder))
+
+
+def test_one_writer_per_run_and_the_liveness_rules_free_a_dead_holders_lock(tmp_path,
+                                                                              monkeypatch):
+    a, b = st.RunLock(tmp_path), st.RunLock(tmp_path)
+    assert a.acquire() and not b.acquire()  # one holder, even within one process
+    assert st.read_json(tmp_path / st.LOCK_FILE)["pid"] == os.getpid()
+    a.release()
+    assert not (tmp_path / st.LOCK_FILE).exists() and b.acquire()
+    b.release()
+    _other_process_lock(tmp_path)  # a live process (our parent) holds it
+    assert st.locked_elsewhere(tmp_path) and not st.RunLock(tmp_path).acquire()
+    dead = int(subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                              capture_output=True, text=True).stdout)
+    for stale in ({"pid": dead},  # its process is gone
+                  {"heartbeat_unix": time.time() - st.STALE_S - 1, "host": "elsewhere"},
+                  {"host": "elsewhere", "scheduler_job_id": "77"}):  # this job, requeued
+        monkeypatch.setenv("SLURM_JOB_ID", "77")
+        monkeypatch.delenv("SLURM_ARRAY_JOB_ID", raising=False)
+        _other_process_lock(tmp_path, **stale)
+        assert not st.locked_elsewhere(tmp_path), stale
+        c = st.RunLock(tmp_path)
+        assert c.acquire(), stale
+        assert st.read_json(tmp_path / st.LOCK_FILE)["token"] == c.token
+        assert not st.RunLock(tmp_path).acquire()  # taken over: held again
+        c.release()
+    monkeypatch.delenv("SLURM_JOB_ID")
+    _other_process_lock(tmp_path, host="elsewhere")  # a fresh foreign heartbeat: trusted
+    assert not st.RunLock(tmp_path).acquire()
+
+
+def test_a_refreshed_lock_stays_and_a_taken_over_one_is_not_released_by_its_old_holder(
+        tmp_path):
+    old = st.RunLock(tmp_path)
+    assert old.acquire()
+    first = st.read_json(tmp_path / st.LOCK_FILE)["heartbeat_unix"]
+    time.sleep(0.01)
+    old.refresh()
+    assert st.read_json(tmp_path / st.LOCK_FILE)["heartbeat_unix"] > first
+    _other_process_lock(tmp_path)  # as if another process had taken it over meanwhile
+    old.release()
+    assert st.read_json(tmp_path / st.LOCK_FILE)["token"] == "other"  # left in place
