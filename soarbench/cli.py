@@ -29,7 +29,7 @@ import sys
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, NoReturn
 
 import typer
 
@@ -47,7 +47,7 @@ class UsageError(Exception):
     """Bad input: the message is the one line shown to the user (exit code 2)."""
 
 
-def _fail(message: str) -> None:
+def _fail(message: str) -> NoReturn:
     typer.echo(f"error: {message}", err=True)
     raise typer.Exit(2)
 
@@ -89,7 +89,7 @@ def _schema_keys(path: str) -> list[str] | None:
     node = OmegaConf.structured(RunConfig)
     if path:
         node = OmegaConf.select(node, path)
-    return list(node.keys()) if isinstance(node, DictConfig) else None
+    return [str(k) for k in node.keys()] if isinstance(node, DictConfig) else None
 
 
 def explain(exc: BaseException) -> str:
@@ -121,7 +121,9 @@ def explain(exc: BaseException) -> str:
         unknown = re.search(r"Key '([^']+)' (?:is )?not in ", msg)
         if m or unknown:
             full = re.search(r"full_key: (\S+)", msg)
-            key = m.group(1) if m else full.group(1) if full else unknown.group(1)
+            hit = m or full or unknown
+            assert hit is not None  # one of m, unknown matched
+            key = hit.group(1)
             parent = key.rpartition(".")[0]
             keys = _schema_keys(parent)
             where = f"keys of {parent}" if parent else "top-level keys"
@@ -169,7 +171,6 @@ def expand_jobs(overrides: list[str]) -> tuple[list[Job], list[str], list[str]]:
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
     from soarbench import store as st
-    from soarbench.build import check
     from soarbench.config import CONF_DIR, register_configs
 
     register_configs()
@@ -177,7 +178,7 @@ def expand_jobs(overrides: list[str]) -> tuple[list[Job], list[str], list[str]]:
         parsed = OverridesParser.create().parse_overrides(overrides)
     except Exception as exc:  # noqa: BLE001 -- any parse error is bad input
         raise UsageError(explain(exc)) from exc
-    hydra_ov = [o.input_line for o in parsed if o.is_hydra_override()]
+    hydra_ov = [str(o.input_line) for o in parsed if o.is_hydra_override()]
     task = [o for o in parsed if not o.is_hydra_override()]
     try:
         batches = BasicSweeper.split_arguments(task, None)[0] if task else [[]]
@@ -190,23 +191,17 @@ def expand_jobs(overrides: list[str]) -> tuple[list[Job], list[str], list[str]]:
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3", job_name="train"):
         # Hydra's composition is the slow part (about 0.1 s a job): the jobs that differ only in
         # their seed share one composed, validated config, copied with each seed
-        groups: dict[tuple[str, ...], list[tuple[int, list[str], int | None]]] = {}
+        seeded: dict[tuple[str, ...], list[tuple[int, list[str], int]]] = {}
         for num, job_ov in enumerate(batches):
             seeds = [o.split("=", 1)[1] for o in job_ov if o.startswith("seed=")]
             rest = tuple(o for o in job_ov if not o.startswith("seed="))
             if len(seeds) == 1 and _INT.match(seeds[0]):
-                groups.setdefault(rest, []).append((num, job_ov, int(seeds[0])))
-            else:
-                groups[("#job", str(num), *job_ov)] = [(num, job_ov, None)]
-        for key, members in groups.items():
-            job_ov = members[0][1] if key[:1] == ("#job",) else list(key)
-            try:
-                base = check(compose("config", overrides=[*hydra_ov, *job_ov]))
-            except Exception as exc:  # noqa: BLE001
-                raise UsageError(explain(exc)) from exc
-            if members[0][2] is None:
-                jobs.append(Job(members[0][0], list(members[0][1]), base, st.config_hash(base)))
+                seeded.setdefault(rest, []).append((num, job_ov, int(seeds[0])))
                 continue
+            cfg = _checked(compose, [*hydra_ov, *job_ov])
+            jobs.append(Job(num, list(job_ov), cfg, st.config_hash(cfg)))
+        for rest, members in seeded.items():
+            base = _checked(compose, [*hydra_ov, *rest])
             for _, _ov, seed in members:
                 if seed < 0:
                     raise UsageError(f"seed={seed} is out of range: must be an integer >= 0")
@@ -224,7 +219,17 @@ def expand_jobs(overrides: list[str]) -> tuple[list[Job], list[str], list[str]]:
     if len(dirs) > 1:
         raise UsageError("runs_dir cannot be swept: all jobs of one command share one database")
     _check_runs_dir(Path(dirs.pop()))
-    return jobs, hydra_ov, [o.input_line for o in task]
+    return jobs, hydra_ov, [str(o.input_line) for o in task]
+
+
+def _checked(compose, overrides: list[str]):
+    """The composed config of ``overrides``, checked (build.check); UsageError if bad."""
+    from soarbench.build import check
+
+    try:
+        return check(compose("config", overrides=overrides))
+    except Exception as exc:  # noqa: BLE001 -- any composition or check error is bad input
+        raise UsageError(explain(exc)) from exc
 
 
 def sweep_name(jobs: list[Job]) -> str:
@@ -277,7 +282,8 @@ def _job_states(jobs: list[Job], runs_dir: Path, sweep_dir: Path) -> list:
             state = st.check_run(own)
             if state.config_hash in (None, j.config_hash):
                 state.config_hash = j.config_hash
-                out.append(state)
+                found: st.RunState | None = state
+                out.append(found)
                 continue
         out.append(st.check_run(path) if path is not None else None)
     return out
@@ -673,7 +679,7 @@ def compare(
             if s.broken:
                 typer.echo(f"damaged in {d}: {s.reason()}")
                 problems += 1
-            elif s.status == st.COMPLETED:
+            elif s.status == st.COMPLETED and s.config_hash:
                 done[d].add(s.config_hash)
     df = compare_run_dirs(runs_a, runs_b)
     if df.empty and not problems:

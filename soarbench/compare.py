@@ -28,7 +28,7 @@ RESULT_COLUMNS = ("run_id", "agent", "seed", "steps", "equal", "first_difference
 def _completed(runs_dir: str | Path) -> dict[str, tuple[Path, dict]]:
     # whole runs only: a damaged one is named by the caller (store.check_runs), not read here
     return {s.config_hash: (s.path, s.record) for s in st.check_runs(runs_dir)
-            if s.status == st.COMPLETED}
+            if s.status == st.COMPLETED and s.config_hash and s.record}
 
 
 def first_difference(a: pd.DataFrame, b: pd.DataFrame) -> str:

@@ -233,7 +233,7 @@ def run_episodes(cfg: RunConfig, run_id: str, env, agent, store: st.RunStore, fi
         arrays, meta = agent.state_dict()
         store.save_checkpoint(arrays, meta, {"episodes_done": k, "run_id": run_id,
                                              "next_episode": k + 1, "seed": cfg.seed})
-        wall_s += row["wall_s"]
+        wall_s += float(row["wall_s"])  # type: ignore[arg-type]  # the float set above
         store.write_record(episodes_done=k, wall_s=wall_s)
         progress.episode(k, row)
 

@@ -21,6 +21,7 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
+from soarbench import build
 from soarbench import runner as rn
 from soarbench import store as st
 from soarbench.cli import app, expand_jobs
@@ -36,10 +37,10 @@ def _cfg(seed: int, runs_dir: Path):
 
 
 def _interrupt_at_episode(k: int):
-    real = rn.build_agent
+    real = build.make_agent
 
-    def build(cfg, env):
-        agent = real(cfg, env)
+    def make_agent(cfg, lookahead):
+        agent = real(cfg, lookahead)
         begin, calls = agent.begin_episode, [0]
 
         def begin_episode(obs, info):
@@ -51,7 +52,7 @@ def _interrupt_at_episode(k: int):
         agent.begin_episode = begin_episode
         return agent
 
-    return build
+    return make_agent
 
 
 @pytest.fixture(scope="module")
@@ -66,7 +67,7 @@ def templates(tmp_path_factory) -> dict[tuple[str, int], Path]:
             out["done", seed] = root / f"done{seed}"
             assert rn.run(cfg, out["done", seed]) == st.COMPLETED
             out["part", seed] = root / f"part{seed}"
-            mp.setattr(rn, "build_agent", _interrupt_at_episode(3))
+            mp.setattr(build, "make_agent", _interrupt_at_episode(3))
             with pytest.raises(KeyboardInterrupt):
                 rn.run(cfg, out["part", seed])
             mp.undo()

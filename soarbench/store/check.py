@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from soarbench.store.atomic import TMP_SUFFIX, checksum_ok, read_json, read_parquet
+from soarbench.store.folders import iter_run_dirs
 from soarbench.store.identity import RUN_ID_DIGITS
 from soarbench.store.liveness import is_alive
 from soarbench.store.lock import locked_elsewhere
@@ -327,9 +328,9 @@ def check_run(path: str | Path, deep: bool = False, now: float | None = None) ->
     state.config_hash = (rec or {}).get("config_hash") or _hash_from_hydra(path)
     if (rec is not None and is_alive(rec, now)) or locked_elsewhere(path, now):
         state.alive, state.leftovers = True, []
-        state.episodes_done = _int(rec.get("episodes_done")) or 0
+        state.episodes_done = _int((rec or {}).get("episodes_done")) or 0
         return state
-    if not _check_record(path, rec, state.problems):
+    if rec is None or not _check_record(path, rec, state.problems):
         return state
     k = _check_checkpoint(path, rec, deep, state.problems)
     recorded = rec["episodes_done"]
@@ -338,7 +339,7 @@ def check_run(path: str | Path, deep: bool = False, now: float | None = None) ->
             state.problems.append(f"{path / RECORD}: COMPLETED with {recorded} of "
                                   f"{rec['episodes_total']} episodes")
         if k is not None and k != recorded:
-            state.problems.append(f"{checkpoint_dir(path) / PROGRESS_FILE}: checkpoint after "
+            state.problems.append(f"{path / CHECKPOINT / PROGRESS_FILE}: checkpoint after "
                                   f"episode {k}, the run completed {recorded}")
         done = recorded
     else:
@@ -346,8 +347,8 @@ def check_run(path: str | Path, deep: bool = False, now: float | None = None) ->
             state.problems.append(f"{path / CHECKPOINT}: missing, the record says {recorded} "
                                   "episode(s) done")
         if k is not None and recorded not in (k, k - 1):
-            state.problems.append(f"{checkpoint_dir(path) / PROGRESS_FILE}: checkpoint after "
-                                  f"episode {k}, the record says {recorded}")
+            state.problems.append(f"{checkpoint_dir(path) or path / CHECKPOINT}/{PROGRESS_FILE}: "
+                                  f"checkpoint after episode {k}, the record says {recorded}")
         done = k or 0
     state.episodes_done = done
     _check_logs(path, rec, done, deep, state.problems)
@@ -356,8 +357,6 @@ def check_run(path: str | Path, deep: bool = False, now: float | None = None) ->
 
 def check_runs(runs_dir: str | Path, deep: bool = False) -> list[RunState]:
     """:func:`check_run` of every run folder under ``runs_dir`` (readable record or not)."""
-    from soarbench.store.queries import iter_run_dirs
-
     now = time.time()
     return [check_run(d, deep, now) for d in iter_run_dirs(runs_dir)]
 
@@ -379,8 +378,6 @@ def remove_leftovers(state: RunState) -> list[Path]:
 def locate_runs(runs_dir: str | Path) -> dict[str, Path]:
     """config_hash -> run folder under ``runs_dir``, from the record or, when that is
     unreadable, from .hydra/config.yaml (a damaged run is still found by its hash)."""
-    from soarbench.store.queries import iter_run_dirs
-
     out: dict[str, Path] = {}
     for d in iter_run_dirs(runs_dir):
         rec = read_json(d / RECORD)

@@ -27,7 +27,9 @@ def config_dict(cfg: Any) -> dict[str, Any]:
     from omegaconf import OmegaConf
 
     c = as_run_config(cfg)
-    return OmegaConf.to_container(OmegaConf.structured(c), resolve=True)
+    data = OmegaConf.to_container(OmegaConf.structured(c), resolve=True)
+    assert isinstance(data, dict)
+    return data  # type: ignore[return-value]  # a structured config's keys are str
 
 
 def _digest(data: dict[str, Any]) -> str:

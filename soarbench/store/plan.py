@@ -98,6 +98,7 @@ def plan(record: dict[str, Any] | None, force: bool, run_dir: str | Path | None 
         return Plan(REFUSE, reason=f"{damage[0]}{more}; the run is left as it is: {way_out(rid)}")
     if force:
         return Plan(RECOMPUTE)
+    record = record or {}
     if record.get("status") == COMPLETED:
         return Plan(SKIP, int(record.get("episodes_done") or 0))
     done = int(record.get("episodes_done") or 0) if episodes_done is None else episodes_done

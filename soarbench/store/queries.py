@@ -6,9 +6,8 @@ matching runs with the run's identity columns added, ``load_config`` a run's Run
 
 from __future__ import annotations
 
-import os
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -18,29 +17,15 @@ import pyarrow as pa
 
 from soarbench.config import RUNTIME_KEYS, RunConfig, as_run_config
 from soarbench.store.atomic import read_json
+from soarbench.store.folders import iter_run_dirs
 from soarbench.store.liveness import is_alive
 from soarbench.store.rundir import RunStore
 from soarbench.store.schemas import (
-    CHECKPOINT,
     EPISODE_COLUMNS,
     RECORD,
     RUN_COLUMNS,
     STEP_COLUMNS,
-    STEPS_DIR,
 )
-
-_SKIP_DIRS = {STEPS_DIR, CHECKPOINT, ".hydra", ".submitit"}
-
-
-def iter_run_dirs(runs_dir: str | Path = "runs") -> Iterator[Path]:
-    """Every folder under ``runs_dir`` holding a run.json (sorted; log folders not entered)."""
-    root = Path(runs_dir)
-    if not root.is_dir():
-        return
-    for dirpath, dirnames, filenames in os.walk(root):
-        dirnames[:] = sorted(d for d in dirnames if d not in _SKIP_DIRS and not d.startswith("."))
-        if RECORD in filenames:
-            yield Path(dirpath)
 
 
 def index_runs(runs_dir: str | Path = "runs") -> dict[str, tuple[Path, dict[str, Any]]]:

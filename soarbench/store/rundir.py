@@ -180,7 +180,7 @@ class RunStore:
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir()
         buf = io.BytesIO()
-        np.savez(buf, **arrays)
+        np.savez(buf, **arrays)  # type: ignore[arg-type]  # numpy's stub: **kwds are arrays
         data = buf.getvalue()
         atomic_write_bytes(tmp / ARRAYS_FILE, data)
         meta_text = (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode()

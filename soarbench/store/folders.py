@@ -1,0 +1,22 @@
+"""Where the runs are: every folder under a root that holds a run record."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+from soarbench.store.schemas import CHECKPOINT, RECORD, STEPS_DIR
+
+_SKIP_DIRS = {STEPS_DIR, CHECKPOINT, ".hydra", ".submitit"}
+
+
+def iter_run_dirs(runs_dir: str | Path = "runs") -> Iterator[Path]:
+    """Every folder under ``runs_dir`` holding a run.json (sorted; log folders not entered)."""
+    root = Path(runs_dir)
+    if not root.is_dir():
+        return
+    for dirpath, dirnames, filenames in os.walk(root):
+        dirnames[:] = sorted(d for d in dirnames if d not in _SKIP_DIRS and not d.startswith("."))
+        if RECORD in filenames:
+            yield Path(dirpath)
