@@ -260,7 +260,7 @@ def test_runs_report_and_fit_hypers_refuse_bad_paths(tmp_path):
     res = runner.invoke(app, ["report", str(tmp_path), "--out", str(f / "report")])
     assert "lies under the file" in _one_error_line(res)
     res = runner.invoke(app, ["fit-hypers", str(tmp_path), "--n-starts", "0"])
-    assert "--n-starts 0" in _one_error_line(res)
+    assert "--n-starts=0 is out of range" in _one_error_line(res)
     run = tmp_path / "run"
     run.mkdir()
     (run / "run.json").write_text("{}")

@@ -330,7 +330,7 @@ def check_run(path: str | Path, deep: bool = False, now: float | None = None) ->
         state.alive, state.leftovers = True, []
         state.episodes_done = _int((rec or {}).get("episodes_done")) or 0
         return state
-    if rec is None or not _check_record(path, rec, state.problems):
+    if not _check_record(path, rec, state.problems) or rec is None:
         return state
     k = _check_checkpoint(path, rec, deep, state.problems)
     recorded = rec["episodes_done"]
