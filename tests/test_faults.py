@@ -203,6 +203,10 @@ def test_leftover_temporary_files_are_listed_and_cleaned_alone(templates, tmp_pa
     assert {p for p in (runs / "a").rglob("*")} == keep  # only the temporary files went
     res = cli.invoke(app, ["verify", str(runs)])
     assert res.exit_code == 0 and "1 run(s) checked, 0 problem(s)" in res.output
+    for f in junk:  # a train that skips the COMPLETED run removes them too, under its lock
+        f.write_bytes(b"half")
+    assert rn.run(_cfg(0, tmp_path), runs / "a") == st.COMPLETED
+    assert {p for p in (runs / "a").rglob("*")} == keep
 
 
 def test_verify_names_every_damaged_run_and_dead_records(templates, tmp_path):
