@@ -374,6 +374,9 @@ def validate(cfg: Any) -> RunConfig:
                "must lie in [0, env.box_m]")
         _check(_finite(hi) and lo <= hi <= e.box_m, f"env.{hi_key}", hi,
                f"must lie in [env.{lo_key}, env.box_m]")
+    _check(f.stall_speed_mps <= e.start_airspeed_mps <= f.max_airspeed_mps,
+           "env.start_airspeed_mps", e.start_airspeed_mps,
+           "must lie in [airframe.stall_speed_mps, airframe.max_airspeed_mps]")
     _non_negative("env.stall_penalty_frac", e.stall_penalty_frac)
     _non_negative("env.crash_penalty_mult", e.crash_penalty_mult)
     return c

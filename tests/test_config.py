@@ -153,6 +153,8 @@ def test_unknown_keys_and_wrong_types_fail_at_composition(compose_cfg, override)
     ("env.substep_s=2.0", "env.substep_s"),
     ("env.start_alt_max_m=400", "env.start_alt_max_m"),
     ("airframe.stall_speed_mps=40", "airframe.stall_speed_mps"),
+    ("env.start_airspeed_mps=5", "env.start_airspeed_mps"),  # below the stall speed
+    ("env.start_airspeed_mps=40", "env.start_airspeed_mps"),  # above the maximum airspeed
 ])
 def test_range_checks_name_the_key_and_what_is_allowed(compose_cfg, override, key):
     cfg = compose_cfg(override)

@@ -26,6 +26,9 @@ from soarbench import runner as rn
 from soarbench import store as st
 from soarbench.cli import app, expand_jobs
 
+# In `make test` (about a minute), not in the 30-second fast tier.
+pytestmark = pytest.mark.slow
+
 cli = CliRunner()
 ARGS = ["agent=epsilon_greedy", "experiment=quick", "experiment.episodes=3",
         "experiment.max_steps=12"]
