@@ -50,6 +50,7 @@ from soarbench.report.data import ReportError, RunSet, load_config_dict, load_ru
 from soarbench.report.html import Section, config_text, write_index
 from soarbench.report.stats import BOOTSTRAP_RESAMPLES
 from soarbench.report.value import load_q_values
+from soarbench.store.liveness import pid_exists
 
 __all__ = ["ReportError", "ReportResult", "build_report"]
 
@@ -165,22 +166,12 @@ def _building_dir(final: Path) -> Path:
     final.parent.mkdir(parents=True, exist_ok=True)
     for old in final.parent.glob(f".{final.name}.building-*"):
         pid = old.name.rsplit("-", 1)[-1]
-        if pid.isdigit() and not _pid_exists(int(pid)):
+        if pid.isdigit() and not pid_exists(int(pid)):
             shutil.rmtree(old, ignore_errors=True)  # left by a killed report
     out = final.parent / f".{final.name}.building-{os.getpid()}"
     shutil.rmtree(out, ignore_errors=True)
     out.mkdir()
     return out
-
-
-def _pid_exists(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
 
 
 INCOMPLETE_MARKER = ".report-incomplete"

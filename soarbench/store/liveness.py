@@ -21,8 +21,11 @@ STALE_S = 60.0  # a heartbeat older than this counts as dead
 def pid_alive(pid: int) -> bool:
     """Whether process ``pid`` of this host exists (this process itself counts as not alive:
     it is starting the run, so a recorded attempt under its pid has ended)."""
-    if pid == os.getpid():
-        return False
+    return pid != os.getpid() and pid_exists(pid)
+
+
+def pid_exists(pid: int) -> bool:
+    """Whether a process ``pid`` exists on this host (signal 0; another user's counts)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
