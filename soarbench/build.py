@@ -2,7 +2,8 @@
 
 Everything below this module takes plain constructor arguments and never reads a config node;
 everything above it (runner, report, CLI) asks this module for objects. The agent-specific checks
-that need the agents' own code (the look-ahead depth, the expert's constants) live here too, so the
+that need the agents' own code (the look-ahead depth, the expert's constants, a constant
+policy's action) live here too, so the
 CLI can run them on every job before anything is launched (:func:`check`).
 
 - :func:`make_env`: ``SoaringEnv`` from ``thermal``, ``airframe``, ``env`` and ``experiment``.
@@ -53,6 +54,14 @@ def check(cfg: Any) -> RunConfig:
             ) from None
     if a.kind == "expert":
         _check_expert_constants(dict(a.params))
+    if a.kind == "constant":
+        from soarbench.physics.glider import N_ACTIONS
+
+        ok = isinstance(a.action, int) and not isinstance(a.action, bool)
+        if not (ok and 0 <= a.action < N_ACTIONS):
+            raise ConfigError(
+                f"agent.action={a.action!r} is out of range: agent.kind=constant needs an integer "
+                f"in 0..{N_ACTIONS - 1} (3 * roll_index + pitch_index; 4 flies straight)")
     return c
 
 
@@ -114,6 +123,10 @@ def make_agent(cfg: RunConfig, lookahead):
 
         centre_xy_m = (cfg.thermal.centre_x_m, cfg.thermal.centre_y_m)
         return ExpertAgent(centre_xy_m, EnvParams(**asdict(cfg.env)), dict(a.params), rng)
+    if a.kind == "constant":
+        from soarbench.agents.reference import ConstantAgent
+
+        return ConstantAgent(int(a.action), rng)
 
     from soarbench.agents.sarsa import GPSarsaAgent
     from soarbench.gp import ExactGP, SparseGP, SquaredExponential

@@ -127,7 +127,7 @@ class AgentConfig:
     """A learner or reference policy (paper sections 2, 4-6; docs/design.md section 3)."""
 
     name: str = MISSING  # config name: egp_full, igp_full, egp_greedy, sparse_egp, epsilon_greedy
-    kind: str = "gp_sarsa"  # "gp_sarsa" (Algorithm 1), "random" or "expert" (reference policies)
+    kind: str = "gp_sarsa"  # "gp_sarsa" (Algorithm 1); "random", "expert", "constant" (references)
     selection: str = "energy"  # "energy" (w_e, eqs. 17-19), "time" (w_t, eq. 15) or "epsilon"
     rollout: str = "full"  # "full" (eq. 12), "greedy" (eq. 20) or "none"
     gp_kind: str = "exact"  # "exact" or "sparse" (Csato-Opper, section 6.2)
@@ -147,6 +147,8 @@ class AgentConfig:
     info_scale: float = added_later(neutral=1.0)  # multiplies the information weight w_e or w_t
     # (0: the zero-information twin, greedy on Qbar with the same look-ahead logged)
     params: dict[str, Any] = field(default_factory=dict)  # extra constants of reference policies
+    # the one action of agent.kind=constant, 0..8 = 3 * roll_index + pitch_index (None otherwise)
+    action: int | None = added_later(neutral=None)
 
 
 @dataclass
@@ -182,7 +184,7 @@ CONF_DIR = str(Path(__file__).resolve().parent / "conf")  # YAML shipped as pack
 SCHEMA_NAME = "run_schema"  # name of the typed root schema in Hydra's ConfigStore
 RUNTIME_KEYS = ("runs_dir", "force", "blas_threads")  # say how to run, not what: never hashed
 
-AGENT_KINDS = ("gp_sarsa", "random", "expert")
+AGENT_KINDS = ("gp_sarsa", "random", "expert", "constant")
 SELECTIONS = ("energy", "time", "epsilon")
 ROLLOUTS = ("full", "greedy", "none")
 GP_KINDS = ("exact", "sparse")
@@ -316,6 +318,9 @@ def validate(cfg: Any) -> RunConfig:
         _positive("agent.beta_tol", a.beta_tol)
     _one_of("agent.sparse_score", a.sparse_score, SPARSE_SCORES)
     _non_negative("agent.info_scale", a.info_scale)
+    if a.kind != "constant":  # the range of a constant's action is build.check's (N_ACTIONS)
+        _check(a.action is None, "agent.action", a.action,
+               "only agent.kind=constant takes an action (leave it unset)")
 
     g = c.gp
     _check(len(g.length_scales) == N_GP_INPUTS, "gp.length_scales", list(g.length_scales),

@@ -1,4 +1,4 @@
-"""Reference policies that do not learn: a uniform random pilot and a scripted expert.
+"""Reference policies that do not learn: a uniform random pilot, a scripted expert, constants.
 
 ### Description
 Both follow the Agent protocol of the learners so the runner, store and report treat them alike.
@@ -7,6 +7,9 @@ Both follow the Agent protocol of the learners so the runner, store and report t
   floor that any learner should beat.
 - ``ExpertAgent``: wraps ``soarbench.agents.expert.expert_action`` (a scripted thermalling
   pilot that knows the thermal centre, docs/physics.md section 6); a ceiling of sorts.
+- ``ConstantAgent``: one fixed action, whatever it sees (``agent=constant_straight`` and the other
+  ``constant_*`` presets). The trivial policies a learner must beat on any honest measure: flying
+  straight through the core scores well on the paper's energy gain per step.
 
 ### Reported per decision
 q_value, info_value and omega are NaN (not defined); decision_ms is timed; ``n_obs`` counts the
@@ -111,3 +114,25 @@ class ExpertAgent(_ReferenceAgent):
         return int(
             self._expert_action(info["state"], self.centre_xy_m, self.env_params, **self.constants)
         )
+
+
+class ConstantAgent(_ReferenceAgent):
+    """The same action at every step.
+
+    Parameters
+    ----------
+    action : 0..8 = 3 * roll_index + pitch_index (4: straight; 5: straight, pitch up; 8: roll
+        right and pitch up, a hard right turn once the bank saturates).
+    rng : unused by the policy; kept so that every agent carries a seeded generator.
+    """
+
+    kind = "constant"
+
+    def __init__(self, action: int, rng: np.random.Generator):
+        if not 0 <= int(action) < N_ACTIONS:
+            raise ValueError(f"action must be in 0..{N_ACTIONS - 1}, got {action!r}")
+        super().__init__(rng)
+        self.action = int(action)
+
+    def _act(self, obs: np.ndarray, info: dict) -> int:
+        return self.action

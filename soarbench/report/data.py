@@ -22,7 +22,8 @@ import pandas as pd
 
 from soarbench import store
 
-REFERENCE_KINDS = ("random", "expert")  # reference policies: drawn dashed, "(not learning)"
+# reference policies: drawn dashed, "(not learning)", reference rows in every table
+REFERENCE_KINDS = ("random", "expert", "constant")
 EPISODE_COLUMNS = (
     "run_id", "episode", "steps", "total_reward", "mean_reward_per_step",
     "mean_energy_gain_per_step", "termination", "n_obs", "bv_size", "start_x_m", "start_y_m",
@@ -41,7 +42,7 @@ class Group:
 
     group_hash: str
     agent: str  # the agent's config name (run.json "agent")
-    kind: str  # agent.kind: "gp_sarsa", "random" or "expert"
+    kind: str  # agent.kind: "gp_sarsa", or a reference policy's ("random", "expert", "constant")
     label: str  # unique display label
     runs: pd.DataFrame  # one row per COMPLETED trial: run_id, seed, path, ...
     episodes: pd.DataFrame  # episode-table rows of those trials
@@ -50,7 +51,7 @@ class Group:
 
     @property
     def reference(self) -> bool:
-        """A reference policy (random / expert), not a learner."""
+        """A reference policy (random, expert, a constant), not a learner."""
         return self.kind in REFERENCE_KINDS or self.agent in REFERENCE_KINDS
 
     @property
@@ -235,7 +236,12 @@ def load_runset(runs_dir: str | Path, skip_bad: bool = False,
 
 
 def _label(groups: list[Group]) -> None:
-    """Agent name as the label; a short group hash appended where one agent has several groups."""
+    """Agent name as the label; where one agent has several groups, a constant policy's action
+    (``agent=constant agent.action=K``) or else a short group hash is appended."""
     names = pd.Series([g.agent for g in groups])
     for g, dup in zip(groups, names.duplicated(keep=False), strict=True):
-        g.label = f"{g.agent} [{g.group_hash[:8]}]" if dup else g.agent
+        action = g.config.get("action")
+        if dup and g.kind == "constant" and action is not None:
+            g.label = f"{g.agent} [action {action}]"
+        else:
+            g.label = f"{g.agent} [{g.group_hash[:8]}]" if dup else g.agent
