@@ -18,7 +18,12 @@ def _register_env() -> None:
     except ImportError:  # the package's own CLI never needs it before building an env
         return
     if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="soarbench.env:SoaringEnv")
+        from gymnasium.envs.registration import WrapperSpec
+
+        # outside Gymnasium's TimeLimit: hands make(..., max_episode_steps=K) to the env's own cap
+        cap = WrapperSpec("StepCapFromTimeLimit", "soarbench.env:StepCapFromTimeLimit", {})
+        gymnasium.register(id=ENV_ID, entry_point="soarbench.env:SoaringEnv",
+                           additional_wrappers=(cap,))
 
 
 _register_env()

@@ -55,6 +55,18 @@ outside [0, box], terminated), ``timeout`` (``max_steps`` steps, truncated).
 - ``airframe``: :class:`Airframe` (default the SBXC of the paper's Table 3)
 - ``params``: :class:`EnvParams` (default the values of docs/physics.md)
 - ``max_steps``: step cap per episode (default 500)
+- ``render_mode``: None or ``"rgb_array"``
+
+``gymnasium.make(ENV_ID, max_episode_steps=K)`` sets the env's own step cap to K (the
+registration adds :class:`StepCapFromTimeLimit` outside Gymnasium's ``TimeLimit``), so an episode
+cut at K steps ends as ``timeout`` like one cut at the env's own cap.
+
+## Rendering
+
+``render_mode="rgb_array"``: ``render()`` returns an (H, W, 3) uint8 top view of the box: the
+thermal's core axis and its ring of radius R (zero updraft), the track of the current episode, the
+glider's position coloured by altitude, with episode, step and altitude written in. Drawn with
+matplotlib's Agg canvas (no screen), so ``gymnasium.wrappers.RecordVideo`` records it.
 
 ## Info
 
@@ -150,7 +162,7 @@ class LookaheadModel:
 class SoaringEnv(gym.Env):
     """Glider in a thermal; see the module docstring."""
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}  # 10 steps of 1 s per second
 
     def __init__(
         self,
@@ -160,15 +172,17 @@ class SoaringEnv(gym.Env):
         max_steps: int = 500,
         render_mode: str | None = None,
     ) -> None:
-        if render_mode is not None:
-            raise ValueError("SoaringEnv has no render modes")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode={render_mode!r}: SoaringEnv renders only 'rgb_array'")
         if max_steps < 1:
             raise ValueError("max_steps must be at least 1")
         self.thermal = ToroidalThermal() if thermal is None else thermal
         self.airframe = Airframe() if airframe is None else airframe
         self.params = EnvParams() if params is None else params
         self.max_steps = int(max_steps)
-        self.render_mode = None
+        self.render_mode = render_mode
+        self._track_xy_m: list[np.ndarray] = []  # positions of the current episode (rendering)
+        self._canvas: Any = None  # the Agg figure, made on the first render()
         self.model = GliderModel(self.airframe, self.params, wind=self.thermal)
         self.centre_xy_m = np.asarray(self.thermal.centre_m, dtype=np.float64)[:2].copy()
 
@@ -268,6 +282,7 @@ class SoaringEnv(gym.Env):
         self.steps = 0
         self.state = self.start_state(self.trial_seed, episode)
         self._done = False
+        self._track_xy_m = [self.state[:2].copy()]
         return self._obs(), self._info(False, False, "", 0.0)
 
     def step(self, action):
@@ -279,6 +294,7 @@ class SoaringEnv(gym.Env):
         e_before = float(specific_energy_jpkg(self.state, g))
         self.state = self.model.step(self.state[None, :], np.array([int(action)]))[0]
         self.steps += 1
+        self._track_xy_m.append(self.state[:2].copy())
         e_after = float(specific_energy_jpkg(self.state, g))
 
         stall = bool(self.state[3] < self.airframe.stall_speed_mps)
@@ -292,3 +308,98 @@ class SoaringEnv(gym.Env):
         info = self._info(stall, crash, termination, gain)
         return self._obs(), float(reward), terminated, truncated, info
 
+
+    def render(self) -> np.ndarray | None:
+        """The top view as an (H, W, 3) uint8 array (``render_mode="rgb_array"``), else None."""
+        if self.render_mode != "rgb_array":
+            return None
+        if self._canvas is None:
+            self._canvas = _TopView(self.params.box_m, self.centre_xy_m,
+                                    getattr(self.thermal, "radius_m", None))
+        state = self.start_state(0, 1) if self.state is None else self.state
+        track = np.array(self._track_xy_m) if self._track_xy_m else state[None, :2]
+        return self._canvas.draw(track, state, self.episode, self.steps)
+
+    def close(self) -> None:
+        self._canvas = None
+        super().close()
+
+
+class _TopView:
+    """A persistent matplotlib Agg figure of the box seen from above; ``draw`` updates it."""
+
+    SIZE_PX = 480
+
+    def __init__(self, box_m: float, centre_xy_m: np.ndarray, ring_radius_m: float | None):
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+        from matplotlib.patches import Circle
+
+        self.box_m = box_m
+        dpi = 80
+        fig = Figure(figsize=(self.SIZE_PX / dpi, self.SIZE_PX / dpi), dpi=dpi)
+        self.canvas = FigureCanvasAgg(fig)
+        ax = fig.add_axes((0.1, 0.08, 0.85, 0.85))
+        ax.set_xlim(0.0, box_m)
+        ax.set_ylim(0.0, box_m)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x east (m)")
+        ax.set_ylabel("y north (m)")
+        ax.plot(*centre_xy_m, marker="+", color="tab:red", markersize=12)  # the core axis
+        if ring_radius_m is not None:
+            ax.add_patch(Circle(tuple(centre_xy_m), ring_radius_m, fill=False, color="tab:red",
+                                linestyle="--", linewidth=1.0))
+        (self.track,) = ax.plot([], [], color="tab:blue", linewidth=1.5)
+        (self.glider,) = ax.plot([], [], marker="o", markersize=8, linestyle="none")
+        self.text = ax.set_title("")
+        self.cmap = _altitude_colours()
+
+    def draw(self, track_xy_m: np.ndarray, state: np.ndarray, episode: int, step: int
+             ) -> np.ndarray:
+        self.track.set_data(track_xy_m[:, 0], track_xy_m[:, 1])
+        self.glider.set_data([state[0]], [state[1]])
+        self.glider.set_color(self.cmap(float(np.clip(state[2] / self.box_m, 0.0, 1.0))))
+        self.text.set_text(f"episode {episode}  step {step}  altitude {state[2]:.0f} m")
+        self.canvas.draw()
+        return np.asarray(self.canvas.buffer_rgba())[..., :3].copy()
+
+
+def _altitude_colours():
+    from matplotlib import colormaps
+
+    return colormaps["viridis"]
+
+
+class StepCapFromTimeLimit(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Makes ``gymnasium.make(..., max_episode_steps=K)`` set the env's own step cap to K.
+
+    The registration puts this wrapper outside Gymnasium's ``TimeLimit``; it reads the limit from
+    there and hands it to :class:`SoaringEnv`, so an episode cut at K steps is labelled
+    ``timeout`` (``info["termination"]``, the episode table) instead of ending unnamed. Without a
+    ``TimeLimit`` it changes nothing.
+    """
+
+    def __init__(self, env: gym.Env):
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.Wrapper.__init__(self, env)
+        limit = _time_limit_of(env)
+        if limit is not None:
+            soaring = env.unwrapped
+            asked = (soaring.spec.kwargs if soaring.spec is not None else {}).get("max_steps")
+            if asked is not None and int(asked) != limit:
+                raise ValueError(f"max_steps={asked} and max_episode_steps={limit} disagree: "
+                                 "give one of them")
+            if limit < 1:
+                raise ValueError("max_episode_steps must be at least 1")
+            soaring.max_steps = int(limit)
+
+
+def _time_limit_of(env: gym.Env) -> int | None:
+    """``max_episode_steps`` of the outermost ``TimeLimit`` around ``env``, or None."""
+    from gymnasium.wrappers import TimeLimit
+
+    while isinstance(env, gym.Wrapper):
+        if isinstance(env, TimeLimit):
+            return int(env._max_episode_steps)
+        env = env.env
+    return None
