@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from soarbench.config import ConfigError, RunConfig, validate
+from soarbench.config import SB3_KINDS, ConfigError, RunConfig, validate
 from soarbench.store import CheckpointError
 
 # The agent's generator: SeedSequence(seed, spawn_key=(7,)). The spawn key keeps it apart from
@@ -54,6 +54,10 @@ def check(cfg: Any) -> RunConfig:
             ) from None
     if a.kind == "expert":
         _check_expert_constants(dict(a.params))
+    if a.kind in SB3_KINDS:
+        why = sb3_missing_reason()
+        if why:
+            raise ConfigError(f"agent.kind={a.kind!r} is out of range here: {why}")
     if a.kind == "constant":
         from soarbench.physics.glider import N_ACTIONS
 
@@ -63,6 +67,19 @@ def check(cfg: Any) -> RunConfig:
                 f"agent.action={a.action!r} is out of range: agent.kind=constant needs an integer "
                 f"in 0..{N_ACTIONS - 1} (3 * roll_index + pitch_index; 4 flies straight)")
     return c
+
+
+SB3_EXTRA = "pip install -e '.[rl]' (or: make install-rl)"
+
+
+def sb3_missing_reason() -> str | None:
+    """Why the deep-RL baselines cannot run here (torch or stable-baselines3 missing), or None."""
+    import importlib.util
+
+    for module, package in (("torch", "torch"), ("stable_baselines3", "stable-baselines3")):
+        if importlib.util.find_spec(module) is None:
+            return f"{package} is not installed; the deep-RL baselines need the extra: {SB3_EXTRA}"
+    return None
 
 
 def _check_expert_constants(params: dict[str, Any]) -> None:
@@ -112,6 +129,9 @@ def agent_rng(seed: int) -> np.random.Generator:
 def make_agent(cfg: RunConfig, lookahead):
     """The configured agent, planning on ``lookahead`` (the env's ``lookahead_model()``)."""
     a, g = cfg.agent, cfg.gp
+    if a.kind in SB3_KINDS:
+        raise ValueError(f"agent.kind={a.kind!r} is a deep-RL baseline: it trains in SB3's own "
+                         "loop (soarbench.sb3_runner), not as a step-by-step agent")
     rng = agent_rng(cfg.seed)
     if a.kind == "random":
         from soarbench.agents.reference import RandomAgent

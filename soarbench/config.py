@@ -123,11 +123,27 @@ class GPConfig:
 
 
 @dataclass
+class SB3Config:
+    """A deep-RL baseline (stable-baselines3 PPO or DQN, ``agent.kind=ppo|dqn``): budget, schedule
+    and the algorithm's keyword arguments. Untuned: ``hyperparams`` empty means SB3's defaults."""
+
+    total_steps: int = 200_000  # training budget in env steps (SB3 ends the rollout under way)
+    eval_every: int = 10_000  # env steps between evaluations of the deterministic policy
+    eval_starts: int = 50  # held-out starts per evaluation: episodes 1..n of trial eval_trial_seed
+    final_eval_starts: int = 500  # held-out starts of the evaluation after the last step
+    eval_trial_seed: int = 1_000_000  # trial seed of the held-out starts (no protocol run uses it)
+    checkpoint_every: int = 10_000  # env steps between checkpoints (PPO: at a rollout's end)
+    normalize: bool = True  # SB3's VecNormalize on observations and rewards, its defaults
+    hyperparams: dict[str, Any] = field(default_factory=dict)  # SB3 keyword arguments
+
+
+@dataclass
 class AgentConfig:
     """A learner or reference policy (paper sections 2, 4-6; docs/design.md section 3)."""
 
     name: str = MISSING  # config name: egp_full, igp_full, egp_greedy, sparse_egp, epsilon_greedy
-    kind: str = "gp_sarsa"  # "gp_sarsa" (Algorithm 1); "random", "expert", "constant" (references)
+    kind: str = "gp_sarsa"  # "gp_sarsa" (Algorithm 1); "random", "expert", "constant" (references);
+    # "ppo", "dqn" (deep-RL baselines, stable-baselines3: their settings are agent.sb3)
     selection: str = "energy"  # "energy" (w_e, eqs. 17-19), "time" (w_t, eq. 15) or "epsilon"
     rollout: str = "full"  # "full" (eq. 12), "greedy" (eq. 20) or "none"
     gp_kind: str = "exact"  # "exact" or "sparse" (Csato-Opper, section 6.2)
@@ -149,6 +165,7 @@ class AgentConfig:
     params: dict[str, Any] = field(default_factory=dict)  # extra constants of reference policies
     # the one action of agent.kind=constant, 0..8 = 3 * roll_index + pitch_index (None otherwise)
     action: int | None = added_later(neutral=None)
+    sb3: SB3Config | None = added_later(neutral=None)  # agent.kind=ppo|dqn only
 
 
 @dataclass
@@ -184,7 +201,8 @@ CONF_DIR = str(Path(__file__).resolve().parent / "conf")  # YAML shipped as pack
 SCHEMA_NAME = "run_schema"  # name of the typed root schema in Hydra's ConfigStore
 RUNTIME_KEYS = ("runs_dir", "force", "blas_threads")  # say how to run, not what: never hashed
 
-AGENT_KINDS = ("gp_sarsa", "random", "expert", "constant")
+SB3_KINDS = ("ppo", "dqn")  # deep-RL baselines: a step budget, their own loop (sb3_runner)
+AGENT_KINDS = ("gp_sarsa", "random", "expert", "constant", *SB3_KINDS)
 SELECTIONS = ("energy", "time", "epsilon")
 ROLLOUTS = ("full", "greedy", "none")
 GP_KINDS = ("exact", "sparse")
@@ -279,6 +297,15 @@ def _unit(key: str, value: float, lo_open: bool = False) -> None:
     _check(ok, key, value, "must lie in " + ("(0, 1]" if lo_open else "[0, 1]"))
 
 
+def _validate_sb3(seed: int, b: SB3Config) -> None:
+    for key in ("total_steps", "eval_every", "eval_starts", "final_eval_starts",
+                "checkpoint_every"):
+        v = getattr(b, key)
+        _check(isinstance(v, int) and v >= 1, f"agent.sb3.{key}", v, "must be an integer >= 1")
+    _check(b.eval_trial_seed >= 0 and b.eval_trial_seed != seed, "agent.sb3.eval_trial_seed",
+           b.eval_trial_seed, f"must be an integer >= 0 other than seed={seed} (held-out starts)")
+
+
 def validate(cfg: Any) -> RunConfig:
     """Check every range the schema's types cannot express; return the config as a RunConfig.
 
@@ -321,6 +348,12 @@ def validate(cfg: Any) -> RunConfig:
     if a.kind != "constant":  # the range of a constant's action is build.check's (N_ACTIONS)
         _check(a.action is None, "agent.action", a.action,
                "only agent.kind=constant takes an action (leave it unset)")
+    if a.kind in SB3_KINDS:
+        _check(a.sb3 is not None, "agent.sb3", a.sb3, f"agent.kind={a.kind} needs its sb3 node")
+        _validate_sb3(c.seed, a.sb3)
+    else:
+        _check(a.sb3 is None, "agent.sb3", a.sb3,
+               "only agent.kind=" + "|".join(SB3_KINDS) + " takes an sb3 node (leave it unset)")
 
     g = c.gp
     _check(len(g.length_scales) == N_GP_INPUTS, "gp.length_scales", list(g.length_scales),

@@ -309,6 +309,19 @@ class SoaringEnv(gym.Env):
         return self._obs(), float(reward), terminated, truncated, info
 
 
+    def episode_state(self) -> dict[str, Any]:
+        """Where the env stands (trial, episode, step, glider state) as plain data, so a
+        checkpoint taken mid-episode can put it back with :meth:`set_episode_state`."""
+        return {"trial_seed": self.trial_seed, "episode": self.episode, "steps": self.steps,
+                "state": None if self.state is None else [float(v) for v in self.state],
+                "done": self._done, "track_xy_m": [list(map(float, p)) for p in self._track_xy_m]}
+
+    def set_episode_state(self, d: dict[str, Any]) -> None:
+        self.trial_seed = None if d["trial_seed"] is None else int(d["trial_seed"])
+        self.episode, self.steps, self._done = int(d["episode"]), int(d["steps"]), bool(d["done"])
+        self.state = None if d["state"] is None else np.array(d["state"], dtype=np.float64)
+        self._track_xy_m = [np.array(p, dtype=np.float64) for p in d.get("track_xy_m", [])]
+
     def render(self) -> np.ndarray | None:
         """The top view as an (H, W, 3) uint8 array (``render_mode="rgb_array"``), else None."""
         if self.render_mode != "rgb_array":

@@ -44,20 +44,14 @@ from typing import Any
 
 import hydra
 import numpy as np
-import pyarrow as pa
 from omegaconf import DictConfig
 
 from soarbench import build
 from soarbench import store as st
-from soarbench.agents import empty_decision
-from soarbench.config import CONF_DIR, RunConfig, register_configs
+from soarbench.config import CONF_DIR, SB3_KINDS, RunConfig, register_configs
+from soarbench.steplog import DECISION_DEFAULTS, STATE_COLUMNS, StepLog  # noqa: F401 (re-exported)
 
 log = logging.getLogger("soarbench.runner")
-
-STATE_COLUMNS = ("x_m", "y_m", "alt_m", "airspeed_mps", "bank_rad", "gamma_rad", "heading_rad")
-# decision record keys logged per step, with the value an agent that does not report one gets
-DECISION_DEFAULTS = {k: v for k, v in empty_decision().items() if k != "n_train"}
-
 
 EXIT_SIGTERM = 143  # 128 + SIGTERM, the shell's code for a process stopped by SIGTERM
 
@@ -68,51 +62,6 @@ class Interrupted(BaseException):
     A BaseException, like KeyboardInterrupt: it passes Hydra's and the launchers' ``except
     Exception`` (no traceback report, no next job of a sweep) up to the command line.
     """
-
-
-# ---------------------------------------------------------------------------------------------
-# Logging one episode
-# ---------------------------------------------------------------------------------------------
-
-class StepLog:
-    """Column buffers for the transitions of one episode, turned into one Arrow table."""
-
-    def __init__(self, run_id: str, episode: int, max_steps: int, commands: np.ndarray):
-        self.run_id, self.episode, self.n = run_id, episode, 0
-        self.commands = np.asarray(commands, dtype=np.int8)
-        self.cols = {f.name: np.zeros(max_steps, dtype=f.type.to_pandas_dtype())
-                     for f in st.STEP_SCHEMA if f.name not in ("run_id", "termination")}
-        self.termination = [""] * max_steps
-
-    def add(self, action: int, reward: float, info: dict[str, Any],
-            decision: dict[str, Any], n_obs: int) -> None:
-        i = self.n
-        if i >= len(self.termination):
-            raise RuntimeError(f"the environment ran past max_steps={i} without truncating")
-        c = self.cols
-        c["episode"][i], c["step"][i] = self.episode, i + 1
-        state = np.asarray(info["state"], dtype=np.float64)
-        for j, name in enumerate(STATE_COLUMNS):
-            c[name][i] = state[j]
-        for name in ("r_therm_m", "psi_therm_rad", "w_up_mps", "energy_jpkg",
-                     "energy_gain_jpkg"):
-            c[name][i] = info[name]
-        c["stall"][i], c["crash"][i] = bool(info["stall"]), bool(info["crash"])
-        self.termination[i] = str(info["termination"])
-        c["action"][i] = action
-        c["roll_cmd"][i], c["pitch_cmd"][i] = self.commands[action]
-        c["reward"][i] = reward
-        for key, default in DECISION_DEFAULTS.items():
-            c[key][i] = decision.get(key, default)
-        c["n_obs"][i] = n_obs
-        self.n = i + 1
-
-    def table(self) -> pa.Table:
-        n = self.n
-        arrays = {"run_id": pa.array([self.run_id] * n, pa.string())}
-        arrays.update({k: v[:n] for k, v in self.cols.items()})
-        arrays["termination"] = pa.array(self.termination[:n], pa.string())
-        return pa.table({name: arrays[name] for name in st.STEP_COLUMNS}, schema=st.STEP_SCHEMA)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -314,9 +263,12 @@ def _run_locked(c: RunConfig, run_dir: Path, lock: st.RunLock, overrides: list[s
     try:
         # built and restored before any log is touched: a checkpoint this code cannot restore
         # leaves the run as it was
-        env, agent = build.make_env_and_agent(c)
-        if ckpt is not None:
-            build.restore_agent(agent, ckpt[0], ckpt[1], run_dir)
+        if c.agent.kind in SB3_KINDS:  # SB3's own loop builds and restores them (sb3_runner)
+            env = agent = None
+        else:
+            env, agent = build.make_env_and_agent(c)
+            if ckpt is not None:
+                build.restore_agent(agent, ckpt[0], ckpt[1], run_dir)
     except st.CheckpointError:
         raise
     except Exception:
@@ -338,8 +290,13 @@ def _run_locked(c: RunConfig, run_dir: Path, lock: st.RunLock, overrides: list[s
     try:
         with st.Heartbeat(beat), threadpool_limits(limits=c.blas_threads), \
                 sigterm_as_exception():
-            with make_progress(label, c.experiment.episodes, done, interactive) as progress:
-                run_episodes(c, run_id, env, agent, store, done + 1, progress)
+            if c.agent.kind in SB3_KINDS:  # deep-RL baselines: a step budget, SB3's loop
+                from soarbench import sb3_runner
+
+                sb3_runner.train(c, run_id, store, ckpt, label)
+            else:
+                with make_progress(label, c.experiment.episodes, done, interactive) as progress:
+                    run_episodes(c, run_id, env, agent, store, done + 1, progress)
             store.compact()
         store.finish(st.COMPLETED)
         shutil.rmtree(run_dir / st.STEPS_DIR, ignore_errors=True)
