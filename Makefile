@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: install test test-fast lint bench run reproduce headline clean
+.PHONY: install install-rl test test-fast lint bench run reproduce headline baselines clean
 
 install: $(STAMP)
 
@@ -13,6 +13,14 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[dev,bench]'
 	touch $(STAMP)
+
+# The deep-RL baselines' extra (torch CPU build and stable-baselines3), on top of install.
+RL_STAMP := $(VENV)/.installed-rl
+install-rl: $(RL_STAMP)
+
+$(RL_STAMP): $(STAMP)
+	$(BIN)/pip install --quiet -e '.[dev,bench,rl]'
+	touch $(RL_STAMP)
 
 # Every test. test-fast leaves out the ones marked slow (under 30 s on an idle 2-core machine):
 # run it after every edit, and make test before a commit that others build on.

@@ -1,0 +1,221 @@
+"""Deep-RL baselines (stable-baselines3 PPO and DQN) as soarbench runs.
+
+Tiny budgets (a few hundred steps): the logs follow the documented schemas, training episode k
+starts where the env's episode k of the trial starts, the evaluation flies the held-out starts,
+two runs of one config are equal, and a run killed with SIGKILL and resumed equals an
+uninterrupted one. Skipped, with the reason, where the ``rl`` extra is not installed.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+from hydra import compose, initialize_config_dir
+
+from soarbench import build
+from soarbench import runner as rn
+from soarbench import store as st
+from soarbench.config import CONF_DIR, ConfigError, register_configs
+from soarbench.evaltable import EVAL_SCHEMA, EVALS_FILE
+
+MISSING = build.sb3_missing_reason()
+needs_rl = pytest.mark.skipif(MISSING is not None, reason=str(MISSING))
+
+TINY = {
+    "ppo": ["agent=ppo", "+agent.sb3.hyperparams.n_steps=64",
+            "+agent.sb3.hyperparams.batch_size=32"],
+    "dqn": ["agent=dqn", "+agent.sb3.hyperparams.learning_starts=50",
+            "+agent.sb3.hyperparams.target_update_interval=100"],
+}
+BUDGET = ["agent.sb3.total_steps=400", "agent.sb3.eval_every=150", "agent.sb3.checkpoint_every=150",
+          "agent.sb3.eval_starts=4", "agent.sb3.final_eval_starts=6"]
+
+
+def compose_cfg(*overrides: str):
+    register_configs()
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        return compose("config", overrides=list(overrides))
+
+
+def tiny(kind: str, seed: int = 0) -> list[str]:
+    return [*TINY[kind], *BUDGET, f"seed={seed}"]
+
+
+def logs(run_dir: Path) -> dict[str, pd.DataFrame]:
+    out = {}
+    for name in (st.STEPS_FILE, st.EPISODES_FILE, EVALS_FILE):
+        df = pd.read_parquet(run_dir / name)
+        out[name] = df.drop(columns=[c for c in st.TIMING_COLUMNS if c in df])
+    return out
+
+
+def assert_same_logs(a: Path, b: Path) -> None:
+    la, lb = logs(a), logs(b)
+    for name in la:
+        assert len(la[name]) > 0, name
+        pd.testing.assert_frame_equal(la[name], lb[name], check_exact=True, obj=name)
+
+
+def test_without_the_extra_the_config_check_says_what_to_install(monkeypatch):
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "stable_baselines3" else real(name, *a))
+    with pytest.raises(ConfigError, match=r"^agent\.kind='ppo' .*stable-baselines3 is not "
+                                          r"installed.*\.\[rl\]"):
+        build.check(compose_cfg("agent=ppo"))
+
+
+@pytest.mark.parametrize("override, key", [("agent.sb3.total_steps=0", "agent.sb3.total_steps"),
+                                           ("agent.sb3.eval_trial_seed=0",
+                                            "agent.sb3.eval_trial_seed")])
+def test_bad_budget_or_eval_seed_is_one_line(override, key):
+    with pytest.raises(ConfigError, match=rf"^{key}=\S+ is out of range"):
+        build.check(compose_cfg("agent=ppo", "seed=0", override))
+
+
+def test_gp_agents_do_not_hash_the_sb3_node_and_ppo_dqn_differ():
+    gp = st.hashed_dict(compose_cfg("agent=egp_full"))
+    assert "sb3" not in gp["agent"]
+    ids = {st.config_hash(compose_cfg(f"agent={k}")) for k in ("ppo", "dqn", "egp_full")}
+    assert len(ids) == 3
+
+
+@pytest.fixture(scope="module")
+def ppo_run(tmp_path_factory):
+    if MISSING:
+        pytest.skip(MISSING)
+    run_dir = tmp_path_factory.mktemp("ppo") / "run"
+    assert rn.run(compose_cfg(*tiny("ppo", seed=3)), run_dir) == st.COMPLETED
+    return run_dir
+
+
+@needs_rl
+def test_logs_have_the_documented_schemas(ppo_run):
+    assert pq.read_schema(ppo_run / st.STEPS_FILE).equals(st.STEP_SCHEMA, check_metadata=False)
+    assert pq.read_schema(ppo_run / st.EPISODES_FILE).equals(st.EPISODE_SCHEMA,
+                                                             check_metadata=False)
+    assert pq.read_schema(ppo_run / EVALS_FILE).equals(EVAL_SCHEMA, check_metadata=False)
+    rec = st.read_json(ppo_run / st.RECORD)
+    eps = pd.read_parquet(ppo_run / st.EPISODES_FILE)
+    assert rec["status"] == st.COMPLETED and rec["steps_total"] == 400
+    assert rec["episodes_done"] == rec["episodes_total"] == len(eps)
+
+
+@needs_rl
+def test_training_episodes_are_the_envs_episodes_of_the_trial(ppo_run):
+    eps = pd.read_parquet(ppo_run / st.EPISODES_FILE)
+    steps = pd.read_parquet(ppo_run / st.STEPS_FILE)
+    env = build.make_env(build.check(compose_cfg("agent=ppo", "seed=3")))
+    assert list(eps.episode) == list(range(1, len(eps) + 1))
+    for row in eps.itertuples():  # the env's start of (seed 3, episode k), drawn independently
+        start = env.unwrapped.start_state(3, row.episode)
+        assert (row.start_x_m, row.start_y_m, row.start_alt_m) == tuple(start[:3])
+    # every transition is logged once, in order; n_obs counts the training steps
+    assert list(steps.n_obs) == list(range(1, len(steps) + 1))
+    assert list(steps.groupby("episode").size()) == list(eps.steps)
+    last = steps.groupby("episode").tail(1)
+    assert list(last.termination) == list(eps.termination)
+    assert set(eps.termination) <= {"success", "crash", "lateral", "timeout"}
+    assert steps.q_value.isna().all() and (steps.greedy_action == -1).all()
+    # PPO finishes its rollout under way: 64-step rollouts reach 448 >= 400; the episode under
+    # way at the end is not logged
+    assert len(steps) <= 448
+
+
+@needs_rl
+def test_evaluations_fly_the_held_out_starts_at_the_schedule(ppo_run):
+    ev = pd.read_parquet(ppo_run / EVALS_FILE)
+    periodic = ev[~ev.final]
+    assert sorted(set(periodic.steps)) == [0, 150, 300]
+    assert (periodic.groupby("steps").size() == 4).all()
+    final = ev[ev.final]
+    assert set(final.steps) == {448} and list(final.eval_episode) == list(range(1, 7))
+    env = build.make_env(build.check(compose_cfg("agent=ppo")))
+    train_starts = {tuple(env.unwrapped.start_state(3, k)[:3]) for k in range(1, 200)}
+    for row in final.itertuples():
+        start = tuple(env.unwrapped.start_state(1_000_000, row.eval_episode)[:3])
+        assert (row.start_x_m, row.start_y_m, row.start_alt_m) == start
+        assert start not in train_starts
+
+
+@needs_rl
+def test_the_final_evaluation_is_the_checkpointed_policy_flown_by_hand(ppo_run):
+    """Load the final model from the checkpoint and fly held-out start 2 in a loop of our own."""
+    import io
+
+    from stable_baselines3 import PPO
+
+    arrays, meta, progress = st.RunStore(ppo_run).load_checkpoint()
+    model = PPO.load(io.BytesIO(arrays["model_zip"].tobytes()), device="cpu")
+    mean, var = arrays["norm_obs_rms_mean"], arrays["norm_obs_rms_var"]
+    env = build.make_env(build.check(compose_cfg("agent=ppo")))
+    obs, info = env.reset(seed=1_000_000, options={"episode": 2})
+    e0, n = info["energy_jpkg"], 0
+    while True:  # VecNormalize's defaults: (obs - mean) / sqrt(var + 1e-8), clipped to +-10
+        o = np.clip((obs - mean) / np.sqrt(var + 1e-8), -10.0, 10.0).astype(np.float32)
+        action, _ = model.predict(o[None, :], deterministic=True)
+        obs, _, term, trunc, info = env.step(int(action[0]))
+        n += 1
+        if term or trunc:
+            break
+    row = pd.read_parquet(ppo_run / EVALS_FILE).query("final and eval_episode == 2").iloc[0]
+    assert (row.eval_steps, row.termination) == (n, info["termination"])
+    assert row.energy_gain_jpkg == pytest.approx(info["energy_jpkg"] - e0, abs=1e-9)
+    assert progress["steps_done"] == 448
+
+
+_KILLABLE = """
+import sys, time
+from pathlib import Path
+import soarbench.sb3_runner as sr
+marker, at = Path(sys.argv[1]), int(sys.argv[2])
+real = sr.LoggedEnv.step
+def step(self, action):
+    if self.steps_total == at:
+        marker.touch()
+        time.sleep(300)
+    return real(self, action)
+sr.LoggedEnv.step = step
+from soarbench.cli import app
+app(sys.argv[3:])
+"""
+
+
+@needs_rl
+@pytest.mark.parametrize("kind", ["ppo", "dqn"])
+def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path, kind):
+    """The uninterrupted run is made in this process, the killed one in a child: equal logs show
+    both the resume and that one config and seed give one computation."""
+    ref = tmp_path / "ref"
+    assert rn.run(compose_cfg(*tiny(kind)), ref) == st.COMPLETED
+    killed = tmp_path / "killed"
+    marker = tmp_path / "hung"
+    # killed between two checkpoints: PPO's first falls on its 192nd step (a rollout boundary
+    # after 150), DQN's on its 152nd (every 4 steps); 250 lies past both
+    proc = subprocess.Popen([sys.executable, "-c", _KILLABLE, str(marker), "250", "train",
+                             *tiny(kind), "hydra/launcher=basic", f"runs_dir={killed}"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 180
+    while not marker.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    assert marker.exists(), "the child never reached step 250"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    (run_dir,) = [Path(p) for p in st.load_runs(killed).path]
+    progress = st.read_json(run_dir / "checkpoint" / "progress.json")
+    assert progress["steps_done"] == {"ppo": 192, "dqn": 152}[kind]
+    rec = st.read_json(run_dir / st.RECORD)
+    assert rec["status"] == st.RUNNING and rec["steps_done"] == progress["steps_done"]
+    assert rn.run(compose_cfg(*tiny(kind), f"runs_dir={killed}"), run_dir) == st.COMPLETED
+    assert st.read_json(run_dir / st.RECORD)["attempts"] == 2
+    assert_same_logs(ref, run_dir)
