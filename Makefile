@@ -66,6 +66,23 @@ headline: install
 	$(BIN)/soarbench train seed=0..19 agent=egp_full,epsilon_greedy runs_dir=$(REPRO_RUNS)
 	$(BIN)/soarbench report $(REPRO_RUNS) --out $(HEADLINE_OUT)
 
+# Beyond the paper: the deep-RL baselines (PPO at 200k steps, DQN at 100k: the presets' budgets,
+# untuned SB3 defaults) x 10 seeds and the three constant policies on the protocol's starts,
+# beside the protocol's runs in the same runs dir (found by config hash: run make reproduce first
+# for the GP curves), then the report with its baselines section into docs/results/baselines.
+# Sized to about 45-50 min on 2 free cores (README, Deep-RL baselines).
+BASELINES_OUT ?= docs/results/baselines
+CONSTANTS     ?= constant_straight,constant_straight_up,constant_turn_up
+baselines: install-rl
+	@start=$$(date +%s); \
+	$(BIN)/soarbench train seed=0..9 agent=$(CONSTANTS) runs_dir=$(REPRO_RUNS) || exit $$?; \
+	$(BIN)/soarbench train seed=0..9 agent=ppo runs_dir=$(REPRO_RUNS) || exit $$?; \
+	$(BIN)/soarbench train seed=0..9 agent=dqn runs_dir=$(REPRO_RUNS) || exit $$?; \
+	end=$$(date +%s); \
+	$(BIN)/soarbench report $(REPRO_RUNS) --out $(BASELINES_OUT) || exit $$?; \
+	$(BIN)/python -m soarbench.provenance --out $(BASELINES_OUT)/RUN.md --wall-s $$((end - start)) \
+	  --command "make baselines" --runs $(REPRO_RUNS)
+
 bench: install
 	$(BIN)/python -m benchmarks.run_all docs/bench
 

@@ -61,8 +61,9 @@ def check(cfg: Any) -> RunConfig:
     if a.kind == "constant":
         from soarbench.physics.glider import N_ACTIONS
 
-        ok = isinstance(a.action, int) and not isinstance(a.action, bool)
-        if not (ok and 0 <= a.action < N_ACTIONS):
+        action = a.action
+        ok = isinstance(action, int) and not isinstance(action, bool)
+        if not (ok and action is not None and 0 <= action < N_ACTIONS):
             raise ConfigError(
                 f"agent.action={a.action!r} is out of range: agent.kind=constant needs an integer "
                 f"in 0..{N_ACTIONS - 1} (3 * roll_index + pitch_index; 4 flies straight)")
@@ -146,7 +147,8 @@ def make_agent(cfg: RunConfig, lookahead):
     if a.kind == "constant":
         from soarbench.agents.reference import ConstantAgent
 
-        return ConstantAgent(int(a.action), rng)
+        assert a.action is not None  # check() has made sure
+        return ConstantAgent(a.action, rng)
 
     from soarbench.agents.sarsa import GPSarsaAgent
     from soarbench.gp import ExactGP, SparseGP, SquaredExponential

@@ -349,7 +349,9 @@ def validate(cfg: Any) -> RunConfig:
         _check(a.action is None, "agent.action", a.action,
                "only agent.kind=constant takes an action (leave it unset)")
     if a.kind in SB3_KINDS:
-        _check(a.sb3 is not None, "agent.sb3", a.sb3, f"agent.kind={a.kind} needs its sb3 node")
+        if a.sb3 is None:
+            raise ConfigError(f"agent.sb3=None is out of range: agent.kind={a.kind} needs its "
+                              "sb3 node")
         _validate_sb3(c.seed, a.sb3)
     else:
         _check(a.sb3 is None, "agent.sb3", a.sb3,

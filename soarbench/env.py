@@ -398,6 +398,7 @@ class StepCapFromTimeLimit(gym.Wrapper, gym.utils.RecordConstructorArgs):
         limit = _time_limit_of(env)
         if limit is not None:
             soaring = env.unwrapped
+            assert isinstance(soaring, SoaringEnv)
             asked = (soaring.spec.kwargs if soaring.spec is not None else {}).get("max_steps")
             if asked is not None and int(asked) != limit:
                 raise ValueError(f"max_steps={asked} and max_episode_steps={limit} disagree: "

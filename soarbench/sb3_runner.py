@@ -49,6 +49,7 @@ import pyarrow as pa
 from soarbench import build
 from soarbench import store as st
 from soarbench.config import RunConfig
+from soarbench.env import SoaringEnv
 from soarbench.evaltable import EVALS_FILE, append_evals, truncate_evals
 from soarbench.steplog import DECISION_DEFAULTS, StepLog, episode_row
 
@@ -71,8 +72,11 @@ class LoggedEnv(gym.Wrapper):
 
     def __init__(self, env: gym.Env, run_id: str, seed: int, max_steps: int):
         super().__init__(env)
+        soaring = env.unwrapped
+        assert isinstance(soaring, SoaringEnv)
+        self.soaring = soaring
         self.run_id, self.seed, self.max_steps = run_id, int(seed), int(max_steps)
-        self.commands = np.asarray(env.unwrapped.lookahead_model().action_commands)
+        self.commands = np.asarray(soaring.lookahead_model().action_commands)
         self.next_episode = 1
         self.episodes_done = 0  # training episodes finished
         self.steps_total = 0  # training transitions so far
@@ -110,7 +114,7 @@ class LoggedEnv(gym.Wrapper):
         meta: dict[str, Any] = {"next_episode": self.next_episode,
                                 "episodes_done": self.episodes_done,
                                 "steps_total": self.steps_total,
-                                "env": self.env.unwrapped.episode_state(), "steplog": None}
+                                "env": self.soaring.episode_state(), "steplog": None}
         if self.steplog is not None:
             a, m = self.steplog.state_dict()
             arrays.update(a)
@@ -121,7 +125,7 @@ class LoggedEnv(gym.Wrapper):
         self.next_episode = int(meta["next_episode"])
         self.episodes_done = int(meta["episodes_done"])
         self.steps_total = int(meta["steps_total"])
-        self.env.unwrapped.set_episode_state(meta["env"])
+        self.soaring.set_episode_state(meta["env"])
         self.start_state = np.asarray(arrays["start_state"], dtype=np.float64).copy()
         if meta["steplog"] is not None:
             self.steplog = StepLog(self.run_id, int(meta["steplog"]["episode"]), self.max_steps,
@@ -148,8 +152,8 @@ def evaluate(model, normalizer, envs: list, eval_trial_seed: int) -> list[dict[s
         starts[i], e_start[i] = info["state"][:3], info["energy_jpkg"]
     rows: list[dict[str, Any] | None] = [None] * n_starts
     reward_sum, gain_sum, n = np.zeros(n_starts), np.zeros(n_starts), np.zeros(n_starts, int)
-    live = np.arange(n_starts)
-    while live.size:
+    live: list[int] = list(range(n_starts))
+    while live:
         o = obs[live]
         if normalizer is not None:
             o = normalizer.normalize_obs(o)
@@ -169,7 +173,7 @@ def evaluate(model, normalizer, envs: list, eval_trial_seed: int) -> list[dict[s
                            "termination": info["termination"]}
             else:
                 still.append(i)
-        live = np.array(still, dtype=int)
+        live = still
     return [r for r in rows if r is not None]
 
 
@@ -180,7 +184,8 @@ def evaluate(model, normalizer, envs: list, eval_trial_seed: int) -> list[dict[s
 def _generator_state(model) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     import torch
 
-    name, keys, pos, has_gauss, cached = np.random.get_state()
+    state: Any = np.random.get_state()  # the legacy tuple: (name, keys, pos, has_gauss, cached)
+    name, keys, pos, has_gauss, cached = state
     arrays = {"rng_torch": torch.get_rng_state().numpy().copy(), "rng_numpy_keys": keys.copy()}
     meta = {"numpy": [name, int(pos), int(has_gauss), float(cached)],
             "python": json.loads(json.dumps(random.getstate())),
@@ -269,6 +274,7 @@ class _Loop:
     def __init__(self, cfg: RunConfig, run_id: str, store: st.RunStore, env: LoggedEnv,
                  label: str, steps_done: int, wall_s: float):
         self.cfg, self.run_id, self.store, self.env, self.label = cfg, run_id, store, env, label
+        assert cfg.agent.sb3 is not None
         self.b = cfg.agent.sb3
         self.last_checkpoint = steps_done
         self.pending_evals: list[dict[str, Any]] = []
@@ -374,6 +380,7 @@ def train(cfg: RunConfig, run_id: str, store: st.RunStore, ckpt, label: str) -> 
 
     torch.set_num_threads(1)  # one thread: reproducible, and one core per job as every run
     a, b = cfg.agent, cfg.agent.sb3
+    assert b is not None  # config.validate has made sure
     logged = LoggedEnv(build.make_env(cfg), run_id, cfg.seed, cfg.experiment.max_steps)
     venv: Any = DummyVecEnv([lambda: logged])
     normalizer = VecNormalize(venv, gamma=b.hyperparams.get("gamma", 0.99)) if b.normalize \

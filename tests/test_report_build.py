@@ -257,12 +257,31 @@ def test_trajectory_figures_draw_the_step_log(runs, report):
 
 
 @pytest.mark.slow  # the report fixture: build_report with 500 resamples
+def test_success_rate_per_episode_is_the_fraction_of_trials_climbing_out(runs, report):
+    res, drawn = report
+    curves = pd.read_csv(res.out_dir / "curves_success.csv")
+    for agent in ("egp_full", "sparse_egp", "epsilon_greedy", "random"):
+        rows = [(steps.groupby("episode")["termination"].last() == "success").to_numpy(float)
+                for path, steps in sorted(_steps_by_run(runs).items())
+                if _agent_of(path) == agent]
+        x = np.array(rows)  # (trials, episodes) of 0/1 from the step logs alone
+        c = curves[curves["agent"] == agent].sort_values("episode")
+        np.testing.assert_allclose(c["centre"], x.mean(axis=0), rtol=1e-12)
+        if len(x) > 1:  # mean +- t sem, zero wide where every trial ended alike
+            half = sst.t.ppf(0.975, len(x) - 1) * x.std(axis=0, ddof=1) / np.sqrt(len(x))
+            np.testing.assert_allclose(c["ci_hi"] - c["centre"], half, rtol=1e-10, atol=1e-15)
+    ax = drawn["figure_success"].axes[0]
+    assert {ln.get_gid() for ln in ax.lines} >= {f"centre:{a}" for a in curves["algorithm"]}
+
+
+@pytest.mark.slow  # the report fixture: build_report with 500 resamples
 def test_index_is_self_contained_and_states_groups(report):
     res, _ = report
     page = (res.out_dir / "index.html").read_text()
     imgs = re.findall(r'src="data:image/png;base64,([^"]+)"', page)
     pngs = sorted(res.out_dir.glob("figure*.png"))
-    assert len(imgs) == len(pngs) == 5  # Figures 4-6, 8, 9 (7 skipped: no checkpoint)
+    # Figures 4-6, 8, 9 (7 skipped: no checkpoint), success rate, sample efficiency
+    assert len(imgs) == len(pngs) == 7
     assert base64.b64decode(imgs[0]) == (res.out_dir / "figure4_reward.png").read_bytes()
     assert not re.search(r'src="(?!data:)', page)  # nothing fetched from outside
     md = (res.out_dir / "index.md").read_text()

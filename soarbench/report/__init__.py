@@ -13,6 +13,8 @@ their seed-free group hash (trials of one configuration), and writes into ``out_
 | ``compute.{md,csv,tex}`` | wall time per trial, core time, decision time at the largest N |
 | ``curves_{reward,energy,cumsteps}.csv`` | exactly what Figures 4-6 draw |
 | ``figure4_reward``, ``figure5_energy``, ``figure6_cumsteps`` ``.{png,pdf}`` | paper Figures 4-6 |
+| ``figure_success.{png,pdf}``, ``curves_success.csv`` | success rate per episode (not in paper) |
+| ``baselines_*``, ``figure_sample_efficiency`` | the baselines section (``report/baselines.py``) |
 | ``figure7_value.{png,pdf}`` | paper Figure 7: max_a Q over distance and bearing, 4 airspeeds |
 | ``figure8_paths3d``, ``figure9_paths_top`` ``.{png,pdf}`` | paper Figures 8-9 |
 | ``index.md``, ``index.html`` | groups, trials, interval, config, notes; html self-contained |
@@ -45,7 +47,7 @@ import numpy as np
 import pandas as pd
 
 from soarbench import store
-from soarbench.report import claims, figures, tables
+from soarbench.report import baselines, claims, figures, tables
 from soarbench.report.data import ReportError, RunSet, load_config_dict, load_runset, load_steps
 from soarbench.report.html import Section, config_text, write_index
 from soarbench.report.stats import BOOTSTRAP_RESAMPLES
@@ -144,6 +146,10 @@ def build_report(runs_dir="runs", out_dir="report", ci: str = "t", skip_bad: boo
                           + "; ".join(damaged.values())
                           + " (soarbench verify lists them; --skip-bad reports without them)")
     runset = load_runset(runs_dir, skip_bad=skip_bad, damaged=damaged)
+    if not runset.groups:
+        raise ReportError(f"only deep-RL runs in {runs_dir}: the report needs an agent run for "
+                          "episodes beside them (a GP learner or a reference policy, e.g. "
+                          "agent=constant_straight)")
     group, run = _pick_run(runset, figure7_run)
     who = f"{tables.display_label(group)}, seed {run.seed} ({run.run_id})"
     cfg = load_config_dict(run.path)
@@ -210,17 +216,19 @@ def _write_report(out: Path, runset: RunSet, ci: str, skip_bad: bool, n_resample
         sections.append(Section(title, cap, table=df, files=tuple(files)))
 
     t_curves = {}  # the paper's statistic, which the claims are checked on
-    for key, num, title in (("reward", 4, "Average reward"),
-                            ("energy", 5, "Average specific energy gain"),
-                            ("cumsteps", 6, "Cumulative steps")):
+    for key, name, title in (("reward", "figure4_reward", "Figure 4: Average reward"),
+                             ("energy", "figure5_energy", "Figure 5: Average specific energy gain"),
+                             ("success", "figure_success", "Success rate per episode (not in the "
+                              "paper)"),
+                             ("cumsteps", "figure6_cumsteps", "Figure 6: Cumulative steps")):
         curves = tables.curve_table(runset, key, ci, n_resamples=n_resamples)
         t_curves[key] = curves if ci == "t" else tables.curve_table(runset, key, "t")
         csv = out / f"curves_{key}.csv"
         curves.to_csv(csv, index=False)
-        fig = figures.curve_figure(curves, tables.METRICS[key][1], f"Figure {num}: {title}")
-        files = figures.save(fig, out, f"figure{num}_{key}")
+        fig = figures.curve_figure(curves, tables.METRICS[key][1], title)
+        files = figures.save(fig, out, name)
         res.files += [csv, *files]
-        sections.append(Section(f"Figure {num}: {title}",
+        sections.append(Section(title,
                                 "Intervals every 5 episodes, offset by one episode per agent, all "
                                 "at the last episode; reference policies dashed.",
                                 image=files[0], files=(*files, csv)))
@@ -251,6 +259,10 @@ def _write_report(out: Path, runset: RunSet, ci: str, skip_bad: bool, n_resample
     files = tables.write_table(comp, out, "compute", f"Compute. {cap}", digits=2)
     res.files += files
     sections.append(Section("Compute", cap, table=comp, files=tuple(files)))
+
+    files, extra = baselines.write_section(runset, out)
+    res.files += files
+    sections += extra
 
     sections += _figure7(res, out, run.path, steps, cfg, who)
     sections += _figures89(res, out, run, steps, cfg, group, who)

@@ -21,13 +21,14 @@ import numpy as np
 import pandas as pd
 
 from soarbench import store
+from soarbench.config import SB3_KINDS
 
 # reference policies: drawn dashed, "(not learning)", reference rows in every table
 REFERENCE_KINDS = ("random", "expert", "constant")
 EPISODE_COLUMNS = (
     "run_id", "episode", "steps", "total_reward", "mean_reward_per_step",
     "mean_energy_gain_per_step", "termination", "n_obs", "bv_size", "start_x_m", "start_y_m",
-    "start_alt_m",
+    "start_alt_m", "wall_s",
 )  # the columns the report uses (of the episode table, docs/design.md section 4)
 STEP_COLUMNS = ("episode", "step", "x_m", "y_m", "alt_m", "airspeed_mps", "termination")
 
@@ -74,8 +75,11 @@ class RunSet:
 
     runs_dir: Path
     records: pd.DataFrame  # every run record found, any status
-    groups: list[Group]
+    groups: list[Group]  # the agents run for a number of episodes (the paper's tables)
     notes: list[str]
+    # the deep-RL baselines (a step budget: their trials have different episode counts), shown
+    # in the baselines section only (report/baselines.py)
+    budget_groups: list[Group] = field(default_factory=list)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -175,6 +179,7 @@ def load_runset(runs_dir: str | Path, skip_bad: bool = False,
                                        skip_bad)
 
     groups: list[Group] = []
+    budget_groups: list[Group] = []
     for ghash, recs in records.groupby("group_hash", sort=True):
         recs = recs.sort_values(["seed", "run_id"])
         excluded = [f"{r.run_id} ({r.status})" for r in recs.itertuples()
@@ -203,6 +208,14 @@ def load_runset(runs_dir: str | Path, skip_bad: bool = False,
             continue
         episodes = all_episodes[all_episodes["run_id"].isin(done["run_id"])]
         episodes = episodes[list(EPISODE_COLUMNS)].reset_index(drop=True)
+        episodes["success"] = (episodes["termination"] == "success").astype(float)
+        cfg = load_config_dict(done["path"].iloc[0])
+        agent_cfg = dict(cfg.get("agent", {})) if cfg else {}
+        kind = str(agent_cfg.get("kind", agent if agent in REFERENCE_KINDS else "gp_sarsa"))
+        if kind in SB3_KINDS:
+            budget_groups.append(Group(ghash, agent, kind, agent, done.reset_index(drop=True),
+                                       episodes, agent_cfg, excluded))
+            continue
         counts = episodes.groupby("run_id")["episode"].nunique()
         if counts.nunique() != 1:
             raise ReportError(
@@ -211,9 +224,6 @@ def load_runset(runs_dir: str | Path, skip_bad: bool = False,
             )
         if episodes.duplicated(["run_id", "episode"]).any():
             raise ReportError(f"{agent} [{ghash[:8]}]: an episode is logged twice in one run")
-        cfg = load_config_dict(done["path"].iloc[0])
-        agent_cfg = dict(cfg.get("agent", {})) if cfg else {}
-        kind = str(agent_cfg.get("kind", agent if agent in REFERENCE_KINDS else "gp_sarsa"))
         groups.append(
             Group(ghash, agent, kind, agent, done.reset_index(drop=True), episodes, agent_cfg,
                   excluded)
@@ -221,18 +231,19 @@ def load_runset(runs_dir: str | Path, skip_bad: bool = False,
         if len(done) == 1:
             notes.append(f"{agent} [{ghash[:8]}]: a single trial: no interval")
 
-    if not groups:
+    if not groups and not budget_groups:
         status = records["status"].value_counts().to_dict()
         raise ReportError(
             f"no COMPLETED runs in {runs_dir} ({len(records)} run(s): "
             + ", ".join(f"{n} {s}" for s, n in status.items()) + ")"
         )
     _label(groups)
+    _label(budget_groups)
     # learners first in the paper's order, then the reference policies
     order = ["egp_full", "igp_full", "egp_greedy", "sparse_egp", "epsilon_greedy"]
     groups.sort(key=lambda g: (g.reference, order.index(g.agent) if g.agent in order else 99,
                                g.agent, g.group_hash))
-    return RunSet(runs_dir, records, groups, notes)
+    return RunSet(runs_dir, records, groups, notes, budget_groups)
 
 
 def _label(groups: list[Group]) -> None:

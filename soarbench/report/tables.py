@@ -38,6 +38,8 @@ METRICS = {
     "reward": ("mean_reward_per_step", "mean reward per step (J/kg)", False),
     "energy": ("mean_energy_gain_per_step", "mean specific energy gain per step (J/kg)", False),
     "cumsteps": ("steps", "cumulative steps", True),
+    # not in the paper: the fraction of trials whose episode k climbed out (data.py derives it)
+    "success": ("success", "success rate (fraction of trials)", False),
 }
 
 

@@ -4,4 +4,5 @@ name: dqn
 kind: dqn
 selection: epsilon
 rollout: none
-sb3: {}
+sb3:
+  total_steps: 100000  # about 3.5 min of one core here (README, sizing make baselines)
