@@ -25,6 +25,8 @@ agent:
   beta_tol: null
   sparse_score: loo
   info_scale: 1.0  # added later; 1.0 is its neutral value
+  action: null  # added later (constant policies only); null is its neutral value
+  sb3: null  # added later (deep-RL baselines only); null is its neutral value
   params: {}
 experiment:
   name: golden
