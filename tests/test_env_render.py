@@ -91,15 +91,16 @@ def test_render_collection_and_record_video_take_the_frames(tmp_path):
     pytest.importorskip("moviepy", reason="RecordVideo writes files with moviepy (not installed)")
     from gymnasium.wrappers import RecordVideo
 
+    videos = tmp_path / "videos"
     env = RecordVideo(gym.make(soarbench.ENV_ID, render_mode="rgb_array", max_episode_steps=5),
-                      str(tmp_path), episode_trigger=lambda k: True)
+                      str(videos), episode_trigger=lambda k: True)
     env.reset(seed=2)
     done = False
     while not done:
         _, _, term, trunc, _ = env.step(STRAIGHT)
         done = term or trunc
     env.close()
-    assert list(tmp_path.glob("*.mp4"))
+    assert list(videos.glob("*.mp4"))
 
 
 @pytest.mark.parametrize("cap", [1, 7, 40])

@@ -1,7 +1,8 @@
 """The baselines section: the net climb-out rate on hand-made episode tables, the budget cuts.
 
-The tables mimic what each kind of policy does on the protocol's starts (measured for the
-constants and the expert on these starts; the learners' rates are those of the protocol report):
+The tables mimic what each kind of policy does on the protocol's 500 starts (seeds 0-9, episodes
+1-50): the constants' counts and energy gains as measured there, the expert's and the learners'
+as in the protocol report (docs/results):
 the orderings the measure promises are checked on them, beside the paper's energy gain per step,
 which gets them wrong.
 """
@@ -40,7 +41,7 @@ POLICIES = {
     "sparse_egp": (29, 12, -2.1),  # a weak one: climbs out 29 times, loses energy on average
     "constant_straight": (0, 0, 6.1),  # a pass through the core, then out by a side
     "constant_straight_up": (0, 0, 7.1),
-    "constant_turn_up": (118, 375, -1.5),  # 23.6 % out through the top, 75 % crashes
+    "constant_turn_up": (118, 378, -2.5),  # 23.6 % out through the top, 75.6 % crashes
     "random": (2, 17, -4.6),
 }
 CLIMBERS = ("egp_full", "sparse_egp")
@@ -58,7 +59,7 @@ def test_net_climb_out_rate_by_hand():
     assert np.isnan(bl.net_climb_out_rate([]))
     # mean over trials of (s - c) / n: with equal trial sizes, (129 - 14) / 500 overall
     assert ncr_of("egp_full") == pytest.approx((129 - 14) / 500, abs=1e-12)
-    assert ncr_of("constant_turn_up") == pytest.approx((118 - 375) / 500, abs=1e-12)
+    assert ncr_of("constant_turn_up") == pytest.approx((118 - 378) / 500, abs=1e-12)
 
 
 def test_the_orderings_the_measure_promises():
