@@ -213,7 +213,7 @@ def load_runset(runs_dir: str | Path, skip_bad: bool = False,
         agent_cfg = dict(cfg.get("agent", {})) if cfg else {}
         kind = str(agent_cfg.get("kind", agent if agent in REFERENCE_KINDS else "gp_sarsa"))
         if kind in SB3_KINDS:
-            budget_groups.append(Group(ghash, agent, kind, agent, done.reset_index(drop=True),
+            budget_groups.append(Group(str(ghash), agent, kind, agent, done.reset_index(drop=True),
                                        episodes, agent_cfg, excluded))
             continue
         counts = episodes.groupby("run_id")["episode"].nunique()
