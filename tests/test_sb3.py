@@ -219,3 +219,29 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path, kind):
     assert rn.run(compose_cfg(*tiny(kind), f"runs_dir={killed}"), run_dir) == st.COMPLETED
     assert st.read_json(run_dir / st.RECORD)["attempts"] == 2
     assert_same_logs(ref, run_dir)
+
+
+@needs_rl
+@pytest.mark.parametrize("kind", ["ppo", "dqn"])
+def test_an_evaluation_draws_from_no_generator(kind):
+    """So evaluating every eval_every steps leaves the training run as it would be without."""
+    import random
+
+    import torch
+    from stable_baselines3 import DQN, PPO
+
+    from soarbench.sb3_runner import evaluate
+
+    cfg = build.check(compose_cfg(f"agent={kind}"))
+    model = {"ppo": PPO, "dqn": DQN}[kind]("MlpPolicy", build.make_env(cfg), seed=0,
+                                            device="cpu")
+    torch_before, np_before = torch.get_rng_state().clone(), np.random.get_state()
+    py_before, space_before = random.getstate(), model.action_space.np_random.bit_generator.state
+    rows = evaluate(model, None, [build.make_env(cfg) for _ in range(3)], 1_000_000)
+    assert [r["eval_episode"] for r in rows] == [1, 2, 3]
+    assert torch.equal(torch.get_rng_state(), torch_before)
+    np_after = np.random.get_state()
+    assert np_after[0] == np_before[0] and np.array_equal(np_after[1], np_before[1])
+    assert np_after[2:] == np_before[2:]
+    assert random.getstate() == py_before
+    assert model.action_space.np_random.bit_generator.state == space_before
