@@ -18,7 +18,7 @@ import pyarrow.parquet as pq
 
 from soarbench import store as st
 
-EVALS_FILE = "evals.parquet"
+EVALS_FILE = st.EVALS_FILE
 _F64, _I32, _I64 = pa.float64(), pa.int32(), pa.int64()
 EVAL_SCHEMA = pa.schema([
     ("run_id", pa.string()),

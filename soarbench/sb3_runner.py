@@ -304,9 +304,8 @@ class _Loop:
         done = self.env.finished
         self.env.finished = []
         if done:
-            last = int(done[-1][1]["episode"])
-            # one step file per write, named by its last episode: resume drops later ones
-            self.store.write_episode_steps(last, pa.concat_tables([t for t, _ in done]))
+            for table, row in done:  # one step file per episode, as for every run
+                self.store.write_episode_steps(int(row["episode"]), table)
             rows = pa.Table.from_pylist([r for _, r in done], schema=st.EPISODE_SCHEMA)
             table = pa.concat_tables([self.store.read_episodes().cast(st.EPISODE_SCHEMA), rows])
             st.write_parquet(table, self.store.path / st.EPISODES_FILE)
@@ -333,8 +332,9 @@ class _Loop:
         now = time.perf_counter()
         self.wall_s += now - self._t
         self._t = now
-        self.store.write_record(episodes_done=episodes_done, steps_done=steps,
-                                wall_s=self.wall_s)
+        # a step budget has no episode total: the record counts the episodes done as both
+        self.store.write_record(episodes_done=episodes_done, episodes_total=episodes_done,
+                                steps_done=steps, wall_s=self.wall_s)
         self.last_checkpoint = steps
 
 
@@ -407,7 +407,8 @@ def train(cfg: RunConfig, run_id: str, store: st.RunStore, ckpt, label: str) -> 
         logged.load_state_dict(arrays, meta["env"])
         _set_generator_state(model, arrays, meta["rng"])  # last: loading reseeds
         log.info("%s: resuming at step %d of %d", label, steps_done, b.total_steps)
-    store.write_record(episodes_total=None, steps_total=b.total_steps, steps_done=steps_done)
+    store.write_record(episodes_total=int(ckpt[2]["episodes_done"]) if ckpt else 0,
+                       steps_total=b.total_steps, steps_done=steps_done)
     loop = _Loop(cfg, run_id, store, logged, label, steps_done,
                  float(store.record.get("wall_s") or 0.0))
     loop.model, loop.normalizer = model, normalizer
@@ -417,5 +418,3 @@ def train(cfg: RunConfig, run_id: str, store: st.RunStore, ckpt, label: str) -> 
                     reset_num_timesteps=ckpt is None)
     loop.evaluate(int(model.num_timesteps), final=True)
     loop.checkpoint()  # the trained model stays in the run folder (checkpoint/)
-    # the episode count was open while training (a step budget); now it is what was done
-    store.write_record(episodes_total=logged.episodes_done)

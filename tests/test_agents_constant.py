@@ -14,7 +14,7 @@ from hydra import compose, initialize_config_dir
 
 from soarbench import build
 from soarbench import store as st
-from soarbench.config import CONF_DIR, ConfigError, register_configs, validate
+from soarbench.config import CONF_DIR, ConfigError, hashed_dict, register_configs, validate
 
 
 @pytest.fixture(scope="module")
@@ -89,7 +89,7 @@ def test_each_action_is_its_own_run_and_no_other_agent_hashes_it(cfg_of):
            for k in range(9)}
     assert len(ids) == 9
     plain = validate(cfg_of("agent=random"))
-    assert "action" not in st.hashed_dict(plain)["agent"]
+    assert "action" not in hashed_dict(plain)["agent"]
 
 
 def test_checkpoint_round_trip(cfg_of):

@@ -25,7 +25,7 @@ from hydra import compose, initialize_config_dir
 from soarbench import build
 from soarbench import runner as rn
 from soarbench import store as st
-from soarbench.config import CONF_DIR, ConfigError, register_configs
+from soarbench.config import CONF_DIR, ConfigError, hashed_dict, register_configs
 from soarbench.evaltable import EVAL_SCHEMA, EVALS_FILE
 
 MISSING = build.sb3_missing_reason()
@@ -84,7 +84,7 @@ def test_bad_budget_or_eval_seed_is_one_line(override, key):
 
 
 def test_gp_agents_do_not_hash_the_sb3_node_and_ppo_dqn_differ():
-    gp = st.hashed_dict(compose_cfg("agent=egp_full"))
+    gp = hashed_dict(compose_cfg("agent=egp_full"))
     assert "sb3" not in gp["agent"]
     ids = {st.config_hash(compose_cfg(f"agent={k}")) for k in ("ppo", "dqn", "egp_full")}
     assert len(ids) == 3
@@ -177,17 +177,18 @@ def test_the_final_evaluation_is_the_checkpointed_policy_flown_by_hand(ppo_run):
 _KILLABLE = """
 import sys, time
 from pathlib import Path
-import soarbench.sb3_runner as sr
-marker, at = Path(sys.argv[1]), int(sys.argv[2])
-real = sr.LoggedEnv.step
-def step(self, action):
-    if self.steps_total == at:
+from soarbench import store as st
+marker, calls = Path(sys.argv[1]), []
+real = st.RunStore.save_checkpoint
+def save_checkpoint(self, *args, **kwargs):
+    calls.append(1)
+    if len(calls) == 2:  # the second checkpoint: its logs are written, the checkpoint is not
         marker.touch()
         time.sleep(300)
-    return real(self, action)
-sr.LoggedEnv.step = step
+    return real(self, *args, **kwargs)
+st.RunStore.save_checkpoint = save_checkpoint
 from soarbench.cli import app
-app(sys.argv[3:])
+app(sys.argv[2:])
 """
 
 
@@ -200,15 +201,15 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path, kind):
     assert rn.run(compose_cfg(*tiny(kind)), ref) == st.COMPLETED
     killed = tmp_path / "killed"
     marker = tmp_path / "hung"
-    # killed between two checkpoints: PPO's first falls on its 192nd step (a rollout boundary
-    # after 150), DQN's on its 152nd (every 4 steps); 250 lies past both
-    proc = subprocess.Popen([sys.executable, "-c", _KILLABLE, str(marker), "250", "train",
+    # killed in its second checkpoint, after the logs up to it were written: PPO's checkpoints
+    # fall on rollout boundaries (steps 192, 384), DQN's every 4 steps (152, 304)
+    proc = subprocess.Popen([sys.executable, "-c", _KILLABLE, str(marker), "train",
                              *tiny(kind), "hydra/launcher=basic", f"runs_dir={killed}"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 180
     while not marker.exists() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.05)
-    assert marker.exists(), "the child never reached step 250"
+    assert marker.exists(), "the child never reached its second checkpoint"
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
     (run_dir,) = [Path(p) for p in st.load_runs(killed).path]
@@ -216,9 +217,17 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path, kind):
     assert progress["steps_done"] == {"ppo": 192, "dqn": 152}[kind]
     rec = st.read_json(run_dir / st.RECORD)
     assert rec["status"] == st.RUNNING and rec["steps_done"] == progress["steps_done"]
+    logged = pd.read_parquet(run_dir / st.EPISODES_FILE)
+    assert logged.episode.max() > progress["episodes_done"] + 1  # logs past the checkpoint
+    state = st.check_run(run_dir)
+    assert not state.broken, state.reason()  # the checked loader takes them as resumable
+    assert state.episodes_done == progress["episodes_done"]
     assert rn.run(compose_cfg(*tiny(kind), f"runs_dir={killed}"), run_dir) == st.COMPLETED
     assert st.read_json(run_dir / st.RECORD)["attempts"] == 2
     assert_same_logs(ref, run_dir)
+    for d in (ref, run_dir):
+        state = st.check_run(d, deep=True)
+        assert not state.broken, state.reason()
 
 
 @needs_rl

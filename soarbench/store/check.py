@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from soarbench.config import SB3_KINDS
 from soarbench.store.atomic import TMP_SUFFIX, checksum_ok, read_json, read_parquet
 from soarbench.store.folders import iter_run_dirs
 from soarbench.store.identity import RUN_ID_DIGITS
@@ -47,6 +48,7 @@ from soarbench.store.schemas import (
     COMPLETED,
     EPISODE_COLUMNS,
     EPISODES_FILE,
+    EVALS_FILE,
     LOCK_FILE,
     META_FILE,
     PROGRESS_FILE,
@@ -280,8 +282,15 @@ def _check_logs(path: Path, rec: dict[str, Any], done: int, deep: bool,
     if twice:
         problems.append(f"{f}: episode(s) {twice} logged twice")
     expected = list(range(1, done + 1))
-    # an unfinished run may hold one more episode, written before a kill (dropped at resume)
-    ok = episodes == expected or (not completed and episodes == [*expected, done + 1])
+    # an unfinished run may hold episodes past its checkpoint, written before a kill (dropped at
+    # resume): one for an agent checkpointed after every episode, any number for a deep-RL run
+    # (a step budget, checkpointed every agent.sb3.checkpoint_every steps)
+    beyond = episodes[len(expected):]
+    kind = ((rec.get("config") or {}).get("agent") or {}).get("kind")
+    extra_ok = len(beyond) <= (len(episodes) if kind in SB3_KINDS else 1)
+    ok = episodes == expected or (
+        not completed and episodes[:len(expected)] == expected and extra_ok
+        and beyond == list(range(done + 1, done + 1 + len(beyond))))
     if not twice and not ok:
         problems.append(f"{f}: holds episodes {_span(episodes)}, the run has done {done}")
         return
@@ -352,7 +361,15 @@ def check_run(path: str | Path, deep: bool = False, now: float | None = None) ->
         done = k or 0
     state.episodes_done = done
     _check_logs(path, rec, done, deep, state.problems)
+    _check_evals(path, rec, state.problems)
     return state
+
+
+def _check_evals(path: Path, rec: dict[str, Any], problems: list[str]) -> None:
+    """A deep-RL run's evaluation table, where there is one: readable, of this run only."""
+    f = path / EVALS_FILE
+    if f.exists():
+        _rows(f, rec["run_id"], False, problems)
 
 
 def check_runs(runs_dir: str | Path, deep: bool = False) -> list[RunState]:

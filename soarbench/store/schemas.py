@@ -18,6 +18,7 @@ STATUSES = (RUNNING, COMPLETED, FAILED, INTERRUPTED)
 # The files of one run folder
 RECORD = "run.json"
 STEPS_DIR, STEPS_FILE, EPISODES_FILE = "steps", "steps.parquet", "episodes.parquet"
+EVALS_FILE = "evals.parquet"  # deep-RL runs: evaluations on held-out starts (soarbench.evaltable)
 CHECKPOINT = "checkpoint"
 CHECKPOINT_TMP, CHECKPOINT_OLD = ".checkpoint.tmp", ".checkpoint.old"
 ARRAYS_FILE, META_FILE, PROGRESS_FILE = "agent.npz", "agent.json", "progress.json"
