@@ -9,7 +9,7 @@ checks that for every config hash that two run databases share.
 ``seed``, ``steps`` (rows compared), ``equal`` (bool), ``first_difference`` (``''`` when equal,
 else the first differing column and row, or the differing row counts), ``commit_a``, ``commit_b``.
 Columns present in only one log (a newer step-log schema adds some) are not compared and are
-listed in ``only_in_one``.
+listed in ``only_in_one``. A deep-RL run's evaluation table (``evals.parquet``) is compared too.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import numpy as np
 import pandas as pd
 
 from soarbench import store as st
+from soarbench.evaltable import read_evals
 
 RESULT_COLUMNS = ("run_id", "agent", "seed", "steps", "equal", "first_difference",
                   "only_in_one", "commit_a", "commit_b")
@@ -44,15 +45,21 @@ def first_difference(a: pd.DataFrame, b: pd.DataFrame) -> str:
             same = x == y
         if not np.all(same):
             row = int(np.argmin(same))
-            return f"{col} at row {row}: {x[row].item()!r} against {y[row].item()!r}"
+            return f"{col} at row {row}: {_plain(x[row])!r} against {_plain(y[row])!r}"
     return ""
 
 
-def _logs(path: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
+def _plain(v):
+    """A numpy scalar as its Python value (a string column's values are Python str already)."""
+    return v.item() if hasattr(v, "item") else v
+
+
+def _logs(path: Path) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
     store = st.RunStore(path)
     s, e = store.read_steps().to_pandas(), store.read_episodes().to_pandas()
+    v = read_evals(path).to_pandas()  # empty for every run but a deep-RL one
     drop = list(st.TIMING_COLUMNS)
-    return s.drop(columns=[c for c in drop if c in s]), e.drop(columns=[c for c in drop if c in e])
+    return tuple(t.drop(columns=[c for c in drop if c in t]) for t in (s, e, v))
 
 
 def compare_run_dirs(a: str | Path, b: str | Path) -> pd.DataFrame:
@@ -62,13 +69,13 @@ def compare_run_dirs(a: str | Path, b: str | Path) -> pd.DataFrame:
     rows = []
     for h in sorted(set(runs_a) & set(runs_b)):
         (path_a, ra), (path_b, rb) = runs_a[h], runs_b[h]
-        (sa, ea), (sb, eb) = _logs(path_a), _logs(path_b)
-        diff = first_difference(sa, sb)
-        if not diff:
-            diff = first_difference(ea, eb)
-            diff = f"episodes: {diff}" if diff else ""
-        else:
-            diff = f"steps: {diff}"
+        (sa, ea, va), (sb, eb, vb) = _logs(path_a), _logs(path_b)
+        diff = ""
+        for name, x, y in (("steps", sa, sb), ("episodes", ea, eb), ("evals", va, vb)):
+            d = first_difference(x, y)
+            if d:
+                diff = f"{name}: {d}"
+                break
         only = sorted(set(sa.columns) ^ set(sb.columns))
         rows.append({
             "run_id": ra.get("run_id"), "agent": ra.get("agent"), "seed": ra.get("seed"),

@@ -228,6 +228,14 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path, kind):
     for d in (ref, run_dir):
         state = st.check_run(d, deep=True)
         assert not state.broken, state.reason()
+    from soarbench.compare import compare_run_dirs
+
+    assert compare_run_dirs(ref, killed)["equal"].tolist() == [True]
+    ev = pd.read_parquet(ref / EVALS_FILE)  # one evaluation's ending changed: compare says so
+    ev.loc[3, "termination"] = "timeout" if ev.loc[3, "termination"] != "timeout" else "crash"
+    ev.to_parquet(ref / EVALS_FILE)
+    (row,) = compare_run_dirs(ref, killed).itertuples()
+    assert not row.equal and row.first_difference.startswith("evals: termination at row 3")
 
 
 @needs_rl
