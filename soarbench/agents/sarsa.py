@@ -135,6 +135,12 @@ class GPSarsaAgent:
         self.info_scale = float(info_scale)  # 0: the zero-information twin (J = Qhat)
         self.rng = rng
         self.sparse = isinstance(gp, SparseGP)
+        if self.selection != "epsilon" and self.rollout != "none":
+            # every decision asks for look-ahead gains: K_y^-1 and B grouped by command (the
+            # last two inputs) so the products need no gathers, and each add folded at once,
+            # so the fold is part of the learning step and a decision finds nothing pending
+            gp.group_by((3, 4))
+            gp.set_flush_every(1)
         # learning state
         self.trace = np.zeros(0)
         self.n_obs = 0

@@ -6,24 +6,37 @@ Algorithm 1 appends one state-action per step and shifts every target by its eli
 Inputs never move, so the posterior variance and every information quantity change only on an
 add; a target move changes only ``alpha = K_y^-1 y``.
 
-### State (all preallocated with doubling capacity, so an add never copies N^2 data)
-- ``Ki = K_y^-1``, ``K_y = K(X, X) + sigma_n^2 I``, explicit and symmetric: the decision's
-  heavy part is then two plain GEMMs with the candidate block (4 N^2 C flops), or, for a
-  product-structured batch such as the look-ahead's 91 states x 9 actions, the regrouped
-  products of factored.py (4 N^2 u_S flops, u_S = 91 distinct states).
-- ``W = int k(x, X)^T k(x, X) dx`` over the box (eq. 11) and ``B = K_y^-1 W K_y^-1``.
-- ``alpha`` exact after every call, in O(N) per add and one GEMV per target move.
+### State (preallocated with doubling capacity, so an add never copies N^2 data)
+- ``X``, ``y``, ``alpha`` in insertion order (the public views).
+- ``Ki = K_y^-1``, ``K_y = K(X, X) + sigma_n^2 I``, explicit: the decision's heavy part is a few
+  GEMMs with it (factored.py).
+- ``B = K_y^-1 W K_y^-1`` with ``W = int k(x, X)^T k(x, X) dx`` over the box (eq. 11), kept only
+  once an information query has been made (``tracks_information``): a learner that never asks
+  for a gain (epsilon-greedy) does not pay for it. W itself is never stored: the update of B
+  needs only kernel and W columns of the new points (below).
+
+### Slot order (``group_dims``)
+With ``group_dims`` set (the command columns of the look-ahead's inputs), Ki and B hold the points
+grouped by their values in those dimensions, groups in order of first appearance, each group in
+insertion order: ``slot[i]`` is the row of point i. The decision's products with the rows of one
+group are then contiguous slices (no gathers); a new point is inserted at the end of its group
+when the buffer is folded (relayout.py: the move and the update in one pass). Without
+``group_dims`` the slot of a point is its insertion index.
 
 ### Low-rank buffer
 Appending x to a GP adds ``u u^T / s`` to the zero-padded ``K_y^-1`` (the bordered inverse), with
 ``a = K_y^-1 k(X, x)``, ``u = [a; -1]`` and ``s = k(x, x) + sigma_n^2 - k^T a`` (Schur complement =
-predictive variance plus noise). Instead of touching the N x N arrays on each add, the columns u
-and the s are kept in a buffer of ``flush_every`` (default 128) columns; products with
-``K_y^-1`` use ``Ki_0 v + U diag(1/s) U^T v``. A flush applies the buffer as one rank-m GEMM
-to ``Ki`` and, for B, ``B = pad(B_0) + T Z^T + Z T^T + Z E Z^T`` with ``Z = U diag(1/s)``,
-``T = pad(Ki_0) W U`` and ``E = U^T W U`` (one rank-2m GEMM), and computes the new rows of W.
-Any volume or gain query flushes first. An add costs one GEMV; the N x N arrays are touched
-once per ``flush_every`` adds.
+predictive variance plus noise). The columns u and the s are kept in a buffer of ``flush_every``
+columns (buffered points sit after the folded slots, in arrival order); products with ``K_y^-1``
+use ``Ki_0 v + U diag(1/s) U^T v``. A flush folds the buffer into Ki (rank m) and B:
+``B = pad(B_0) + T Z^T + Z T^T + Z E Z^T`` with ``Z = U diag(1/s)``, ``T = pad(Ki_0) W U`` and
+``E = U^T W U``. The W-products come from B_0 itself: with ``K0b`` the kernel columns of the
+buffered points over the folded ones and ``F = (I - diag(1/s) R)^-1`` (``R`` the strictly upper
+``u_i^T k_j``), ``U_0 = Ki_0 K0b F``, so ``Ki_0 W_00 U_0 = B_0 K0b F`` and
+``U_0^T W_00 U_0 = F^T K0b^T B_0 K0b F``; the rest needs only the W columns of the new points
+(O(N) box integrals each). ``B_0 k`` and ``Ki_0 w`` are taken when the point is added, the second
+in the same pass over Ki as ``K_y^-1 k``. Any gain query flushes first; an agent that queries
+after every add sets ``flush_every = 1``.
 
 ### Stability guard
 The Schur complement ``s`` is at least sigma_n^2 in exact arithmetic (the predictive variance is
@@ -46,21 +59,18 @@ from __future__ import annotations
 import numpy as np
 import scipy.linalg as sla
 
-from .factored import factor_split, factored_products
-from .infogain import (
-    box_measure,
-    joint_gains_from_blocks,
-    w_cross,
-    w_elementwise,
-)
+from . import factored
+from .infogain import box_measure, joint_gains_from_blocks, w_cross, w_elementwise
 from .kernel import SquaredExponential
+from .relayout import relayout
 
 _PREDICT_CHUNK = 1 << 21  # entries of one (m, N) kernel block in predict, bounds memory
+_FUSED_RANK = 4  # low-rank terms up to this rank are added inside the relayout pass
 
 
 def _add_lowrank(M: np.ndarray, L: np.ndarray, R: np.ndarray, rows: int = 256) -> None:
     """M += L @ R.T in place, by blocks of rows: no N x N temporary (one pass over M)."""
-    if L.shape[1] == 1:  # rank one (a fold after every decision): broadcasting beats a GEMM
+    if L.shape[1] == 1:  # rank one: broadcasting beats a GEMM
         tmp = np.empty((min(rows, M.shape[0]), M.shape[1]))
         r = R[:, 0]
         for r0 in range(0, M.shape[0], rows):
@@ -86,11 +96,13 @@ class ExactGP:
         capacity: initial preallocated number of points (doubles when full).
         flush_every: columns of the low-rank buffer before the N x N arrays are updated.
         check_rtol: relative discrepancy above which ``check(repair=True)`` replaces the state.
+        group_dims: dimensions with few distinct values (the commands) by which the points are
+            grouped in Ki and B (see "Slot order"); None: insertion order.
     """
 
     def __init__(self, kernel: SquaredExponential, noise_var: float, box_lo, box_hi,
                  check_every: int = 0, capacity: int = 64, flush_every: int = 128,
-                 check_rtol: float = 1e-8):
+                 check_rtol: float = 1e-8, group_dims=None):
         self.kernel = kernel
         self.noise_var = float(noise_var)
         if self.noise_var <= 0.0:
@@ -103,18 +115,26 @@ class ExactGP:
         self.check_every = int(check_every)
         self.flush_every = max(1, int(flush_every))
         self.check_rtol = float(check_rtol)
+        self.group_dims = None
         self._n = 0  # points held
-        self._n0 = 0  # points folded into Ki, B, W (the rest are in the buffer)
+        self._n0 = 0  # points folded into Ki (and B); the rest are in the buffer
         self._m = 0  # buffered columns = n - n0
-        self._nW = 0  # points whose rows of W are computed (n0 <= nW <= n)
+        self._info = False  # B maintained (after the first information query)
         self.n_adds = 0
         self.n_guard = 0
         self.n_var_clamps = 0
         self.n_checks = 0
         self.n_repairs = 0
         self.last_check = {}
-        self.factorize = True  # regrouped candidate products for product-structured batches
+        self.factorize = True  # factored products for product-structured batches
+        self._group_index: dict[tuple, int] = {}
+        self._group_keys = np.zeros((0, 0))
+        self._gsize = np.zeros(0, dtype=np.int64)  # folded points per group, in slot order
+        self._workspace = factored.Workspace()
+        self._cap = 0
         self._alloc(max(1, int(capacity)))
+        if group_dims is not None:
+            self.group_by(group_dims)
 
     @classmethod
     def fit(cls, kernel: SquaredExponential, noise_var: float, box_lo, box_hi, X, y,
@@ -127,41 +147,98 @@ class ExactGP:
         gp = cls(kernel, noise_var, box_lo, box_hi, **kwargs)
         gp._X[:n] = X
         gp._y[:n] = y
-        gp._n = gp._n0 = gp._nW = n
+        gp._n = gp._n0 = n
+        for i in range(n):
+            gp._grp[i] = gp._group_of(X[i])
+        gp._slot[:n] = gp._fresh_slots(n)
+        gp._gsize = np.bincount(gp._grp[:n], minlength=len(gp._group_index)).astype(np.int64)
         if n:
             Ki, alpha, W, B = gp._from_scratch()
-            gp._Ki[:n, :n] = Ki
             gp._alpha[:n] = alpha
-            gp._W[:n, :n] = W
-            gp._B[:n, :n] = B
+            gp._store_slot_order(gp._Ki, Ki)
+            gp._B = np.zeros((gp._cap, gp._cap))
+            gp._store_slot_order(gp._B, B)
+        else:
+            gp._B = np.zeros((gp._cap, gp._cap))
+        gp._info = True
         return gp
+
+    # ------------------------------------------------------------------ configuration
+    def group_by(self, dims) -> None:
+        """Hold the points grouped by their values in ``dims`` (see "Slot order").
+
+        Only on an empty GP (the layout is chosen once, before the first point).
+        """
+        if self._n:
+            raise ValueError("group_by() must be called before the first point is added")
+        dims = tuple(int(m) for m in dims)
+        if not dims or len(set(dims)) != len(dims) or min(dims) < 0 or (
+                max(dims) >= self.kernel.dim) or len(dims) >= self.kernel.dim:
+            raise ValueError(f"group_dims must be distinct dimensions of the {self.kernel.dim} "
+                             f"inputs, leaving at least one ungrouped, got {dims}")
+        self.group_dims = dims
+        self._group_index = {}
+        self._group_keys = np.zeros((0, len(dims)))
+        self._gsize = np.zeros(0, dtype=np.int64)
+
+    def set_flush_every(self, k: int) -> None:
+        """Fold the buffer every ``k`` adds (1: after every add, for a learner that queries
+        gains after every add, so the fold is part of its learning step)."""
+        self.flush()
+        self.flush_every = max(1, int(k))
+        self._alloc_buffer(self._cap)
+
+    @property
+    def tracks_information(self) -> bool:
+        """True once B is maintained (after the first information query)."""
+        return self._info
+
+    @property
+    def state_dims(self) -> tuple[int, ...]:
+        """The dimensions not in ``group_dims`` (all of them without grouping)."""
+        g = () if self.group_dims is None else self.group_dims
+        return tuple(m for m in range(self.kernel.dim) if m not in g)
 
     # ------------------------------------------------------------------ storage
     def _alloc(self, cap: int) -> None:
         d = self.kernel.dim
-        old = getattr(self, "_cap", 0)
-        n, n0, nW = self._n, self._n0, self._nW
+        old = self._cap
+        n, n0 = self._n, self._n0
         X = np.zeros((cap, d))
         y = np.zeros(cap)
         alpha = np.zeros(cap)
+        slot = np.zeros(cap, dtype=np.int64)
+        grp = np.zeros(cap, dtype=np.int64)
         Ki = np.zeros((cap, cap))
-        B = np.zeros((cap, cap))
-        W = np.zeros((cap, cap))
-        U = np.zeros((cap, self.flush_every))
+        B = np.zeros((cap, cap)) if self._info else None
         if old:
             X[:n] = self._X[:n]
             y[:n] = self._y[:n]
             alpha[:n] = self._alpha[:n]
+            slot[:n] = self._slot[:n]
+            grp[:n] = self._grp[:n]
             Ki[:n0, :n0] = self._Ki[:n0, :n0]
-            B[:n0, :n0] = self._B[:n0, :n0]
-            W[:nW, :nW] = self._W[:nW, :nW]
-            U[:n] = self._U[:n]
-            s = self._s
-        else:
-            s = np.zeros(self.flush_every)
-        self._X, self._y, self._alpha = X, y, alpha
-        self._Ki, self._B, self._W, self._U, self._s = Ki, B, W, U, s
+            if B is not None:
+                B[:n0, :n0] = self._B[:n0, :n0]
+        self._X, self._y, self._alpha, self._slot, self._grp = X, y, alpha, slot, grp
+        self._Ki, self._B = Ki, B
+        self._alloc_buffer(cap)
         self._cap = cap
+
+    def _alloc_buffer(self, cap: int) -> None:
+        """The low-rank buffer (cap, flush_every) and, for B, its kernel and W columns."""
+        f = self.flush_every
+        n, m = self._n, self._m
+        new = {name: np.zeros((cap, f)) for name in ("_U", "_Kc", "_Wc", "_Gb", "_Hb")}
+        if getattr(self, "_U", None) is not None and m:
+            for name, arr in new.items():
+                arr[:n, :m] = getattr(self, name)[:n, :m]
+        for name, arr in new.items():
+            setattr(self, name, arr)
+        s, wd = np.zeros(f), np.zeros(f)
+        if getattr(self, "_s", None) is not None and m:
+            s[:m], wd[:m] = self._s[:m], self._wd[:m]
+        self._s, self._wd = s, wd
 
     def _reserve(self, n: int) -> None:
         if n > self._cap:
@@ -169,6 +246,36 @@ class ExactGP:
             while cap < n:
                 cap *= 2
             self._alloc(cap)
+
+    def _group_of(self, x: np.ndarray) -> int:
+        """Group id of input x (0 for every point without grouping); new keys get new ids."""
+        if self.group_dims is None:
+            if not self._group_index:
+                self._group_index[()] = 0
+                self._gsize = np.zeros(1, dtype=np.int64)
+            return 0
+        key = tuple(float(v) for v in x[list(self.group_dims)])
+        c = self._group_index.get(key)
+        if c is None:
+            c = len(self._group_index)
+            self._group_index[key] = c
+            self._group_keys = np.vstack([self._group_keys, np.array(key)[None, :]])
+            self._gsize = np.append(self._gsize, 0)
+        return c
+
+    def _fresh_slots(self, n: int) -> np.ndarray:
+        """Slots of points 0..n-1 grouped by group id (stable): for a batch build."""
+        order = np.argsort(self._grp[:n], kind="stable")
+        slot = np.empty(n, dtype=np.int64)
+        slot[order] = np.arange(n)
+        return slot
+
+    def _store_slot_order(self, M: np.ndarray, A: np.ndarray) -> None:
+        """M[slot[i], slot[j]] = A[i, j] for the n points (insertion-order A)."""
+        n = A.shape[0]
+        point = np.empty(n, dtype=np.int64)
+        point[self._slot[:n]] = np.arange(n)
+        M[:n, :n] = A[np.ix_(point, point)]
 
     # ------------------------------------------------------------------ public views
     @property
@@ -195,78 +302,57 @@ class ExactGP:
     def signal_var(self) -> float:
         return self.kernel.signal_var
 
-    # ------------------------------------------------------------------ K_y^-1 products
-    def _ki_apply(self, V: np.ndarray) -> np.ndarray:
-        """K_y^-1 V for V of shape (n,) or (n, r), buffer included."""
-        n, n0, m = self._n, self._n0, self._m
-        out = np.zeros(V.shape)
-        if n0:
-            out[:n0] = self._Ki[:n0, :n0] @ V[:n0]
-        if m:
-            U = self._U[:n, :m]
-            out += U @ ((U.T @ V) / (self._s[:m] if V.ndim == 1 else self._s[:m, None]))
+    # ------------------------------------------------------------------ index spaces
+    # "ext" order: the n0 folded points in slot order, then the buffered points in arrival
+    # order (a buffered point's ext index is its insertion index).
+    def _identity_layout(self) -> bool:
+        return self.group_dims is None
+
+    def _to_ext(self, V: np.ndarray) -> np.ndarray:
+        """Insertion-order columns (..., n) -> ext order."""
+        if self._identity_layout():
+            return V
+        out = np.empty_like(V)
+        out[..., self._slot[: self._n]] = V
         return out
 
-    def _ki_apply_rows(self, VT: np.ndarray) -> np.ndarray:
-        """V^T K_y^-1 for row-stacked V^T of shape (r, n) (K_y^-1 is symmetric)."""
+    def _from_ext(self, V: np.ndarray) -> np.ndarray:
+        """Ext-order columns (..., n) -> insertion order."""
+        if self._identity_layout():
+            return V
+        return V[..., self._slot[: self._n]]
+
+    # ------------------------------------------------------------------ K_y^-1 products
+    def _ki_rows_ext(self, VT: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(VT Ki_0 over the folded columns, VT K_y^-1) for ext-order rows VT (r, n)."""
         n, n0, m = self._n, self._n0, self._m
         out = np.zeros(VT.shape)
-        if n0:
-            out[:, :n0] = VT[:, :n0] @ self._Ki[:n0, :n0]
+        folded = VT[:, :n0] @ self._Ki[:n0, :n0] if n0 else np.zeros((VT.shape[0], 0))
+        out[:, :n0] = folded
         if m:
             U = self._U[:n, :m]
             out += ((VT @ U) / self._s[:m]) @ U.T
-        return out
+        return folded, out
 
     def ki_diag(self) -> np.ndarray:
-        """(n,) diagonal of K_y^-1, buffer included, in O(N m)."""
+        """(n,) diagonal of K_y^-1 in insertion order, buffer included, in O(N m)."""
         n, n0, m = self._n, self._n0, self._m
         out = np.zeros(n)
         out[:n0] = np.diagonal(self._Ki[:n0, :n0])
         if m:
             U = self._U[:n, :m]
             out += (U * U) @ (1.0 / self._s[:m])
-        return out
+        return self._from_ext(out)
 
     # ------------------------------------------------------------------ learning
-    def add(self, x, y: float, _k=None, _a=None) -> None:
+    def add(self, x, y: float, _k=None) -> None:
         """Append one training point x (d,) with target y, in O(N^2)."""
         x = np.asarray(x, dtype=np.float64).reshape(-1)
         n = self._n
-        self._reserve(n + 1)
-        sn2 = self.noise_var
+        k = None
         if n:
             k = self.kernel.k(x[None, :], self._X[:n])[0] if _k is None else _k
-            a = self._ki_apply(k) if _a is None else _a
-            s = self.kernel.signal_var + sn2 - float(k @ a)
-            mean = float(k @ self._alpha[:n])
-        else:
-            a = np.zeros(0)
-            s = self.kernel.signal_var + sn2
-            mean = 0.0
-        if not s >= sn2:  # guard: the exact Schur complement is >= sigma_n^2
-            s = sn2
-            self.n_guard += 1
-        # alpha of the grown system: pad(alpha) + u (u^T y_new) / s, u^T y_new = mean - y
-        coef = (mean - float(y)) / s
-        self._alpha[:n] += coef * a
-        self._alpha[n] = -coef
-        j = self._m
-        col = self._U[:, j]
-        col[:n] = a
-        col[n] = -1.0
-        col[n + 1:] = 0.0
-        self._s[j] = s
-        self._last_s = s
-        self._X[n] = x
-        self._y[n] = float(y)
-        self._n = n + 1
-        self._m = j + 1
-        self.n_adds += 1
-        if self._m >= self.flush_every:
-            self.flush()
-        if self.check_every and self.n_adds % self.check_every == 0:
-            self.check(repair=True)
+        self._append(x, float(y), k, None)
 
     def learn(self, x, y: float, v) -> None:
         """One learning step in a single pass over K_y^-1: ``add(x, y)`` then ``y += v``.
@@ -284,14 +370,81 @@ class ExactGP:
             return
         x = np.asarray(x, dtype=np.float64).reshape(-1)
         k = self.kernel.k(x[None, :], self._X[:n])[0]
-        ab = self._ki_apply_rows(np.stack([k, v[:n]]))  # [K_y^-1 k, K_y^-1 v_top] in one pass
-        self.add(x, y, _k=k, _a=ab[0])
+        kv = self._append(x, float(y), k, v[:n])  # K_y^-1 v_top from the same pass
+        a = self._last_a
         # K_y,new^-1 v = pad(K_y^-1 v_top) + u (u^T v) / s, u = [a; -1]
-        a = ab[0]
         coef = (float(a @ v[:n]) - float(v[n])) / self._last_s
         self._y[: n + 1] += v
-        self._alpha[:n] += ab[1] + coef * a
+        self._alpha[:n] += kv + coef * a
         self._alpha[n] -= coef
+
+    def _append(self, x: np.ndarray, y: float, k, v_top):
+        """Add x with target y; k = k(X, x) in insertion order (None when empty).
+
+        Returns K_y^-1 v_top (insertion order) when ``v_top`` is given, from the same pass
+        over Ki as ``a = K_y^-1 k`` (and, when B is kept, ``Ki_0 w``).
+        """
+        n = self._n
+        self._reserve(n + 1)
+        sn2 = self.noise_var
+        j = self._m
+        kv = None
+        if n:
+            rows = [self._to_ext(k)]
+            if v_top is not None:
+                rows.append(self._to_ext(v_top))
+            if self._info:
+                w = w_cross(self.kernel, self._X[:n], x[None, :], self.box_lo, self.box_hi)[:, 0]
+                w_ext = self._to_ext(w)
+                rows.append(w_ext)
+            folded, prod = self._ki_rows_ext(np.stack(rows))
+            a_ext = prod[0]
+            if v_top is not None:
+                kv = self._from_ext(prod[1])
+            s = self.kernel.signal_var + sn2 - float(k @ self._from_ext(a_ext))
+            mean = float(k @ self._alpha[:n])
+        else:
+            a_ext = np.zeros(0)
+            s = self.kernel.signal_var + sn2
+            mean = 0.0
+        if not s >= sn2:  # guard: the exact Schur complement is >= sigma_n^2
+            s = sn2
+            self.n_guard += 1
+        a = self._from_ext(a_ext)
+        # alpha of the grown system: pad(alpha) + u (u^T y_new) / s, u^T y_new = mean - y
+        coef = (mean - y) / s
+        self._alpha[:n] += coef * a
+        self._alpha[n] = -coef
+        col = self._U[:, j]
+        col[:n] = a_ext
+        col[n] = -1.0
+        col[n + 1:] = 0.0
+        self._s[j] = s
+        if self._info:
+            n0 = self._n0
+            kc, wc = self._Kc[:, j], self._Wc[:, j]
+            kc[:] = 0.0
+            wc[:] = 0.0
+            if n:
+                kc[:n] = rows[0]
+                wc[:n] = w_ext
+                self._Hb[:n0, j] = folded[-1]
+                self._Gb[:n0, j] = rows[0][:n0] @ self._B[:n0, :n0] if n0 else 0.0
+            self._wd[j] = float(w_elementwise(self.kernel, x, x, self.box_lo, self.box_hi))
+        self._last_s = s
+        self._last_a = a
+        self._X[n] = x
+        self._y[n] = y
+        self._grp[n] = self._group_of(x)
+        self._slot[n] = n  # buffered: its ext index is its insertion index
+        self._n = n + 1
+        self._m = j + 1
+        self.n_adds += 1
+        if self._m >= self.flush_every:
+            self.flush()
+        if self.check_every and self.n_adds % self.check_every == 0:
+            self.check(repair=True)
+        return kv
 
     def update_targets(self, v) -> None:
         """Move every target, y += v (n,), and refresh alpha with one GEMV (no refactoring)."""
@@ -301,32 +454,52 @@ class ExactGP:
         if self._n == 0:
             return
         self._y[: self._n] += v
-        self._alpha[: self._n] += self._ki_apply(v)
+        _, prod = self._ki_rows_ext(self._to_ext(v)[None, :])
+        self._alpha[: self._n] += self._from_ext(prod[0])
 
-    def _fill_w(self) -> None:
-        """Compute the rows of W of points added since the last call (O(N) integrals each)."""
-        n, nW = self._n, self._nW
-        if nW == n:
-            return
-        X = self._X[:n]
-        # tables over the N old rows: their command columns deduplicate, the new rows do not
-        Wn = w_cross(self.kernel, X, X[nW:n], self.box_lo, self.box_hi)  # (n, n - nW)
-        self._W[:n, nW:n] = Wn
-        self._W[nW:n, :n] = Wn.T
-        self._nW = n
-
-    def _pending_factors(self):
-        """(U, Z, Y) of the buffer: K_y^-1 = pad(Ki_0) + Z U^T, B = pad(B_0) + Y Z^T + Z Y^T."""
+    # ------------------------------------------------------------------ the fold
+    def _b_factors(self, U: np.ndarray, Z: np.ndarray) -> np.ndarray:
+        """Y = T + Z E / 2 (ext order, (n, m)) of the fold of B (module docstring)."""
         n, n0, m = self._n, self._n0, self._m
-        self._fill_w()
-        U = self._U[:n, :m]
-        Z = U / self._s[:m]
-        WU = (U.T @ self._W[:n, :n]).T  # row-major skinny products run faster on this side
+        Kc = self._Kc[:n, :m]
+        R = np.triu(U.T @ Kc, 1)
+        A = np.eye(m) - R / self._s[:m, None]  # unit upper triangular
+        Ainv = sla.solve_triangular(A, np.eye(m), lower=False, unit_diagonal=True)
+        U0, Ub = U[:n0], U[n0:]
+        K0 = Kc[:n0] @ Ainv  # K0b F
+        V = self._Gb[:n0, :m] @ Ainv  # B_0 K0b F = Ki_0 W_00 U_0
+        W0b = self._Wc[:n0, :m]
+        Wbb = np.triu(self._Wc[n0:n, :m], 1)
+        Wbb = Wbb + Wbb.T + np.diag(self._wd[:m])
         T = np.zeros((n, m))
-        if n0:
-            T[:n0] = (WU[:n0].T @ self._Ki[:n0, :n0]).T
-        E = U.T @ WU
-        return U, Z, T + 0.5 * (Z @ E)
+        T[:n0] = V + self._Hb[:n0, :m] @ Ub
+        X1 = U0.T @ W0b
+        E = K0.T @ V + X1 @ Ub + Ub.T @ X1.T + Ub.T @ Wbb @ Ub
+        return T + 0.5 * (Z @ E)
+
+    def _new_layout(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(src, perm, new_gsize) of the fold: src[new slot] = old ext index or -1 (a buffered
+        point), perm[ext index] = new slot, and the folded group sizes after it."""
+        n, n0 = self._n, self._n0
+        g = len(self._group_index)
+        gsize = np.zeros(g, dtype=np.int64)
+        gsize[: self._gsize.size] = self._gsize
+        grp_b = self._grp[n0:n]
+        new_gsize = gsize + np.bincount(grp_b, minlength=g)
+        start = np.concatenate([[0], np.cumsum(gsize)[:-1]])
+        new_start = np.concatenate([[0], np.cumsum(new_gsize)[:-1]])
+        perm = np.empty(n, dtype=np.int64)
+        point = np.empty(n0, dtype=np.int64)  # folded point of each old slot
+        point[self._slot[:n0]] = np.arange(n0)
+        grp_f = self._grp[point]  # group of each old slot
+        perm[:n0] = np.arange(n0) + (new_start - start)[grp_f]
+        seen = np.zeros(g, dtype=np.int64)
+        for j, c in enumerate(grp_b):
+            perm[n0 + j] = new_start[c] + gsize[c] + seen[c]
+            seen[c] += 1
+        src = np.full(n, -1, dtype=np.int64)
+        src[perm[:n0]] = np.arange(n0)
+        return src, perm, new_gsize
 
     def flush(self) -> None:
         """Fold the low-rank buffer into Ki and B (when full, and before gain queries)."""
@@ -334,13 +507,32 @@ class ExactGP:
         if m == 0:
             return
         n, n0 = self._n, self._n0
-        U, Z, Y = self._pending_factors()
-        Ki, B = self._Ki, self._B
-        for M in (Ki, B):  # the new border of the padded matrices starts at zero
-            M[n0:n, :n] = 0.0
-            M[:n, n0:n] = 0.0
-        _add_lowrank(B[:n, :n], np.hstack([Y, Z]), np.hstack([Z, Y]))
-        _add_lowrank(Ki[:n, :n], Z, U)
+        U = self._U[:n, :m]
+        Z = U / self._s[:m]
+        Y = self._b_factors(U, Z) if self._info else None
+        src, perm, new_gsize = self._new_layout()
+        if np.array_equal(perm, np.arange(n)):  # appended at the end: no rows move
+            mats = [(self._Ki, Z, U)]
+            if Y is not None:
+                mats.append((self._B, np.hstack([Y, Z]), np.hstack([Z, Y])))
+            for M, _, _ in mats:  # the new border of the padded matrices starts at zero
+                M[n0:n, :n] = 0.0
+                M[:n, n0:n] = 0.0
+            for M, L, R in reversed(mats):
+                _add_lowrank(M[:n, :n], L, R)
+        else:
+            order = np.argsort(perm)  # ext index of each new slot
+            mats = [(self._Ki, Z[order], U[order])]
+            if Y is not None:
+                mats.append((self._B, np.hstack([Y, Z])[order], np.hstack([Z, Y])[order]))
+            for M, L, R in mats:
+                if L.shape[1] <= _FUSED_RANK:
+                    relayout(M, n0, src, L, R)
+                else:
+                    relayout(M, n0, src)
+                    _add_lowrank(M[:n, :n], L, R)
+        self._slot[:n] = perm[self._slot[:n]]
+        self._gsize = new_gsize
         self._n0 = n
         self._m = 0
 
@@ -349,38 +541,45 @@ class ExactGP:
         """Delete training point i (indices above shift down by one): an O(N^2) downdate.
 
         ``K_y^-1`` of the rest is ``Ki_rr - c c^T / d`` (c = Ki[r, i], d = Ki[i, i]); B and alpha
-        follow in closed form, with one GEMV for ``g = Ki_rr W_ri``.
+        follow in closed form, with one GEMV for ``g = Ki_rr W_ri`` (the W column of point i
+        is computed afresh: O(N) box integrals).
         """
         n = self._n
         if not 0 <= i < n:
             raise IndexError(f"index {i} out of range for {n} points")
         self.flush()
-        Ki, B, W = self._Ki[:n, :n], self._B[:n, :n], self._W[:n, :n]
-        r = np.r_[0:i, i + 1:n]
-        c = Ki[r, i].copy()
-        d = float(Ki[i, i])
-        w_col = W[:, i].copy()
-        w_ii = float(w_col[i])
-        w_col[i] = 0.0
-        g = (Ki @ w_col)[r]  # Ki_rr W_ri without gathering Ki_rr
-        w_ri = w_col[r]
-        wc = float(w_ri @ c)
-        q = B[r, i] - d * g - wc * c - (d * w_ii) * c  # Ki_rr W_rr c
-        cwc = float(B[i, i]) - 2.0 * d * wc - d * d * w_ii  # c^T W_rr c
-        h = g + q / d
-        cc = cwc / (d * d) - w_ii
+        p = int(self._slot[i])
+        Ki = self._Ki[:n, :n]
+        r = np.r_[0:p, p + 1:n]
+        c = Ki[r, p].copy()
+        d = float(Ki[p, p])
+        if self._info:
+            B = self._B[:n, :n]
+            w = w_cross(self.kernel, self._X[:n], self._X[i:i + 1], self.box_lo,
+                        self.box_hi)[:, 0]
+            w_col = self._to_ext(w)
+            w_ii = float(w_col[p])
+            w_col[p] = 0.0
+            g = (w_col @ Ki)[r]  # Ki_rr W_ri (the p entry of w_col is zero)
+            w_ri = w_col[r]
+            wc = float(w_ri @ c)
+            q = B[r, p] - d * g - wc * c - (d * w_ii) * c  # Ki_rr W_rr c
+            cwc = float(B[p, p]) - 2.0 * d * wc - d * d * w_ii  # c^T W_rr c
+            h = g + q / d
+            cc = cwc / (d * d) - w_ii
+        src = r.astype(np.int64)  # a deletion: row and column p leave
+        relayout(self._Ki, n, src, (-c / d)[:, None], c[:, None])
+        if self._info:
+            relayout(self._B, n, src, np.column_stack([cc * c - h, -c]),
+                     np.column_stack([c, h]))
         alpha_i = float(self._alpha[i])
-        # remove row/column i in place (numpy handles the overlapping slice copies)
-        for M in (self._Ki, self._B, self._W):
-            M[i:n - 1, :n] = M[i + 1:n, :n]
-            M[:n - 1, i:n - 1] = M[:n - 1, i + 1:n]
-        for v in (self._X, self._y, self._alpha):
+        self._gsize[self._grp[i]] -= 1
+        for v in (self._X, self._y, self._alpha, self._grp, self._slot):
             v[i:n - 1] = v[i + 1:n]
-        n1 = n - 1
-        self._Ki[:n1, :n1] -= np.outer(c / d, c)
-        self._B[:n1, :n1] += np.outer(cc * c - h, c) - np.outer(c, h)
-        self._alpha[:n1] -= (alpha_i / d) * c
-        self._n = self._n0 = self._nW = n1
+        slot = self._slot[:n - 1]
+        slot[slot > p] -= 1
+        self._alpha[:n - 1] -= (alpha_i / d) * c[slot]  # c is in the new slot order
+        self._n = self._n0 = n - 1
 
     # ------------------------------------------------------------------ prediction
     def predict(self, Xs) -> tuple[np.ndarray, np.ndarray]:
@@ -397,7 +596,8 @@ class ExactGP:
         for lo in range(0, mcount, step):
             KsT = self.kernel.k(Xs[lo:lo + step], self._X[:n])
             mean[lo:lo + step] = KsT @ alpha
-            AT = self._ki_apply_rows(KsT)
+            KsT = self._to_ext(KsT)
+            _, AT = self._ki_rows_ext(KsT)
             var[lo:lo + step] -= np.einsum("ij,ij->i", KsT, AT)
         neg = var < 0.0
         nneg = int(np.count_nonzero(neg))
@@ -407,37 +607,87 @@ class ExactGP:
         return mean, var
 
     # ------------------------------------------------------------------ information
+    def _ensure_information(self) -> None:
+        """Start keeping B (once, at the first information query): from scratch if points are
+        held already (O(N^3)), then incrementally."""
+        if self._info:
+            return
+        self.flush()
+        n = self._n
+        self._B = np.zeros((self._cap, self._cap))
+        if n:
+            Ki = self._Ki[:n, :n]
+            W = self._w_slot_order()
+            B = Ki @ W @ Ki
+            self._B[:n, :n] = 0.5 * (B + B.T)
+        self._info = True
+
+    def _w_slot_order(self) -> np.ndarray:
+        """W of the folded points in slot order, from scratch (O(N^2) box integrals)."""
+        n = self._n0
+        point = np.empty(n, dtype=np.int64)
+        point[self._slot[:n]] = np.arange(n)
+        Xs = self._X[point]
+        return w_cross(self.kernel, Xs, Xs, self.box_lo, self.box_hi)
+
     def variance_volume(self) -> float:
-        """V(X) = int_box var(x) dx = sigma_f^2 |box| - tr(K_y^-1 W) (eqs. 9, 11)."""
+        """V(X) = int_box var(x) dx = sigma_f^2 |box| - tr(K_y^-1 W) (eqs. 9, 11).
+
+        W is computed afresh (it is not kept): O(N^2) box integrals, a diagnostic.
+        """
         self.flush()
         n = self._n
         total = self.kernel.signal_var * box_measure(self.kernel, self.box_lo, self.box_hi)
         if n == 0:
             return total
-        return total - float(np.einsum("ij,ij->", self._Ki[:n, :n], self._W[:n, :n]))
+        return total - float(np.einsum("ij,ij->", self._Ki[:n, :n], self._w_slot_order()))
 
-    def _candidate_blocks(self, Xs):
-        """(C, N) blocks k(Xs, X), k(Xs, X) K_y^-1, k(Xs, X) B, W(Xs, X).
+    def _slot_view(self):
+        """(X in slot order, group bounds over the slots, group keys, Ki, B) after a flush.
 
-        Two GEMMs of the candidate block with K_y^-1 and B, or the regrouped products of
-        factored.py when the batch has product structure (``factorize``, default on). The
-        buffer is folded first (applying its low-rank terms to the (C, N) blocks instead was
-        measured slower than the fold: it needs the same two passes over W and Ki_0).
+        Without ``group_dims`` the look-ahead's command columns are grouped on the fly (one
+        gather of Ki and B; a GP built for look-ahead queries groups them once, ``group_by``).
         """
-        self.flush()
         n = self._n
-        if n == 0:
-            return None, None, None, None
-        X = self._X[:n]
+        point = np.empty(n, dtype=np.int64)
+        point[self._slot[:n]] = np.arange(n)
+        Xs = self._X[point]
         Ki, B = self._Ki[:n, :n], self._B[:n, :n]
-        split = factor_split(Xs, X) if self.factorize else None
+        bounds = np.concatenate([[0], np.cumsum(self._gsize)])
+        return Xs, bounds, self._group_keys, Ki, B
+
+    def _factored_view(self, Xs):
+        """The training side of factored.py's products for batch Xs, or None (plain path)."""
+        if not self.factorize or self._n == 0:
+            return None
+        if self.group_dims is not None:
+            state_dims = self.state_dims
+            if not factored.has_structure(Xs, state_dims, self.group_dims):
+                return None
+            Xt, bounds, keys, Ki, B = self._slot_view()
+            return state_dims, self.group_dims, Xt, bounds, keys, Ki, B
+        split = factored.factor_split(Xs, self._X[: self._n])
         if split is None:
-            KsT = self.kernel.k(Xs, X)
-            AT = KsT @ Ki
-            QT = KsT @ B
-        else:  # product-structured batch: 2 N^2 u_S flops per product instead of 2 N^2 C
-            KsT, (AT, QT) = factored_products(self.kernel, Xs, X, (Ki, B), split)
-        WsT = w_cross(self.kernel, Xs, X, self.box_lo, self.box_hi)
+            return None
+        d = self.kernel.dim
+        group_dims = tuple(range(split, d))
+        X = self._X[: self._n]
+        keys, inv = factored.unique_rows(X[:, split:])
+        order = np.argsort(inv, kind="stable")
+        bounds = np.concatenate([[0], np.cumsum(np.bincount(inv, minlength=keys.shape[0]))])
+        n = self._n
+        Ki, B = self._Ki[:n, :n], self._B[:n, :n]
+        return (tuple(range(split)), group_dims, X[order], bounds, keys,
+                Ki[np.ix_(order, order)], B[np.ix_(order, order)])
+
+    def _plain_blocks(self, Xs):
+        """(C, N) blocks k(Xs, X), k(Xs, X) K_y^-1, k(Xs, X) B, W(Xs, X) in ext order."""
+        n = self._n
+        X = self._X[:n]
+        KsT = self._to_ext(self.kernel.k(Xs, X))
+        AT = KsT @ self._Ki[:n, :n]
+        QT = KsT @ self._B[:n, :n]
+        WsT = self._to_ext(w_cross(self.kernel, Xs, X, self.box_lo, self.box_hi))
         return KsT, AT, QT, WsT
 
     def information_gain(self, Xs) -> np.ndarray:
@@ -446,14 +696,23 @@ class ExactGP:
         ``I(x) = int cov(t, x)^2 dt / (var(x) + sigma_n^2)``.
         """
         Xs = np.atleast_2d(np.asarray(Xs, dtype=np.float64))
+        self._ensure_information()
+        self.flush()
         w_self = w_elementwise(self.kernel, Xs, Xs, self.box_lo, self.box_hi)
-        KsT, AT, QT, WsT = self._candidate_blocks(Xs)
         var = np.full(Xs.shape[0], self.kernel.signal_var)
         icov2 = w_self
-        if KsT is not None:
-            var = var - np.einsum("ij,ij->i", KsT, AT)
-            icov2 = (w_self - 2.0 * np.einsum("ij,ij->i", WsT, AT)
-                     + np.einsum("ij,ij->i", KsT, QT))
+        if self._n:
+            view = self._factored_view(Xs)
+            if view is not None:
+                ka, wa, kq = factored.single_terms(self.kernel, self.box_lo, self.box_hi, Xs,
+                                                   view, self._workspace)
+            else:
+                KsT, AT, QT, WsT = self._plain_blocks(Xs)
+                ka = np.einsum("ij,ij->i", KsT, AT)
+                wa = np.einsum("ij,ij->i", WsT, AT)
+                kq = np.einsum("ij,ij->i", KsT, QT)
+            var = var - ka
+            icov2 = w_self - 2.0 * wa + kq
             neg = var < 0.0
             if neg.any():
                 self.n_var_clamps += int(np.count_nonzero(neg))
@@ -464,11 +723,21 @@ class ExactGP:
     def joint_information_gain(self, Xs, set_ids, n_sets: int) -> np.ndarray:
         """(n_sets,) joint gain V(X) - V(X u S) of each set S (eq. 10), all sets in one call.
 
-        ``I(S) = tr((C_SS + sigma_n^2 I)^-1 M_SS)``; the N-dependent work is the two GEMMs of
-        the whole candidate block, shared by all sets.
+        ``I(S) = tr((C_SS + sigma_n^2 I)^-1 M_SS)``; the N-dependent work is shared by all sets
+        (factored.py for look-ahead batches, else two GEMMs of the whole candidate block).
         """
         Xs = np.atleast_2d(np.asarray(Xs, dtype=np.float64))
-        KsT, AT, QT, WsT = self._candidate_blocks(Xs)
+        self._ensure_information()
+        self.flush()
+        if self._n:
+            view = self._factored_view(Xs)
+            if view is not None:
+                return factored.joint_gains(self.kernel, self.noise_var, self.box_lo,
+                                            self.box_hi, Xs, set_ids, n_sets, view,
+                                            self._workspace)
+            KsT, AT, QT, WsT = self._plain_blocks(Xs)
+        else:
+            KsT = AT = QT = WsT = None
         return joint_gains_from_blocks(KsT, AT, QT, WsT, Xs, set_ids, n_sets, self.kernel,
                                        self.noise_var, self.box_lo, self.box_hi)
 
@@ -479,35 +748,40 @@ class ExactGP:
         With ``repair=True`` and a discrepancy above ``check_rtol`` the incremental arrays are
         replaced by the fresh ones (counted in ``n_repairs``). If K_y is not positive definite
         (possible only with the wrapped periodic form) the errors are inf and ``indefinite`` is 1.
+        B is compared only once it is kept (``tracks_information``).
         """
         self.flush()
         n = self._n
         self.n_checks += 1
+        keys = ("Ki", "alpha", "B") if self._info else ("Ki", "alpha")
         if n == 0:
-            self.last_check = {"Ki": 0.0, "alpha": 0.0, "B": 0.0, "W": 0.0}
+            self.last_check = dict.fromkeys(keys, 0.0)
             return self.last_check
         try:
-            Ki_ref, alpha_ref, W_ref, B_ref = self._from_scratch()
+            Ki_ref, alpha_ref, _, B_ref = self._from_scratch(with_b=self._info)
         except np.linalg.LinAlgError:  # K_y indefinite (wrapped kernel): nothing to compare to
-            self.last_check = {"Ki": np.inf, "alpha": np.inf, "B": np.inf, "W": np.inf,
-                               "indefinite": 1.0}
+            self.last_check = dict.fromkeys(keys, np.inf) | {"indefinite": 1.0}
             return self.last_check
 
         def rel(a, b):
             return float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300))
 
-        errs = {"Ki": rel(self._Ki[:n, :n], Ki_ref), "alpha": rel(self._alpha[:n], alpha_ref),
-                "B": rel(self._B[:n, :n], B_ref), "W": rel(self._W[:n, :n], W_ref)}
+        slot = self._slot[:n]
+        errs = {"Ki": rel(self._Ki[:n, :n][np.ix_(slot, slot)], Ki_ref),
+                "alpha": rel(self._alpha[:n], alpha_ref)}
+        if self._info:
+            errs["B"] = rel(self._B[:n, :n][np.ix_(slot, slot)], B_ref)
         self.last_check = errs
         if repair and max(errs.values()) > self.check_rtol:
-            self._Ki[:n, :n] = Ki_ref
+            self._store_slot_order(self._Ki, Ki_ref)
             self._alpha[:n] = alpha_ref
-            self._W[:n, :n] = W_ref
-            self._B[:n, :n] = B_ref
+            if self._info:
+                self._store_slot_order(self._B, B_ref)
             self.n_repairs += 1
         return errs
 
-    def _from_scratch(self):
+    def _from_scratch(self, with_b: bool = True):
+        """(Ki, alpha, W, B) of the n points in insertion order, by a Cholesky factorisation."""
         n = self._n
         X = self._X[:n]
         K = self.kernel.k(X, X)
@@ -516,14 +790,17 @@ class ExactGP:
         Ki = sla.cho_solve(cf, np.eye(n), check_finite=False)
         Ki = 0.5 * (Ki + Ki.T)
         alpha = sla.cho_solve(cf, self._y[:n], check_finite=False)
-        W = w_cross(self.kernel, X, X, self.box_lo, self.box_hi)
-        B = Ki @ W @ Ki
-        B = 0.5 * (B + B.T)
+        W = B = None
+        if with_b:
+            W = w_cross(self.kernel, X, X, self.box_lo, self.box_hi)
+            B = Ki @ W @ Ki
+            B = 0.5 * (B + B.T)
         return Ki, alpha, W, B
 
     # ------------------------------------------------------------------ persistence
-    _SCALARS = ("_n", "_n0", "_m", "_nW", "n_adds", "n_guard", "n_var_clamps", "n_checks",
-                "n_repairs", "_cap", "flush_every", "check_every")
+    _SCALARS = ("_n", "_n0", "_m", "n_adds", "n_guard", "n_var_clamps", "n_checks",
+                "n_repairs", "_cap", "flush_every", "check_every", "_info")
+    _BUFFERS = ("_U", "_Kc", "_Wc")  # (n, m) columns of the buffer; _Gb, _Hb are (n0, m)
 
     def state_dict(self) -> dict[str, np.ndarray]:
         """Every incremental array as it is (bit-exact), plus kernel and settings."""
@@ -538,15 +815,26 @@ class ExactGP:
             "box_lo": self.box_lo.copy(),
             "box_hi": self.box_hi.copy(),
             "check_rtol": np.array(self.check_rtol),
+            "group_dims": np.array([] if self.group_dims is None else self.group_dims,
+                                   dtype=np.int64),
+            "group_keys": np.asarray(self._group_keys, dtype=np.float64).copy(),
+            "gsize": self._gsize.copy(),
             "X": self._X[:n].copy(),
             "y": self._y[:n].copy(),
             "alpha": self._alpha[:n].copy(),
+            "slot": self._slot[:n].copy(),
+            "grp": self._grp[:n].copy(),
             "Ki": self._Ki[:n0, :n0].copy(),
-            "B": self._B[:n0, :n0].copy(),
-            "W": self._W[:self._nW, :self._nW].copy(),
-            "U": self._U[:n, :m].copy(),
             "s": self._s[:m].copy(),
+            "U": self._U[:n, :m].copy(),
         }
+        if self._info:
+            d["B"] = self._B[:n0, :n0].copy()
+            d["Kc"] = self._Kc[:n, :m].copy()
+            d["Wc"] = self._Wc[:n, :m].copy()
+            d["wd"] = self._wd[:m].copy()
+            d["Gb"] = self._Gb[:n0, :m].copy()
+            d["Hb"] = self._Hb[:n0, :m].copy()
         for key in self._SCALARS:
             d[key.lstrip("_")] = np.array(int(getattr(self, key)))
         return d
@@ -557,9 +845,11 @@ class ExactGP:
         periods = [None if np.isnan(p) else float(p) for p in np.asarray(d["periods"])]
         kernel = SquaredExponential(np.asarray(d["length_scales"]), float(d["signal_var"]),
                                     periods, str(d["periodic"]) if "periodic" in d else "images")
+        gdims = [int(v) for v in np.asarray(d["group_dims"]).reshape(-1)]
         gp = cls(kernel, float(d["noise_var"]), d["box_lo"], d["box_hi"],
                  check_every=int(d["check_every"]), capacity=int(d["cap"]),
-                 flush_every=int(d["flush_every"]), check_rtol=float(d["check_rtol"]))
+                 flush_every=int(d["flush_every"]), check_rtol=float(d["check_rtol"]),
+                 group_dims=gdims or None)
         gp._load_arrays(d)
         return gp
 
@@ -567,12 +857,30 @@ class ExactGP:
         for key in self._SCALARS:
             if key not in ("_cap", "flush_every", "check_every"):
                 setattr(self, key, int(d[key.lstrip("_")]))
-        n, n0, m, nW = self._n, self._n0, self._m, self._nW
+        self._info = bool(self._info)
+        n, n0, m = self._n, self._n0, self._m
+        keys = np.asarray(d["group_keys"], dtype=np.float64)
+        self._gsize = np.asarray(d["gsize"], dtype=np.int64).copy()
+        if self.group_dims is None:
+            self._group_index = {(): 0} if self._gsize.size else {}
+            self._group_keys = keys
+        else:
+            self._group_keys = keys.reshape(-1, len(self.group_dims))
+            self._group_index = {tuple(float(v) for v in row): c
+                                 for c, row in enumerate(self._group_keys)}
         self._X[:n] = d["X"]
         self._y[:n] = d["y"]
         self._alpha[:n] = d["alpha"]
+        self._slot[:n] = d["slot"]
+        self._grp[:n] = d["grp"]
         self._Ki[:n0, :n0] = d["Ki"]
-        self._B[:n0, :n0] = d["B"]
-        self._W[:nW, :nW] = d["W"]
-        self._U[:n, :m] = d["U"]
         self._s[:m] = d["s"]
+        self._U[:n, :m] = d["U"]
+        if self._info:
+            self._B = np.zeros((self._cap, self._cap))
+            self._B[:n0, :n0] = d["B"]
+            self._Kc[:n, :m] = d["Kc"]
+            self._Wc[:n, :m] = d["Wc"]
+            self._wd[:m] = d["wd"]
+            self._Gb[:n0, :m] = d["Gb"]
+            self._Hb[:n0, :m] = d["Hb"]

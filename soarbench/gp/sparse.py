@@ -70,6 +70,13 @@ class SparseGP:
     alpha = property(lambda self: self.gp.alpha)
     n_var_clamps = property(lambda self: self.gp.n_var_clamps)
 
+    def group_by(self, dims) -> None:
+        """Group the kept points by their values in ``dims`` (``ExactGP.group_by``)."""
+        self.gp.group_by(dims)
+
+    def set_flush_every(self, k: int) -> None:
+        self.gp.set_flush_every(k)
+
     def update_targets(self, v) -> None:
         """y += v (n,) over the kept points; alpha refreshed with one GEMV."""
         self.gp.update_targets(v)
