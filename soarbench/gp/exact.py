@@ -662,10 +662,11 @@ class ExactGP:
             return None
         if self.group_dims is not None:
             state_dims = self.state_dims
-            if not factored.has_structure(Xs, state_dims, self.group_dims):
+            structure = factored.batch_structure(Xs, state_dims, self.group_dims)
+            if structure is None:
                 return None
             Xt, bounds, keys, Ki, B = self._slot_view()
-            return state_dims, self.group_dims, Xt, bounds, keys, Ki, B
+            return state_dims, self.group_dims, Xt, bounds, keys, Ki, B, structure
         split = factored.factor_split(Xs, self._X[: self._n])
         if split is None:
             return None
@@ -677,8 +678,9 @@ class ExactGP:
         bounds = np.concatenate([[0], np.cumsum(np.bincount(inv, minlength=keys.shape[0]))])
         n = self._n
         Ki, B = self._Ki[:n, :n], self._B[:n, :n]
+        structure = factored.batch_structure(Xs, range(split), group_dims)
         return (tuple(range(split)), group_dims, X[order], bounds, keys,
-                Ki[np.ix_(order, order)], B[np.ix_(order, order)])
+                Ki[np.ix_(order, order)], B[np.ix_(order, order)], structure)
 
     def _plain_blocks(self, Xs):
         """(C, N) blocks k(Xs, X), k(Xs, X) K_y^-1, k(Xs, X) B, W(Xs, X) in ext order."""

@@ -32,13 +32,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from .infogain import w_cross
 from .kernel import SquaredExponential, unique_rows
+from .tables import k_and_w
 
 _MIN_TRAIN = 64  # an ungrouped GP below this many points takes the plain GEMMs
 _MAX_TRAIN_GROUPS = 32  # distinct D-rows among the training points (ungrouped GP)
 
-__all__ = ["Workspace", "factor_split", "has_structure", "joint_gains", "single_terms",
+__all__ = ["Workspace", "batch_structure", "factor_split", "joint_gains", "single_terms",
            "unique_rows"]
 
 
@@ -73,15 +73,18 @@ def distinct_rows(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return uq[order], rank[inv]
 
 
-def has_structure(Xs: np.ndarray, state_dims, group_dims, max_frac: float = 0.5) -> bool:
-    """True if the batch has few distinct states (at most max_frac of its rows) and the
-    states times the actions are at most twice the rows (a product-structured batch)."""
+def batch_structure(Xs: np.ndarray, state_dims, group_dims, max_frac: float = 0.5):
+    """(distinct states, their inverse, distinct actions, their inverse) of a batch with few
+    distinct states (at most max_frac of its rows) whose states times actions are at most
+    twice its rows (a product-structured batch), else None. First-appearance order."""
     C = Xs.shape[0]
-    us = unique_rows(Xs[:, list(state_dims)])[0].shape[0]
-    if us > max_frac * C:
-        return False
-    q = unique_rows(Xs[:, list(group_dims)])[0].shape[0]
-    return us * q <= 2 * C
+    s_uq, s_inv = distinct_rows(Xs[:, list(state_dims)])
+    if s_uq.shape[0] > max_frac * C:
+        return None
+    a_uq, a_inv = distinct_rows(Xs[:, list(group_dims)])
+    if s_uq.shape[0] * a_uq.shape[0] > 2 * C:
+        return None
+    return s_uq, s_inv, a_uq, a_inv
 
 
 def factor_split(Xs: np.ndarray, X: np.ndarray, max_frac: float = 0.5):
@@ -110,65 +113,72 @@ class _Batch:
     """The factorised batch: distinct states and actions, tables and products."""
 
     def __init__(self, kernel: SquaredExponential, box_lo, box_hi, Xs, view, ws: Workspace):
-        state_dims, group_dims, Xt, bounds, keys, Ki, B = view
+        state_dims, group_dims, Xt, bounds, keys, Ki, B, structure = view
         sd, gd = list(state_dims), list(group_dims)
         self.bounds = bounds
-        self.s_uq, self.s_inv = distinct_rows(Xs[:, sd])
-        self.a_uq, self.a_inv = distinct_rows(Xs[:, gd])
+        self.s_uq, self.s_inv, self.a_uq, self.a_inv = structure
         self.k_s = kernel.sub(sd, 1.0)
         self.k_d = kernel.sub(gd)
         self.lo_s, self.hi_s = box_lo[sd], box_hi[sd]
         self.lo_d, self.hi_d = box_lo[gd], box_hi[gd]
         u, n, g = self.s_uq.shape[0], Xt.shape[0], len(bounds) - 1
         self.u, self.n, self.g = u, n, g
-        T = ws.array("tables", (u, 2, n))
-        XtS = Xt[:, sd]
-        T[:, 0] = self.k_s.k(self.s_uq, XtS)
-        T[:, 1] = w_cross(self.k_s, self.s_uq, XtS, self.lo_s, self.hi_s)
-        self.T = T
+        self.ws = ws
+        self.T = k_and_w(self.k_s, self.s_uq, Xt[:, sd], self.lo_s, self.hi_s,
+                         ws.array("tables", (u, 2, n)), ws.array)
         keys = np.asarray(keys, dtype=np.float64).reshape(g, len(gd))
-        self.kap = self.k_d.k(self.a_uq, keys)  # (q, g), carries sigma_f^2
-        self.omg = w_cross(self.k_d, self.a_uq, keys, self.lo_d, self.hi_d)  # sigma_f^4
-        P = ws.array("products", (u, 2, g, n))
+        kw = k_and_w(self.k_d, self.a_uq, keys, self.lo_d, self.hi_d,
+                     np.empty((self.a_uq.shape[0], 2, g)))
+        self.kap, self.omg = kw[:, 0], kw[:, 1]  # (q, g): sigma_f^2 and sigma_f^4 included
+        P = ws.array("products", (2, u, g, n))
         for c in range(g):  # the floor: 2 N^2 u flops per matrix, contiguous slices
             a, b = bounds[c], bounds[c + 1]
             for mi, M in enumerate((Ki, B)):
                 if b > a:
-                    np.matmul(T[:, 0, a:b], M[a:b], out=P[:, mi, c, :])
+                    np.matmul(self.T[:, 0, a:b], M[a:b], out=P[mi, :, c, :])
                 else:
-                    P[:, mi, c, :] = 0.0
+                    P[mi, :, c, :] = 0.0
         self.P = P
 
-    def pair_terms(self, sigma: np.ndarray) -> np.ndarray:
-        """G (g, n_sig, ut, 2, ut, 2, g) for stacked state lists sigma (n_sig, ut)."""
+    def pair_terms(self, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For stacked state lists sigma (n_sig, ut): the contractions of the tables with the
+        K_y^-1 products, Ga (g, n_sig, ut, 2, ut, g) [c', s, t, s', c] over t = k, W, and with
+        the B products for t = k only, Gb (g, n_sig, ut, ut, g)."""
         n_sig, ut = sigma.shape
         g, n = self.g, self.n
         flat = sigma.reshape(-1)
         if np.array_equal(flat, np.arange(flat[0], flat[0] + flat.size)):
-            Ts = self.T[flat[0]:flat[0] + flat.size]  # a contiguous run: views, no copies
-            Ps = self.P[flat[0]:flat[0] + flat.size]
+            sl = slice(flat[0], flat[0] + flat.size)  # a contiguous run: views, no copies
+            Ts, Pa, Pb = self.T[sl], self.P[0, sl], self.P[1, sl]
         else:
-            Ts, Ps = self.T[flat], self.P[flat]
+            Ts, Pa, Pb = self.T[flat], self.P[0, flat], self.P[1, flat]
+        Kt = Ts[:, 0].reshape(n_sig, ut, n)
         Ts = Ts.reshape(n_sig, ut * 2, n)
-        Ps = Ps.reshape(n_sig, ut * 2 * g, n)
-        G = np.zeros((g, n_sig, 2 * ut, 2 * g * ut))
+        Pa = Pa.reshape(n_sig, ut * g, n)
+        Pb = Pb.reshape(n_sig, ut * g, n)
+        Ga = np.zeros((g, n_sig, 2 * ut, g * ut))
+        Gb = np.zeros((g, n_sig, ut, g * ut))
         for c in range(g):
             a, b = self.bounds[c], self.bounds[c + 1]
             if b > a:
-                np.matmul(Ts[:, :, a:b], Ps[:, :, a:b].transpose(0, 2, 1), out=G[c])
-        return G.reshape(g, n_sig, ut, 2, ut, 2, g)
+                np.matmul(Ts[:, :, a:b], Pa[:, :, a:b].transpose(0, 2, 1), out=Ga[c])
+                np.matmul(Kt[:, :, a:b], Pb[:, :, a:b].transpose(0, 2, 1), out=Gb[c])
+        # columns are (s', c): the products' row order is state-major
+        return Ga.reshape(g, n_sig, ut, 2, ut, g), Gb.reshape(g, n_sig, ut, ut, g)
 
 
 def single_terms(kernel: SquaredExponential, box_lo, box_hi, Xs, view, ws: Workspace):
     """(k K_y^-1 k^T, W K_y^-1 k^T, k B k^T) of each candidate alone, (C,) each."""
     fb = _Batch(kernel, box_lo, box_hi, Xs, view, ws)
-    G = fb.pair_terms(np.arange(fb.u)[:, None])[:, :, 0, :, 0]  # (g, u, 2, 2, g)
-    H = np.einsum("pstmc,ac->pstma", G, fb.kap)
-    Hj = H[:, fb.s_inv, :, :, fb.a_inv]  # (C, g, 2, 2)
+    Ga, Gb = fb.pair_terms(np.arange(fb.u)[:, None])
+    Ha = Ga[:, :, 0, :, 0] @ fb.kap.T  # (g, u, 2, q): c contracted with kappa[a', c]
+    Hb = Gb[:, :, 0, 0] @ fb.kap.T  # (g, u, q)
+    Ha = Ha[:, fb.s_inv, :, fb.a_inv]  # (C, g, 2)
+    Hb = Hb[:, fb.s_inv, fb.a_inv].T  # (C, g)
     kap, omg = fb.kap[fb.a_inv], fb.omg[fb.a_inv]
-    ka = np.einsum("jp,jp->j", kap, Hj[:, :, 0, 0])
-    wa = np.einsum("jp,jp->j", omg, Hj[:, :, 1, 0])
-    kq = np.einsum("jp,jp->j", kap, Hj[:, :, 0, 1])
+    ka = np.einsum("jp,jp->j", kap, Ha[:, :, 0])
+    wa = np.einsum("jp,jp->j", omg, Ha[:, :, 1])
+    kq = np.einsum("jp,jp->j", kap, Hb)
     return ka, wa, kq
 
 
@@ -199,19 +209,23 @@ def joint_gains(kernel: SquaredExponential, noise_var: float, box_lo, box_hi, Xs
         by_len.setdefault(len(st), []).append(st)
     flats = {}  # sigma -> (KA, WA, KQ) over (state in sigma, action) x (state, action)
     for ut, sts in by_len.items():
-        G = fb.pair_terms(np.array(sts, dtype=np.int64))
-        H = np.einsum("pxstymc,bc->pxstymb", G, fb.kap)
-        KA = np.einsum("ap,pxsyb->xsayb", fb.kap, H[:, :, :, 0, :, 0, :])
-        WA = np.einsum("ap,pxsyb->xsayb", fb.omg, H[:, :, :, 1, :, 0, :])
-        KQ = np.einsum("ap,pxsyb->xsayb", fb.kap, H[:, :, :, 0, :, 1, :])
+        Ga, Gb = fb.pair_terms(np.array(sts, dtype=np.int64))
+        Ha = Ga @ fb.kap.T  # [c', x, s, t, s', a']: c contracted with kappa[a', c]
+        Hb = Gb @ fb.kap.T  # [c', x, s, s', a']
+
+        def left(table, H):  # sum over c' of table[a, c'] H[c', x, s, s', a'] -> [x, s, a, s', a']
+            return np.tensordot(table, H, axes=(1, 0)).transpose(1, 2, 0, 3, 4)
+
+        KA = left(fb.kap, Ha[:, :, :, 0])
+        WA = left(fb.omg, Ha[:, :, :, 1])
+        KQ = left(fb.kap, Hb)
         for x, st in enumerate(sts):
             flats[st] = tuple(A[x].reshape(ut * q, ut * q) for A in (KA, WA, KQ))
     sig_list = list(sigmas)
     # prior blocks from the distinct states and actions
-    KSS = fb.k_s.k(fb.s_uq, fb.s_uq)
-    WSS = w_cross(fb.k_s, fb.s_uq, fb.s_uq, fb.lo_s, fb.hi_s)
-    KAA = fb.k_d.k(fb.a_uq, fb.a_uq)
-    WAA = w_cross(fb.k_d, fb.a_uq, fb.a_uq, fb.lo_d, fb.hi_d)
+    ss = k_and_w(fb.k_s, fb.s_uq, fb.s_uq, fb.lo_s, fb.hi_s, np.empty((fb.u, 2, fb.u)))
+    aa = k_and_w(fb.k_d, fb.a_uq, fb.a_uq, fb.lo_d, fb.hi_d, np.empty((q, 2, q)))
+    KSS, WSS, KAA, WAA = ss[:, 0], ss[:, 1], aa[:, 0], aa[:, 1]
     for s in np.unique(sizes[sizes > 0]):
         sets = np.flatnonzero(sizes == s)
         idx = order[starts[sets][:, None] + np.arange(s)[None, :]]  # (k, s) candidate rows
