@@ -657,17 +657,26 @@ def sweep_table(
 def compare(
     runs_a: Annotated[Path, typer.Argument(help="One run database.")],
     runs_b: Annotated[Path, typer.Argument(help="The other.")],
+    rtol: Annotated[float, typer.Option(
+        help="Relative tolerance of the value columns q_value, info_value and omega "
+             "(|a - b| <= rtol max(|a|, |b|)); 0, the default, compares them exactly. Every "
+             "other column is always compared exactly.")] = 0.0,
 ) -> None:
     """Check that runs of the same config in two databases logged the same values.
 
     Every COMPLETED run of RUNS_A is compared with the COMPLETED run of RUNS_B that has its config
     hash, in every step and episode column but the timing ones. Runs COMPLETED on one side only,
-    and damaged runs, are listed. Exit 1 if any differs, is one-sided or is damaged.
+    and damaged runs, are listed. Exit 1 if any differs, is one-sided or is damaged; a differing
+    run is shown with the column, episode, step and the two values.
     """
+    import math
+
     from soarbench import store as st
-    from soarbench.compare import compare_run_dirs
+    from soarbench.compare import VALUE_COLUMNS, compare_run_dirs
     from soarbench.report.tables import to_markdown
 
+    if not (math.isfinite(rtol) and rtol >= 0.0):
+        _fail(f"--rtol {rtol}: must be a finite number >= 0 (0 compares every column exactly)")
     for d in (runs_a, runs_b):
         if not d.is_dir():
             _fail(f"{d} is not a folder")
@@ -681,7 +690,7 @@ def compare(
                 problems += 1
             elif s.status == st.COMPLETED and s.config_hash:
                 done[d].add(s.config_hash)
-    df = compare_run_dirs(runs_a, runs_b)
+    df = compare_run_dirs(runs_a, runs_b, rtol)
     if df.empty and not problems:
         _fail(f"no COMPLETED run of {runs_a} has the config hash of a COMPLETED run of {runs_b}")
     if not df.empty:
@@ -691,7 +700,10 @@ def compare(
             typer.echo(f"only in {d}: run {h[:12]}")
             problems += 1
     n_diff = int((~df["equal"]).sum()) if len(df) else 0
-    typer.echo(f"{len(df) - n_diff} of {len(df)} shared run(s) equal in every non-timing column")
+    how = "in every non-timing column"
+    if rtol > 0.0:
+        how += f" ({', '.join(VALUE_COLUMNS)} within rtol {rtol:g}, the rest exactly)"
+    typer.echo(f"{len(df) - n_diff} of {len(df)} shared run(s) equal {how}")
     if n_diff or problems:
         raise typer.Exit(1)
 

@@ -5,11 +5,21 @@ the same config hash, whatever the launcher, machine, resume history or soarbenc
 the same values in every log column but the timing ones (``store.TIMING_COLUMNS``). This module
 checks that for every config hash that two run databases share.
 
-``compare_run_dirs(a, b) -> pd.DataFrame`` (one row per shared config hash): ``run_id``, ``agent``,
-``seed``, ``steps`` (rows compared), ``equal`` (bool), ``first_difference`` (``''`` when equal,
-else the first differing column and row, or the differing row counts), ``commit_a``, ``commit_b``.
-Columns present in only one log (a newer step-log schema adds some) are not compared and are
-listed in ``only_in_one``.
+``compare_run_dirs(a, b, rtol=0.0) -> pd.DataFrame`` (one row per shared config hash):
+``run_id``, ``agent``, ``seed``, ``steps`` (rows compared), ``equal`` (bool),
+``first_difference`` (``''`` when equal, else the first differing column, row, episode and step,
+and the two values, or the differing row counts), ``max_value_rel`` (the largest relative
+difference of the value columns, when the row counts agree), ``only_in_one``, ``commit_a``,
+``commit_b``. Columns present in only one log (a newer step-log schema adds some) are not
+compared and are listed in ``only_in_one``.
+
+### Tolerance
+With ``rtol = 0`` (the default) every column must be equal. With ``rtol > 0`` the value columns
+(``VALUE_COLUMNS``: the Qbar, the information value and the weight of each decision, floats the
+arithmetic of the GP produces) may differ by ``|a - b| <= rtol max(|a|, |b|)``, so a change that
+only reorders floating-point sums can be checked; every trajectory column (state, action,
+reward, energy, termination, n_obs, greedy and information actions, the episode table) must
+still be equal bit for bit.
 """
 
 from __future__ import annotations
@@ -22,7 +32,8 @@ import pandas as pd
 from soarbench import store as st
 
 RESULT_COLUMNS = ("run_id", "agent", "seed", "steps", "equal", "first_difference",
-                  "only_in_one", "commit_a", "commit_b")
+                  "max_value_rel", "only_in_one", "commit_a", "commit_b")
+VALUE_COLUMNS = ("q_value", "info_value", "omega")
 
 
 def _completed(runs_dir: str | Path) -> dict[str, tuple[Path, dict]]:
@@ -31,21 +42,57 @@ def _completed(runs_dir: str | Path) -> dict[str, tuple[Path, dict]]:
             if s.status == st.COMPLETED and s.config_hash and s.record}
 
 
-def first_difference(a: pd.DataFrame, b: pd.DataFrame) -> str:
+def relative_difference(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """|x - y| / max(|x|, |y|) element-wise; 0 where both are equal (NaN pairs included)."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    scale = np.maximum(np.abs(x), np.abs(y))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rel = np.abs(x - y) / scale
+    same = (x == y) | (np.isnan(x) & np.isnan(y))
+    return np.where(same, 0.0, np.where(np.isnan(rel), np.inf, rel))
+
+
+def _where(a: pd.DataFrame, row: int) -> str:
+    if "episode" in a.columns and "step" in a.columns:
+        return f"row {row} (episode {a['episode'].iloc[row]}, step {a['step'].iloc[row]})"
+    return f"row {row}"
+
+
+def first_difference(a: pd.DataFrame, b: pd.DataFrame, rtol: float = 0.0) -> str:
     """'' when ``a`` and ``b`` hold the same values (NaN equals NaN) in their shared columns,
-    else a description of the first difference: the column and the row (0-based)."""
+    the value columns within ``rtol`` (module docstring), else a description of the first
+    difference: the column, the row (0-based; with episode and step when the frame has them)
+    and the two values."""
     if len(a) != len(b):
         return f"{len(a)} rows against {len(b)}"
     for col in [c for c in a.columns if c in b.columns]:
         x, y = a[col].to_numpy(), b[col].to_numpy()
+        tolerant = rtol > 0.0 and col in VALUE_COLUMNS
         if x.dtype.kind == "f" and y.dtype.kind == "f":
-            same = (x == y) | (np.isnan(x) & np.isnan(y))
+            if tolerant:
+                same = relative_difference(x, y) <= rtol
+            else:
+                same = (x == y) | (np.isnan(x) & np.isnan(y))
         else:
             same = x == y
         if not np.all(same):
             row = int(np.argmin(same))
-            return f"{col} at row {row}: {x[row].item()!r} against {y[row].item()!r}"
+            text = f"{col} at {_where(a, row)}: {x[row].item()!r} against {y[row].item()!r}"
+            if tolerant:
+                rel = float(relative_difference(x[row:row + 1], y[row:row + 1])[0])
+                text += f" (relative difference {rel:.2e} > rtol {rtol:g})"
+            return text
     return ""
+
+
+def max_value_rel(a: pd.DataFrame, b: pd.DataFrame) -> float:
+    """Largest relative difference of the value columns of two logs of equal length (NaN when
+    the lengths differ or no value column is shared)."""
+    cols = [c for c in VALUE_COLUMNS if c in a.columns and c in b.columns]
+    if len(a) != len(b) or not cols:
+        return float("nan")
+    return max((float(relative_difference(a[c].to_numpy(), b[c].to_numpy()).max(initial=0.0))
+                for c in cols), default=0.0)
 
 
 def _logs(path: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -55,24 +102,29 @@ def _logs(path: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
     return s.drop(columns=[c for c in drop if c in s]), e.drop(columns=[c for c in drop if c in e])
 
 
-def compare_run_dirs(a: str | Path, b: str | Path) -> pd.DataFrame:
+def compare_run_dirs(a: str | Path, b: str | Path, rtol: float = 0.0) -> pd.DataFrame:
     """Compare every COMPLETED run of ``a`` with the COMPLETED run of ``b`` of the same config
-    hash; see the module docstring for the columns."""
+    hash; see the module docstring for the columns and ``rtol``."""
+    rtol = float(rtol)
+    if not (rtol >= 0.0 and np.isfinite(rtol)):
+        raise ValueError(f"rtol must be a finite number >= 0, got {rtol}")
     runs_a, runs_b = _completed(a), _completed(b)
     rows = []
     for h in sorted(set(runs_a) & set(runs_b)):
         (path_a, ra), (path_b, rb) = runs_a[h], runs_b[h]
         (sa, ea), (sb, eb) = _logs(path_a), _logs(path_b)
-        diff = first_difference(sa, sb)
+        diff = first_difference(sa, sb, rtol)
         if not diff:
-            diff = first_difference(ea, eb)
+            diff = first_difference(ea, eb, rtol)
             diff = f"episodes: {diff}" if diff else ""
         else:
             diff = f"steps: {diff}"
         only = sorted(set(sa.columns) ^ set(sb.columns))
+        rel = max_value_rel(sa, sb)
         rows.append({
             "run_id": ra.get("run_id"), "agent": ra.get("agent"), "seed": ra.get("seed"),
             "steps": len(sa), "equal": not diff, "first_difference": diff,
+            "max_value_rel": "" if np.isnan(rel) else f"{rel:.1e}",
             "only_in_one": ",".join(only), "commit_a": (ra.get("git_commit") or "")[:10],
             "commit_b": (rb.get("git_commit") or "")[:10],
         })

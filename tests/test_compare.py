@@ -66,3 +66,46 @@ def test_compare_without_shared_runs_is_one_line_exit_2(tmp_path):
     b = _db(tmp_path / "b", [1])
     res = CliRunner().invoke(app, ["compare", str(a), str(b)])
     assert res.exit_code == 2 and res.output.count("\n") == 1 and "no COMPLETED run" in res.output
+
+
+def test_rtol_applies_to_the_value_columns_only():
+    a = pd.DataFrame({"episode": [1, 1, 2], "step": [1, 2, 1], "action": [3, 4, 5],
+                      "q_value": [10.0, np.nan, -2.0], "info_value": [0.0, 1.0, 2.0]})
+    b = a.copy()
+    b.loc[2, "q_value"] = -2.0 * (1 + 3e-10)
+    assert first_difference(a, b).startswith("q_value at row 2 (episode 2, step 1)")
+    assert first_difference(a, b, rtol=1e-9) == ""  # NaN still equals NaN
+    d = first_difference(a, b, rtol=1e-10)
+    assert d.startswith("q_value at row 2") and "relative difference 3.00e-10 > rtol 1e-10" in d
+    c = a.copy()
+    c.loc[1, "action"] = 6  # a trajectory column: exact whatever the tolerance
+    assert first_difference(a, c, rtol=0.5) == "action at row 1 (episode 1, step 2): 4 against 6"
+    e = a.copy()
+    e.loc[0, "info_value"] = 1e-300  # against 0: relative difference 1, not within any rtol < 1
+    assert first_difference(a, e, rtol=0.9).startswith("info_value at row 0")
+
+
+def _set_step_value(run, col, row, value):
+    f = run / "steps.parquet"
+    s = pq.read_table(f).to_pandas()
+    s.loc[row, col] = value
+    pq.write_table(pa.Table.from_pandas(s, schema=st.STEP_SCHEMA, preserve_index=False), f)
+
+
+def test_compare_rtol_option(tmp_path):
+    a = _db(tmp_path / "a", [0])
+    b = _db(tmp_path / "b", [0])
+    _set_step_value(a / "run0", "q_value", 2, 7.0)
+    _set_step_value(b / "run0", "q_value", 2, 7.0 + 7e-12)  # relative 1e-12
+    res = CliRunner().invoke(app, ["compare", str(a), str(b)])
+    assert res.exit_code == 1 and "q_value at row 2" in res.output and "7.0 against" in res.output
+    res = CliRunner().invoke(app, ["compare", str(a), str(b), "--rtol", "1e-9"])
+    assert res.exit_code == 0, res.output
+    assert "1 of 1 shared run(s) equal" in res.output and "within rtol 1e-09" in res.output
+    assert "1.0e-12" in res.output  # the largest relative difference of the value columns
+    reward = float(pq.read_table(b / "run0" / "steps.parquet").column("reward")[4].as_py())
+    _set_step_value(b / "run0", "reward", 4, reward + 1e-9)
+    res = CliRunner().invoke(app, ["compare", str(a), str(b), "--rtol", "1e-9"])
+    assert res.exit_code == 1 and "steps: reward at row 4" in res.output
+    res = CliRunner().invoke(app, ["compare", str(a), str(b), "--rtol", "-1"])
+    assert res.exit_code == 2 and res.output.count("\n") == 1 and "--rtol" in res.output
