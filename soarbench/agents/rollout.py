@@ -15,7 +15,8 @@ and p is the largest integer with gamma_r^p > gamma_thres.
   or the sum of the single-point gains (``"sum"``).
 - Greedy look-ahead (eq. 20, Fig. 2): one path per action; at each level the path takes the action
   that J~ = Qhat + w Ihat_0 (single gains, normalised over the 9 actions) picks, so level k is one
-  state-action and its gain the single-point gain.
+  state-action and its gain the single-point gain. Levels 0 and 1 share one batched gain call,
+  each deeper level has its own (its states depend on the choice above).
 
 ### Inputs
 GP inputs are x = [r_therm_m, psi_therm_rad, airspeed_mps, roll_cmd, pitch_cmd]; the candidate rows
@@ -124,27 +125,42 @@ def greedy_information_values(
 
     ``q_values(rel_states (m, 3)) -> (m, 9)`` gives Qbar; ``weight`` is the exploration weight of
     the decision being made, used for J~ at every level. Ties in J~ go to ``rng``.
+
+    Level 1's states (one model step of each first action) do not depend on any gain, so levels
+    0 and 1 are one batched gain call of 10 states x 9 actions; each deeper level depends on the
+    choice above it and is one call of its 9 states. (One call for every state a path could
+    reach, 1 + 9 + 81, would cost the products of 91 states, against those of 10 and 9 states
+    that read K_y^-1 and B once each: measured 2-3x slower at N = 3000.)
     """
-    sim_ms = gain_ms = 0.0
     commands = model.action_commands
     actions = np.arange(N_ACTIONS)
     t0 = time.perf_counter()
-    rel0 = model.relative_state(np.asarray(state, dtype=float).reshape(1, 7))
-    sim_ms += 1e3 * (time.perf_counter() - t0)
-    t0 = time.perf_counter()
-    total = np.asarray(gp.information_gain(gp_inputs(rel0, commands)), dtype=float)
-    gain_ms += 1e3 * (time.perf_counter() - t0)
-    paths = np.repeat(np.asarray(state, dtype=float).reshape(1, 7), N_ACTIONS, axis=0)
-    chosen = actions
-    for k in range(1, depth + 1):
-        t0 = time.perf_counter()
-        paths = model.step(paths, chosen)
+    state = np.asarray(state, dtype=float).reshape(1, 7)
+    rel0 = model.relative_state(state)
+    paths = state
+    rel = rel0
+    if depth >= 1:
+        paths = model.step(np.repeat(state, N_ACTIONS, axis=0), actions)
         rel = model.relative_state(paths)
-        sim_ms += 1e3 * (time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        gains = np.asarray(gp.information_gain(gp_inputs(rel, commands)), dtype=float)
-        gains = gains.reshape(N_ACTIONS, N_ACTIONS)
-        gain_ms += 1e3 * (time.perf_counter() - t0)
+    sim_ms = 1e3 * (time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    first = np.vstack([rel0, rel]) if depth >= 1 else rel0
+    gains01 = np.asarray(gp.information_gain(gp_inputs(first, commands)), dtype=float)
+    gain_ms = 1e3 * (time.perf_counter() - t0)
+    total = gains01[:N_ACTIONS]
+    chosen = actions  # the action each path takes into the next level
+    for k in range(1, depth + 1):
+        if k == 1:
+            gains = gains01[N_ACTIONS:].reshape(N_ACTIONS, N_ACTIONS)
+        else:
+            t0 = time.perf_counter()
+            paths = model.step(paths, chosen)
+            rel = model.relative_state(paths)
+            sim_ms += 1e3 * (time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            gains = np.asarray(gp.information_gain(gp_inputs(rel, commands)), dtype=float)
+            gains = gains.reshape(N_ACTIONS, N_ACTIONS)
+            gain_ms += 1e3 * (time.perf_counter() - t0)
         chosen = argmax_random_ties(objective(q_values(rel), gains, weight), rng)
         total = total + gamma_r**k * gains[actions, chosen]
     return total, {"sim_ms": sim_ms, "gain_ms": gain_ms}
