@@ -148,7 +148,7 @@ def greedy_information_values(
     gains01 = np.asarray(gp.information_gain(gp_inputs(first, commands)), dtype=float)
     gain_ms = 1e3 * (time.perf_counter() - t0)
     total = gains01[:N_ACTIONS]
-    chosen = actions  # the action each path takes into the next level
+    chosen: np.ndarray | int = actions  # the action each path takes into the next level
     for k in range(1, depth + 1):
         if k == 1:
             gains = gains01[N_ACTIONS:].reshape(N_ACTIONS, N_ACTIONS)

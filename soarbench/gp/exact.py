@@ -100,6 +100,23 @@ class ExactGP:
             grouped in Ki and B (see "Slot order"); None: insertion order.
     """
 
+    # storage (allocated by _alloc): insertion order, then the slot-ordered matrices and the
+    # buffer columns; _B is (0, 0) until information is tracked
+    _X: np.ndarray
+    _y: np.ndarray
+    _alpha: np.ndarray
+    _slot: np.ndarray
+    _grp: np.ndarray
+    _Ki: np.ndarray
+    _B: np.ndarray
+    _U: np.ndarray
+    _Kc: np.ndarray
+    _Wc: np.ndarray
+    _Gb: np.ndarray
+    _Hb: np.ndarray
+    _s: np.ndarray
+    _wd: np.ndarray
+
     def __init__(self, kernel: SquaredExponential, noise_var: float, box_lo, box_hi,
                  check_every: int = 0, capacity: int = 64, flush_every: int = 128,
                  check_rtol: float = 1e-8, group_dims=None):
@@ -125,7 +142,7 @@ class ExactGP:
         self.n_var_clamps = 0
         self.n_checks = 0
         self.n_repairs = 0
-        self.last_check = {}
+        self.last_check: dict[str, float] = {}
         self.factorize = True  # factored products for product-structured batches
         self._group_index: dict[tuple, int] = {}
         self._group_keys = np.zeros((0, 0))
@@ -210,7 +227,7 @@ class ExactGP:
         slot = np.zeros(cap, dtype=np.int64)
         grp = np.zeros(cap, dtype=np.int64)
         Ki = np.zeros((cap, cap))
-        B = np.zeros((cap, cap)) if self._info else None
+        B = np.zeros((cap, cap)) if self._info else np.zeros((0, 0))
         if old:
             X[:n] = self._X[:n]
             y[:n] = self._y[:n]
@@ -218,7 +235,7 @@ class ExactGP:
             slot[:n] = self._slot[:n]
             grp[:n] = self._grp[:n]
             Ki[:n0, :n0] = self._Ki[:n0, :n0]
-            if B is not None:
+            if self._info:
                 B[:n0, :n0] = self._B[:n0, :n0]
         self._X, self._y, self._alpha, self._slot, self._grp = X, y, alpha, slot, grp
         self._Ki, self._B = Ki, B
@@ -230,13 +247,13 @@ class ExactGP:
         f = self.flush_every
         n, m = self._n, self._m
         new = {name: np.zeros((cap, f)) for name in ("_U", "_Kc", "_Wc", "_Gb", "_Hb")}
-        if getattr(self, "_U", None) is not None and m:
+        if m:
             for name, arr in new.items():
                 arr[:n, :m] = getattr(self, name)[:n, :m]
         for name, arr in new.items():
             setattr(self, name, arr)
         s, wd = np.zeros(f), np.zeros(f)
-        if getattr(self, "_s", None) is not None and m:
+        if m:
             s[:m], wd[:m] = self._s[:m], self._wd[:m]
         self._s, self._wd = s, wd
 

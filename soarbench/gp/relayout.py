@@ -17,10 +17,12 @@ The arithmetic per element is the plain IEEE sum ``old + L[i, 0] R[j, 0] + L[i, 
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numba import njit
 
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+_JIT: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 
 def segments(src: np.ndarray) -> np.ndarray:

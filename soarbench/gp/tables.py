@@ -33,6 +33,7 @@ against the erf form at 1e-14 relative, as close as two erf implementations agre
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -40,7 +41,7 @@ from scipy.special import erf
 
 from .kernel import SquaredExponential, wrap
 
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+_JIT: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy"}
 _TAYLOR_TERMS = 8  # degree 7
 _NODES_PER_L = 50  # node spacing h = l / 50
 _SQRT_EXP_MAX = 1400.0  # beyond this t^2 exp(-t^2 / 2) may underflow: take exp(-t^2 / 4)
@@ -186,7 +187,7 @@ def _fused(kernel: SquaredExponential, U, V, box_lo, box_hi, out, scratch) -> bo
     if periodic:
         m = periodic[0]
         kinds[m] = 1
-        p, l = kernel.periods[m], kernel.length_scales[m]
+        p, l = float(kernel.periods[m] or 0.0), float(kernel.length_scales[m])
         shifts_k, norm = kernel._images[m]
         J_k = (shifts_k.size - 1) // 2
         J_w = max(1, int(np.ceil(12.5 * l / p - 0.5)))  # as infogain.dim_factor
@@ -201,7 +202,7 @@ def _fused(kernel: SquaredExponential, U, V, box_lo, box_hi, out, scratch) -> bo
         k_weight = np.array([sf2])
         w_weight = np.array([sf2 * sf2])
     c0s, hs, coefs = [], [], []
-    for m in np.flatnonzero(kinds == 0):
+    for m in np.flatnonzero(kinds == 0).tolist():
         c_min = 0.5 * (float(U[:, m].min()) + float(V[:, m].min()))
         c_max = 0.5 * (float(U[:, m].max()) + float(V[:, m].max()))
         c0, h, coef = box_factor_table(kernel.length_scales[m], float(box_lo[m]),
