@@ -411,7 +411,7 @@ class ExactGP:
             if v_top is not None:
                 rows.append(self._to_ext(v_top))
             if self._info:
-                w = w_cross(self.kernel, self._X[:n], x[None, :], self.box_lo, self.box_hi)[:, 0]
+                w = w_cross(self.kernel, x[None, :], self._X[:n], self.box_lo, self.box_hi)[0]
                 w_ext = self._to_ext(w)
                 rows.append(w_ext)
             folded, prod = self._ki_rows_ext(np.stack(rows))
@@ -572,8 +572,8 @@ class ExactGP:
         d = float(Ki[p, p])
         if self._info:
             B = self._B[:n, :n]
-            w = w_cross(self.kernel, self._X[:n], self._X[i:i + 1], self.box_lo,
-                        self.box_hi)[:, 0]
+            w = w_cross(self.kernel, self._X[i:i + 1], self._X[:n], self.box_lo,
+                        self.box_hi)[0]
             w_col = self._to_ext(w)
             w_ii = float(w_col[p])
             w_col[p] = 0.0

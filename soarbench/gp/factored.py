@@ -197,36 +197,39 @@ def joint_gains(kernel: SquaredExponential, noise_var: float, box_lo, box_hi, Xs
     order = np.argsort(set_ids, kind="stable")
     sizes = np.bincount(set_ids, minlength=n_sets)
     starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    # each set's distinct states; sets with the same states share their pair terms
+    # each set's distinct states (sorted) and its members' places in sigma x actions; sets
+    # with the same states share their pair terms
     sigmas: dict[tuple, int] = {}
     set_sigma = np.full(n_sets, -1)
-    for sid in np.flatnonzero(sizes):
+    set_local: dict[int, np.ndarray] = {}
+    for sid in np.flatnonzero(sizes).tolist():
         rows = order[starts[sid]:starts[sid] + sizes[sid]]
-        st = tuple(dict.fromkeys(fb.s_inv[rows].tolist()))
-        set_sigma[sid] = sigmas.setdefault(st, len(sigmas))
-    by_len: dict[int, list[tuple]] = {}
-    for st in sigmas:
-        by_len.setdefault(len(st), []).append(st)
-    flats = {}  # sigma -> (KA, WA, KQ) over (state in sigma, action) x (state, action)
-    for ut, sts in by_len.items():
-        Ga, Gb = fb.pair_terms(np.array(sts, dtype=np.int64))
+        uq, local = np.unique(fb.s_inv[rows], return_inverse=True)
+        set_sigma[sid] = sigmas.setdefault(tuple(uq.tolist()), len(sigmas))
+        set_local[sid] = local.reshape(-1) * q + fb.a_inv[rows]
+    sig_list = list(sigmas)
+    ut_of = np.array([len(st) for st in sig_list])
+    place = np.zeros(len(sig_list), dtype=np.int64)  # index of each sigma within its ut batch
+    blocks = {}  # ut -> (KA, WA, KQ) of shape (n_sig, ut q, ut q) over (state, action) pairs
+    for ut in np.unique(ut_of).tolist():
+        ids = np.flatnonzero(ut_of == ut)
+        place[ids] = np.arange(ids.size)
+        Ga, Gb = fb.pair_terms(np.array([sig_list[i] for i in ids], dtype=np.int64))
         Ha = Ga @ fb.kap.T  # [c', x, s, t, s', a']: c contracted with kappa[a', c]
         Hb = Gb @ fb.kap.T  # [c', x, s, s', a']
 
-        def left(table, H):  # sum over c' of table[a, c'] H[c', x, s, s', a'] -> [x, s, a, s', a']
-            return np.tensordot(table, H, axes=(1, 0)).transpose(1, 2, 0, 3, 4)
+        def left(table, H, ut=ut):
+            """sum_c' table[a, c'] H[c', x, s, s', a'] as [x, (s, a), (s', a')]."""
+            out = np.tensordot(table, H, axes=(1, 0)).transpose(1, 2, 0, 3, 4)
+            return out.reshape(out.shape[0], ut * q, ut * q)
 
-        KA = left(fb.kap, Ha[:, :, :, 0])
-        WA = left(fb.omg, Ha[:, :, :, 1])
-        KQ = left(fb.kap, Hb)
-        for x, st in enumerate(sts):
-            flats[st] = tuple(A[x].reshape(ut * q, ut * q) for A in (KA, WA, KQ))
-    sig_list = list(sigmas)
+        blocks[ut] = (left(fb.kap, Ha[:, :, :, 0]), left(fb.omg, Ha[:, :, :, 1]),
+                      left(fb.kap, Hb))
     # prior blocks from the distinct states and actions
     ss = k_and_w(fb.k_s, fb.s_uq, fb.s_uq, fb.lo_s, fb.hi_s, np.empty((fb.u, 2, fb.u)))
     aa = k_and_w(fb.k_d, fb.a_uq, fb.a_uq, fb.lo_d, fb.hi_d, np.empty((q, 2, q)))
     KSS, WSS, KAA, WAA = ss[:, 0], ss[:, 1], aa[:, 0], aa[:, 1]
-    for s in np.unique(sizes[sizes > 0]):
+    for s in np.unique(sizes[sizes > 0]).tolist():
         sets = np.flatnonzero(sizes == s)
         idx = order[starts[sets][:, None] + np.arange(s)[None, :]]  # (k, s) candidate rows
         si, ai = fb.s_inv[idx], fb.a_inv[idx]
@@ -235,16 +238,16 @@ def joint_gains(kernel: SquaredExponential, noise_var: float, box_lo, box_hi, Xs
         KA = np.empty((sets.size, s, s))
         WA = np.empty_like(KA)
         KQ = np.empty_like(KA)
-        for x, sid in enumerate(sets):
-            st = sig_list[set_sigma[sid]]
-            local = {state: k for k, state in enumerate(st)}
-            li = np.array([local[v] for v in si[x].tolist()]) * q + ai[x]
-            full = flats[st]
-            if li.size == full[0].shape[0] and np.array_equal(li, np.arange(li.size)):
-                KA[x], WA[x], KQ[x] = full
-            else:
-                mesh = np.ix_(li, li)
-                KA[x], WA[x], KQ[x] = (A[mesh] for A in full)
+        for ut in np.unique(ut_of[set_sigma[sets]]).tolist():
+            mine = np.flatnonzero(ut_of[set_sigma[sets]] == ut)
+            x = place[set_sigma[sets[mine]]]
+            li = np.stack([set_local[sid] for sid in sets[mine].tolist()])
+            rows_, cols_ = li[:, :, None], li[:, None, :]
+            for out, full in zip((KA, WA, KQ), blocks[ut], strict=True):
+                if ut * q == s and np.array_equal(li, np.broadcast_to(np.arange(s), li.shape)):
+                    out[mine] = full[x]  # the set is all of sigma x actions, in order
+                else:
+                    out[mine] = full[x[:, None, None], rows_, cols_]
         C = Kss - KA
         M = Wss - WA - WA.transpose(0, 2, 1) + KQ
         C = 0.5 * (C + C.transpose(0, 2, 1))

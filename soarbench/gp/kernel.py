@@ -66,6 +66,8 @@ def row_groups(A: np.ndarray, max_frac: float = 0.25):
     small tables, two gathers and a product.
     """
     n, d = A.shape
+    if n == 1:  # one row: every dimension in one group, computed on the row itself (the same
+        return [(list(range(d)), None, None)]  # numbers as one distinct row gathered back)
     limit = max(1, int(max_frac * n))
     groups = []
     m = 0

@@ -27,6 +27,7 @@ import numpy as np
 
 from .exact import ExactGP
 from .kernel import SquaredExponential
+from .relayout import relayout
 
 _Q_FLOOR = 1e-10  # relative floor of Q's Schur complement
 
@@ -142,11 +143,10 @@ class SparseGP:
         if not bq >= _Q_FLOOR * sf2:
             bq = _Q_FLOOR * sf2
             self.n_q_guard += 1
-        Q = self._Q
-        Q[:n, :n] += np.outer(q / bq, q)
-        Q[:n, n] = -q / bq
-        Q[n, :n] = -q / bq
-        Q[n, n] = 1.0 / bq
+        # the bordered inverse pad(Q) + u u^T / bq, u = [q; -1], in one pass (relayout.py)
+        u = np.append(q, -1.0)[:, None]
+        relayout(self._Q, n, np.append(np.arange(n), -1), u / bq, u)
+        self._Q[n, :n] = -q / bq  # the new row as its column, bit for bit (Q stays symmetric)
         removed = None
         if self.budget is not None and self.gp.n > self.budget:
             removed = int(np.argmin(self.scores()))
@@ -161,9 +161,7 @@ class SparseGP:
         r = np.r_[0:i, i + 1:n]
         c = Q[r, i].copy()
         d = float(Q[i, i])
-        Q[i:n - 1, :n] = Q[i + 1:n, :n]
-        Q[:n - 1, i:n - 1] = Q[:n - 1, i + 1:n]
-        Q[:n - 1, :n - 1] -= np.outer(c / d, c)
+        relayout(Q, n, r, (-c / d)[:, None], c[:, None])  # Q_rr - c c^T / d, row i gone
         self.n_removed += 1
 
     def _grow_q(self) -> None:

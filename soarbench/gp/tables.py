@@ -22,7 +22,7 @@ sum_j sqrt(E_j)``. Other kernels take the same formulas dimension by dimension i
 
 ### The box factor F_m
 Evaluating F_m by two erf calls per pair costs more than everything else of a decision. F_m is
-entire, so it is evaluated from a table over the range of c: at nodes c_q every ``h = l / 50``
+entire, so it is evaluated from a table over the range of c: at nodes c_q = q h, ``h = l / 50``,
 the Taylor coefficients ``F^(k)(c_q) / k!``, k = 0..7, exact (erf and the Hermite form of its
 derivatives, ``erf^(k)(x) = (2 / sqrt(pi)) (-1)^(k-1) H_(k-1)(x) exp(-x^2)``), and at a pair the
 degree-7 polynomial about the nearest node (|c - c_q| <= l / 100). The truncation error is
@@ -32,6 +32,7 @@ against the erf form at 1e-14 relative, as close as two erf implementations agre
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -48,13 +49,26 @@ _SQRT_EXP_MAX = 1400.0  # beyond this t^2 exp(-t^2 / 2) may underflow: take exp(
 
 
 def box_factor_table(l: float, lo: float, hi: float, c_min: float, c_max: float):
-    """(c0, h, coef (Q, 8)): Taylor coefficients of F (module docstring) at c0 + q h."""
+    """(c0, h, coef (Q, 8)): Taylor coefficients of F (module docstring) at c0 + q h.
+
+    The nodes sit at integer multiples of h, so a pair's value does not depend on the range
+    asked for; the range is widened to the box and to whole blocks of nodes, and the tables
+    are cached (a decision asks for the same few).
+    """
     h = l / _NODES_PER_L
-    c0 = c_min - h
-    Q = int(np.ceil((c_max - c0) / h)) + 2
-    c = c0 + h * np.arange(Q)
+    block = 64
+    q_lo = int(np.floor(min(c_min, lo) / h / block)) * block - block
+    q_hi = int(np.ceil(max(c_max, hi) / h / block)) * block + block
+    return _box_factor_table(float(l), float(lo), float(hi), q_lo, q_hi)
+
+
+@functools.lru_cache(maxsize=64)
+def _box_factor_table(l: float, lo: float, hi: float, q_lo: int, q_hi: int):
+    h = l / _NODES_PER_L
+    c0 = q_lo * h
+    c = h * np.arange(q_lo, q_hi + 1)
     amp = 0.5 * np.sqrt(np.pi) * l
-    coef = np.empty((Q, _TAYLOR_TERMS))
+    coef = np.empty((c.size, _TAYLOR_TERMS))
     coef[:, 0] = amp * (erf((hi - c) / l) - erf((lo - c) / l))
     # derivatives k >= 1: amp (-1/l)^k [erf^(k)(x_hi) - erf^(k)(x_lo)], x_b = (b - c) / l
     diffs = []
@@ -71,6 +85,7 @@ def box_factor_table(l: float, lo: float, hi: float, c_min: float, c_max: float)
     for k in range(1, _TAYLOR_TERMS):
         fact *= k
         coef[:, k] = amp * (-1.0 / l) ** k * (diffs[0][k - 1] - diffs[1][k - 1]) / fact
+    coef.setflags(write=False)
     return c0, h, coef
 
 
