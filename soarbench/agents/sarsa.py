@@ -65,6 +65,7 @@ SELECTIONS = ("energy", "time", "epsilon")
 ROLLOUTS = ("full", "greedy", "none")
 CLOCKS = ("episode", "trial")
 NAN = float("nan")
+LOOKAHEAD_FOLD_EVERY = 32  # adds between folds of a look-ahead learner's GP buffer (exact.py)
 
 
 def _nan_to_none(d: dict) -> dict:
@@ -137,10 +138,11 @@ class GPSarsaAgent:
         self.sparse = isinstance(gp, SparseGP)
         if self.selection != "epsilon" and self.rollout != "none":
             # every decision asks for look-ahead gains: K_y^-1 and B grouped by command (the
-            # last two inputs) so the products need no gathers, and each add folded at once,
-            # so the fold is part of the learning step and a decision finds nothing pending
+            # last two inputs) so the products need no gathers; the gains take the GP's
+            # low-rank buffer as it is, so an add folds into the N x N arrays only every
+            # LOOKAHEAD_FOLD_EVERY adds (the learning step's fold, amortised)
             gp.group_by((3, 4))
-            gp.set_flush_every(1)
+            gp.set_flush_every(LOOKAHEAD_FOLD_EVERY)
         # learning state
         self.trace = np.zeros(0)
         self.n_obs = 0

@@ -156,7 +156,8 @@ class ExactGP:
     @classmethod
     def fit(cls, kernel: SquaredExponential, noise_var: float, box_lo, box_hi, X, y,
             **kwargs) -> ExactGP:
-        """Build a GP on (X (n, d), y (n,)) at once: O(N^3) BLAS-3 instead of n adds."""
+        """Build a GP on (X (n, d), y (n,)) at once: O(N^3) BLAS-3 instead of n adds (B
+        follows at the first information query, as for a GP built by adds)."""
         X = np.atleast_2d(np.asarray(X, dtype=np.float64))
         y = np.asarray(y, dtype=np.float64).reshape(-1)
         n = X.shape[0]
@@ -169,15 +170,10 @@ class ExactGP:
             gp._grp[i] = gp._group_of(X[i])
         gp._slot[:n] = gp._fresh_slots(n)
         gp._gsize = np.bincount(gp._grp[:n], minlength=len(gp._group_index)).astype(np.int64)
-        if n:
-            Ki, alpha, W, B = gp._from_scratch()
+        if n:  # B is built at the first information query (_ensure_information)
+            Ki, alpha, _, _ = gp._from_scratch(with_b=False)
             gp._alpha[:n] = alpha
             gp._store_slot_order(gp._Ki, Ki)
-            gp._B = np.zeros((gp._cap, gp._cap))
-            gp._store_slot_order(gp._B, B)
-        else:
-            gp._B = np.zeros((gp._cap, gp._cap))
-        gp._info = True
         return gp
 
     # ------------------------------------------------------------------ configuration
@@ -659,22 +655,35 @@ class ExactGP:
             return total
         return total - float(np.einsum("ij,ij->", self._Ki[:n, :n], self._w_slot_order()))
 
-    def _slot_view(self):
-        """(X in slot order, group bounds over the slots, group keys, Ki, B) after a flush.
+    def _buffer_terms(self):
+        """(U, Z, Y, groups) of the buffer, ext order (n, m): K_y^-1 = pad(Ki_0) + Z U^T and
+        B = pad(B_0) + Y Z^T + Z Y^T, with the group of each buffered point; None if empty."""
+        m = self._m
+        if m == 0:
+            return None
+        n, n0 = self._n, self._n0
+        U = self._U[:n, :m]
+        Z = U / self._s[:m]
+        return U, Z, self._b_factors(U, Z), self._grp[n0:n].copy()
 
-        Without ``group_dims`` the look-ahead's command columns are grouped on the fly (one
-        gather of Ki and B; a GP built for look-ahead queries groups them once, ``group_by``).
-        """
-        n = self._n
-        point = np.empty(n, dtype=np.int64)
-        point[self._slot[:n]] = np.arange(n)
-        Xs = self._X[point]
-        Ki, B = self._Ki[:n, :n], self._B[:n, :n]
+    def _slot_view(self):
+        """(X in ext order, group bounds over the folded slots, group keys, Ki_0, B_0, buffer):
+        the training side of the factored products, the buffer not folded (``_buffer_terms``)."""
+        n, n0 = self._n, self._n0
+        point = np.empty(n0, dtype=np.int64)
+        point[self._slot[:n0]] = np.arange(n0)
+        Xt = np.vstack([self._X[point], self._X[n0:n]])
         bounds = np.concatenate([[0], np.cumsum(self._gsize)])
-        return Xs, bounds, self._group_keys, Ki, B
+        return (Xt, bounds, self._group_keys, self._Ki[:n0, :n0], self._B[:n0, :n0],
+                self._buffer_terms())
 
     def _factored_view(self, Xs):
-        """The training side of factored.py's products for batch Xs, or None (plain path)."""
+        """The training side of factored.py's products for batch Xs, or None (plain path).
+
+        Without ``group_dims`` the look-ahead's command columns are grouped on the fly (after a
+        flush, one gather of Ki and B; a GP built for look-ahead queries groups them once,
+        ``group_by``, and leaves its buffer unfolded).
+        """
         if not self.factorize or self._n == 0:
             return None
         if self.group_dims is not None:
@@ -682,11 +691,12 @@ class ExactGP:
             structure = factored.batch_structure(Xs, state_dims, self.group_dims)
             if structure is None:
                 return None
-            Xt, bounds, keys, Ki, B = self._slot_view()
-            return state_dims, self.group_dims, Xt, bounds, keys, Ki, B, structure
+            Xt, bounds, keys, Ki, B, buf = self._slot_view()
+            return state_dims, self.group_dims, Xt, bounds, keys, Ki, B, structure, buf
         split = factored.factor_split(Xs, self._X[: self._n])
         if split is None:
             return None
+        self.flush()
         d = self.kernel.dim
         group_dims = tuple(range(split, d))
         X = self._X[: self._n]
@@ -697,15 +707,25 @@ class ExactGP:
         Ki, B = self._Ki[:n, :n], self._B[:n, :n]
         structure = factored.batch_structure(Xs, range(split), group_dims)
         return (tuple(range(split)), group_dims, X[order], bounds, keys,
-                Ki[np.ix_(order, order)], B[np.ix_(order, order)], structure)
+                Ki[np.ix_(order, order)], B[np.ix_(order, order)], structure, None)
 
     def _plain_blocks(self, Xs):
-        """(C, N) blocks k(Xs, X), k(Xs, X) K_y^-1, k(Xs, X) B, W(Xs, X) in ext order."""
-        n = self._n
+        """(C, N) blocks k(Xs, X), k(Xs, X) K_y^-1, k(Xs, X) B, W(Xs, X) in ext order, the
+        buffer's low-rank terms applied to the blocks (nothing folded)."""
+        n, n0 = self._n, self._n0
         X = self._X[:n]
         KsT = self._to_ext(self.kernel.k(Xs, X))
-        AT = KsT @ self._Ki[:n, :n]
-        QT = KsT @ self._B[:n, :n]
+        AT = np.zeros(KsT.shape)
+        QT = np.zeros(KsT.shape)
+        if n0:
+            AT[:, :n0] = KsT[:, :n0] @ self._Ki[:n0, :n0]
+            QT[:, :n0] = KsT[:, :n0] @ self._B[:n0, :n0]
+        buf = self._buffer_terms()
+        if buf is not None:
+            U, Z, Y, _ = buf
+            KZ = KsT @ Z
+            AT += KZ @ U.T
+            QT += (KsT @ Y) @ Z.T + KZ @ Y.T
         WsT = self._to_ext(w_cross(self.kernel, Xs, X, self.box_lo, self.box_hi))
         return KsT, AT, QT, WsT
 
@@ -716,7 +736,6 @@ class ExactGP:
         """
         Xs = np.atleast_2d(np.asarray(Xs, dtype=np.float64))
         self._ensure_information()
-        self.flush()
         w_self = w_elementwise(self.kernel, Xs, Xs, self.box_lo, self.box_hi)
         var = np.full(Xs.shape[0], self.kernel.signal_var)
         icov2 = w_self
@@ -747,7 +766,6 @@ class ExactGP:
         """
         Xs = np.atleast_2d(np.asarray(Xs, dtype=np.float64))
         self._ensure_information()
-        self.flush()
         if self._n:
             view = self._factored_view(Xs)
             if view is not None:

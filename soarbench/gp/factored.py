@@ -23,6 +23,13 @@ deepest level, 1 above), so it costs O(N u_set^2) per set, and no (C, N) block i
 The prior blocks of a set, k(S, S) and W(S, S), come from the same factorisation over the
 distinct states.
 
+### Buffer
+The GP's last m adds may sit in its low-rank buffer: K_y^-1 = pad(Ki_0) + Z U^T and
+B = pad(B_0) + Y Z^T + Z Y^T (exact.py). The products use the folded Ki_0 and B_0 only; the
+rest adds to P rank-m terms such as ``(K_S[:, I_c] Z[I_c]) U^T``, whose contraction with the
+tables is ``G += (sum_{i in I_c'} T_t[s, i] U[i]) . (sum_{i in I_c} K_S[s', i] Z[i])``: sums of
+O(N m) per state, so a learner need not fold after every add.
+
 ### Workspace
 The products are written into buffers kept between calls (``Workspace``), not allocated per
 decision.
@@ -113,7 +120,7 @@ class _Batch:
     """The factorised batch: distinct states and actions, tables and products."""
 
     def __init__(self, kernel: SquaredExponential, box_lo, box_hi, Xs, view, ws: Workspace):
-        state_dims, group_dims, Xt, bounds, keys, Ki, B, structure = view
+        state_dims, group_dims, Xt, bounds, keys, Ki, B, structure, buf = view
         sd, gd = list(state_dims), list(group_dims)
         self.bounds = bounds
         self.s_uq, self.s_inv, self.a_uq, self.a_inv = structure
@@ -130,15 +137,34 @@ class _Batch:
         kw = k_and_w(self.k_d, self.a_uq, keys, self.lo_d, self.hi_d,
                      np.empty((self.a_uq.shape[0], 2, g)))
         self.kap, self.omg = kw[:, 0], kw[:, 1]  # (q, g): sigma_f^2 and sigma_f^4 included
+        n0 = int(bounds[-1])  # folded points; ext columns n0.. are the buffered ones
         P = ws.array("products", (2, u, g, n))
         for c in range(g):  # the floor: 2 N^2 u flops per matrix, contiguous slices
             a, b = bounds[c], bounds[c + 1]
             for mi, M in enumerate((Ki, B)):
                 if b > a:
-                    np.matmul(self.T[:, 0, a:b], M[a:b], out=P[mi, :, c, :])
+                    np.matmul(self.T[:, 0, a:b], M[a:b], out=P[mi, :, c, :n0])
                 else:
-                    P[mi, :, c, :] = 0.0
+                    P[mi, :, c, :n0] = 0.0
+        P[..., n0:] = 0.0
         self.P = P
+        self.corr = None if buf is None else self._buffer_corrections(buf, n0)
+
+    def _buffer_corrections(self, buf, n0: int):
+        """Sums over each group's points of the tables times the buffer factors (u, ..., g, m):
+        A = sum k_S Z, Bv = sum k_S Y, V[t] = sum T_t U (module docstring, "Buffer")."""
+        U, Z, Y, grp_b = buf
+        u, g, m = self.u, self.g, U.shape[1]
+        UZY = np.hstack([U, Z, Y])  # (n, 3m)
+        S = np.zeros((u, 2, g, 3 * m))
+        for c in range(g):
+            a, b = self.bounds[c], self.bounds[c + 1]
+            if b > a:
+                S[:, :, c] = (self.T[:, :, a:b].reshape(2 * u, b - a) @ UZY[a:b]).reshape(u, 2, -1)
+        onehot = np.zeros((grp_b.size, g))
+        onehot[np.arange(grp_b.size), grp_b] = 1.0
+        S += np.einsum("stj,jk,jc->stck", self.T[:, :, n0:], UZY[n0:], onehot)
+        return S[:, 0, :, m:2 * m], S[:, 0, :, 2 * m:], S[:, :, :, :m]  # A, Bv, V
 
     def pair_terms(self, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """For stacked state lists sigma (n_sig, ut): the contractions of the tables with the
@@ -164,7 +190,19 @@ class _Batch:
                 np.matmul(Ts[:, :, a:b], Pa[:, :, a:b].transpose(0, 2, 1), out=Ga[c])
                 np.matmul(Kt[:, :, a:b], Pb[:, :, a:b].transpose(0, 2, 1), out=Gb[c])
         # columns are (s', c): the products' row order is state-major
-        return Ga.reshape(g, n_sig, ut, 2, ut, g), Gb.reshape(g, n_sig, ut, ut, g)
+        Ga = Ga.reshape(g, n_sig, ut, 2, ut, g)
+        Gb = Gb.reshape(g, n_sig, ut, ut, g)
+        if self.corr is not None:  # the buffer's low-rank terms, contracted in O(m) each
+            A, Bv, V = (X[flat] for X in self.corr)
+            m = A.shape[-1]
+            Vs = V.transpose(0, 1, 2, 3).reshape(n_sig, ut * 2 * g, m)  # rows (s, t, c')
+            As = A.reshape(n_sig, ut * g, m)  # rows (s, c)
+            Bs = Bv.reshape(n_sig, ut * g, m)
+            ga = (Vs @ As.transpose(0, 2, 1)).reshape(n_sig, ut, 2, g, ut, g)
+            Ga += ga.transpose(3, 0, 1, 2, 4, 5)
+            gb = As @ Bs.transpose(0, 2, 1) + Bs @ As.transpose(0, 2, 1)
+            Gb += gb.reshape(n_sig, ut, g, ut, g).transpose(2, 0, 1, 3, 4)
+        return Ga, Gb
 
 
 def single_terms(kernel: SquaredExponential, box_lo, box_hi, Xs, view, ws: Workspace):

@@ -46,22 +46,34 @@ def segments(src: np.ndarray) -> np.ndarray:
 def _relayout(M, n_old, src, segs, L, RT, descending):
     n_new = src.size
     rank = L.shape[1]
-    buf = np.empty(max(n_old, 1))
+    buf = np.zeros(max(n_old, 1))
+    zero = np.zeros(max(n_new, 1))
     for step in range(n_new):
         i = n_new - 1 - step if descending else step
         si = src[i]
         if si >= 0:
             for j in range(n_old):
                 buf[j] = M[si, j]
+        l0 = L[i, 0] if rank > 0 else 0.0
+        l1 = L[i, 1] if rank > 1 else 0.0
         for q in range(segs.shape[0]):
             a, b, first = segs[q, 0], segs[q, 1], segs[q, 2]
+            # the old entries of this run: buf[j + off] (a new row or column reads zeros)
             if si >= 0 and first >= 0:
+                old, off = buf, first - a
+            else:
+                old, off = zero, 0
+            # ranks 1 and 2 (every fold and deletion of the GP) in the same sweep of the row
+            if rank == 0:
                 for j in range(a, b):
-                    M[i, j] = buf[first + j - a]
+                    M[i, j] = old[j + off]
+            elif rank == 1:
+                for j in range(a, b):
+                    M[i, j] = old[j + off] + l0 * RT[0, j]
             else:
                 for j in range(a, b):
-                    M[i, j] = 0.0
-        for k in range(rank):
+                    M[i, j] = (old[j + off] + l0 * RT[0, j]) + l1 * RT[1, j]
+        for k in range(2, rank):
             lik = L[i, k]
             for j in range(n_new):
                 M[i, j] += lik * RT[k, j]
