@@ -217,7 +217,7 @@ class GPSarsaAgent:
             action, _ = epsilon_greedy(q, self.epsilon, self.rng)
         else:
             scaled = weight * self.info_scale if self.info_scale != 1.0 else weight
-            action = argmax_random_ties(objective(q, info_values, scaled), self.rng)
+            action = int(argmax_random_ties(objective(q, info_values, scaled), self.rng))
         record = {
             "q_value": float(q[action]),
             "info_value": float(info_values[action]),
@@ -261,6 +261,7 @@ class GPSarsaAgent:
         if terminal or truncated:
             self.in_episode = False
             return None
+        assert action is not None  # not terminal: chosen above
         self.last_decision = record
         self._x, self._qa = self._input(obs, action), q_next
         return action

@@ -104,20 +104,20 @@ def w_elementwise(kernel: SquaredExponential, A, B, box_lo, box_hi) -> np.ndarra
     """W(A[..., :], B[..., :]) for broadcast-compatible arrays of points (..., d)."""
     A = np.asarray(A, dtype=np.float64)
     B = np.asarray(B, dtype=np.float64)
-    out = kernel.signal_var ** 2
+    out: np.ndarray | float = kernel.signal_var ** 2
     for m in range(kernel.dim):
         out = out * dim_factor(kernel, m, A[..., m], B[..., m], box_lo[m], box_hi[m])
-    return out
+    return np.asarray(out)
 
 
 def k_elementwise(kernel: SquaredExponential, A, B) -> np.ndarray:
     """k(A[..., :], B[..., :]) for broadcast-compatible arrays of points (..., d)."""
     A = np.asarray(A, dtype=np.float64)
     B = np.asarray(B, dtype=np.float64)
-    out = kernel.signal_var
+    out: np.ndarray | float = kernel.signal_var
     for m in range(kernel.dim):
         out = out * kernel.factor(A[..., m], B[..., m], m)
-    return out
+    return np.asarray(out)
 
 
 def joint_gains_from_blocks(KsT, AT, QT, WsT, Xs, set_ids, n_sets, kernel, noise_var,

@@ -69,7 +69,7 @@ def row_groups(A: np.ndarray, max_frac: float = 0.25):
     if n == 1:  # one row: every dimension in one group, computed on the row itself (the same
         return [(list(range(d)), None, None)]  # numbers as one distinct row gathered back)
     limit = max(1, int(max_frac * n))
-    groups = []
+    groups: list[tuple[list[int], np.ndarray | None, np.ndarray | None]] = []
     m = 0
     while m < d:
         dims = [m]
@@ -91,7 +91,7 @@ def row_groups(A: np.ndarray, max_frac: float = 0.25):
 
 def product_of_tables(A: np.ndarray, table) -> np.ndarray:
     """prod over row_groups(A) of table(dims, rows) gathered back to A's rows: (n, m)."""
-    out = None
+    out: np.ndarray | None = None
     for dims, uq, inv in row_groups(A):
         t = table(dims, A[:, dims] if uq is None else uq)
         if inv is not None:
@@ -100,6 +100,8 @@ def product_of_tables(A: np.ndarray, table) -> np.ndarray:
             out = t
         else:
             out *= t
+    if out is None:
+        raise ValueError("a kernel over zero dimensions")
     return out
 
 
@@ -158,12 +160,12 @@ class SquaredExponential:
         l = self.length_scales[m]
         if m in self._images:
             shifts, norm = self._images[m]
-            w = wrap(a - b, self.periods[m])
-            out = 0.0
+            w = wrap(a - b, float(self.periods[m] or 0.0))  # images dims have a period
+            out: np.ndarray | float = 0.0
             for sh in shifts:
                 t = (w + sh) / l
                 out = out + np.exp(-0.5 * t * t)
-            return out / norm
+            return np.asarray(out / norm)
         t = self.diff(a, b, m) / l
         return np.exp(-0.5 * t * t)
 
@@ -172,7 +174,7 @@ class SquaredExponential:
         l = self.length_scales[m]
         if m in self._images:
             shifts, norm = self._images[m]
-            w = wrap(a - b, self.periods[m])
+            w = wrap(a - b, float(self.periods[m] or 0.0))  # images dims have a period
             t2s = [((w + sh) / l) ** 2 for sh in shifts]
             tmin = t2s[0]
             for t2 in t2s[1:]:
