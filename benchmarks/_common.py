@@ -24,3 +24,30 @@ def dgemm_gflops(N: int, C: int, reps: int) -> float:
     B = rng.standard_normal((N, N))
     A @ B  # warm up
     return 2.0 * N * N * C / median_time(lambda: A @ B, reps) / 1e9
+
+
+def training_set(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray, n: int):
+    """n random GP inputs in the state box with integer commands, and targets."""
+    x = lo + (hi - lo) * rng.random((n, 5))
+    x[:, 3:] = rng.integers(-1, 2, (n, 2))
+    return x, 100.0 * rng.standard_normal(n)
+
+
+def fill_exact_gp(agent, X: np.ndarray, y: np.ndarray, spare: int = 64) -> None:
+    """Give ``agent`` an ExactGP on (X, y) built at once (ExactGP.fit), in the layout the agent
+    chose for its own GP (command grouping, fold interval), and an all-zero trace."""
+    from soarbench.gp import ExactGP
+
+    g = agent.gp
+    agent.gp = ExactGP.fit(g.kernel, g.noise_var, g.box_lo, g.box_hi, X, y,
+                           capacity=X.shape[0] + spare, flush_every=g.flush_every,
+                           group_dims=g.group_dims)
+    agent.trace = np.zeros(X.shape[0])
+
+
+def copy_time(n_doubles: int, reps: int) -> float:
+    """Median time (s) of copying an array of n_doubles float64 into another (read + write)."""
+    src = np.random.default_rng(1).random(n_doubles)
+    dst = np.empty_like(src)
+    np.copyto(dst, src)
+    return median_time(lambda: np.copyto(dst, src), reps)

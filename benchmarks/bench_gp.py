@@ -73,15 +73,21 @@ def _refit(kernel, X, y):
     return sla.cho_solve(cf, y, check_finite=False)
 
 
-def bench_step(N: int, rng, reps_refit: int) -> dict:
+LAYOUTS = {  # the GP layouts the learners run (agents/sarsa.py)
+    "look-ahead": {"group_dims": (3, 4), "flush_every": 32},  # B kept, commands grouped
+    "epsilon-greedy": {"flush_every": 128},  # no B: no information query ever
+}
+
+
+def bench_step(N: int, rng, reps_refit: int, layout: str) -> dict:
     kernel = _kernel()
-    gp = ExactGP(kernel, SN2, LO, HI)
-    cycle = 2 * gp.flush_every
+    cycle = 2 * LAYOUTS[layout]["flush_every"]
     pool = N + 2 * cycle
     X = _draw(rng, pool)
     y = 100.0 * rng.standard_normal(pool)
-    gp = ExactGP.fit(kernel, SN2, LO, HI, X[:N], y[:N], capacity=pool)
-    gp.flush()
+    gp = ExactGP.fit(kernel, SN2, LO, HI, X[:N], y[:N], capacity=pool, **LAYOUTS[layout])
+    if layout == "look-ahead":
+        gp.information_gain(X[:1])  # from the first query on, B is kept
     ts = []
     for i in range(cycle):  # whole flush cycles: amortised updates included
         v = rng.standard_normal(gp.n + 1)
@@ -98,7 +104,7 @@ def bench_step(N: int, rng, reps_refit: int) -> dict:
         gp.update_targets(v)
         ts2.append(time.perf_counter() - t)
     t_refit = _median_time(lambda: _refit(kernel, X[:N], y[:N]), reps_refit)
-    out = {"N": N, "step_med": step_med, "step_mean": step_mean,
+    out = {"N": N, "layout": layout, "step_med": step_med, "step_mean": step_mean,
            "add_upd_mean": float(np.mean(ts2)), "refit": t_refit}
     try:
         from sklearn.gaussian_process import GaussianProcessRegressor
@@ -115,7 +121,8 @@ def bench_step(N: int, rng, reps_refit: int) -> dict:
 
 
 def bench_gain(N: int, rng, reps: int) -> dict:
-    gp = ExactGP.fit(_kernel(), SN2, LO, HI, _draw(rng, N), 100.0 * rng.standard_normal(N))
+    gp = ExactGP.fit(_kernel(), SN2, LO, HI, _draw(rng, N), 100.0 * rng.standard_normal(N),
+                     **LAYOUTS["look-ahead"])
     Xs, ids = _lookahead_batch(rng)
     C = Xs.shape[0]
     gp.joint_information_gain(Xs, ids, 27)  # warm-up
@@ -158,7 +165,7 @@ def main(out_dir: pathlib.Path, quick: bool = False) -> str:
     sizes = (500, 1000) if quick else (1000, 2000, 3000, 4000, 5000)
     reps = 3 if quick else 5
     with threadpool_limits(limits=1):  # one BLAS thread, as each sweep job runs
-        steps = [bench_step(N, rng, reps) for N in sizes]
+        steps = [bench_step(N, rng, reps, lay) for lay in LAYOUTS for N in sizes]
         gains = [bench_gain(N, rng, reps) for N in sizes]
         vol = bench_volume(rng, 300, 100_000, 3)
     lines = [
@@ -166,17 +173,20 @@ def main(out_dir: pathlib.Path, quick: bool = False) -> str:
         "",
         "Medians of one run, one BLAS thread. Step = `learn(x, y, v)`: add a point, move all",
         "targets, refresh alpha; timed over two whole flush cycles (amortised rank-m updates",
-        "included; 'mean' is the amortised cost).",
+        "included; 'mean' is the amortised cost). Layouts: look-ahead = the full and greedy",
+        "learners' GP (commands grouped, B kept, buffer folded every 32 adds); epsilon-greedy =",
+        "no B (it never asks for a gain), folded every 128 adds.",
         "",
         "## Learning step",
         "",
-        "| N | step median (ms) | step mean (ms) | add + update_targets mean (ms) | Cholesky refit "
-        "(ms) | refit / step | sklearn fit (ms) | sklearn / step |",
-        "|---|---|---|---|---|---|---|---|",
+        "| layout | N | step median (ms) | step mean (ms) | add + update_targets mean (ms) | "
+        "Cholesky refit (ms) | refit / step | sklearn fit (ms) | sklearn / step |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for s in steps:
         lines.append(
-            f"| {s['N']} | {1e3 * s['step_med']:.2f} | {1e3 * s['step_mean']:.2f} | "
+            f"| {s['layout']} | {s['N']} | {1e3 * s['step_med']:.2f} | "
+            f"{1e3 * s['step_mean']:.2f} | "
             f"{1e3 * s['add_upd_mean']:.2f} | {1e3 * s['refit']:.1f} | "
             f"{s['refit'] / s['step_mean']:.0f}x | {1e3 * s['sklearn']:.1f} | "
             f"{s['sklearn'] / s['step_mean']:.0f}x |")
@@ -184,9 +194,10 @@ def main(out_dir: pathlib.Path, quick: bool = False) -> str:
         "",
         "## Information gain of one look-ahead decision (819 candidates, 27 sets, joint gain)",
         "",
-        "Look-ahead batch = 91 states x 9 actions (the default path regroups the products over",
-        "the 91 states, factored.py); plain = the same batch through the two (C, N) @ (N, N)",
-        "GEMMs; unstructured = 819 distinct continuous candidates (plain path, no structure).",
+        "Look-ahead batch = 91 states x 9 actions on the learners' GP layout (commands grouped:",
+        "the products over the 91 states, factored.py); plain = the same batch through the two",
+        "(C, N) @ (N, N) GEMMs; unstructured = 819 distinct continuous candidates (plain path,",
+        "no structure).",
         "The bound is 4 N^2 C flops at the dgemm rate of the (C, N) @ (N, N) shape measured here.",
         "",
         "| N | C | look-ahead joint (ms) | look-ahead singles (ms) | plain joint (ms) | "

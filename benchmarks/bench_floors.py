@@ -1,0 +1,286 @@
+"""Floors benchmark: each hot path of the learners against its own floor, measured in one run.
+
+Usage: ``python -m benchmarks.bench_floors [OUT_DIR] [--quick]``; writes ``OUT_DIR/floors.md``.
+One BLAS thread, medians, every floor timed in the same run as what it bounds (ratios are the
+numbers to read on a loaded machine; absolute times move with the load).
+
+Rows, at N = 3000 and 5000 training points (quick: 500 and 1000):
+- ``egp_full`` / ``igp_full`` decision (``agent._decide`` on a GP of N points, nothing left to
+  fold): floor = its own BLAS-3 products, the GEMMs ``k_S(91 tree states, X_c) M[I_c, :]`` for
+  M = K_y^-1 and B over the 9 command groups (factored.py), timed alone on the same GP.
+- ``egp_greedy`` decision: floor = its products, of 10 states (levels 0 and 1) and of 9 states.
+- learning step (``observe`` minus the decision inside it), the mean over whole fold cycles of
+  the GP's buffer (the fold every 32 adds included): floor = reading and writing K_y^-1 and B
+  once, the time of copying 2 N^2 doubles (a copy reads and writes, timed here on an array of
+  that size).
+- ``sparse_egp`` at its budget (BV = 1000 points): decision against its products; an admission
+  that deletes (add, fold, deletion, target move) against reading and writing K_y^-1, B and the
+  noise-free inverse Q once for the admission and once for the deletion (6 BV^2 doubles copied).
+Beside each: the naive bound 4 N^2 C flops (C = 819 candidates) at the dgemm rate of the
+(C, N) x (N, N) shape, measured here, and ``/ bound``.
+
+Memory (N = 5000 for egp_full): the peak resident memory during a decision and a learning step
+(Linux: the peak counter reset after the GP is built), the GP's own arrays, and the checkpoint of
+each learner (``agent.state_dict`` and the store's ``save_checkpoint``: its size and write time).
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import gc  # noqa: E402
+import pathlib  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+from threadpoolctl import threadpool_limits  # noqa: E402
+
+from benchmarks._common import copy_time, fill_exact_gp, training_set  # noqa: E402
+from benchmarks._common import dgemm_gflops as _dgemm_gflops  # noqa: E402
+from benchmarks._common import median_time as _median_time  # noqa: E402
+from soarbench import store as st  # noqa: E402
+from soarbench.agents.rollout import n_candidates  # noqa: E402
+from soarbench.build import make_env_and_agent  # noqa: E402
+from tests._compose import compose  # noqa: E402
+
+
+def _agent(name: str):
+    env, agent = make_env_and_agent(compose(f"agent={name}", "seed=0"))
+    return env.unwrapped, agent
+
+
+def _starts(env, k: int):
+    return [env.reset(seed=0, options={"episode": e}) for e in range(1, k + 1)]
+
+
+def products_time(gp, n_states: int, reps: int) -> float:
+    """Median time (s) of the decision's BLAS-3 products for ``n_states`` distinct states: the
+    GEMMs of factored._Batch on the GP's own grouped K_y^-1 and B, nothing else."""
+    gp = getattr(gp, "gp", gp)  # the exact GP inside a sparse one
+    gp._ensure_information()
+    _, bounds, _, Ki, B, _ = gp._slot_view()  # the folded K_y^-1 and B, as a decision uses
+    n = Ki.shape[0]
+    KS = np.random.default_rng(3).random((n_states, n))
+    P = np.empty((2, n_states, len(bounds) - 1, n))
+
+    def run():
+        for c in range(len(bounds) - 1):
+            a, b = bounds[c], bounds[c + 1]
+            for mi, M in enumerate((Ki, B)):
+                np.matmul(KS[:, a:b], M[a:b], out=P[mi, :, c, :])
+
+    run()
+    return _median_time(run, reps)
+
+
+def decision_time(agent, starts) -> float:
+    """Median decision time (s) over the start states (the first one warms up)."""
+    agent._decide(*starts[0])
+    return float(np.median([agent._decide(o, i)[2]["decision_ms"] for o, i in starts[1:]])) / 1e3
+
+
+def learning_time(agent, rng, cycles: int = 2) -> float:
+    """Mean time (s) of the learning step (``observe`` minus its decision: store the point,
+    move every target, decay the trace) over whole fold cycles of the GP's buffer, so the
+    fold every ``flush_every`` adds is included (amortised)."""
+    gp = getattr(agent.gp, "gp", agent.gp)
+    lo, hi = agent.model.state_box()
+    steps = cycles * gp.flush_every
+    X, _ = training_set(rng, lo, hi, steps)
+    t0 = time.perf_counter()
+    for x in X:
+        agent._store_and_update(x, 0.0, 1.0)
+        agent.trace *= agent.gamma * agent.lam
+    return (time.perf_counter() - t0) / steps
+
+
+def exact_rows(N: int, reps: int, rng) -> list[dict]:
+    """Decision and learning rows of the exact-GP learners at N points."""
+    C = n_candidates(2)
+    gflops = _dgemm_gflops(N, C, reps)
+    bound = 4.0 * N * N * C / (gflops * 1e9)
+    t_copy = copy_time(N * N, reps)
+    rows = []
+    env, agent = _agent("egp_full")
+    lo, hi = agent.model.state_box()
+    X, y = training_set(rng, lo, hi, N)
+    fill_exact_gp(agent, X, y, spare=2 * reps + 8)
+    starts = _starts(env, reps + 1)
+    t_prod = products_time(agent.gp, 91, reps)
+    for name in ("egp_full", "igp_full"):
+        _, other = _agent(name)
+        other.gp, other.trace = agent.gp, agent.trace
+        rows.append({"what": f"{name} decision", "N": N, "floor": "own products (91 states)",
+                     "floor_s": t_prod, "time_s": decision_time(other, starts), "bound_s": bound})
+    rows.append({"what": "learning step (observe - decision), amortised", "N": N,
+                 "floor": "copy K_y^-1 and B once", "floor_s": 2.0 * t_copy,
+                 "time_s": learning_time(agent, rng), "bound_s": bound})
+    env, greedy = _agent("egp_greedy")
+    greedy.gp, greedy.trace = agent.gp, np.zeros(agent.gp.n)
+    t_greedy = products_time(agent.gp, 10, reps) + products_time(agent.gp, 9, reps)
+    rows.append({"what": "egp_greedy decision", "N": N, "floor": "own products (10 + 9 states)",
+                 "floor_s": t_greedy, "time_s": decision_time(greedy, starts), "bound_s": bound})
+    return rows
+
+
+def sparse_rows(budget: int, reps: int, rng) -> list[dict]:
+    """Decision and basis-vector update rows of sparse_egp with a full basis-vector set."""
+    env, agent = _agent("sparse_egp")
+    gp = agent.gp
+    # random points cover the box at about 650 basis vectors under the agent's novelty threshold
+    # (sigma_n^2); a lower threshold fills the set to its budget (costs do not depend on it)
+    gp.beta_tol = 1e-6 * gp.kernel.signal_var
+    gp.budget = budget
+    lo, hi = agent.model.state_box()
+    X, y = training_set(rng, lo, hi, budget)
+    for x, t in zip(X, y, strict=True):
+        gp.add(x, t)
+    agent.trace = np.zeros(gp.n)
+    N = gp.n
+    starts = _starts(env, reps + 1)
+    C = n_candidates(2)
+    gflops = _dgemm_gflops(N, C, reps)
+    bound = 4.0 * N * N * C / (gflops * 1e9)
+    rows = [{"what": "sparse_egp decision", "N": N, "floor": "own products (91 states)",
+             "floor_s": products_time(gp, 91, reps), "time_s": decision_time(agent, starts),
+             "bound_s": bound}]
+    ts = []
+    X, y = training_set(rng, lo, hi, 4 * reps)
+    for x, t in zip(X, y, strict=True):  # admissions that delete (the set is full)
+        t0 = time.perf_counter()
+        admitted, removed = gp.add(x, t)
+        gp.update_targets(np.ones(gp.n))
+        if admitted and removed is not None:
+            ts.append(time.perf_counter() - t0)
+    rows.append({"what": "sparse_egp admission with deletion", "N": N,
+                 "floor": "copy K_y^-1, B, Q twice", "floor_s": 6.0 * copy_time(N * N, reps),
+                 "time_s": float(np.median(ts)), "bound_s": bound})
+    return rows
+
+
+def _peak_reset() -> bool:
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")  # resets the peak resident set size (VmHWM) of this process
+        return True
+    except OSError:
+        return False
+
+
+def _status_mb(field: str) -> float:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(field + ":"):
+                return float(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def checkpoint_cost(agent) -> tuple[float, float]:
+    """(size MB, seconds) of agent.state_dict plus the store's save_checkpoint."""
+    with tempfile.TemporaryDirectory() as tmp:
+        store = st.RunStore(tmp)
+        t0 = time.perf_counter()
+        arrays, meta = agent.state_dict()
+        store.save_checkpoint(arrays, meta, {"episodes_done": 1})
+        dt = time.perf_counter() - t0
+        size = sum(f.stat().st_size for f in (pathlib.Path(tmp) / st.CHECKPOINT).iterdir())
+    return size / 1e6, dt
+
+
+def memory_rows(N: int, budget: int, rng) -> list[dict]:
+    """Peak resident memory of an egp_full decision + learning step, and checkpoint costs."""
+    rows = []
+    env, agent = _agent("egp_full")
+    lo, hi = agent.model.state_box()
+    X, y = training_set(rng, lo, hi, N)
+    fill_exact_gp(agent, X, y)
+    starts = _starts(env, 3)
+    agent._decide(*starts[0])  # warm-up: compiled code, workspace buffers
+    gc.collect()
+    gp = agent.gp
+    own = (gp._Ki.nbytes + gp._B.nbytes) / 1e6
+    rss0 = _status_mb("VmRSS")
+    if _peak_reset():
+        agent._decide(*starts[1])
+        learning_time(agent, rng, cycles=1)  # a whole fold cycle: its fold included
+        peak = _status_mb("VmHWM")
+    else:
+        peak = float("nan")
+    size, dt = checkpoint_cost(agent)
+    rows.append({"agent": "egp_full", "N": gp.n, "rss_mb": rss0, "peak_mb": peak,
+                 "gp_mb": own, "ckpt_mb": size, "ckpt_s": dt})
+    del agent, gp
+    gc.collect()
+    env, eps = _agent("epsilon_greedy")
+    fill_exact_gp(eps, X, y)  # its own layout: no grouping, no B
+    size, dt = checkpoint_cost(eps)
+    rows.append({"agent": "epsilon_greedy", "N": eps.gp.n, "rss_mb": float("nan"),
+                 "peak_mb": float("nan"), "gp_mb": eps.gp._Ki.nbytes / 1e6, "ckpt_mb": size,
+                 "ckpt_s": dt})
+    return rows
+
+
+def main(out_dir: pathlib.Path, quick: bool = False) -> str:
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(2015)
+    sizes = (500, 1000) if quick else (3000, 5000)
+    budget = 300 if quick else 1000
+    reps = 3 if quick else 7
+    with threadpool_limits(limits=1):  # one BLAS thread, as each sweep job runs
+        rows = [r for N in sizes for r in exact_rows(N, reps, rng)]
+        rows += sparse_rows(budget, reps, rng)
+        mem = memory_rows(sizes[-1], budget, rng)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    lines = [
+        "# Floors benchmark" + (" (quick)" if quick else ""),
+        "",
+        f"Medians of {reps} repeats, one BLAS thread, every floor timed in the same run "
+        f"(load average {load:.1f} at the end of the run, on {os.cpu_count()} cores).",
+        "Floors: a decision's own BLAS-3 products (the per-state GEMMs with K_y^-1 and B on the",
+        "grouped layout, timed alone); an update's memory traffic (reading and writing each",
+        "matrix it must update once, timed as a copy of that many doubles). `bound` is the naive",
+        "4 N^2 C flops (C = 819) at the dgemm rate of the (C, N) x (N, N) shape measured here.",
+        "",
+        "| what | N | floor | floor (ms) | measured (ms) | measured / floor | bound 4N^2C (ms) | "
+        "measured / bound |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['what']} | {r['N']} | {r['floor']} | {1e3 * r['floor_s']:.1f} | "
+            f"{1e3 * r['time_s']:.1f} | {r['time_s'] / r['floor_s']:.2f} | "
+            f"{1e3 * r['bound_s']:.1f} | {r['time_s'] / r['bound_s']:.2f} |")
+    lines += [
+        "",
+        "## Memory and checkpoints",
+        "",
+        "`resident` after the GP is built; `peak` the highest resident memory during one decision",
+        "and one learning step (the peak counter reset before them); `GP arrays` K_y^-1 and B at",
+        "their allocated capacity (untouched capacity is not resident); the checkpoint is",
+        "`agent.state_dict()` written by the store's `save_checkpoint`, as after every episode.",
+        "",
+        "| agent | N | resident (MB) | peak, decision + learning (MB) | GP arrays (MB) | "
+        "checkpoint (MB) | checkpoint write (s) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for m in mem:
+        lines.append(
+            f"| {m['agent']} | {m['N']} | {m['rss_mb']:.0f} | {m['peak_mb']:.0f} | "
+            f"{m['gp_mb']:.0f} | {m['ckpt_mb']:.0f} | {m['ckpt_s']:.2f} |")
+    lines.append("")
+    text = "\n".join(lines)
+    (out_dir / "floors.md").write_text(text)
+    print(text)
+    return text
+
+
+if __name__ == "__main__":
+    argv = sys.argv[1:]
+    args = [a for a in argv if not a.startswith("--")]
+    main(pathlib.Path(args[0] if args else "bench_results"), quick="--quick" in argv)
