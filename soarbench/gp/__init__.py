@@ -3,11 +3,14 @@
 ### Public API
 - ``SquaredExponential(length_scales (d,), signal_var, periods=None)``: eq. 8 with wrapped
   (periodic) dimensions; ``k(A (n, d), B (m, d)) -> (n, m)``.
-- ``ExactGP(kernel, noise_var, box_lo (d,), box_hi (d,), check_every=0)``: ``.n``, ``.X``,
-  ``.y``, ``.alpha``; ``add(x, y)``; ``update_targets(v)``; ``learn(x, y, v)`` (add then move all
-  targets in one pass); ``predict(Xs) -> (mean, var)``; ``variance_volume()``;
-  ``information_gain(Xs) -> (m,)``; ``joint_information_gain(Xs, set_ids, n_sets) -> (n_sets,)``;
-  ``remove(i)``; ``check(repair=False)``; ``state_dict()`` / ``ExactGP.from_state_dict(d)``.
+- ``ExactGP(kernel, noise_var, box_lo (d,), box_hi (d,), check_every=0, flush_every=128,
+  group_dims=None)``: ``.n``, ``.X``, ``.y``, ``.alpha``; ``add(x, y)``; ``update_targets(v)``;
+  ``learn(x, y, v)`` (add then move all targets in one pass); ``predict(Xs) -> (mean, var)``;
+  ``variance_volume()``; ``information_gain(Xs) -> (m,)``;
+  ``joint_information_gain(Xs, set_ids, n_sets) -> (n_sets,)``; ``remove(i)``;
+  ``check(repair=False)``; ``state_dict()`` / ``ExactGP.from_state_dict(d)``;
+  ``group_by(dims)`` (K_y^-1 and B grouped by the values of those inputs, the look-ahead's
+  commands), ``set_flush_every(k)``, ``tracks_information``.
 - ``SparseGP(kernel, noise_var, box_lo, box_hi, budget=1000, beta_tol=None, score="loo")``: the
   same API, ``add(x, y) -> (admitted, removed_index | None)``, ``.n_seen``.
 - ``fit_hyperparameters(X, y, periods=None, n_starts=5, seed=0) -> (HyperParameters, nlml)``;
@@ -18,8 +21,9 @@
 
 ### Modules
 kernel.py (eq. 8), infogain.py (eqs. 9-11 box integrals, joint gain assembly), exact.py
-(incremental exact GP), factored.py (regrouped products for look-ahead batches), sparse.py
-(Csato-Opper, section 6.2), hypers.py (NLML fit, section 3.1).
+(incremental exact GP), factored.py (look-ahead gains from per-state products), tables.py (the
+k and W tables of a decision in one pass), relayout.py (moving rows and columns with a low-rank
+update in one pass), sparse.py (Csato-Opper, section 6.2), hypers.py (NLML fit, section 3.1).
 """
 
 from .exact import ExactGP
