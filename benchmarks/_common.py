@@ -44,10 +44,3 @@ def fill_exact_gp(agent, X: np.ndarray, y: np.ndarray, spare: int = 64) -> None:
                            group_dims=g.group_dims)
     agent.trace = np.zeros(X.shape[0])
 
-
-def copy_time(n_doubles: int, reps: int) -> float:
-    """Median time (s) of copying an array of n_doubles float64 into another (read + write)."""
-    src = np.random.default_rng(1).random(n_doubles)
-    dst = np.empty_like(src)
-    np.copyto(dst, src)
-    return median_time(lambda: np.copyto(dst, src), reps)

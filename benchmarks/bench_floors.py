@@ -40,11 +40,11 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
-from benchmarks._common import copy_time, fill_exact_gp, training_set  # noqa: E402
 from benchmarks._common import dgemm_gflops as _dgemm_gflops  # noqa: E402
-from benchmarks._common import median_time as _median_time  # noqa: E402
+from benchmarks._common import fill_exact_gp, training_set  # noqa: E402
 from soarbench import store as st  # noqa: E402
 from soarbench.agents.rollout import n_candidates  # noqa: E402
+from soarbench.agents.sarsa import LOOKAHEAD_FOLD_EVERY  # noqa: E402
 from soarbench.build import make_env_and_agent  # noqa: E402
 from tests._compose import compose  # noqa: E402
 
@@ -58,9 +58,9 @@ def _starts(env, k: int):
     return [env.reset(seed=0, options={"episode": e}) for e in range(1, k + 1)]
 
 
-def products_time(gp, n_states: int, reps: int) -> float:
-    """Median time (s) of the decision's BLAS-3 products for ``n_states`` distinct states: the
-    GEMMs of factored._Batch on the GP's own grouped K_y^-1 and B, nothing else."""
+def products_fn(gp, n_states: int):
+    """The decision's BLAS-3 products for ``n_states`` distinct states as a function: the GEMMs
+    of factored._Batch on the GP's own grouped (folded) K_y^-1 and B, nothing else."""
     gp = getattr(gp, "gp", gp)  # the exact GP inside a sparse one
     gp._ensure_information()
     _, bounds, _, Ki, B, _ = gp._slot_view()  # the folded K_y^-1 and B, as a decision uses
@@ -75,13 +75,33 @@ def products_time(gp, n_states: int, reps: int) -> float:
                 np.matmul(KS[:, a:b], M[a:b], out=P[mi, :, c, :])
 
     run()
-    return _median_time(run, reps)
+    return run
 
 
-def decision_time(agent, starts) -> float:
-    """Median decision time (s) over the start states (the first one warms up)."""
-    agent._decide(*starts[0])
-    return float(np.median([agent._decide(o, i)[2]["decision_ms"] for o, i in starts[1:]])) / 1e3
+def _timed(fn) -> float:
+    t = time.perf_counter()
+    fn()
+    return time.perf_counter() - t
+
+
+def paired(floor_fn, measured_fn, reps: int) -> tuple[float, float, float]:
+    """(floor, measured, ratio): medians over ``reps`` pairs of one floor and one measured
+    call each, the ratio taken pair by pair (robust to a load that changes during the run)."""
+    pairs = [(_timed(floor_fn), measured_fn()) for _ in range(reps)]
+    f, m = np.array(pairs).T
+    return float(np.median(f)), float(np.median(m)), float(np.median(m / f))
+
+
+def decisions(agent, starts):
+    """A function giving one decision time (s), cycling over the start states."""
+    agent._decide(*starts[0])  # warm-up
+    it = iter(range(10**9))
+
+    def one() -> float:
+        obs, info = starts[1 + next(it) % (len(starts) - 1)]
+        return agent._decide(obs, info)[2]["decision_ms"] / 1e3
+
+    return one
 
 
 def learning_time(agent, rng, cycles: int = 2) -> float:
@@ -104,27 +124,32 @@ def exact_rows(N: int, reps: int, rng) -> list[dict]:
     C = n_candidates(2)
     gflops = _dgemm_gflops(N, C, reps)
     bound = 4.0 * N * N * C / (gflops * 1e9)
-    t_copy = copy_time(N * N, reps)
     rows = []
     env, agent = _agent("egp_full")
     lo, hi = agent.model.state_box()
     X, y = training_set(rng, lo, hi, N)
-    fill_exact_gp(agent, X, y, spare=2 * reps + 8)
+    fill_exact_gp(agent, X, y, spare=4 * LOOKAHEAD_FOLD_EVERY)
     starts = _starts(env, reps + 1)
-    t_prod = products_time(agent.gp, 91, reps)
+    prods = products_fn(agent.gp, 91)
     for name in ("egp_full", "igp_full"):
         _, other = _agent(name)
         other.gp, other.trace = agent.gp, agent.trace
+        f, m, r = paired(prods, decisions(other, starts), reps)
         rows.append({"what": f"{name} decision", "N": N, "floor": "own products (91 states)",
-                     "floor_s": t_prod, "time_s": decision_time(other, starts), "bound_s": bound})
-    rows.append({"what": "learning step (observe - decision), amortised", "N": N,
-                 "floor": "copy K_y^-1 and B once", "floor_s": 2.0 * t_copy,
-                 "time_s": learning_time(agent, rng), "bound_s": bound})
-    env, greedy = _agent("egp_greedy")
-    greedy.gp, greedy.trace = agent.gp, np.zeros(agent.gp.n)
-    t_greedy = products_time(agent.gp, 10, reps) + products_time(agent.gp, 9, reps)
+                     "floor_s": f, "time_s": m, "ratio": r, "bound_s": bound})
+    _, greedy = _agent("egp_greedy")
+    greedy.gp, greedy.trace = agent.gp, agent.trace
+    p10, p9 = products_fn(agent.gp, 10), products_fn(agent.gp, 9)
+    f, m, r = paired(lambda: (p10(), p9()), decisions(greedy, starts), reps)
     rows.append({"what": "egp_greedy decision", "N": N, "floor": "own products (10 + 9 states)",
-                 "floor_s": t_greedy, "time_s": decision_time(greedy, starts), "bound_s": bound})
+                 "floor_s": f, "time_s": m, "ratio": r, "bound_s": bound})
+    src = np.random.default_rng(1).random(2 * N * N)  # K_y^-1 and B: 2 N^2 doubles
+    dst = src.copy()  # touched: no page faults inside the timing
+    f, m, r = paired(lambda: np.copyto(dst, src), lambda: learning_time(agent, rng, 1),
+                     max(3, reps // 2))
+    rows.append({"what": "learning step (observe - decision), amortised", "N": N,
+                 "floor": "copy K_y^-1 and B once", "floor_s": f, "time_s": m, "ratio": r,
+                 "bound_s": bound})
     return rows
 
 
@@ -146,20 +171,27 @@ def sparse_rows(budget: int, reps: int, rng) -> list[dict]:
     C = n_candidates(2)
     gflops = _dgemm_gflops(N, C, reps)
     bound = 4.0 * N * N * C / (gflops * 1e9)
+    f, m, r = paired(products_fn(gp, 91), decisions(agent, starts), reps)
     rows = [{"what": "sparse_egp decision", "N": N, "floor": "own products (91 states)",
-             "floor_s": products_time(gp, 91, reps), "time_s": decision_time(agent, starts),
-             "bound_s": bound}]
-    ts = []
-    X, y = training_set(rng, lo, hi, 4 * reps)
-    for x, t in zip(X, y, strict=True):  # admissions that delete (the set is full)
-        t0 = time.perf_counter()
-        admitted, removed = gp.add(x, t)
-        gp.update_targets(np.ones(gp.n))
-        if admitted and removed is not None:
-            ts.append(time.perf_counter() - t0)
+             "floor_s": f, "time_s": m, "ratio": r, "bound_s": bound}]
+    src = np.random.default_rng(1).random(3 * N * N)  # K_y^-1, B and Q: 3 N^2 doubles
+    dst = src.copy()
+    X, y = training_set(rng, lo, hi, 8 * reps)
+    pool = iter(zip(X, y, strict=True))
+
+    def admission() -> float:  # an admission that deletes (the set is full)
+        for x, t in pool:
+            t0 = time.perf_counter()
+            admitted, removed = gp.add(x, t)
+            gp.update_targets(np.ones(gp.n))
+            if admitted and removed is not None:
+                return time.perf_counter() - t0
+        return float("nan")
+
+    f, m, r = paired(lambda: (np.copyto(dst, src), np.copyto(dst, src)), admission, reps)
     rows.append({"what": "sparse_egp admission with deletion", "N": N,
-                 "floor": "copy K_y^-1, B, Q twice", "floor_s": 6.0 * copy_time(N * N, reps),
-                 "time_s": float(np.median(ts)), "bound_s": bound})
+                 "floor": "copy K_y^-1, B, Q twice", "floor_s": f, "time_s": m, "ratio": r,
+                 "bound_s": bound})
     return rows
 
 
@@ -240,8 +272,10 @@ def main(out_dir: pathlib.Path, quick: bool = False) -> str:
     lines = [
         "# Floors benchmark" + (" (quick)" if quick else ""),
         "",
-        f"Medians of {reps} repeats, one BLAS thread, every floor timed in the same run "
-        f"(load average {load:.1f} at the end of the run, on {os.cpu_count()} cores).",
+        f"Medians of {reps} pairs (one floor call, one measured call), one BLAS thread; "
+        "`measured / floor` is the median of the",
+        f"per-pair ratios (load average {load:.1f} at the end of the run, on "
+        f"{os.cpu_count()} cores).",
         "Floors: a decision's own BLAS-3 products (the per-state GEMMs with K_y^-1 and B on the",
         "grouped layout, timed alone); an update's memory traffic (reading and writing each",
         "matrix it must update once, timed as a copy of that many doubles). `bound` is the naive",
@@ -254,7 +288,7 @@ def main(out_dir: pathlib.Path, quick: bool = False) -> str:
     for r in rows:
         lines.append(
             f"| {r['what']} | {r['N']} | {r['floor']} | {1e3 * r['floor_s']:.1f} | "
-            f"{1e3 * r['time_s']:.1f} | {r['time_s'] / r['floor_s']:.2f} | "
+            f"{1e3 * r['time_s']:.1f} | {r['ratio']:.2f} | "
             f"{1e3 * r['bound_s']:.1f} | {r['time_s'] / r['bound_s']:.2f} |")
     lines += [
         "",

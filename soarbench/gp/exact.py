@@ -840,7 +840,12 @@ class ExactGP:
     _BUFFERS = ("_U", "_Kc", "_Wc")  # (n, m) columns of the buffer; _Gb, _Hb are (n0, m)
 
     def state_dict(self) -> dict[str, np.ndarray]:
-        """Every incremental array as it is (bit-exact), plus kernel and settings."""
+        """Every incremental array as it is (bit-exact), plus kernel and settings.
+
+        The N x N blocks ``Ki`` and ``B`` are views of the live arrays, not copies (a checkpoint
+        writes them at once; at N = 5000 a copy would be 400 MB more): copy them to keep them
+        past the GP's next update.
+        """
         n, n0, m = self._n, self._n0, self._m
         d = {
             "kind": np.array("exact"),
@@ -861,12 +866,12 @@ class ExactGP:
             "alpha": self._alpha[:n].copy(),
             "slot": self._slot[:n].copy(),
             "grp": self._grp[:n].copy(),
-            "Ki": self._Ki[:n0, :n0].copy(),
+            "Ki": self._Ki[:n0, :n0],
             "s": self._s[:m].copy(),
             "U": self._U[:n, :m].copy(),
         }
         if self._info:
-            d["B"] = self._B[:n0, :n0].copy()
+            d["B"] = self._B[:n0, :n0]
             d["Kc"] = self._Kc[:n, :m].copy()
             d["Wc"] = self._Wc[:n, :m].copy()
             d["wd"] = self._wd[:m].copy()

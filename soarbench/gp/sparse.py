@@ -178,7 +178,7 @@ class SparseGP:
         d = self.gp.state_dict()
         n = self.gp.n
         d["kind"] = np.array("sparse")
-        d["Q"] = self._Q[:n, :n].copy()
+        d["Q"] = self._Q[:n, :n]  # a view, as the exact GP's blocks (ExactGP.state_dict)
         d["q_cap"] = np.array(self._Q.shape[0])
         d["budget"] = np.array(-1 if self.budget is None else self.budget)
         d["beta_tol"] = np.array(self.beta_tol)
