@@ -65,6 +65,7 @@ SELECTIONS = ("energy", "time", "epsilon")
 ROLLOUTS = ("full", "greedy", "none")
 CLOCKS = ("episode", "trial")
 NAN = float("nan")
+LOOKAHEAD_FOLD_EVERY = 32  # adds between folds of a look-ahead learner's GP buffer (exact.py)
 
 
 def _nan_to_none(d: dict) -> dict:
@@ -135,6 +136,13 @@ class GPSarsaAgent:
         self.info_scale = float(info_scale)  # 0: the zero-information twin (J = Qhat)
         self.rng = rng
         self.sparse = isinstance(gp, SparseGP)
+        if self.selection != "epsilon" and self.rollout != "none":
+            # every decision asks for look-ahead gains: K_y^-1 and B grouped by command (the
+            # last two inputs) so the products need no gathers; the gains take the GP's
+            # low-rank buffer as it is, so an add folds into the N x N arrays only every
+            # LOOKAHEAD_FOLD_EVERY adds (the learning step's fold, amortised)
+            gp.group_by((3, 4))
+            gp.set_flush_every(LOOKAHEAD_FOLD_EVERY)
         # learning state
         self.trace = np.zeros(0)
         self.n_obs = 0
@@ -209,7 +217,7 @@ class GPSarsaAgent:
             action, _ = epsilon_greedy(q, self.epsilon, self.rng)
         else:
             scaled = weight * self.info_scale if self.info_scale != 1.0 else weight
-            action = argmax_random_ties(objective(q, info_values, scaled), self.rng)
+            action = int(argmax_random_ties(objective(q, info_values, scaled), self.rng))
         record = {
             "q_value": float(q[action]),
             "info_value": float(info_values[action]),
@@ -253,6 +261,7 @@ class GPSarsaAgent:
         if terminal or truncated:
             self.in_episode = False
             return None
+        assert action is not None  # not terminal: chosen above
         self.last_decision = record
         self._x, self._qa = self._input(obs, action), q_next
         return action

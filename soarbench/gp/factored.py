@@ -1,19 +1,38 @@
-"""Candidate products ``k(Xs, X) M`` for product-structured batches (the look-ahead's).
+"""Information gain of product-structured batches (the look-ahead's) from per-state products.
 
 ### Description
-The heavy part of a decision is ``k(Xs, X) M`` for ``M = K_y^-1`` and ``M = B`` (N x N): two
-GEMMs of 2 N^2 C flops. The squared-exponential kernel is a product over dimensions. When the
-dimensions split into a leading group S in which the candidates have few distinct rows (u_S: the
-look-ahead's 91 distinct states) and a trailing group D in which candidates and training points
-both take few distinct rows (the commands: 9 combinations), then
-``k(x, X_i) = k_S(x_S, X_iS) kappa(x_D, X_iD)`` and, exactly (the same sums, regrouped)::
+The look-ahead sends C = 819 candidates: 91 distinct states times the 9 actions. Split the input
+dimensions into the state part S and the grouped part D (the commands, ``ExactGP.group_by``);
+the squared-exponential kernel and its box integral (eq. 11) are products over dimensions, so
 
-    (k(Xs, X) M)[j] = sum_c kappa[a_j, c] P_c[s_j],     P_c = k_S(S_distinct, X_{I_c, S}) M[I_c, :]
+    k(x, X_i) = K_S[s, i] kappa[a, c_i],        W(x, X_i) = W_S[s, i] omega[a, c_i]
 
-where ``I_c`` are the training points whose D-row is the c-th distinct one, ``s_j`` and ``a_j`` the
-distinct S- and D-rows of candidate j. The GEMM work drops from 2 N^2 C to 2 N^2 u_S flops
-(9x for the look-ahead: 91 states instead of 819 candidates), plus one gather of M's rows.
-Batches without that structure take the plain GEMMs.
+for a candidate x = (state s, action a) and a training point i of group c_i, with K_S, W_S
+(u_S x N) over the distinct states and kappa, omega tiny tables over (action, group). Every
+quantity of a set S of candidates (eq. 10) is a bilinear form ``k(x_j, X) M k(x_l, X)^T`` with
+``M = K_y^-1`` or ``B``, or ``W(x_j, X) K_y^-1 k(x_l, X)^T``. With the training points stored
+grouped (contiguous slices I_c, the GP's slot order)::
+
+    P[s, M, c, :] = K_S[s, I_c] M[I_c, :]                                   (the products)
+    G[c', s, t, s', M, c] = sum_{i in I_c'} T_t[s, i] P[s', M, c, i]        (T_0 = K_S, T_1 = W_S)
+    k(x_j) M k(x_l)^T = sum_{c', c} kappa[a_j, c'] kappa[a_l, c] G[c', s_j, 0, s_l, M, c]
+
+(omega[a_j, c'] in place of kappa for the W form). The products cost 2 N^2 u_S flops per M:
+the floor of a decision. G is needed only for state pairs inside one set (9 states at the
+deepest level, 1 above), so it costs O(N u_set^2) per set, and no (C, N) block is ever formed.
+The prior blocks of a set, k(S, S) and W(S, S), come from the same factorisation over the
+distinct states.
+
+### Buffer
+The GP's last m adds may sit in its low-rank buffer: K_y^-1 = pad(Ki_0) + Z U^T and
+B = pad(B_0) + Y Z^T + Z Y^T (exact.py). The products use the folded Ki_0 and B_0 only; the
+rest adds to P rank-m terms such as ``(K_S[:, I_c] Z[I_c]) U^T``, whose contraction with the
+tables is ``G += (sum_{i in I_c'} T_t[s, i] U[i]) . (sum_{i in I_c} K_S[s', i] Z[i])``: sums of
+O(N m) per state, so a learner need not fold after every add.
+
+### Workspace
+The products are written into buffers kept between calls (``Workspace``), not allocated per
+decision.
 """
 
 from __future__ import annotations
@@ -21,13 +40,62 @@ from __future__ import annotations
 import numpy as np
 
 from .kernel import SquaredExponential, unique_rows
+from .tables import k_and_w
 
-_MIN_TRAIN = 64  # below this the plain GEMMs are cheap anyway
-_MAX_TRAIN_GROUPS = 32  # distinct D-rows among the training points
+_MIN_TRAIN = 64  # an ungrouped GP below this many points takes the plain GEMMs
+_MAX_TRAIN_GROUPS = 32  # distinct D-rows among the training points (ungrouped GP)
+
+__all__ = ["Workspace", "batch_structure", "factor_split", "joint_gains", "single_terms",
+           "unique_rows"]
+
+
+class Workspace:
+    """Buffers reused across calls: the products P (u, 2, g, n) and the tables (u, 2, n)."""
+
+    def __init__(self):
+        self._flat = {}
+
+    def array(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
+        """A C-contiguous array of ``shape`` carved from a buffer that only grows."""
+        size = int(np.prod(shape))
+        buf = self._flat.get(name)
+        if buf is None or buf.size < size:
+            buf = np.empty(max(size, int(1.25 * (0 if buf is None else buf.size))))
+            self._flat[name] = buf
+        return buf[:size].reshape(shape)
+
+
+def distinct_rows(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distinct rows of A in order of first appearance, and the inverse index.
+
+    (The look-ahead's tree states then keep their tree order, so each set's states are a
+    contiguous run.)
+    """
+    uq, inv = unique_rows(A)
+    first = np.full(uq.shape[0], A.shape[0], dtype=np.int64)
+    np.minimum.at(first, inv, np.arange(A.shape[0]))
+    order = np.argsort(first, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    return uq[order], rank[inv]
+
+
+def batch_structure(Xs: np.ndarray, state_dims, group_dims, max_frac: float = 0.5):
+    """(distinct states, their inverse, distinct actions, their inverse) of a batch with few
+    distinct states (at most max_frac of its rows) whose states times actions are at most
+    twice its rows (a product-structured batch), else None. First-appearance order."""
+    C = Xs.shape[0]
+    s_uq, s_inv = distinct_rows(Xs[:, list(state_dims)])
+    if s_uq.shape[0] > max_frac * C:
+        return None
+    a_uq, a_inv = distinct_rows(Xs[:, list(group_dims)])
+    if s_uq.shape[0] * a_uq.shape[0] > 2 * C:
+        return None
+    return s_uq, s_inv, a_uq, a_inv
 
 
 def factor_split(Xs: np.ndarray, X: np.ndarray, max_frac: float = 0.5):
-    """Best split (S = dims[:split], D = dims[split:]) for ``factored_products``, or None."""
+    """For a GP without grouping: best split (S = dims[:split], D = dims[split:]), or None."""
     C, d = Xs.shape
     n = X.shape[0]
     if n < _MIN_TRAIN or d < 2:
@@ -48,28 +116,180 @@ def factor_split(Xs: np.ndarray, X: np.ndarray, max_frac: float = 0.5):
     return None if best is None else best[0]
 
 
-def factored_products(kernel: SquaredExponential, Xs: np.ndarray, X: np.ndarray, mats,
-                      split: int):
-    """k(Xs, X) (C, N) and [k(Xs, X) M for M in mats], each (C, N), by the regrouped sums."""
-    d = kernel.dim
-    k_s = kernel.sub(range(split), 1.0)
-    k_d = kernel.sub(range(split, d))
-    s_uq, s_inv = unique_rows(Xs[:, :split])
-    dc_uq, dc_inv = unique_rows(Xs[:, split:])
-    dn_uq, dn_inv = unique_rows(X[:, split:])
-    KS = k_s.k(s_uq, X[:, :split])  # (u_S, N)
-    kap = k_d.k(dc_uq, dn_uq)  # (d_C, d_N)
-    KsT = KS[s_inv]
-    KsT *= kap[dc_inv][:, dn_inv]
-    order = np.argsort(dn_inv, kind="stable")
-    bounds = np.concatenate([[0], np.cumsum(np.bincount(dn_inv, minlength=dn_uq.shape[0]))])
-    us, n = KS.shape
-    outs = []
-    for M in mats:
-        P = np.empty((dn_uq.shape[0], us, n))
-        for c in range(dn_uq.shape[0]):
-            rows = order[bounds[c]:bounds[c + 1]]
-            P[c] = KS[:, rows] @ M[rows]
-        AT3 = (kap @ P.reshape(P.shape[0], -1)).reshape(kap.shape[0], us, n)
-        outs.append(AT3[dc_inv, s_inv])
-    return KsT, outs
+class _Batch:
+    """The factorised batch: distinct states and actions, tables and products."""
+
+    def __init__(self, kernel: SquaredExponential, box_lo, box_hi, Xs, view, ws: Workspace):
+        state_dims, group_dims, Xt, bounds, keys, Ki, B, structure, buf = view
+        sd, gd = list(state_dims), list(group_dims)
+        self.bounds = bounds
+        self.s_uq, self.s_inv, self.a_uq, self.a_inv = structure
+        self.k_s = kernel.sub(sd, 1.0)
+        self.k_d = kernel.sub(gd)
+        self.lo_s, self.hi_s = box_lo[sd], box_hi[sd]
+        self.lo_d, self.hi_d = box_lo[gd], box_hi[gd]
+        u, n, g = self.s_uq.shape[0], Xt.shape[0], len(bounds) - 1
+        self.u, self.n, self.g = u, n, g
+        self.ws = ws
+        self.T = k_and_w(self.k_s, self.s_uq, Xt[:, sd], self.lo_s, self.hi_s,
+                         ws.array("tables", (u, 2, n)), ws.array)
+        keys = np.asarray(keys, dtype=np.float64).reshape(g, len(gd))
+        kw = k_and_w(self.k_d, self.a_uq, keys, self.lo_d, self.hi_d,
+                     np.empty((self.a_uq.shape[0], 2, g)))
+        self.kap, self.omg = kw[:, 0], kw[:, 1]  # (q, g): sigma_f^2 and sigma_f^4 included
+        n0 = int(bounds[-1])  # folded points; ext columns n0.. are the buffered ones
+        P = ws.array("products", (2, u, g, n))
+        for c in range(g):  # the floor: 2 N^2 u flops per matrix, contiguous slices
+            a, b = bounds[c], bounds[c + 1]
+            for mi, M in enumerate((Ki, B)):
+                if b > a:
+                    np.matmul(self.T[:, 0, a:b], M[a:b], out=P[mi, :, c, :n0])
+                else:
+                    P[mi, :, c, :n0] = 0.0
+        P[..., n0:] = 0.0
+        self.P = P
+        self.corr = None if buf is None else self._buffer_corrections(buf, n0)
+
+    def _buffer_corrections(self, buf, n0: int):
+        """Sums over each group's points of the tables times the buffer factors (u, ..., g, m):
+        A = sum k_S Z, Bv = sum k_S Y, V[t] = sum T_t U (module docstring, "Buffer")."""
+        U, Z, Y, grp_b = buf
+        u, g, m = self.u, self.g, U.shape[1]
+        UZY = np.hstack([U, Z, Y])  # (n, 3m)
+        S = np.zeros((u, 2, g, 3 * m))
+        for c in range(g):
+            a, b = self.bounds[c], self.bounds[c + 1]
+            if b > a:
+                S[:, :, c] = (self.T[:, :, a:b].reshape(2 * u, b - a) @ UZY[a:b]).reshape(u, 2, -1)
+        onehot = np.zeros((grp_b.size, g))
+        onehot[np.arange(grp_b.size), grp_b] = 1.0
+        S += np.einsum("stj,jk,jc->stck", self.T[:, :, n0:], UZY[n0:], onehot)
+        return S[:, 0, :, m:2 * m], S[:, 0, :, 2 * m:], S[:, :, :, :m]  # A, Bv, V
+
+    def pair_terms(self, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For stacked state lists sigma (n_sig, ut): the contractions of the tables with the
+        K_y^-1 products, Ga (g, n_sig, ut, 2, ut, g) [c', s, t, s', c] over t = k, W, and with
+        the B products for t = k only, Gb (g, n_sig, ut, ut, g)."""
+        n_sig, ut = sigma.shape
+        g, n = self.g, self.n
+        flat = sigma.reshape(-1)
+        if np.array_equal(flat, np.arange(flat[0], flat[0] + flat.size)):
+            sl = slice(flat[0], flat[0] + flat.size)  # a contiguous run: views, no copies
+            Ts, Pa, Pb = self.T[sl], self.P[0, sl], self.P[1, sl]
+        else:
+            Ts, Pa, Pb = self.T[flat], self.P[0, flat], self.P[1, flat]
+        Kt = Ts[:, 0].reshape(n_sig, ut, n)
+        Ts = Ts.reshape(n_sig, ut * 2, n)
+        Pa = Pa.reshape(n_sig, ut * g, n)
+        Pb = Pb.reshape(n_sig, ut * g, n)
+        Ga = np.zeros((g, n_sig, 2 * ut, g * ut))
+        Gb = np.zeros((g, n_sig, ut, g * ut))
+        for c in range(g):
+            a, b = self.bounds[c], self.bounds[c + 1]
+            if b > a:
+                np.matmul(Ts[:, :, a:b], Pa[:, :, a:b].transpose(0, 2, 1), out=Ga[c])
+                np.matmul(Kt[:, :, a:b], Pb[:, :, a:b].transpose(0, 2, 1), out=Gb[c])
+        # columns are (s', c): the products' row order is state-major
+        Ga = Ga.reshape(g, n_sig, ut, 2, ut, g)
+        Gb = Gb.reshape(g, n_sig, ut, ut, g)
+        if self.corr is not None:  # the buffer's low-rank terms, contracted in O(m) each
+            A, Bv, V = (X[flat] for X in self.corr)
+            m = A.shape[-1]
+            Vs = V.transpose(0, 1, 2, 3).reshape(n_sig, ut * 2 * g, m)  # rows (s, t, c')
+            As = A.reshape(n_sig, ut * g, m)  # rows (s, c)
+            Bs = Bv.reshape(n_sig, ut * g, m)
+            ga = (Vs @ As.transpose(0, 2, 1)).reshape(n_sig, ut, 2, g, ut, g)
+            Ga += ga.transpose(3, 0, 1, 2, 4, 5)
+            gb = As @ Bs.transpose(0, 2, 1) + Bs @ As.transpose(0, 2, 1)
+            Gb += gb.reshape(n_sig, ut, g, ut, g).transpose(2, 0, 1, 3, 4)
+        return Ga, Gb
+
+
+def single_terms(kernel: SquaredExponential, box_lo, box_hi, Xs, view, ws: Workspace):
+    """(k K_y^-1 k^T, W K_y^-1 k^T, k B k^T) of each candidate alone, (C,) each."""
+    fb = _Batch(kernel, box_lo, box_hi, Xs, view, ws)
+    Ga, Gb = fb.pair_terms(np.arange(fb.u)[:, None])
+    Ha = Ga[:, :, 0, :, 0] @ fb.kap.T  # (g, u, 2, q): c contracted with kappa[a', c]
+    Hb = Gb[:, :, 0, 0] @ fb.kap.T  # (g, u, q)
+    Ha = Ha[:, fb.s_inv, :, fb.a_inv]  # (C, g, 2)
+    Hb = Hb[:, fb.s_inv, fb.a_inv].T  # (C, g)
+    kap, omg = fb.kap[fb.a_inv], fb.omg[fb.a_inv]
+    ka = np.einsum("jp,jp->j", kap, Ha[:, :, 0])
+    wa = np.einsum("jp,jp->j", omg, Ha[:, :, 1])
+    kq = np.einsum("jp,jp->j", kap, Hb)
+    return ka, wa, kq
+
+
+def joint_gains(kernel: SquaredExponential, noise_var: float, box_lo, box_hi, Xs, set_ids,
+                n_sets: int, view, ws: Workspace) -> np.ndarray:
+    """Joint gain tr((C_SS + s_n^2 I)^-1 M_SS) of every set (eq. 10), factorised."""
+    set_ids = np.asarray(set_ids, dtype=np.int64)
+    gains = np.zeros(n_sets)
+    if set_ids.size == 0:
+        return gains
+    if set_ids.min() < 0 or set_ids.max() >= n_sets:
+        raise ValueError(f"set_ids must lie in [0, {n_sets}), got [{set_ids.min()}, "
+                         f"{set_ids.max()}]")
+    fb = _Batch(kernel, box_lo, box_hi, Xs, view, ws)
+    q = fb.a_uq.shape[0]
+    order = np.argsort(set_ids, kind="stable")
+    sizes = np.bincount(set_ids, minlength=n_sets)
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    # each set's distinct states (sorted) and its members' places in sigma x actions; sets
+    # with the same states share their pair terms
+    sigmas: dict[tuple, int] = {}
+    set_sigma = np.full(n_sets, -1)
+    set_local: dict[int, np.ndarray] = {}
+    for sid in np.flatnonzero(sizes).tolist():
+        rows = order[starts[sid]:starts[sid] + sizes[sid]]
+        uq, local = np.unique(fb.s_inv[rows], return_inverse=True)
+        set_sigma[sid] = sigmas.setdefault(tuple(uq.tolist()), len(sigmas))
+        set_local[sid] = local.reshape(-1) * q + fb.a_inv[rows]
+    sig_list = list(sigmas)
+    ut_of = np.array([len(st) for st in sig_list])
+    place = np.zeros(len(sig_list), dtype=np.int64)  # index of each sigma within its ut batch
+    blocks = {}  # ut -> (KA, WA, KQ) of shape (n_sig, ut q, ut q) over (state, action) pairs
+    for ut in np.unique(ut_of).tolist():
+        ids = np.flatnonzero(ut_of == ut)
+        place[ids] = np.arange(ids.size)
+        Ga, Gb = fb.pair_terms(np.array([sig_list[i] for i in ids], dtype=np.int64))
+        Ha = Ga @ fb.kap.T  # [c', x, s, t, s', a']: c contracted with kappa[a', c]
+        Hb = Gb @ fb.kap.T  # [c', x, s, s', a']
+
+        def left(table, H, ut=ut):
+            """sum_c' table[a, c'] H[c', x, s, s', a'] as [x, (s, a), (s', a')]."""
+            out = np.tensordot(table, H, axes=(1, 0)).transpose(1, 2, 0, 3, 4)
+            return out.reshape(out.shape[0], ut * q, ut * q)
+
+        blocks[ut] = (left(fb.kap, Ha[:, :, :, 0]), left(fb.omg, Ha[:, :, :, 1]),
+                      left(fb.kap, Hb))
+    # prior blocks from the distinct states and actions
+    ss = k_and_w(fb.k_s, fb.s_uq, fb.s_uq, fb.lo_s, fb.hi_s, np.empty((fb.u, 2, fb.u)))
+    aa = k_and_w(fb.k_d, fb.a_uq, fb.a_uq, fb.lo_d, fb.hi_d, np.empty((q, 2, q)))
+    KSS, WSS, KAA, WAA = ss[:, 0], ss[:, 1], aa[:, 0], aa[:, 1]
+    for s in np.unique(sizes[sizes > 0]).tolist():
+        sets = np.flatnonzero(sizes == s)
+        idx = order[starts[sets][:, None] + np.arange(s)[None, :]]  # (k, s) candidate rows
+        si, ai = fb.s_inv[idx], fb.a_inv[idx]
+        Kss = KSS[si[:, :, None], si[:, None, :]] * KAA[ai[:, :, None], ai[:, None, :]]
+        Wss = WSS[si[:, :, None], si[:, None, :]] * WAA[ai[:, :, None], ai[:, None, :]]
+        KA = np.empty((sets.size, s, s))
+        WA = np.empty_like(KA)
+        KQ = np.empty_like(KA)
+        for ut in np.unique(ut_of[set_sigma[sets]]).tolist():
+            mine = np.flatnonzero(ut_of[set_sigma[sets]] == ut)
+            x = place[set_sigma[sets[mine]]]
+            li = np.stack([set_local[sid] for sid in sets[mine].tolist()])
+            rows_, cols_ = li[:, :, None], li[:, None, :]
+            for out, full in zip((KA, WA, KQ), blocks[ut], strict=True):
+                if ut * q == s and np.array_equal(li, np.broadcast_to(np.arange(s), li.shape)):
+                    out[mine] = full[x]  # the set is all of sigma x actions, in order
+                else:
+                    out[mine] = full[x[:, None, None], rows_, cols_]
+        C = Kss - KA
+        M = Wss - WA - WA.transpose(0, 2, 1) + KQ
+        C = 0.5 * (C + C.transpose(0, 2, 1))
+        M = 0.5 * (M + M.transpose(0, 2, 1))
+        C[:, np.arange(s), np.arange(s)] += noise_var
+        gains[sets] = np.trace(np.linalg.solve(C, M), axis1=1, axis2=2)
+    return gains
