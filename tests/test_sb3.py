@@ -70,8 +70,9 @@ def test_without_the_extra_the_config_check_says_what_to_install(monkeypatch):
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec",
                         lambda name, *a: None if name == "stable_baselines3" else real(name, *a))
-    with pytest.raises(ConfigError, match=r"^agent\.kind='ppo' .*stable-baselines3 is not "
-                                          r"installed.*\.\[rl\]"):
+    # torch is named first where it is missing too (a venv without the extra)
+    with pytest.raises(ConfigError, match=r"^agent\.kind='ppo' .*(torch|stable-baselines3) is "
+                                          r"not installed.*\.\[rl\]"):
         build.check(compose_cfg("agent=ppo"))
 
 
