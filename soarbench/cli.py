@@ -505,10 +505,15 @@ def _summary(jobs: list[Job], runs_dir: Path, sweep_dir: Path, code: int | None)
     found = [s for s in states if s is not None]
     if found:
         _print_states(found, "results")
-    # complete: COMPLETED and whole; a live run of another process is left alone, not failed;
-    # a dead RUNNING record (a killed worker) did not complete
-    bad = sum(1 for s in states if s is None or s.broken
-              or (s.status != st.COMPLETED and not s.alive))
+    # complete: COMPLETED and whole; a live run of another process is left alone, not failed
+    # (also before its record exists: its lock in the job's folder is live); a dead RUNNING
+    # record (a killed worker) did not complete
+    def left_alone(job: Job) -> bool:
+        return st.locked_elsewhere(sweep_dir / str(job.num))
+
+    bad = sum(1 for j, s in zip(jobs, states, strict=True)
+              if (s is None and not left_alone(j)) or (s is not None and (
+                  s.broken or (s.status != st.COMPLETED and not s.alive))))
     if bad or code not in (0, None):
         typer.echo(f"{max(bad, 1)} of {len(jobs)} run(s) did not complete; see run.json 'error'",
                    err=True)
