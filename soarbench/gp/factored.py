@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .infogain import checked_set_ids
 from .kernel import SquaredExponential, unique_rows
 from .tables import k_and_w
 
@@ -223,13 +224,10 @@ def single_terms(kernel: SquaredExponential, box_lo, box_hi, Xs, view, ws: Works
 def joint_gains(kernel: SquaredExponential, noise_var: float, box_lo, box_hi, Xs, set_ids,
                 n_sets: int, view, ws: Workspace) -> np.ndarray:
     """Joint gain tr((C_SS + s_n^2 I)^-1 M_SS) of every set (eq. 10), factorised."""
-    set_ids = np.asarray(set_ids, dtype=np.int64)
+    set_ids = checked_set_ids(set_ids, n_sets)
     gains = np.zeros(n_sets)
     if set_ids.size == 0:
         return gains
-    if set_ids.min() < 0 or set_ids.max() >= n_sets:
-        raise ValueError(f"set_ids must lie in [0, {n_sets}), got [{set_ids.min()}, "
-                         f"{set_ids.max()}]")
     fb = _Batch(kernel, box_lo, box_hi, Xs, view, ws)
     q = fb.a_uq.shape[0]
     order = np.argsort(set_ids, kind="stable")

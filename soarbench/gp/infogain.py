@@ -44,6 +44,15 @@ from .kernel import SquaredExponential, product_of_tables, wrap
 _SQRT_PI_2 = 0.5 * np.sqrt(np.pi)
 
 
+def checked_set_ids(set_ids, n_sets: int) -> np.ndarray:
+    """``set_ids`` as int64, each in [0, n_sets) (ValueError naming the range otherwise)."""
+    set_ids = np.asarray(set_ids, dtype=np.int64)
+    if set_ids.size and (set_ids.min() < 0 or set_ids.max() >= n_sets):
+        raise ValueError(f"set_ids must lie in [0, {n_sets}), got [{set_ids.min()}, "
+                         f"{set_ids.max()}]")
+    return set_ids
+
+
 def box_measure(kernel: SquaredExponential, box_lo, box_hi) -> float:
     """|box|: product of the side lengths, a full period on periodic dimensions."""
     lo = np.asarray(box_lo, dtype=np.float64)
@@ -127,13 +136,10 @@ def joint_gains_from_blocks(KsT, AT, QT, WsT, Xs, set_ids, n_sets, kernel, noise
     KsT = k(Xs, X), AT = KsT K_y^-1, QT = KsT K_y^-1 W K_y^-1, WsT = W(Xs, X), all (C, N).
     Sets of equal size are stacked and solved as one batch.
     """
-    set_ids = np.asarray(set_ids, dtype=np.int64)
+    set_ids = checked_set_ids(set_ids, n_sets)
     gains = np.zeros(n_sets)
     if set_ids.size == 0:
         return gains
-    if set_ids.min() < 0 or set_ids.max() >= n_sets:
-        raise ValueError(f"set_ids must lie in [0, {n_sets}), got [{set_ids.min()}, "
-                         f"{set_ids.max()}]")
     order = np.argsort(set_ids, kind="stable")
     sizes = np.bincount(set_ids, minlength=n_sets)
     starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
