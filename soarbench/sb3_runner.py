@@ -306,9 +306,7 @@ class _Loop:
         if done:
             for table, row in done:  # one step file per episode, as for every run
                 self.store.write_episode_steps(int(row["episode"]), table)
-            rows = pa.Table.from_pylist([r for _, r in done], schema=st.EPISODE_SCHEMA)
-            table = pa.concat_tables([self.store.read_episodes().cast(st.EPISODE_SCHEMA), rows])
-            st.write_parquet(table, self.store.path / st.EPISODES_FILE)
+            self.store.append_episodes([r for _, r in done])
         append_evals(self.store.path, self.pending_evals)
         self.pending_evals = []
 

@@ -18,6 +18,7 @@ import shutil
 from pathlib import Path
 
 import pandas as pd
+import pyarrow as pa
 import pytest
 from typer.testing import CliRunner
 
@@ -141,6 +142,35 @@ def test_a_damaged_file_is_found_and_nothing_is_destroyed(templates, tmp_path, s
     assert _snapshot(run) == before  # no log deleted, no record rewritten, lock released
 
 
+PARQUET = [(state, name) for state, names in FILES.items() for name in names
+           if name.endswith(".parquet")]
+
+
+@pytest.mark.parametrize("state, name", PARQUET, ids=[f"{s}-{n}" for s, n in PARQUET])
+def test_a_log_rewritten_as_valid_parquet_with_one_value_changed_is_found(templates, tmp_path,
+                                                                          state, name):
+    """The fault a Parquet read cannot see (every page CRC valid, the same rows): only the
+    recorded SHA-256 tells. A garbled page header, whose min/max statistics no CRC covers, reads
+    back the same way, which is how a 16-byte garble once went unseen."""
+    run = tmp_path / "run"
+    shutil.copytree(templates[state, 0], run)
+    df = pd.read_parquet(run / name)
+    col = "x_m" if "steps" in name else "total_reward"
+    df.loc[df.index[-1], col] += 1.0  # one value of the last row
+    st.write_parquet(pa.Table.from_pandas(df, preserve_index=False), run / name)
+    assert len(pd.read_parquet(run / name)) == len(df)  # it reads back whole
+    found = st.check_run(run, deep=True)
+    assert any(f"{name}: garbled or replaced" in p for p in found.problems), found.problems
+    before = _snapshot(run)
+    if (state, name) == ("done", "steps.parquet"):  # train reads only its footer, then skips
+        assert not st.check_run(run).broken
+        assert rn.run(_cfg(0, tmp_path), run) == st.COMPLETED
+    else:  # the files a resume builds on, and the small episode table, are always checked
+        with pytest.raises(st.RunDamaged, match="SHA-256"):
+            rn.run(_cfg(0, tmp_path), run)
+    assert _snapshot(run) == before
+
+
 def test_a_checkpoint_of_another_seed_is_refused_before_any_change(templates, tmp_path):
     run = tmp_path / "run"
     shutil.copytree(templates["part", 0], run)
@@ -160,7 +190,8 @@ def _strip_checksums(run: Path) -> None:
     """Rewrite the record and progress.json as a soarbench without checksums wrote them."""
     for f in (run / "run.json", run / "checkpoint" / "progress.json"):
         data = json.loads(f.read_text())
-        for key in ("record_sha256", "arrays_bytes", "arrays_sha256", "meta_sha256"):
+        for key in ("record_sha256", "arrays_bytes", "arrays_sha256", "meta_sha256",
+                    "steps_sha256", "episodes_sha256"):
             data.pop(key, None)
         f.write_text(json.dumps(data))
 

@@ -39,12 +39,19 @@ def atomic_write_json(path: str | Path, obj: Any) -> None:
     atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
 
 
-def write_parquet(table: pa.Table, path: str | Path) -> None:
+def write_parquet(table: pa.Table, path: str | Path) -> str:
     """Write a whole Parquet file atomically (schema metadata kept), each data page with its
-    CRC so that :func:`read_parquet` finds a page garbled on disk."""
+    CRC so that :func:`read_parquet` finds a page garbled on disk; returns the file's SHA-256.
+
+    The page CRCs do not cover the page headers (which hold the page's min/max statistics): a
+    garbled header can still read back, so the run's record keeps the file's SHA-256 too."""
+    import hashlib
+
     buf = pa.BufferOutputStream()
     pq.write_table(table, buf, write_page_checksum=True)
-    atomic_write_bytes(path, buf.getvalue().to_pybytes())
+    data = buf.getvalue().to_pybytes()
+    atomic_write_bytes(path, data)
+    return hashlib.sha256(data).hexdigest()
 
 
 def read_parquet(path: str | Path, columns: list[str] | None = None) -> pa.Table:

@@ -4,9 +4,12 @@
 (Parquet footers) and its checkpoint's ``progress.json`` and ``agent.json``, and returns a
 :class:`RunState`: the record (None when unreadable), the episodes really done, and one line per
 problem, each naming the file. It never writes. ``deep=True`` (``soarbench verify``) also reads
-every step file whole and checks the checkpoint's arrays against the size and SHA-256 that
-``progress.json`` records; otherwise the large ``agent.npz`` (about 114 MB at N = 2,400) is only
-``stat``-ed, and read whole only on resume.
+every step file whole and checks the checkpoint's arrays and a COMPLETED run's ``steps.parquet``
+against the size and SHA-256 recorded for them; otherwise the large ``agent.npz`` (about 114 MB at
+N = 2,400) is only ``stat``-ed and read whole on resume, and a COMPLETED run's step log only has its
+footer read. The small files a resume builds on, the episode table and an unfinished run's step
+files, are always checked against their recorded SHA-256 (a Parquet page CRC does not cover the
+page header, so a garbled header can still read back).
 
 What a whole run holds, with k the episodes done:
 
@@ -20,6 +23,9 @@ What a whole run holds, with k the episodes done:
 - ``checkpoint/progress.json``: this run's ``run_id`` and ``seed`` and k; ``agent.json`` of the
   run's agent kind; ``agent.npz`` of the recorded size. The record is written after the
   checkpoint, so an unfinished run's record may say k - 1: the checkpoint's k is what counts.
+- the SHA-256 of the logs, where recorded (runs written before they were are checked without):
+  ``progress.json`` those of the step files 1..k and of the episode table as of episode k,
+  a COMPLETED ``run.json`` those of ``steps.parquet`` and ``episodes.parquet``.
 
 A run whose writer is alive (a live RUNNING record, or a live lock held by another process) is
 not judged: its writer is between files.
@@ -190,22 +196,23 @@ def _check_record(path: Path, rec: dict[str, Any] | None, problems: list[str]) -
 
 
 def _check_checkpoint(path: Path, rec: dict[str, Any], deep: bool, problems: list[str]
-                      ) -> int | None:
-    """The checkpoint's episode count (None when there is none), problems appended."""
+                      ) -> tuple[int | None, dict[str, Any]]:
+    """The checkpoint's episode count (None when there is none) and its progress.json ({} when
+    unreadable), problems appended."""
     d = checkpoint_dir(path)
     if d is None:
-        return None
+        return None, {}
     progress = read_json(d / PROGRESS_FILE)
     if progress is None:
         problems.append(f"{d / PROGRESS_FILE}: unreadable")
-        return None
+        return None, {}
     if not checksum_ok(progress):
         problems.append(f"{d / PROGRESS_FILE}: garbled or edited (its content differs from its "
                         "checksum)")
     k = _int(progress.get("episodes_done"))
     if k is None:
         problems.append(f"{d / PROGRESS_FILE}: no episodes_done")
-        return None
+        return None, {}
     if progress.get("run_id") != rec["run_id"]:
         problems.append(f"{d / PROGRESS_FILE}: checkpoint of run {progress.get('run_id')}, "
                         f"not of this run {rec['run_id']} (copied in from another run?)")
@@ -240,7 +247,16 @@ def _check_checkpoint(path: Path, rec: dict[str, Any], deep: bool, problems: lis
                     z[name]
         except Exception as exc:  # noqa: BLE001 -- zip and npy raise several types
             problems.append(f"{npz}: unreadable ({type(exc).__name__})")
-    return k
+    return k, progress
+
+
+def _sha_differs(f: Path, want: Any, where: str, problems: list[str]) -> bool:
+    """Whether ``f``'s SHA-256 is not the recorded ``want`` (None: nothing recorded)."""
+    if not isinstance(want, str) or sha256_of(f) == want:
+        return False
+    problems.append(f"{f}: garbled or replaced (its SHA-256 differs from the one {where} "
+                    "records)")
+    return True
 
 
 def _rows(f: Path, run_id: str, deep: bool, problems: list[str]) -> int | None:
@@ -258,7 +274,7 @@ def _rows(f: Path, run_id: str, deep: bool, problems: list[str]) -> int | None:
     return table.num_rows
 
 
-def _check_logs(path: Path, rec: dict[str, Any], done: int, deep: bool,
+def _check_logs(path: Path, rec: dict[str, Any], done: int, progress: dict[str, Any], deep: bool,
                 problems: list[str]) -> None:
     completed = rec["status"] == COMPLETED
     f = path / EPISODES_FILE
@@ -271,6 +287,11 @@ def _check_logs(path: Path, rec: dict[str, Any], done: int, deep: bool,
     except Exception as exc:  # noqa: BLE001
         problems.append(f"{f}: unreadable Parquet ({type(exc).__name__})")
         return
+    # the table as of the checkpoint (a kill after its rewrite, before the checkpoint: one more)
+    if completed:
+        _sha_differs(f, rec.get("episodes_sha256"), RECORD, problems)
+    elif len(eps) == done:
+        _sha_differs(f, progress.get("episodes_sha256"), PROGRESS_FILE, problems)
     lacking = [c for c in EPISODE_COLUMNS if c not in eps.columns]
     if lacking:
         problems.append(f"{f}: lacks column(s) {', '.join(lacking)}")
@@ -304,6 +325,8 @@ def _check_logs(path: Path, rec: dict[str, Any], done: int, deep: bool,
         want = sum(steps_of[e] for e in expected if e in steps_of)
         if rows is not None and rows != want:
             problems.append(f"{s}: {rows} rows, the episode table's steps add up to {want}")
+        elif rows is not None and deep:
+            _sha_differs(s, rec.get("steps_sha256"), RECORD, problems)
         return
     for e in expected:
         s = path / STEPS_DIR / f"episode_{e:04d}.parquet"
@@ -313,6 +336,9 @@ def _check_logs(path: Path, rec: dict[str, Any], done: int, deep: bool,
         rows = _rows(s, rec["run_id"], deep, problems)
         if rows is not None and rows != steps_of.get(e):
             problems.append(f"{s}: {rows} rows, episode {e} has {steps_of.get(e)} steps")
+        elif rows is not None:
+            _sha_differs(s, (progress.get("steps_sha256") or {}).get(str(e)), PROGRESS_FILE,
+                         problems)
 
 
 def _span(episodes: list[int]) -> str:
@@ -341,7 +367,7 @@ def check_run(path: str | Path, deep: bool = False, now: float | None = None) ->
         return state
     if not _check_record(path, rec, state.problems) or rec is None:
         return state
-    k = _check_checkpoint(path, rec, deep, state.problems)
+    k, progress = _check_checkpoint(path, rec, deep, state.problems)
     recorded = rec["episodes_done"]
     if rec["status"] == COMPLETED:
         if recorded != rec["episodes_total"]:
@@ -360,7 +386,7 @@ def check_run(path: str | Path, deep: bool = False, now: float | None = None) ->
                                   f"checkpoint after episode {k}, the record says {recorded}")
         done = k or 0
     state.episodes_done = done
-    _check_logs(path, rec, done, deep, state.problems)
+    _check_logs(path, rec, done, progress, deep, state.problems)
     _check_evals(path, rec, state.problems)
     return state
 

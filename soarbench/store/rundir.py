@@ -9,6 +9,10 @@ episodes.parquet       one row per finished episode (rewritten atomically after 
 checkpoint/            agent.npz + agent.json (the agent's state_dict) + progress.json
 ```
 
+Every log file's SHA-256 is kept where the checked loader finds it: ``progress.json`` holds those
+of the step files and the episode table as of its episode, ``run.json`` of a COMPLETED run those of
+``steps.parquet`` and ``episodes.parquet`` (keys ``steps_sha256``, ``episodes_sha256``).
+
 The checkpoint is several files, so it is written as a whole folder ``.checkpoint.tmp`` and
 swapped in by two renames; a kill between them is repaired on the next read. Only the latest
 checkpoint is kept.
@@ -77,6 +81,9 @@ class RunStore:
         self.path = Path(path)
         self.record: dict[str, Any] = read_json(self.path / RECORD) or {}
         self._lock = threading.Lock()
+        # SHA-256 of each step file written (episode -> hex) and of the episode table
+        self.steps_sha256: dict[int, str] = {}
+        self.episodes_sha256: str | None = None
 
     # -- record ------------------------------------------------------------------------------
     def write_record(self, **fields: Any) -> dict[str, Any]:
@@ -98,6 +105,8 @@ class RunStore:
         """Mark the run RUNNING (a new attempt), keeping the creation time of earlier attempts."""
         commit, dirty = git_commit()
         rec = self.record
+        for key in ("steps_sha256", "episodes_sha256"):  # a COMPLETED run's, until it ends again
+            rec.pop(key, None)
         return self.write_record(
             schema_version=SCHEMA_VERSION, run_id=run_id_of(cfg_hash), status=RUNNING,
             agent=cfg.agent.name, seed=cfg.seed, experiment=cfg.experiment.name,
@@ -123,7 +132,8 @@ class RunStore:
 
     def write_episode_steps(self, episode: int, table: pa.Table) -> None:
         (self.path / STEPS_DIR).mkdir(exist_ok=True)
-        write_parquet(table.cast(STEP_SCHEMA), self.episode_file(episode))
+        self.steps_sha256[episode] = write_parquet(table.cast(STEP_SCHEMA),
+                                                   self.episode_file(episode))
 
     def read_episodes(self) -> pa.Table:
         f = self.path / EPISODES_FILE
@@ -131,21 +141,27 @@ class RunStore:
 
     def append_episode(self, row: dict[str, Any]) -> None:
         """Rewrite episodes.parquet with one more row (it holds at most a few hundred)."""
-        new = pa.Table.from_pylist([row], schema=EPISODE_SCHEMA)
+        self.append_episodes([row])
+
+    def append_episodes(self, rows: list[dict[str, Any]]) -> None:
+        """Rewrite episodes.parquet with ``rows`` appended."""
+        new = pa.Table.from_pylist(rows, schema=EPISODE_SCHEMA)
         table = pa.concat_tables([self.read_episodes().cast(EPISODE_SCHEMA), new])
-        write_parquet(table, self.path / EPISODES_FILE)
+        self.episodes_sha256 = write_parquet(table, self.path / EPISODES_FILE)
 
     def truncate(self, episodes_done: int) -> None:
         """Drop every log of an episode after ``episodes_done`` (a killed attempt's leftovers)."""
         for f in self.step_files():
             if episode_of(f) > episodes_done:
                 f.unlink()
+        self.steps_sha256 = {e: h for e, h in self.steps_sha256.items() if e <= episodes_done}
         for f in (self.path / STEPS_DIR).glob(".*"):
             f.unlink()  # temporary files of a killed writer
         eps = self.read_episodes()
         if eps.num_rows and max(eps.column("episode").to_pylist()) > episodes_done:
             keep = np.asarray(eps.column("episode")) <= episodes_done
-            write_parquet(eps.filter(pa.array(keep)), self.path / EPISODES_FILE)
+            self.episodes_sha256 = write_parquet(eps.filter(pa.array(keep)),
+                                                 self.path / EPISODES_FILE)
 
     def wipe(self) -> None:
         """Remove every log and checkpoint (a recompute); the record and .hydra/ stay."""
@@ -153,13 +169,18 @@ class RunStore:
             shutil.rmtree(self.path / name, ignore_errors=True)
         for name in (STEPS_FILE, EPISODES_FILE):
             (self.path / name).unlink(missing_ok=True)
+        self.steps_sha256, self.episodes_sha256 = {}, None
 
     def compact(self) -> None:
         """Join the per-episode step files into steps.parquet (steps/ is removed by the caller
-        once the run is marked COMPLETED, so a kill in between loses nothing)."""
+        once the run is marked COMPLETED, so a kill in between loses nothing). The record written
+        next (``finish``) keeps the SHA-256 of steps.parquet and of the episode table."""
         tables = [read_parquet(f).cast(STEP_SCHEMA) for f in self.step_files()]
         table = pa.concat_tables(tables) if tables else STEP_SCHEMA.empty_table()
-        write_parquet(table, self.path / STEPS_FILE)
+        self.record["steps_sha256"] = write_parquet(table, self.path / STEPS_FILE)
+        episodes = self.path / EPISODES_FILE
+        if episodes.exists():
+            self.record["episodes_sha256"] = hashlib.sha256(episodes.read_bytes()).hexdigest()
 
     def read_steps(self, columns: list[str] | None = None) -> pa.Table:
         """The step log: steps.parquet once compacted, else the per-episode files so far."""
@@ -187,8 +208,14 @@ class RunStore:
         atomic_write_bytes(tmp / META_FILE, meta_text)
         # sizes and checksums of the other two files: a check need not read the (large) arrays
         # to trust them, and a file swapped in from another run is found
+        # and of the logs it marks done (written before it): a log garbled on disk is found
+        done = int(progress["episodes_done"])
+        logs: dict[str, Any] = {"steps_sha256": {
+            str(e): h for e, h in sorted(self.steps_sha256.items()) if e <= done}}
+        if self.episodes_sha256 is not None:
+            logs["episodes_sha256"] = self.episodes_sha256
         atomic_write_checked_json(tmp / PROGRESS_FILE, {
-            **progress, "arrays_bytes": len(data),
+            **progress, **logs, "arrays_bytes": len(data),
             "arrays_sha256": hashlib.sha256(data).hexdigest(),
             "meta_sha256": hashlib.sha256(meta_text).hexdigest()})
         shutil.rmtree(old, ignore_errors=True)
@@ -226,6 +253,8 @@ class RunStore:
         except Exception as exc:  # noqa: BLE001 -- zip and npy raise several types
             raise RunDamaged(f"{npz}: unreadable ({type(exc).__name__}); "
                              f"{way_out(self.record.get('run_id'))}") from exc
+        self.steps_sha256 = {int(e): h for e, h in (progress.get("steps_sha256") or {}).items()}
+        self.episodes_sha256 = progress.get("episodes_sha256")
         return arrays, meta, progress
 
     def reset(self, identity: dict[str, Any]) -> None:
