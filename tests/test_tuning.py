@@ -1,0 +1,116 @@
+"""The fair test's decision rule (soarbench.report.tuning) on tiny hand-computed arrays, and
+``soarbench tune`` on tiny trials."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from soarbench.cli import UsageError, app, parse_coordinate
+from soarbench.report.tuning import (
+    beats,
+    decide,
+    mean_ranks,
+    paired_difference,
+    trial_objectives,
+)
+
+
+def test_paired_difference_by_hand():
+    # d = [2, 3, 0]: mean 5/3; sd = sqrt(((1/3)^2 + (4/3)^2 + (5/3)^2) / 2) = sqrt(7/3)
+    mean, se = paired_difference(np.array([3, 5, 4]), np.array([1, 2, 4]))
+    assert mean == pytest.approx(5 / 3)
+    assert se == pytest.approx(np.sqrt(7 / 3) / np.sqrt(3))
+    with pytest.raises(ValueError, match="at least 2 seeds"):
+        paired_difference(np.array([1.0]), np.array([0.0]))
+
+
+def test_beats_needs_more_than_one_standard_error():
+    assert beats(np.array([3, 5, 4]), np.array([1, 2, 4]))  # 1.67 > 0.88
+    assert not beats(np.array([4, 1, 2]), np.array([1, 2, 1]))  # d = [3,-1,1]: 1 < 2/sqrt(3)
+    assert beats(np.array([2, 2, 2]), np.array([1, 1, 1]))  # SE 0, mean 1
+    assert not beats(np.array([1, 1, 1]), np.array([1, 1, 1]))  # no difference
+
+
+def test_decide_takes_the_largest_winning_difference_else_keeps_the_current():
+    succ = np.array([[1, 2, 4], [3, 5, 4], [4, 5, 6]])  # options 1 and 2 both beat option 0
+    gain = np.zeros((3, 3))
+    assert decide(succ, gain, current=0).chosen == 2  # mean +2.67 against +1.67
+    assert decide(np.array([[4, 1, 2], [1, 2, 1]]), np.zeros((2, 3)), current=1).chosen == 1
+
+
+def test_late_gain_breaks_only_exact_ties_in_successes():
+    succ = np.array([[0, 0, 0], [0, 0, 0], [1, 0, 0]])
+    gain = np.array([[1.0, 2.0, 3.0], [2.0, 3.0, 4.0], [9.0, 9.0, 9.0]])
+    d = decide(succ, gain, current=0)
+    assert d.chosen == 1 and "tied" in d.reason  # option 2 does not tie and does not beat
+    assert decide(succ[:1].repeat(2, 0), np.array([[1.0, 2, 3], [1.5, 1, 3]]), 0).chosen == 0
+
+
+def test_mean_ranks_by_hand():
+    a = np.array([[2, 0], [5, 0], [1, 0]])  # ranks 2, 1, 3
+    b = np.array([[3, 1], [3, 2], [0, 0]])  # equal successes: late gain decides: 2, 1, 3
+    assert mean_ranks([a, b]).tolist() == [2.0, 1.0, 3.0]
+    tie = np.array([[1, 1], [1, 1], [0, 0]])
+    assert mean_ranks([tie]).tolist() == [1.5, 1.5, 3.0]
+
+
+def test_trial_objectives_count_successes_and_average_the_window():
+    eps = pd.DataFrame({
+        "run_id": ["a"] * 4 + ["b"] * 2,
+        "episode": [1, 2, 3, 4, 1, 2],
+        "termination": ["success", "crash", "success", "timeout", "success", "success"],
+        "mean_energy_gain_per_step": [1.0, 2.0, 3.0, 5.0, 0.0, 0.0],
+    })
+    obj = trial_objectives(eps, 3, 4)
+    assert obj.loc["a"].tolist() == [2, 4.0]  # run b never reached episode 4: left out
+    assert list(obj.index) == ["a"]
+
+
+def test_coordinate_syntax():
+    assert parse_coordinate("agent.alpha=0.1,0.5") == [["agent.alpha=0.1"], ["agent.alpha=0.5"]]
+    assert parse_coordinate("a.b=1 | c.d=2 e.f=3") == [["a.b=1"], ["c.d=2", "e.f=3"]]
+    for bad in ("agent.alpha", "=1,2", "a.b=1 | oops"):
+        with pytest.raises(UsageError):
+            parse_coordinate(bad)
+
+
+@pytest.mark.slow
+def test_tune_runs_each_option_on_each_seed_and_logs_the_rule(tmp_path):
+    """Two coordinates of tiny trials: every trial COMPLETED, the log's numbers are the runs'
+    own, a second call reruns nothing."""
+    from soarbench import store as st
+
+    args = ["tune", "agent=epsilon_greedy", "experiment=quick", "experiment.episodes=3",
+            "experiment.max_steps=12", f"runs_dir={tmp_path / 'runs'}",
+            "--coord", "agent.alpha=0.15,0.5", "--coord", "agent.epsilon=0.2 | agent.lam=0.4",
+            "--seeds", "1000..1001", "--episodes", "2..3", "--out", str(tmp_path / "log.md")]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 0, res.output
+    log = json.loads((tmp_path / "log.json").read_text())
+    eps = st.load_episodes(tmp_path / "runs")
+    runs = st.load_runs(tmp_path / "runs")
+    # 2 settings, then the winner and 2 more: 4 settings x 2 seeds
+    assert len(runs) == 4 * 2 and set(runs["status"]) == {"COMPLETED"}
+    for c in log["coordinates"]:
+        for ids, succ in zip(c["run_ids"], c["successes"], strict=True):
+            for rid, s in zip(ids, succ, strict=True):
+                mine = eps[eps["run_id"] == rid]
+                assert s == (mine["termination"] == "success").sum()
+    last = log["coordinates"][-1]
+    assert log["final"] == last["settings"][last["chosen"]]
+    assert last["settings"][0] == log["coordinates"][0]["settings"][log["coordinates"][0]["chosen"]]
+    before = {p: p.stat().st_mtime_ns for p in (tmp_path / "runs").rglob("episodes.parquet")}
+    assert CliRunner().invoke(app, args).exit_code == 0
+    assert {p: p.stat().st_mtime_ns for p in before} == before
+
+
+def test_tune_refuses_the_report_seeds(tmp_path):
+    res = CliRunner().invoke(app, ["tune", "agent=epsilon_greedy", "--coord", "agent.alpha=0.1",
+                                   "--seeds", "0..2", f"runs_dir={tmp_path}"])
+    assert res.exit_code == 2 and "1000 or above" in res.output
+    assert not any(tmp_path.iterdir())
