@@ -94,11 +94,10 @@ FILES = {
 FAULTS = ("truncate", "garble", "swap", "duplicate")
 CASES = [(state, name, fault) for state, names in FILES.items() for name in names
          for fault in FAULTS]
-# faults only a whole read finds, in a COMPLETED run: train skips it (reads neither file)
-# (a swapped agent.npz of the same size too: only its SHA-256 tells, read on resume and by verify)
+# faults only a whole read finds, in a COMPLETED run: train skips it (reads neither file whole;
+# a swapped agent.npz is found by train too, from the CRC-32s in its zip directory)
 SKIPPED_BY_TRAIN = {("done", "steps.parquet", "garble"),
-                    ("done", "checkpoint/agent.npz", "garble"),
-                    ("done", "checkpoint/agent.npz", "swap")}
+                    ("done", "checkpoint/agent.npz", "garble")}
 
 
 def _damage(f: Path, fault: str, other: Path) -> None:
@@ -190,7 +189,8 @@ def _strip_checksums(run: Path) -> None:
     """Rewrite the record and progress.json as a soarbench without checksums wrote them."""
     for f in (run / "run.json", run / "checkpoint" / "progress.json"):
         data = json.loads(f.read_text())
-        for key in ("record_sha256", "arrays_bytes", "arrays_sha256", "meta_sha256",
+        for key in ("record_sha256", "arrays_bytes", "arrays_sha256", "arrays_crc32",
+                    "meta_sha256",
                     "steps_sha256", "episodes_sha256"):
             data.pop(key, None)
         f.write_text(json.dumps(data))

@@ -83,6 +83,14 @@ def checksum_ok(obj: dict[str, Any]) -> bool:
     return SELF_SHA256 not in obj or obj[SELF_SHA256] == json_digest(obj)
 
 
+def zip_crcs(path: str | Path) -> dict[str, int]:
+    """Member name -> CRC-32 of a zip (.npz), from its central directory (a read of its end)."""
+    import zipfile
+
+    with zipfile.ZipFile(path) as z:
+        return {i.filename: i.CRC for i in z.infolist()}
+
+
 def read_json(path: str | Path) -> dict[str, Any] | None:
     """The JSON object in ``path``; None when it is missing, unreadable or not an object."""
     try:

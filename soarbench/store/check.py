@@ -4,12 +4,14 @@
 (Parquet footers) and its checkpoint's ``progress.json`` and ``agent.json``, and returns a
 :class:`RunState`: the record (None when unreadable), the episodes really done, and one line per
 problem, each naming the file. It never writes. ``deep=True`` (``soarbench verify``) also reads
-every step file whole and checks the checkpoint's arrays and a COMPLETED run's ``steps.parquet``
-against the size and SHA-256 recorded for them; otherwise the large ``agent.npz`` (about 114 MB at
-N = 2,400) is only ``stat``-ed and read whole on resume, and a COMPLETED run's step log only has its
-footer read. The small files a resume builds on, the episode table and an unfinished run's step
-files, are always checked against their recorded SHA-256 (a Parquet page CRC does not cover the
-page header, so a garbled header can still read back).
+every step file and every array of the checkpoint whole (the zip checks each array's CRC-32) and
+checks a COMPLETED run's ``steps.parquet`` against its recorded SHA-256; otherwise the large
+``agent.npz`` (about 114 MB at N = 2,400) has only its size and its zip directory's CRC-32s
+compared with those ``progress.json`` records (which finds a swapped file), and is read whole on
+resume, and a COMPLETED run's step log only has its footer read. The small files a resume
+builds on, the episode table and an unfinished run's step files, are always checked against
+their recorded SHA-256 (a Parquet page CRC does not cover the page header, so a garbled header
+can still read back).
 
 What a whole run holds, with k the episodes done:
 
@@ -41,7 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from soarbench.config import SB3_KINDS
-from soarbench.store.atomic import TMP_SUFFIX, checksum_ok, read_json, read_parquet
+from soarbench.store.atomic import TMP_SUFFIX, checksum_ok, read_json, read_parquet, zip_crcs
 from soarbench.store.folders import iter_run_dirs
 from soarbench.store.identity import RUN_ID_DIGITS
 from soarbench.store.liveness import is_alive
@@ -236,18 +238,34 @@ def _check_checkpoint(path: Path, rec: dict[str, Any], deep: bool, problems: lis
         if size != progress["arrays_bytes"]:
             problems.append(f"{npz}: {size} bytes, progress.json records "
                             f"{progress['arrays_bytes']}")
+        elif "arrays_crc32" in progress:  # the zip's own directory: cheap, finds a swap
+            try:
+                differs = zip_crcs(npz) != progress["arrays_crc32"]
+            except Exception as exc:  # noqa: BLE001 -- a torn zip raises several types
+                problems.append(f"{npz}: unreadable ({type(exc).__name__})")
+            else:
+                if differs:
+                    problems.append(f"{npz}: its arrays' CRC-32s differ from those progress.json "
+                                    "records")
+                elif deep:
+                    _read_npz(npz, problems)
         elif deep and sha256_of(npz) != progress.get("arrays_sha256"):
             problems.append(f"{npz}: its SHA-256 differs from the one progress.json records")
     elif deep:  # written before sizes were recorded: can it be read at all?
-        try:
-            import numpy as np
-
-            with np.load(npz, allow_pickle=False) as z:
-                for name in z.files:
-                    z[name]
-        except Exception as exc:  # noqa: BLE001 -- zip and npy raise several types
-            problems.append(f"{npz}: unreadable ({type(exc).__name__})")
+        _read_npz(npz, problems)
     return k, progress
+
+
+def _read_npz(npz: Path, problems: list[str]) -> None:
+    """Read every array of ``npz`` (the zip checks each one's CRC-32); a problem if it fails."""
+    try:
+        import numpy as np
+
+        with np.load(npz, allow_pickle=False) as z:
+            for name in z.files:
+                z[name]
+    except Exception as exc:  # noqa: BLE001 -- zip and npy raise several types
+        problems.append(f"{npz}: unreadable ({type(exc).__name__})")
 
 
 def _sha_differs(f: Path, want: Any, where: str, problems: list[str]) -> bool:

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import datetime as dt
 import hashlib
-import io
 import json
 import os
 import shutil
@@ -43,6 +42,7 @@ from soarbench.store.atomic import (
     read_json,
     read_parquet,
     write_parquet,
+    zip_crcs,
 )
 from soarbench.store.check import RunDamaged, way_out
 from soarbench.store.identity import config_dict, git_commit, package_versions, run_id_of
@@ -200,10 +200,12 @@ class RunStore:
         tmp, old, cur = (self.path / n for n in (CHECKPOINT_TMP, CHECKPOINT_OLD, CHECKPOINT))
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir()
-        buf = io.BytesIO()
-        np.savez(buf, **arrays)  # type: ignore[arg-type]  # numpy's stub: **kwds are arrays
-        data = buf.getvalue()
-        atomic_write_bytes(tmp / ARRAYS_FILE, data)
+        # straight into the (temporary) folder: no copy in memory, and no hash pass of our own,
+        # since the zip already holds each array's CRC-32 (checked by every read)
+        with open(tmp / ARRAYS_FILE, "wb") as f:
+            np.savez(f, **arrays)  # type: ignore[arg-type]  # numpy's stub: **kwds are arrays
+            f.flush()
+            os.fsync(f.fileno())
         meta_text = (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode()
         atomic_write_bytes(tmp / META_FILE, meta_text)
         # sizes and checksums of the other two files: a check need not read the (large) arrays
@@ -215,8 +217,8 @@ class RunStore:
         if self.episodes_sha256 is not None:
             logs["episodes_sha256"] = self.episodes_sha256
         atomic_write_checked_json(tmp / PROGRESS_FILE, {
-            **progress, **logs, "arrays_bytes": len(data),
-            "arrays_sha256": hashlib.sha256(data).hexdigest(),
+            **progress, **logs, "arrays_bytes": (tmp / ARRAYS_FILE).stat().st_size,
+            "arrays_crc32": zip_crcs(tmp / ARRAYS_FILE),
             "meta_sha256": hashlib.sha256(meta_text).hexdigest()})
         shutil.rmtree(old, ignore_errors=True)
         if cur.exists():
@@ -227,8 +229,9 @@ class RunStore:
     def load_checkpoint(self) -> tuple[dict[str, np.ndarray], dict, dict] | None:
         """(arrays, meta, progress) of the latest finished episode, or None before the first.
 
-        The arrays are checked against the size and SHA-256 in progress.json (when it records
-        them); a checkpoint that does not read back raises CheckpointError (one line).
+        The arrays are checked against the size and the arrays' CRC-32s (or, written before
+        those, the SHA-256) in progress.json, and each array's CRC-32 on reading it; a checkpoint
+        that does not read back raises RunDamaged (one line).
         """
         tmp, old, cur = (self.path / n for n in (CHECKPOINT_TMP, CHECKPOINT_OLD, CHECKPOINT))
         if not cur.exists() and old.exists() and tmp.exists():
@@ -241,15 +244,22 @@ class RunStore:
         if progress is None or meta is None or not npz.exists():
             raise RunDamaged(f"{cur}: progress.json, agent.json or agent.npz missing or "
                              f"unreadable; {way_out(self.record.get('run_id'))}")
-        data = npz.read_bytes()
+        recorded = progress.get("arrays_crc32")
+        if "arrays_bytes" in progress and npz.stat().st_size != progress["arrays_bytes"]:
+            raise RunDamaged(f"{npz}: not the size progress.json records; "
+                             f"{way_out(self.record.get('run_id'))}")
         if "arrays_sha256" in progress and (
-                len(data) != progress.get("arrays_bytes")
-                or hashlib.sha256(data).hexdigest() != progress["arrays_sha256"]):
-            raise RunDamaged(f"{npz}: not the arrays progress.json records (size or SHA-256); "
+                hashlib.sha256(npz.read_bytes()).hexdigest() != progress["arrays_sha256"]):
+            raise RunDamaged(f"{npz}: not the arrays progress.json records (SHA-256); "
                              f"{way_out(self.record.get('run_id'))}")
         try:
-            with np.load(io.BytesIO(data), allow_pickle=False) as z:
+            if recorded is not None and zip_crcs(npz) != recorded:
+                raise RunDamaged(f"{npz}: not the arrays progress.json records (CRC-32s); "
+                                 f"{way_out(self.record.get('run_id'))}")
+            with np.load(npz, allow_pickle=False) as z:  # each array's CRC-32 checked
                 arrays = {k: z[k] for k in z.files}
+        except RunDamaged:
+            raise
         except Exception as exc:  # noqa: BLE001 -- zip and npy raise several types
             raise RunDamaged(f"{npz}: unreadable ({type(exc).__name__}); "
                              f"{way_out(self.record.get('run_id'))}") from exc
