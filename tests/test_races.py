@@ -82,7 +82,8 @@ rn.run(job.cfg, run_dir)
 WINDOWS = [  # (name, TARGET, n, WHEN)
     ("step file of episode 2", "episode_0002.parquet", 1, {}),
     ("episode table after episode 2", "/episodes.parquet", 2, {}),
-    ("arrays in the checkpoint's temporary folder", "/agent.npz", 2, {}),
+    # agent.npz is written straight into .checkpoint.tmp/: hang as agent.json joins it
+    ("checkpoint's temporary folder half written", "/agent.json", 2, {}),
     ("between the checkpoint's two renames", "/checkpoint", 2, {}),
     ("record after episode 2", "/run.json", 1, {"episodes_done": 2, "status": "RUNNING"}),
     ("compaction into steps.parquet", "/steps.parquet", 1, {}),
