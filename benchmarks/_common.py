@@ -1,7 +1,10 @@
-"""Helpers shared by the benchmarks: medians of repeated timings, the dgemm rate."""
+"""Helpers shared by the benchmarks: medians of repeated timings, the dgemm rate, the report
+file and the command line of each benchmark script."""
 
 from __future__ import annotations
 
+import pathlib
+import sys
 import time
 
 import numpy as np
@@ -44,3 +47,18 @@ def fill_exact_gp(agent, X: np.ndarray, y: np.ndarray, spare: int = 64) -> None:
                            group_dims=g.group_dims)
     agent.trace = np.zeros(X.shape[0])
 
+
+
+def write_report(out_dir: pathlib.Path, name: str, lines: list[str]) -> str:
+    """Join ``lines`` into the Markdown report ``out_dir/name``, print it and return it."""
+    text = "\n".join(lines)
+    (out_dir / name).write_text(text)
+    print(text)
+    return text
+
+
+def run_from_command_line(main) -> None:
+    """``python benchmarks/bench_X.py [OUT_DIR] [--quick]``: call ``main(out_dir, quick=...)``."""
+    argv = sys.argv[1:]
+    args = [a for a in argv if not a.startswith("--")]
+    main(pathlib.Path(args[0] if args else "bench_results"), quick="--quick" in argv)

@@ -23,14 +23,13 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import pathlib  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
 from benchmarks._common import dgemm_gflops as _dgemm_gflops  # noqa: E402
-from benchmarks._common import fill_exact_gp, training_set  # noqa: E402
+from benchmarks._common import fill_exact_gp, run_from_command_line, training_set, write_report  # noqa: E402  # noqa: E402
 from benchmarks._common import median_time as _median_time  # noqa: E402
 from soarbench.agents.rollout import full_tree, n_candidates  # noqa: E402
 from soarbench.build import make_agent  # noqa: E402
@@ -104,13 +103,8 @@ def main(out_dir: pathlib.Path, quick: bool = False) -> str:
             f"{r['bound_ms']:.1f} | {r['gain_ms'] / r['bound_ms']:.2f} | "
             f"{r['decision_ms'] / r['bound_ms']:.2f} | {r['observe_ms']:.1f} |")
     lines.append("")
-    text = "\n".join(lines)
-    (out_dir / "agents.md").write_text(text)
-    print(text)
-    return text
+    return write_report(out_dir, "agents.md", lines)
 
 
 if __name__ == "__main__":
-    argv = sys.argv[1:]
-    args = [a for a in argv if not a.startswith("--")]
-    main(pathlib.Path(args[0] if args else "bench_results"), quick="--quick" in argv)
+    run_from_command_line(main)

@@ -33,7 +33,6 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import gc  # noqa: E402
 import pathlib  # noqa: E402
-import sys  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 
@@ -41,7 +40,7 @@ import numpy as np  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
 from benchmarks._common import dgemm_gflops as _dgemm_gflops  # noqa: E402
-from benchmarks._common import fill_exact_gp, training_set  # noqa: E402
+from benchmarks._common import fill_exact_gp, run_from_command_line, training_set, write_report  # noqa: E402  # noqa: E402
 from soarbench import store as st  # noqa: E402
 from soarbench.agents.rollout import n_candidates  # noqa: E402
 from soarbench.agents.sarsa import LOOKAHEAD_FOLD_EVERY  # noqa: E402
@@ -308,13 +307,8 @@ def main(out_dir: pathlib.Path, quick: bool = False) -> str:
             f"| {m['agent']} | {m['N']} | {m['rss_mb']:.0f} | {m['peak_mb']:.0f} | "
             f"{m['gp_mb']:.0f} | {m['ckpt_mb']:.0f} | {m['ckpt_s']:.2f} |")
     lines.append("")
-    text = "\n".join(lines)
-    (out_dir / "floors.md").write_text(text)
-    print(text)
-    return text
+    return write_report(out_dir, "floors.md", lines)
 
 
 if __name__ == "__main__":
-    argv = sys.argv[1:]
-    args = [a for a in argv if not a.startswith("--")]
-    main(pathlib.Path(args[0] if args else "bench_results"), quick="--quick" in argv)
+    run_from_command_line(main)

@@ -22,7 +22,6 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import pathlib  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -31,6 +30,7 @@ from threadpoolctl import threadpool_limits  # noqa: E402
 
 from benchmarks._common import dgemm_gflops as bench_dgemm  # noqa: E402
 from benchmarks._common import median_time as _median_time  # noqa: E402
+from benchmarks._common import run_from_command_line, write_report  # noqa: E402
 from soarbench.gp import ExactGP, SquaredExponential, box_measure  # noqa: E402
 
 # the GP input box of the glider task (docs/design.md section 2):
@@ -224,13 +224,8 @@ def main(out_dir: pathlib.Path, quick: bool = False) -> str:
         f"{1e3 * vol['t_closed']:.2f} | {1e3 * vol['t_mc']:.1f} |",
         "",
     ]
-    text = "\n".join(lines)
-    (out_dir / "gp.md").write_text(text)
-    print(text)
-    return text
+    return write_report(out_dir, "gp.md", lines)
 
 
 if __name__ == "__main__":
-    argv = sys.argv[1:]
-    args = [a for a in argv if not a.startswith("--")]
-    main(pathlib.Path(args[0] if args else "bench_results"), quick="--quick" in argv)
+    run_from_command_line(main)
