@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: install install-rl test test-fast lint bench run reproduce headline baselines clean
+.PHONY: install install-rl test test-fast lint bench run reproduce headline fair-headline baselines clean
 
 install: $(STAMP)
 
@@ -65,6 +65,17 @@ HEADLINE_OUT ?= docs/results/headline
 headline: install
 	$(BIN)/soarbench train seed=0..19 agent=egp_full,epsilon_greedy runs_dir=$(REPRO_RUNS)
 	$(BIN)/soarbench report $(REPRO_RUNS) --out $(HEADLINE_OUT)
+
+# The fair test's headline, protocol (b) (docs/tuning/fair_test.md): each learner at the settings
+# its own equal-budget search chose under gp=round4, 20 trials each, paired by seed in the report's
+# claims rows. About 25 min on 2 cores.
+FAIR_RUNS ?= runs/fair/b
+FAIR_OUT  ?= docs/results/fair_b
+fair-headline: install
+	$(BIN)/soarbench train agent=egp_full gp=round4 seed=0..19 runs_dir=$(FAIR_RUNS)
+	$(BIN)/soarbench train agent=epsilon_greedy gp=round4 agent.alpha=0.8 \
+	  gp.noise_var=2930.1585969019425 seed=0..19 runs_dir=$(FAIR_RUNS)
+	$(BIN)/soarbench report $(FAIR_RUNS) --out $(FAIR_OUT)
 
 # Beyond the paper: the deep-RL baselines (PPO at 200k steps, DQN at 100k: the presets' budgets,
 # untuned SB3 defaults) x 10 seeds and the three constant policies on the protocol's starts,
