@@ -38,7 +38,7 @@ def main(argv: list[str] | None = None) -> None:
     rho, pval = stats.spearmanr(t["override_rate"], t["successes"])
     q = pd.qcut(t["override_rate"], 3, labels=["lowest third", "middle third", "highest third"])
     print(f"{len(t)} {args.agent} trials: Spearman rho (override rate, successes) = {rho:+.2f}, "
-          f"p = {pval:.3g}")
+          f"p = {pval:.3g}\n")
     table = t.groupby(q, observed=True).agg(
         trials=("successes", "size"), override_rate=("override_rate", "mean"),
         successes_per_trial=("successes", "mean")).reset_index(names="override rate")
