@@ -271,6 +271,7 @@ def test_runs_report_and_fit_hypers_refuse_bad_paths(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "run"]
 
 
+@pytest.mark.slow  # trains, kills and resumes a sweep (about 10 s)
 def test_the_printed_plan_is_what_the_runner_does(tmp_path):
     runs = tmp_path / "runs"
     args = ["train", "agent=random", "seed=0..2", "experiment=quick", f"runs_dir={runs}"]

@@ -165,6 +165,7 @@ def test_range_checks_name_the_key_and_what_is_allowed(compose_cfg, override, ke
     assert any(w in msg for w in ("must", "choose one of"))
 
 
+@pytest.mark.slow  # composes every option of every group (about 3 s)
 def test_every_group_option_passes_validation(compose_cfg):
     for group in ("agent", "thermal", "airframe", "gp", "experiment"):
         for f in sorted((Path(CONF_DIR) / group).glob("*.yaml")):

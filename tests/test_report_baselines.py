@@ -93,6 +93,7 @@ def test_crashes_count_against_and_staying_out_of_trouble_is_not_enough():
     assert timeouts == 0.0  # circling to the step cap without climbing out earns nothing
 
 
+@pytest.mark.slow  # flies whole episodes of several policies (about 3 s)
 def test_any_policy_climbing_out_more_than_crashing_beats_any_that_never_climbs_out():
     rng = np.random.default_rng(1)
     for _ in range(200):

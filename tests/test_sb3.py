@@ -101,6 +101,7 @@ def ppo_run(tmp_path_factory):
 
 
 @needs_rl
+@pytest.mark.slow  # the ppo_run fixture: a short PPO training
 def test_logs_have_the_documented_schemas(ppo_run):
     assert pq.read_schema(ppo_run / st.STEPS_FILE).equals(st.STEP_SCHEMA, check_metadata=False)
     assert pq.read_schema(ppo_run / st.EPISODES_FILE).equals(st.EPISODE_SCHEMA,
@@ -113,6 +114,7 @@ def test_logs_have_the_documented_schemas(ppo_run):
 
 
 @needs_rl
+@pytest.mark.slow  # the ppo_run fixture: a short PPO training
 def test_training_episodes_are_the_envs_episodes_of_the_trial(ppo_run):
     eps = pd.read_parquet(ppo_run / st.EPISODES_FILE)
     steps = pd.read_parquet(ppo_run / st.STEPS_FILE)
@@ -134,6 +136,7 @@ def test_training_episodes_are_the_envs_episodes_of_the_trial(ppo_run):
 
 
 @needs_rl
+@pytest.mark.slow  # the ppo_run fixture: a short PPO training
 def test_evaluations_fly_the_held_out_starts_at_the_schedule(ppo_run):
     ev = pd.read_parquet(ppo_run / EVALS_FILE)
     periodic = ev[~ev.final]
@@ -150,6 +153,7 @@ def test_evaluations_fly_the_held_out_starts_at_the_schedule(ppo_run):
 
 
 @needs_rl
+@pytest.mark.slow  # the ppo_run fixture: a short PPO training
 def test_the_final_evaluation_is_the_checkpointed_policy_flown_by_hand(ppo_run):
     """Load the final model from the checkpoint and fly held-out start 2 in a loop of our own."""
     import io
@@ -194,6 +198,7 @@ app(sys.argv[2:])
 
 
 @needs_rl
+@pytest.mark.slow  # two trainings and a killed one, about 10 s each
 @pytest.mark.parametrize("kind", ["ppo", "dqn"])
 def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path, kind):
     """The uninterrupted run is made in this process, the killed one in a child: equal logs show
@@ -240,6 +245,7 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path, kind):
 
 
 @needs_rl
+@pytest.mark.slow  # imports torch and builds both models (about 3 s)
 @pytest.mark.parametrize("kind", ["ppo", "dqn"])
 def test_an_evaluation_draws_from_no_generator(kind):
     """So evaluating every eval_every steps leaves the training run as it would be without."""
