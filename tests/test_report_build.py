@@ -200,14 +200,25 @@ def test_final_episode_table_beside_both_statistics(runs, report):
     assert row["boot_lo"] <= row["iqm"] <= row["boot_hi"]
 
 
+def test_checkpoint_share_is_blank_unless_every_run_recorded_it():
+    from soarbench.report.tables import _checkpoint_share
+
+    wall_s = np.array([10.0, 30.0])
+    both = pd.DataFrame({"checkpoint_s": [1.0, 4.0]})
+    assert _checkpoint_share(both, wall_s) == pytest.approx(5.0 / 45.0)
+    assert np.isnan(_checkpoint_share(pd.DataFrame({"checkpoint_s": [1.0, None]}), wall_s))
+    assert np.isnan(_checkpoint_share(pd.DataFrame({"other": [1, 2]}), wall_s))
+
+
 @pytest.mark.slow
 def test_compute_table_from_hand_set_wall_and_decision_times(tmp_path):
     import json
 
-    for job, wall_s in enumerate((60.0, 180.0, 90.0)):
+    for job, (wall_s, checkpoint_s) in enumerate(((60.0, 6.0), (180.0, 2.0), (90.0, 25.0))):
         path = write_run(tmp_path, "sweep_egp", job, "egp_full", job, n_episodes=4)
         rec = json.loads((path / "run.json").read_text())
-        (path / "run.json").write_text(json.dumps({**rec, "wall_s": wall_s}))
+        (path / "run.json").write_text(json.dumps({**rec, "wall_s": wall_s,
+                                                   "checkpoint_s": checkpoint_s}))
         steps = pd.read_parquet(path / "steps.parquet")
         steps["decision_ms"] = 2.0 * steps["n_obs"] + job  # known function of N
         steps.to_parquet(path / "steps.parquet", index=False)
@@ -227,6 +238,8 @@ def test_compute_table_from_hand_set_wall_and_decision_times(tmp_path):
     assert row["decision_ms_mean"] == pytest.approx(steps["decision_ms"].mean())
     # decisions' share of the wall time: total decision seconds over 330 s of wall
     assert row["decision_share"] == pytest.approx(steps["decision_ms"].sum() / 1e3 / 330.0)
+    # checkpoints' share of episodes plus checkpoints: 33 s of 330 + 33
+    assert row["checkpoint_share"] == pytest.approx(33.0 / 363.0)
     final_n = [pd.read_parquet(p)["n_obs"].iloc[-1]
                for p in sorted(tmp_path.glob("sweep_egp/*/episodes.parquet"))]
     assert row["n_obs_final_mean"] == pytest.approx(np.mean(final_n))

@@ -152,6 +152,8 @@ def test_sigkill_mid_episode_then_resume_equals_an_uninterrupted_run(tmp_path, a
     rec = st.read_json(run_dir / "run.json")
     assert rec["status"] == st.RUNNING and not st.is_alive(rec)  # dead, not stale yet
     assert rec["episodes_done"] == 1
+    checkpoint_s = rec["checkpoint_s"]  # the first episode's checkpoint write
+    assert 0 < checkpoint_s < 60
     assert sorted(p.name for p in (run_dir / "steps").iterdir()) == ["episode_0001.parquet"]
     assert "RUNNING (dead)" in cli.invoke(app, ["runs", str(killed)]).output
 
@@ -159,6 +161,7 @@ def test_sigkill_mid_episode_then_resume_equals_an_uninterrupted_run(tmp_path, a
     assert res.exit_code == 0 and "resume after episode 1" in res.output
     rec = st.read_json(run_dir / "run.json")
     assert rec["status"] == st.COMPLETED and rec["attempts"] == 2
+    assert rec["checkpoint_s"] > checkpoint_s  # the resumed attempt adds its two writes
     assert not (run_dir / "steps").exists()
     _assert_same_logs(_by_run_id(ref)[rec["run_id"]], run_dir)
 

@@ -254,8 +254,10 @@ def _write_report(out: Path, runset: RunSet, ci: str, skip_bad: bool, n_resample
     cap = ("Wall time of a trial (run records, all attempts), core time of the group, and the "
            "decision time per step: mean, median, and median over the steps with n_obs within "
            f"{100 * (1 - tables.MAX_N_FRACTION):.0f} % of the group's largest n_obs; "
-           "decision_share: the decisions' part of the wall time (the rest: env step, learning "
-           "update, logging, checkpoints). Timings depend on the machine and its load.")
+           "decision_share: the decisions' part of the episodes' time (the rest: env step and "
+           "learning update); checkpoint_share: the checkpoint writes' part of episodes plus "
+           "checkpoints (blank for runs that did not record them). Timings depend on the "
+           "machine and its load.")
     files = tables.write_table(comp, out, "compute", f"Compute. {cap}", digits=2)
     res.files += files
     sections.append(Section("Compute", cap, table=comp, files=tuple(files)))

@@ -152,13 +152,27 @@ def final_table(runset: RunSet, n_resamples: int = stats.BOOTSTRAP_RESAMPLES) ->
 MAX_N_FRACTION = 0.95  # "at the largest N": steps whose n_obs is within 5 % of the group's max
 
 
+def _checkpoint_share(runs: pd.DataFrame, wall_s: np.ndarray) -> float:
+    """Checkpoint writes over episodes plus checkpoint writes, summed over the runs; NaN unless
+    every run recorded ``checkpoint_s``."""
+    if "checkpoint_s" not in runs:
+        return np.nan
+    ck = pd.to_numeric(runs["checkpoint_s"], errors="coerce").to_numpy(dtype=float)
+    if np.isnan(ck).any() or wall_s.sum() + ck.sum() <= 0:
+        return np.nan
+    return float(ck.sum() / (wall_s.sum() + ck.sum()))
+
+
 def compute_table(runset: RunSet, group_steps: dict[str, pd.DataFrame]) -> pd.DataFrame:
     """Cost per group: wall time of a trial, core time in all, decision time overall and at the
-    largest training-set size the group reached, and the decisions' share of the wall time (the
-    rest is the env step, the learning update, logging and checkpoints).
+    largest training-set size the group reached, the decisions' share of the episodes' time (the
+    rest is the env step and the learning update), and the checkpoints' share of episodes plus
+    checkpoints.
 
     ``group_steps`` maps a group_hash to its trials' step rows (columns ``n_obs``,
-    ``decision_ms``). Wall times are the run records' ``wall_s`` (all attempts of a run).
+    ``decision_ms``). Wall times are the run records' ``wall_s`` (the episodes themselves, all
+    attempts of a run) and ``checkpoint_s`` (the checkpoint writes after them; NaN for runs
+    recorded before it was).
     """
     rows = []
     for g in runset.groups:
@@ -184,6 +198,7 @@ def compute_table(runset: RunSet, group_steps: dict[str, pd.DataFrame]) -> pd.Da
             else np.nan,
             "decision_share": float(ms.sum() / 1e3 / wall_s.sum()) if wall_s.sum() > 0
             else np.nan,
+            "checkpoint_share": _checkpoint_share(g.runs, wall_s),
         })
     return pd.DataFrame(rows)
 

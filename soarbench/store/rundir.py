@@ -117,6 +117,7 @@ class RunStore:
             git_commit=commit, git_dirty=dirty,
             versions=package_versions(), error=None, overrides=list(overrides),
             config=config_dict(cfg), wall_s=float(rec.get("wall_s", 0.0)) if episodes_done else 0.0,
+            checkpoint_s=float(rec.get("checkpoint_s") or 0.0) if episodes_done else 0.0,
         )
 
     def finish(self, status: str, error: str | None = None) -> dict[str, Any]:
@@ -274,4 +275,5 @@ class RunStore:
         created = self.record.get("created_at") if self.record else None
         self.record = {}
         self.write_record(**identity, status="INTERRUPTED", episodes_done=0, wall_s=0.0,
+                          checkpoint_s=0.0,
                           created_at=created or now_text(), error="reset by --force-run")
