@@ -10,9 +10,12 @@ of a deletion). ``relayout`` does both in place in one read and one write of the
 
 The source index must be monotone (an insertion: ``src[i] <= i``, rows done bottom-up; a
 deletion: ``src[i] >= i``, rows top-down), so no row is overwritten before it is read. A row is
-copied to a small buffer first and written back segment by segment (the runs of consecutive
-sources), which the compiler vectorises; the low-rank terms are added in the order k = 0, 1, ...
-The arithmetic per element is the plain IEEE sum ``old + L[i, 0] R[j, 0] + L[i, 1] R[j, 1] ...``.
+written segment by segment (the runs of consecutive sources), read from its source row, or from
+a copy of itself when it keeps its place (its entries then move within it); the compiler
+vectorises each run. The low-rank terms are added in the order k = 0, 1, ..., the first four in
+the same sweep. The arithmetic per element is the plain IEEE sum
+``((old + L[i, 0] R[j, 0]) + L[i, 1] R[j, 1]) + ...``, the same for any split of the terms into
+passes (a fold and a deletion in one pass give the two passes' result bit for bit).
 """
 
 from __future__ import annotations
@@ -42,41 +45,70 @@ def segments(src: np.ndarray) -> np.ndarray:
     return np.stack([starts, stops, first], axis=1)
 
 
+_SWEPT_RANK = 4  # low-rank terms added in the sweep that moves the row; the rest after it
+
+
+@njit(**_JIT)
+def _run(out, old, RT, a, b, l0, l1, l2, l3, rank):
+    """out[t] = old[t] + sum_k l_k RT[k, a + t] for t < b - a, k = 0, 1, ... in order.
+
+    On slices indexed from zero: with the offsets of the run folded into the slices the loop
+    has no negative-index checks and vectorises (twice as fast as indexing ``M[i, j + off]``).
+    """
+    w = b - a
+    if rank == 0:
+        for t in range(w):
+            out[t] = old[t]
+    elif rank == 1:
+        r0 = RT[0, a:b]
+        for t in range(w):
+            out[t] = old[t] + l0 * r0[t]
+    elif rank == 2:
+        r0, r1 = RT[0, a:b], RT[1, a:b]
+        for t in range(w):
+            out[t] = (old[t] + l0 * r0[t]) + l1 * r1[t]
+    elif rank == 3:
+        r0, r1, r2 = RT[0, a:b], RT[1, a:b], RT[2, a:b]
+        for t in range(w):
+            out[t] = ((old[t] + l0 * r0[t]) + l1 * r1[t]) + l2 * r2[t]
+    else:
+        r0, r1, r2, r3 = RT[0, a:b], RT[1, a:b], RT[2, a:b], RT[3, a:b]
+        for t in range(w):
+            out[t] = (((old[t] + l0 * r0[t]) + l1 * r1[t]) + l2 * r2[t]) + l3 * r3[t]
+
+
 @njit(**_JIT)
 def _relayout(M, n_old, src, segs, L, RT, descending):
     n_new = src.size
     rank = L.shape[1]
+    swept = min(rank, _SWEPT_RANK)
     buf = np.zeros(max(n_old, 1))
     zero = np.zeros(max(n_new, 1))
+    lk = np.zeros(_SWEPT_RANK)
     for step in range(n_new):
         i = n_new - 1 - step if descending else step
         si = src[i]
-        if si >= 0:
+        if si == i:  # the row stays: its entries move within it, so read them from a copy
             for j in range(n_old):
                 buf[j] = M[si, j]
-        l0 = L[i, 0] if rank > 0 else 0.0
-        l1 = L[i, 1] if rank > 1 else 0.0
+            old_row = buf
+        else:  # another row, not yet written (the order of the rows sees to it)
+            old_row = M[max(si, 0), :]
+        for k in range(swept):
+            lk[k] = L[i, k]
         for q in range(segs.shape[0]):
             a, b, first = segs[q, 0], segs[q, 1], segs[q, 2]
-            # the old entries of this run: buf[j + off] (a new row or column reads zeros)
+            # the old entries of this run (a new row or column reads zeros)
             if si >= 0 and first >= 0:
-                old, off = buf, first - a
+                old = old_row[first:first + (b - a)]
             else:
-                old, off = zero, 0
-            # ranks 1 and 2 (every fold and deletion of the GP) in the same sweep of the row
-            if rank == 0:
-                for j in range(a, b):
-                    M[i, j] = old[j + off]
-            elif rank == 1:
-                for j in range(a, b):
-                    M[i, j] = old[j + off] + l0 * RT[0, j]
-            else:
-                for j in range(a, b):
-                    M[i, j] = (old[j + off] + l0 * RT[0, j]) + l1 * RT[1, j]
-        for k in range(2, rank):
+                old = zero[: b - a]
+            _run(M[i, a:b], old, RT, a, b, lk[0], lk[1], lk[2], lk[3], swept)
+        for k in range(_SWEPT_RANK, rank):
             lik = L[i, k]
+            row, rk = M[i, :n_new], RT[k, :n_new]
             for j in range(n_new):
-                M[i, j] += lik * RT[k, j]
+                row[j] += lik * rk[j]
 
 
 def relayout(M: np.ndarray, n_old: int, src: np.ndarray, L: np.ndarray | None = None,
