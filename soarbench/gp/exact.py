@@ -516,14 +516,25 @@ class ExactGP:
 
     def flush(self) -> None:
         """Fold the low-rank buffer into Ki and B (when full, and before gain queries)."""
+        pending = self._fold(defer_b=False)
+        assert pending is None
+
+    def _fold(self, defer_b: bool):
+        """Fold the buffer into Ki, and into B unless ``defer_b``: then B keeps its old layout
+        and the fold of B is returned as ``(src, L, R)`` of one relayout (the new B is
+        ``B_old[src][:, src] + L R^T`` in the relayout's order of terms), for a deletion to add
+        its own terms in the same pass (``remove``). ``defer_b`` is honoured only when that
+        relayout is the fold's own arithmetic (rows move, rank within ``_FUSED_RANK``), else
+        B is folded here and None returned."""
         m = self._m
         if m == 0:
-            return
+            return None
         n, n0 = self._n, self._n0
         U = self._U[:n, :m]
         Z = U / self._s[:m]
         Y = self._b_factors(U, Z) if self._info else None
         src, perm, new_gsize = self._new_layout()
+        pending = None
         if np.array_equal(perm, np.arange(n)):  # appended at the end: no rows move
             mats = [(self._Ki, Z, U)]
             if Y is not None:
@@ -539,7 +550,9 @@ class ExactGP:
             if Y is not None:
                 mats.append((self._B, np.hstack([Y, Z])[order], np.hstack([Z, Y])[order]))
             for M, L, R in mats:
-                if L.shape[1] <= _FUSED_RANK:
+                if M is self._B and defer_b and L.shape[1] <= _FUSED_RANK:
+                    pending = (src, L, R)
+                elif L.shape[1] <= _FUSED_RANK:
                     relayout(M, n0, src, L, R)
                 else:
                     relayout(M, n0, src)
@@ -548,6 +561,7 @@ class ExactGP:
         self._gsize = new_gsize
         self._n0 = n
         self._m = 0
+        return pending
 
     # ------------------------------------------------------------------ removal
     def remove(self, i: int) -> None:
@@ -560,14 +574,15 @@ class ExactGP:
         n = self._n
         if not 0 <= i < n:
             raise IndexError(f"index {i} out of range for {n} points")
-        self.flush()
+        n0_b = self._n0  # B's size until its fold is applied
+        pending = self._fold(defer_b=self._info)  # B's fold joins the deletion's pass below
         p = int(self._slot[i])
         Ki = self._Ki[:n, :n]
         r = np.r_[0:p, p + 1:n]
         c = Ki[r, p].copy()
         d = float(Ki[p, p])
         if self._info:
-            B = self._B[:n, :n]
+            b_col = self._folded_b_column(p, pending)
             w = w_cross(self.kernel, self._X[i:i + 1], self._X[:n], self.box_lo,
                         self.box_hi)[0]
             w_col = self._to_ext(w)
@@ -576,15 +591,20 @@ class ExactGP:
             g = (w_col @ Ki)[r]  # Ki_rr W_ri (the p entry of w_col is zero)
             w_ri = w_col[r]
             wc = float(w_ri @ c)
-            q = B[r, p] - d * g - wc * c - (d * w_ii) * c  # Ki_rr W_rr c
-            cwc = float(B[p, p]) - 2.0 * d * wc - d * d * w_ii  # c^T W_rr c
+            q = b_col[r] - d * g - wc * c - (d * w_ii) * c  # Ki_rr W_rr c
+            cwc = float(b_col[p]) - 2.0 * d * wc - d * d * w_ii  # c^T W_rr c
             h = g + q / d
             cc = cwc / (d * d) - w_ii
         src = r.astype(np.int64)  # a deletion: row and column p leave
         relayout(self._Ki, n, src, (-c / d)[:, None], c[:, None])
         if self._info:
-            relayout(self._B, n, src, np.column_stack([cc * c - h, -c]),
-                     np.column_stack([c, h]))
+            L, R = np.column_stack([cc * c - h, -c]), np.column_stack([c, h])
+            if pending is None:
+                relayout(self._B, n, src, L, R)
+            else:  # fold and deletion in one pass over B: the fold's terms first, as two passes
+                src_b, Lb, Rb = pending
+                relayout(self._B, n0_b, src_b[src], np.hstack([Lb[src], L]),
+                         np.hstack([Rb[src], R]))
         alpha_i = float(self._alpha[i])
         self._gsize[self._grp[i]] -= 1
         for v in (self._X, self._y, self._alpha, self._grp, self._slot):
@@ -593,6 +613,22 @@ class ExactGP:
         slot[slot > p] -= 1
         self._alpha[:n - 1] -= (alpha_i / d) * c[slot]  # c is in the new slot order
         self._n = self._n0 = n - 1
+
+    def _folded_b_column(self, p: int, pending) -> np.ndarray:
+        """(n,) column p of B after the fold, from B's pending fold ``(src, L, R)`` (``_fold``)
+        without applying it: the old entry (0 in a new row or column) plus the terms in the
+        relayout's order, so every entry is the one the fold writes, bit for bit."""
+        n = self._n
+        if pending is None:
+            return self._B[:n, p].copy()
+        src, L, R = pending
+        col = np.zeros(n)
+        if src[p] >= 0:
+            old = src >= 0
+            col[old] = self._B[src[old], src[p]]
+        for k in range(L.shape[1]):
+            col += L[:, k] * R[p, k]
+        return col
 
     # ------------------------------------------------------------------ prediction
     def predict(self, Xs) -> tuple[np.ndarray, np.ndarray]:

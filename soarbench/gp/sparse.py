@@ -108,7 +108,7 @@ class SparseGP:
             beta -= np.einsum("ij,ij->i", KsT, KsT @ self._Q[:n, :n])
         return beta
 
-    def scores(self) -> np.ndarray:
+    def scores(self, bordered=None) -> np.ndarray:
         """(n,) deletion scores; the lowest is deleted.
 
         "loo": |alpha_i| / (K_y^-1)_ii. "eq22": the paper's eq. 22 read as Csato & Opper's score
@@ -118,7 +118,11 @@ class SparseGP:
         """
         if self.score == "eq22":
             n = self.gp.n
-            return np.abs(self.gp.alpha) / (np.diag(self._Q[:n, :n]) - self.gp.ki_diag())
+            q_diag = np.diag(self._Q[:n, :n])
+            if bordered is not None:  # Q's border not yet applied (add): its diagonal
+                u, bq = bordered
+                q_diag = np.append(q_diag[:n - 1], 0.0) + (u / bq) * u
+            return np.abs(self.gp.alpha) / (q_diag - self.gp.ki_diag())
         return np.abs(self.gp.alpha) / self.gp.ki_diag()
 
     # ------------------------------------------------------------------ learning
@@ -143,15 +147,50 @@ class SparseGP:
         if not bq >= _Q_FLOOR * sf2:
             bq = _Q_FLOOR * sf2
             self.n_q_guard += 1
-        # the bordered inverse pad(Q) + u u^T / bq, u = [q; -1], in one pass (relayout.py)
-        u = np.append(q, -1.0)[:, None]
-        relayout(self._Q, n, np.append(np.arange(n), -1), u / bq, u)
-        self._Q[n, :n] = -q / bq  # the new row as its column, bit for bit (Q stays symmetric)
+        # Q's bordered inverse pad(Q) + u u^T / bq, u = [q; -1]; with a deletion it is applied
+        # in the deletion's pass over Q (_border_and_remove_q), without one on its own
+        u = np.append(q, -1.0)
         removed = None
         if self.budget is not None and self.gp.n > self.budget:
-            removed = int(np.argmin(self.scores()))
-            self.remove(removed)
+            removed = int(np.argmin(self.scores(bordered=(u, bq))))
+        if removed is None:
+            self._border_q(n, u, bq)
+        else:
+            self.gp.remove(removed)
+            self._border_and_remove_q(n, u, bq, removed)
+            self.n_removed += 1
         return True, removed
+
+    def _border_q(self, n: int, u: np.ndarray, bq: float) -> None:
+        """Q <- pad(Q) + u u^T / bq in one pass (relayout.py), Q of n points before."""
+        relayout(self._Q, n, np.append(np.arange(n), -1), (u / bq)[:, None], u[:, None])
+        self._Q[n, :n] = -u[:n] / bq  # the new row as its column, bit for bit (Q stays symmetric)
+
+    def _bordered_column(self, n: int, u: np.ndarray, bq: float, i: int) -> np.ndarray:
+        """(n + 1,) column i of the bordered Q of ``_border_q``, entry by entry as it writes
+        them (the new point's row is its column, so its entry of column i is -q_i / bq)."""
+        col = np.zeros(n + 1)
+        if i < n:
+            col[:n] = self._Q[:n, i]
+        col += (u / bq) * u[i]
+        if i < n:
+            col[n] = -u[i] / bq
+        return col
+
+    def _border_and_remove_q(self, n: int, u: np.ndarray, bq: float, i: int) -> None:
+        """``_border_q`` then ``remove``'s downdate of point i (of the n + 1), in one pass over
+        Q: the bordered entries are old + (u_a / bq) u_b, then the downdate's term is added,
+        the order of the two passes, so the result is theirs bit for bit."""
+        col = self._bordered_column(n, u, bq, i)
+        r = np.r_[0:i, i + 1:n + 1]
+        c = col[r]
+        d = float(col[i])
+        src = np.where(r < n, r, -1)  # the new point (index n) reads nothing
+        L = np.column_stack([(u / bq)[r], -c / d])
+        R = np.column_stack([u[r], c])
+        relayout(self._Q, n, src, L, R)
+        if i < n:  # the new point's row (now n - 1) as _border_q writes it, then the downdate
+            self._Q[n - 1, :n - 1] = -u[r[:-1]] / bq + (-c[-1] / d) * c[:-1]
 
     def remove(self, i: int) -> None:
         """Delete kept point i (indices above shift down by one), O(N^2)."""
