@@ -55,6 +55,7 @@ class Workspace:
 
     def __init__(self):
         self._flat = {}
+        self.set_layout: _SetLayout | None = None  # joint_gains' index work, last structure
 
     def array(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
         """A C-contiguous array of ``shape`` carved from a buffer that only grows."""
@@ -221,6 +222,78 @@ def single_terms(kernel: SquaredExponential, box_lo, box_hi, Xs, view, ws: Works
     return ka, wa, kq
 
 
+class _SetLayout:
+    """The index work of ``joint_gains`` that depends only on the batch's structure (which
+    candidate is in which set, its distinct state and action): built once per structure and
+    reused (``Workspace.set_layout``), since a look-ahead sends the same structure every
+    decision. Every gather of the numeric part is a ``np.take`` of flat indices kept here.
+
+    - ``sigmas``: (ut, sigma (n_sig, ut)) per number of distinct states ut, each set's sorted
+      distinct states; sets with the same states share their pair terms.
+    - ``by_size``: (sets, flat indices into the (u, u) state tables, into the (q, q) action
+      tables, parts) per set size s; a part is (ut, positions among the sets, place of each
+      set's sigma in its ut batch, flat indices into the (n_sig, ut q, ut q) blocks or None
+      when each set is the whole of sigma x actions in order).
+    """
+
+    def __init__(self, set_ids: np.ndarray, n_sets: int, s_inv: np.ndarray, a_inv: np.ndarray,
+                 u: int, q: int):
+        self.key = (n_sets, u, q, set_ids.copy(), s_inv.copy(), a_inv.copy())
+        order = np.argsort(set_ids, kind="stable")
+        sizes = np.bincount(set_ids, minlength=n_sets)
+        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+        sigmas: dict[tuple, int] = {}
+        set_sigma = np.full(n_sets, -1)
+        set_local: dict[int, np.ndarray] = {}
+        for sid in np.flatnonzero(sizes).tolist():
+            rows = order[starts[sid]:starts[sid] + sizes[sid]]
+            uq, local = np.unique(s_inv[rows], return_inverse=True)
+            set_sigma[sid] = sigmas.setdefault(tuple(uq.tolist()), len(sigmas))
+            set_local[sid] = local.reshape(-1) * q + a_inv[rows]
+        sig_list = list(sigmas)
+        ut_of = np.array([len(st) for st in sig_list])
+        place = np.zeros(len(sig_list), dtype=np.int64)  # index of each sigma in its ut batch
+        self.sigmas = []
+        for ut in np.unique(ut_of).tolist():
+            ids = np.flatnonzero(ut_of == ut)
+            place[ids] = np.arange(ids.size)
+            self.sigmas.append((ut, np.array([sig_list[i] for i in ids], dtype=np.int64)))
+        self.by_size = []
+        for s in np.unique(sizes[sizes > 0]).tolist():
+            sets = np.flatnonzero(sizes == s)
+            idx = order[starts[sets][:, None] + np.arange(s)[None, :]]  # (k, s) candidate rows
+            si, ai = s_inv[idx], a_inv[idx]
+            ss = si[:, :, None] * u + si[:, None, :]
+            aa = ai[:, :, None] * q + ai[:, None, :]
+            parts = []
+            for ut in np.unique(ut_of[set_sigma[sets]]).tolist():
+                mine = np.flatnonzero(ut_of[set_sigma[sets]] == ut)
+                x = place[set_sigma[sets[mine]]]
+                li = np.stack([set_local[sid] for sid in sets[mine].tolist()])
+                if ut * q == s and np.array_equal(li, np.broadcast_to(np.arange(s), li.shape)):
+                    flat = None  # the set is all of sigma x actions, in order
+                else:
+                    w = ut * q
+                    flat = (x[:, None, None] * w + li[:, :, None]) * w + li[:, None, :]
+                parts.append((ut, mine, x, flat))
+            self.by_size.append((sets, ss, aa, parts))
+
+    def matches(self, set_ids, n_sets, s_inv, a_inv, u, q) -> bool:
+        k = self.key
+        return (k[:3] == (n_sets, u, q) and np.array_equal(k[3], set_ids)
+                and np.array_equal(k[4], s_inv) and np.array_equal(k[5], a_inv))
+
+
+def _set_layout(ws: Workspace, set_ids, n_sets: int, fb: _Batch) -> _SetLayout:
+    """The batch's ``_SetLayout``, from the workspace when the structure is the last one."""
+    q = fb.a_uq.shape[0]
+    layout = ws.set_layout
+    if layout is None or not layout.matches(set_ids, n_sets, fb.s_inv, fb.a_inv, fb.u, q):
+        layout = _SetLayout(set_ids, n_sets, fb.s_inv, fb.a_inv, fb.u, q)
+        ws.set_layout = layout
+    return layout
+
+
 def joint_gains(kernel: SquaredExponential, noise_var: float, box_lo, box_hi, Xs, set_ids,
                 n_sets: int, view, ws: Workspace) -> np.ndarray:
     """Joint gain tr((C_SS + s_n^2 I)^-1 M_SS) of every set (eq. 10), factorised."""
@@ -230,27 +303,10 @@ def joint_gains(kernel: SquaredExponential, noise_var: float, box_lo, box_hi, Xs
         return gains
     fb = _Batch(kernel, box_lo, box_hi, Xs, view, ws)
     q = fb.a_uq.shape[0]
-    order = np.argsort(set_ids, kind="stable")
-    sizes = np.bincount(set_ids, minlength=n_sets)
-    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    # each set's distinct states (sorted) and its members' places in sigma x actions; sets
-    # with the same states share their pair terms
-    sigmas: dict[tuple, int] = {}
-    set_sigma = np.full(n_sets, -1)
-    set_local: dict[int, np.ndarray] = {}
-    for sid in np.flatnonzero(sizes).tolist():
-        rows = order[starts[sid]:starts[sid] + sizes[sid]]
-        uq, local = np.unique(fb.s_inv[rows], return_inverse=True)
-        set_sigma[sid] = sigmas.setdefault(tuple(uq.tolist()), len(sigmas))
-        set_local[sid] = local.reshape(-1) * q + fb.a_inv[rows]
-    sig_list = list(sigmas)
-    ut_of = np.array([len(st) for st in sig_list])
-    place = np.zeros(len(sig_list), dtype=np.int64)  # index of each sigma within its ut batch
+    layout = _set_layout(ws, set_ids, n_sets, fb)
     blocks = {}  # ut -> (KA, WA, KQ) of shape (n_sig, ut q, ut q) over (state, action) pairs
-    for ut in np.unique(ut_of).tolist():
-        ids = np.flatnonzero(ut_of == ut)
-        place[ids] = np.arange(ids.size)
-        Ga, Gb = fb.pair_terms(np.array([sig_list[i] for i in ids], dtype=np.int64))
+    for ut, sigma in layout.sigmas:
+        Ga, Gb = fb.pair_terms(sigma)
         Ha = Ga @ fb.kap.T  # [c', x, s, t, s', a']: c contracted with kappa[a', c]
         Hb = Gb @ fb.kap.T  # [c', x, s, s', a']
 
@@ -265,25 +321,16 @@ def joint_gains(kernel: SquaredExponential, noise_var: float, box_lo, box_hi, Xs
     ss = k_and_w(fb.k_s, fb.s_uq, fb.s_uq, fb.lo_s, fb.hi_s, np.empty((fb.u, 2, fb.u)))
     aa = k_and_w(fb.k_d, fb.a_uq, fb.a_uq, fb.lo_d, fb.hi_d, np.empty((q, 2, q)))
     KSS, WSS, KAA, WAA = ss[:, 0], ss[:, 1], aa[:, 0], aa[:, 1]
-    for s in np.unique(sizes[sizes > 0]).tolist():
-        sets = np.flatnonzero(sizes == s)
-        idx = order[starts[sets][:, None] + np.arange(s)[None, :]]  # (k, s) candidate rows
-        si, ai = fb.s_inv[idx], fb.a_inv[idx]
-        Kss = KSS[si[:, :, None], si[:, None, :]] * KAA[ai[:, :, None], ai[:, None, :]]
-        Wss = WSS[si[:, :, None], si[:, None, :]] * WAA[ai[:, :, None], ai[:, None, :]]
+    for sets, si, ai, parts in layout.by_size:
+        s = si.shape[1]
+        Kss = np.take(KSS, si) * np.take(KAA, ai)
+        Wss = np.take(WSS, si) * np.take(WAA, ai)
         KA = np.empty((sets.size, s, s))
         WA = np.empty_like(KA)
         KQ = np.empty_like(KA)
-        for ut in np.unique(ut_of[set_sigma[sets]]).tolist():
-            mine = np.flatnonzero(ut_of[set_sigma[sets]] == ut)
-            x = place[set_sigma[sets[mine]]]
-            li = np.stack([set_local[sid] for sid in sets[mine].tolist()])
-            rows_, cols_ = li[:, :, None], li[:, None, :]
+        for ut, mine, x, flat in parts:
             for out, full in zip((KA, WA, KQ), blocks[ut], strict=True):
-                if ut * q == s and np.array_equal(li, np.broadcast_to(np.arange(s), li.shape)):
-                    out[mine] = full[x]  # the set is all of sigma x actions, in order
-                else:
-                    out[mine] = full[x[:, None, None], rows_, cols_]
+                out[mine] = full[x] if flat is None else np.take(full, flat)
         C = Kss - KA
         M = Wss - WA - WA.transpose(0, 2, 1) + KQ
         C = 0.5 * (C + C.transpose(0, 2, 1))
