@@ -57,8 +57,11 @@ def write_report(out_dir: pathlib.Path, name: str, lines: list[str]) -> str:
     return text
 
 
-def run_from_command_line(main) -> None:
-    """``python benchmarks/bench_X.py [OUT_DIR] [--quick]``: call ``main(out_dir, quick=...)``."""
+def run_from_command_line(main, flags: tuple[str, ...] = ()) -> None:
+    """``python benchmarks/bench_X.py [OUT_DIR] [--quick] [--FLAG ...]``: call
+    ``main(out_dir, quick=..., flag=...)``, each of ``flags`` (``"--sparse-only"``) a keyword
+    (``sparse_only``) set when present."""
     argv = sys.argv[1:]
     args = [a for a in argv if not a.startswith("--")]
-    main(pathlib.Path(args[0] if args else "bench_results"), quick="--quick" in argv)
+    extra = {f.lstrip("-").replace("-", "_"): f in argv for f in flags}
+    main(pathlib.Path(args[0] if args else "bench_results"), quick="--quick" in argv, **extra)

@@ -1,6 +1,7 @@
 """Floors benchmark: each hot path of the learners against its own floor, measured in one run.
 
-Usage: ``python -m benchmarks.bench_floors [OUT_DIR] [--quick]``; writes ``OUT_DIR/floors.md``.
+Usage: ``python -m benchmarks.bench_floors [OUT_DIR] [--quick] [--sparse-only]``; writes
+``OUT_DIR/floors.md`` (``--sparse-only``: the two sparse_egp rows alone, no memory section).
 One BLAS thread, medians, every floor timed in the same run as what it bounds (ratios are the
 numbers to read on a loaded machine; absolute times move with the load).
 
@@ -256,7 +257,7 @@ def memory_rows(N: int, budget: int, rng) -> list[dict]:
     return rows
 
 
-def main(out_dir: pathlib.Path, quick: bool = False) -> str:
+def main(out_dir: pathlib.Path, quick: bool = False, sparse_only: bool = False) -> str:
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(2015)
@@ -264,12 +265,13 @@ def main(out_dir: pathlib.Path, quick: bool = False) -> str:
     budget = 300 if quick else 1000
     reps = 3 if quick else 7
     with threadpool_limits(limits=1):  # one BLAS thread, as each sweep job runs
-        rows = [r for N in sizes for r in exact_rows(N, reps, rng)]
+        rows = [] if sparse_only else [r for N in sizes for r in exact_rows(N, reps, rng)]
         rows += sparse_rows(budget, reps, rng)
-        mem = memory_rows(sizes[-1], budget, rng)
+        mem = [] if sparse_only else memory_rows(sizes[-1], budget, rng)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     lines = [
-        "# Floors benchmark" + (" (quick)" if quick else ""),
+        "# Floors benchmark" + (" (quick)" if quick else "") + (
+            " (sparse_egp rows only)" if sparse_only else ""),
         "",
         f"Medians of {reps} pairs (one floor call, one measured call), one BLAS thread; "
         "`measured / floor` is the median of the",
@@ -289,6 +291,9 @@ def main(out_dir: pathlib.Path, quick: bool = False) -> str:
             f"| {r['what']} | {r['N']} | {r['floor']} | {1e3 * r['floor_s']:.1f} | "
             f"{1e3 * r['time_s']:.1f} | {r['ratio']:.2f} | "
             f"{1e3 * r['bound_s']:.1f} | {r['time_s'] / r['bound_s']:.2f} |")
+    if not mem:  # --sparse-only
+        lines.append("")
+        return write_report(out_dir, "floors.md", lines)
     lines += [
         "",
         "## Memory and checkpoints",
@@ -311,4 +316,4 @@ def main(out_dir: pathlib.Path, quick: bool = False) -> str:
 
 
 if __name__ == "__main__":
-    run_from_command_line(main)
+    run_from_command_line(main, flags=("--sparse-only",))
