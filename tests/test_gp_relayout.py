@@ -28,11 +28,14 @@ CASES = {
     "delete inside": (7, np.r_[0:3, 4:7]),
     "delete first": (6, np.r_[1:6]),
     "delete last": (6, np.r_[0:5]),
+    # a fold and a deletion in one pass (sparse GP): every source on one side of its row
+    "insert, then delete below": (7, np.r_[0:2, -1, 2:4, 5:7]),
+    "delete, then insert below": (7, np.r_[0:2, 3:5, -1, 5:7]),
 }
 
 
 @pytest.mark.parametrize("case", CASES)
-@pytest.mark.parametrize("rank", [0, 1, 2, 4])
+@pytest.mark.parametrize("rank", [0, 1, 2, 3, 4, 6])  # four in the sweep, the rest after
 def test_relayout_equals_gather_plus_outer_products_bit_for_bit(case, rank):
     n_old, src = CASES[case]
     rng = np.random.default_rng(rank)

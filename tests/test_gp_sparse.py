@@ -137,3 +137,41 @@ def test_eq22_score_deletes_by_the_papers_formula_from_dense_inverses():
     assert removed_count > 10
     with pytest.raises(ValueError, match="'loo' or 'eq22'"):
         SparseGP(kernel(), SN2, LO, HI, score="kl")
+
+
+@pytest.mark.parametrize("score", ["loo", "eq22"])
+def test_admission_with_deletion_in_shared_passes_equals_fold_border_then_delete(score):
+    """An admission that deletes folds K_y^-1, B and borders Q in the deletion's passes: bit for
+    bit the state of the separate steps (border, fold, then remove), on a grouped GP that keeps
+    B, for a deletion of the new point, of an older one, and a new point at the end of the
+    slots (whose fold moves no rows)."""
+    rng = np.random.default_rng(6)
+    k3 = SquaredExponential([1.0, 0.8, 1.0], SF2, [None, 2 * np.pi, None])
+    lo3, hi3 = np.r_[LO, -1.0], np.r_[HI, 1.0]
+
+    def draw3(n):
+        return np.column_stack([draw(rng, n) * [4.0, 1.0], rng.integers(-1, 2, n)])
+
+    sp = SparseGP(k3, SN2, lo3, hi3, budget=25, beta_tol=1e-6, score=score, flush_every=32)
+    sp.group_by((2,))
+    sp.information_gain(draw3(2))  # B kept from here on
+    for x in draw3(25):
+        sp.add(x, rng.standard_normal())
+    cases = set()
+    for x in draw3(60):
+        y = rng.standard_normal()
+        twin = SparseGP.from_state_dict(sp.state_dict())
+        twin.budget = None  # the separate steps: border and buffer, fold, then remove
+        n = sp.n
+        ok, removed = sp.add(x, y)
+        if not ok:
+            continue
+        assert twin.add(x, y) == (True, None)
+        at_end = twin.gp._grp[twin.n - 1] == max(twin.gp._group_index.values())
+        twin.gp.flush()
+        twin.remove(removed)
+        twin.budget = sp.budget
+        for key, arr in twin.state_dict().items():
+            assert np.array_equal(arr, sp.state_dict()[key], equal_nan=arr.dtype.kind == "f"), key
+        cases.add(("new" if removed == n else "old", bool(at_end)))
+    assert {c[0] for c in cases} == {"new", "old"} and {c[1] for c in cases} == {True, False}
