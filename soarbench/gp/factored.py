@@ -51,7 +51,8 @@ __all__ = ["Workspace", "batch_structure", "factor_split", "joint_gains", "singl
 
 
 class Workspace:
-    """Buffers reused across calls: the products P (u, 2, g, n) and the tables (u, 2, n)."""
+    """Buffers reused across calls: the products P (u, 2, g, n), the tables (u, 2, n) and the
+    pair terms of ``_Batch.pair_terms``, and the last batch's ``_SetLayout``."""
 
     def __init__(self):
         self._flat = {}
@@ -184,13 +185,17 @@ class _Batch:
         Ts = Ts.reshape(n_sig, ut * 2, n)
         Pa = Pa.reshape(n_sig, ut * g, n)
         Pb = Pb.reshape(n_sig, ut * g, n)
-        Ga = np.zeros((g, n_sig, 2 * ut, g * ut))
-        Gb = np.zeros((g, n_sig, ut, g * ut))
+        # workspace buffers, each written whole below (an empty group's block set to zero)
+        Ga = self.ws.array(f"pairs_a{ut}", (g, n_sig, 2 * ut, g * ut))
+        Gb = self.ws.array(f"pairs_b{ut}", (g, n_sig, ut, g * ut))
         for c in range(g):
             a, b = self.bounds[c], self.bounds[c + 1]
             if b > a:
                 np.matmul(Ts[:, :, a:b], Pa[:, :, a:b].transpose(0, 2, 1), out=Ga[c])
                 np.matmul(Kt[:, :, a:b], Pb[:, :, a:b].transpose(0, 2, 1), out=Gb[c])
+            else:
+                Ga[c] = 0.0
+                Gb[c] = 0.0
         # columns are (s', c): the products' row order is state-major
         Ga = Ga.reshape(g, n_sig, ut, 2, ut, g)
         Gb = Gb.reshape(g, n_sig, ut, ut, g)
