@@ -281,12 +281,30 @@ class _SetLayout:
                     w = ut * q
                     flat = (x[:, None, None] * w + li[:, :, None]) * w + li[:, None, :]
                 parts.append((ut, mine, x, flat))
-            self.by_size.append((sets, ss, aa, parts))
+            self.by_size.append((sets, ss, aa, parts, self._whole(sets.size, parts)))
+
+    def _whole(self, k: int, parts):
+        """(ut, slice of the ut batch, the sets' sigmas (k, ut)) when each of the k sets of a
+        size is all of its sigma x actions in order and the sigmas are a run of their ut batch
+        (the look-ahead's levels 1 and 2): its blocks are then a slice of the batch's blocks
+        and its prior blocks Kronecker products, no gathers. Else None."""
+        if len(parts) != 1:
+            return None
+        ut, _, x, flat = parts[0]
+        if flat is not None or not np.array_equal(x, np.arange(x[0], x[0] + k)):
+            return None
+        run = slice(int(x[0]), int(x[0]) + k)
+        return ut, run, dict(self.sigmas)[ut][run]
 
     def matches(self, set_ids, n_sets, s_inv, a_inv, u, q) -> bool:
         k = self.key
         return (k[:3] == (n_sets, u, q) and np.array_equal(k[3], set_ids)
                 and np.array_equal(k[4], s_inv) and np.array_equal(k[5], a_inv))
+
+
+def _kron_rows(S: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """(k, ut, q, ut, q) products S[k, s, s'] A[a, a'] (a Kronecker product per k)."""
+    return S[:, :, None, :, None] * A[None, None, :, None, :]
 
 
 def _set_layout(ws: Workspace, set_ids, n_sets: int, fb: _Batch) -> _SetLayout:
@@ -326,18 +344,27 @@ def joint_gains(kernel: SquaredExponential, noise_var: float, box_lo, box_hi, Xs
     ss = k_and_w(fb.k_s, fb.s_uq, fb.s_uq, fb.lo_s, fb.hi_s, np.empty((fb.u, 2, fb.u)))
     aa = k_and_w(fb.k_d, fb.a_uq, fb.a_uq, fb.lo_d, fb.hi_d, np.empty((q, 2, q)))
     KSS, WSS, KAA, WAA = ss[:, 0], ss[:, 1], aa[:, 0], aa[:, 1]
-    for sets, si, ai, parts in layout.by_size:
+    for sets, si, ai, parts, whole in layout.by_size:
         s = si.shape[1]
-        Kss = np.take(KSS, si) * np.take(KAA, ai)
-        Wss = np.take(WSS, si) * np.take(WAA, ai)
-        KA = np.empty((sets.size, s, s))
-        WA = np.empty_like(KA)
-        KQ = np.empty_like(KA)
-        for ut, mine, x, flat in parts:
-            for out, full in zip((KA, WA, KQ), blocks[ut], strict=True):
-                out[mine] = full[x] if flat is None else np.take(full, flat)
+        if whole is not None:  # products KSS[s, s'] KAA[a, a'] without gathers (_whole)
+            ut, run, st = whole
+            k = st.shape[0]
+            Kss = _kron_rows(KSS[st[:, :, None], st[:, None, :]], KAA).reshape(k, s, s)
+            Wss = _kron_rows(WSS[st[:, :, None], st[:, None, :]], WAA).reshape(k, s, s)
+            KA, WA, KQ = (full[run] for full in blocks[ut])
+        else:
+            Kss = np.take(KSS, si) * np.take(KAA, ai)
+            Wss = np.take(WSS, si) * np.take(WAA, ai)
+            KA = np.empty((sets.size, s, s))
+            WA = np.empty_like(KA)
+            KQ = np.empty_like(KA)
+            for ut, mine, x, flat in parts:
+                for out, full in zip((KA, WA, KQ), blocks[ut], strict=True):
+                    out[mine] = full[x] if flat is None else np.take(full, flat)
         C = Kss - KA
-        M = Wss - WA - WA.transpose(0, 2, 1) + KQ
+        M = Wss - WA  # (Wss - WA) - WA^T + KQ, in that order, without temporaries
+        M -= WA.transpose(0, 2, 1)
+        M += KQ
         C = 0.5 * (C + C.transpose(0, 2, 1))
         M = 0.5 * (M + M.transpose(0, 2, 1))
         C[:, np.arange(s), np.arange(s)] += noise_var
