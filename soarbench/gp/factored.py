@@ -54,8 +54,8 @@ class Workspace:
     """Buffers reused across calls: the products P (u, 2, g, n), the tables (u, 2, n) and the
     pair terms of ``_Batch.pair_terms``, and the last batch's ``_SetLayout``."""
 
-    def __init__(self):
-        self._flat = {}
+    def __init__(self) -> None:
+        self._flat: dict[str, np.ndarray] = {}
         self.set_layout: _SetLayout | None = None  # joint_gains' index work, last structure
 
     def array(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
