@@ -570,6 +570,10 @@ class ExactGP:
         ``K_y^-1`` of the rest is ``Ki_rr - c c^T / d`` (c = Ki[r, i], d = Ki[i, i]); B and alpha
         follow in closed form, with one GEMV for ``g = Ki_rr W_ri`` (the W column of point i
         is computed afresh: O(N) box integrals).
+
+        A buffer is folded first; B's fold then shares the deletion's pass over B (its terms
+        added first, so the result is the two passes' bit for bit). Ki is folded on its own:
+        ``g`` is a GEMV with the folded Ki, whose summation order no fused pass reproduces.
         """
         n = self._n
         if not 0 <= i < n:

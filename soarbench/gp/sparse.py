@@ -19,6 +19,12 @@ An ``ExactGP`` over the BV set (so each kept point keeps its own target and ever
 exact GP works unchanged) plus the noise-free inverse ``Q = K^-1`` for the novelty test, bordered on
 admission and downdated on deletion, both O(N^2). ``Q``'s Schur complement is floored at
 ``1e-10 sigma_f^2`` (only reachable with ``beta_tol`` near zero; counted in ``n_q_guard``).
+
+### An admission that deletes (a full set)
+The deletion is chosen before Q is bordered, so Q's border and downdate are one pass over Q, and
+the exact GP folds its buffer into B in the deletion's pass over B (``ExactGP.remove``): four
+passes over the N x N arrays instead of six, each entry computed as the separate steps compute it
+(relayout.py), so the state is theirs bit for bit (tests/test_gp_sparse.py).
 """
 
 from __future__ import annotations
