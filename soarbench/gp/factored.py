@@ -51,10 +51,12 @@ __all__ = ["Workspace", "batch_structure", "factor_split", "joint_gains", "singl
 
 
 class Workspace:
-    """Buffers reused across calls: the products P (u, 2, g, n) and the tables (u, 2, n)."""
+    """Buffers reused across calls: the products P (u, 2, g, n), the tables (u, 2, n) and the
+    pair terms of ``_Batch.pair_terms``, and the last batch's ``_SetLayout``."""
 
-    def __init__(self):
-        self._flat = {}
+    def __init__(self) -> None:
+        self._flat: dict[str, np.ndarray] = {}
+        self.set_layout: _SetLayout | None = None  # joint_gains' index work, last structure
 
     def array(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
         """A C-contiguous array of ``shape`` carved from a buffer that only grows."""
@@ -183,13 +185,17 @@ class _Batch:
         Ts = Ts.reshape(n_sig, ut * 2, n)
         Pa = Pa.reshape(n_sig, ut * g, n)
         Pb = Pb.reshape(n_sig, ut * g, n)
-        Ga = np.zeros((g, n_sig, 2 * ut, g * ut))
-        Gb = np.zeros((g, n_sig, ut, g * ut))
+        # workspace buffers, each written whole below (an empty group's block set to zero)
+        Ga = self.ws.array(f"pairs_a{ut}", (g, n_sig, 2 * ut, g * ut))
+        Gb = self.ws.array(f"pairs_b{ut}", (g, n_sig, ut, g * ut))
         for c in range(g):
             a, b = self.bounds[c], self.bounds[c + 1]
             if b > a:
                 np.matmul(Ts[:, :, a:b], Pa[:, :, a:b].transpose(0, 2, 1), out=Ga[c])
                 np.matmul(Kt[:, :, a:b], Pb[:, :, a:b].transpose(0, 2, 1), out=Gb[c])
+            else:
+                Ga[c] = 0.0
+                Gb[c] = 0.0
         # columns are (s', c): the products' row order is state-major
         Ga = Ga.reshape(g, n_sig, ut, 2, ut, g)
         Gb = Gb.reshape(g, n_sig, ut, ut, g)
@@ -221,6 +227,96 @@ def single_terms(kernel: SquaredExponential, box_lo, box_hi, Xs, view, ws: Works
     return ka, wa, kq
 
 
+class _SetLayout:
+    """The index work of ``joint_gains`` that depends only on the batch's structure (which
+    candidate is in which set, its distinct state and action): built once per structure and
+    reused (``Workspace.set_layout``), since a look-ahead sends the same structure every
+    decision. Every gather of the numeric part is a ``np.take`` of flat indices kept here.
+
+    - ``sigmas``: (ut, sigma (n_sig, ut)) per number of distinct states ut, each set's sorted
+      distinct states; sets with the same states share their pair terms.
+    - ``by_size``: (sets, flat indices into the (u, u) state tables, into the (q, q) action
+      tables, parts) per set size s; a part is (ut, positions among the sets, place of each
+      set's sigma in its ut batch, flat indices into the (n_sig, ut q, ut q) blocks or None
+      when each set is the whole of sigma x actions in order).
+    """
+
+    def __init__(self, set_ids: np.ndarray, n_sets: int, s_inv: np.ndarray, a_inv: np.ndarray,
+                 u: int, q: int):
+        self.key = (n_sets, u, q, set_ids.copy(), s_inv.copy(), a_inv.copy())
+        order = np.argsort(set_ids, kind="stable")
+        sizes = np.bincount(set_ids, minlength=n_sets)
+        starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+        sigmas: dict[tuple, int] = {}
+        set_sigma = np.full(n_sets, -1)
+        set_local: dict[int, np.ndarray] = {}
+        for sid in np.flatnonzero(sizes).tolist():
+            rows = order[starts[sid]:starts[sid] + sizes[sid]]
+            uq, local = np.unique(s_inv[rows], return_inverse=True)
+            set_sigma[sid] = sigmas.setdefault(tuple(uq.tolist()), len(sigmas))
+            set_local[sid] = local.reshape(-1) * q + a_inv[rows]
+        sig_list = list(sigmas)
+        ut_of = np.array([len(st) for st in sig_list])
+        place = np.zeros(len(sig_list), dtype=np.int64)  # index of each sigma in its ut batch
+        self.sigmas = []
+        for ut in np.unique(ut_of).tolist():
+            ids = np.flatnonzero(ut_of == ut)
+            place[ids] = np.arange(ids.size)
+            self.sigmas.append((ut, np.array([sig_list[i] for i in ids], dtype=np.int64)))
+        self.by_size = []
+        for s in np.unique(sizes[sizes > 0]).tolist():
+            sets = np.flatnonzero(sizes == s)
+            idx = order[starts[sets][:, None] + np.arange(s)[None, :]]  # (k, s) candidate rows
+            si, ai = s_inv[idx], a_inv[idx]
+            ss = si[:, :, None] * u + si[:, None, :]
+            aa = ai[:, :, None] * q + ai[:, None, :]
+            parts = []
+            for ut in np.unique(ut_of[set_sigma[sets]]).tolist():
+                mine = np.flatnonzero(ut_of[set_sigma[sets]] == ut)
+                x = place[set_sigma[sets[mine]]]
+                li = np.stack([set_local[sid] for sid in sets[mine].tolist()])
+                if ut * q == s and np.array_equal(li, np.broadcast_to(np.arange(s), li.shape)):
+                    flat = None  # the set is all of sigma x actions, in order
+                else:
+                    w = ut * q
+                    flat = (x[:, None, None] * w + li[:, :, None]) * w + li[:, None, :]
+                parts.append((ut, mine, x, flat))
+            self.by_size.append((sets, ss, aa, parts, self._whole(sets.size, parts)))
+
+    def _whole(self, k: int, parts):
+        """(ut, slice of the ut batch, the sets' sigmas (k, ut)) when each of the k sets of a
+        size is all of its sigma x actions in order and the sigmas are a run of their ut batch
+        (the look-ahead's levels 1 and 2): its blocks are then a slice of the batch's blocks
+        and its prior blocks Kronecker products, no gathers. Else None."""
+        if len(parts) != 1:
+            return None
+        ut, _, x, flat = parts[0]
+        if flat is not None or not np.array_equal(x, np.arange(x[0], x[0] + k)):
+            return None
+        run = slice(int(x[0]), int(x[0]) + k)
+        return ut, run, dict(self.sigmas)[ut][run]
+
+    def matches(self, set_ids, n_sets, s_inv, a_inv, u, q) -> bool:
+        k = self.key
+        return (k[:3] == (n_sets, u, q) and np.array_equal(k[3], set_ids)
+                and np.array_equal(k[4], s_inv) and np.array_equal(k[5], a_inv))
+
+
+def _kron_rows(S: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """(k, ut, q, ut, q) products S[k, s, s'] A[a, a'] (a Kronecker product per k)."""
+    return S[:, :, None, :, None] * A[None, None, :, None, :]
+
+
+def _set_layout(ws: Workspace, set_ids, n_sets: int, fb: _Batch) -> _SetLayout:
+    """The batch's ``_SetLayout``, from the workspace when the structure is the last one."""
+    q = fb.a_uq.shape[0]
+    layout = ws.set_layout
+    if layout is None or not layout.matches(set_ids, n_sets, fb.s_inv, fb.a_inv, fb.u, q):
+        layout = _SetLayout(set_ids, n_sets, fb.s_inv, fb.a_inv, fb.u, q)
+        ws.set_layout = layout
+    return layout
+
+
 def joint_gains(kernel: SquaredExponential, noise_var: float, box_lo, box_hi, Xs, set_ids,
                 n_sets: int, view, ws: Workspace) -> np.ndarray:
     """Joint gain tr((C_SS + s_n^2 I)^-1 M_SS) of every set (eq. 10), factorised."""
@@ -230,27 +326,10 @@ def joint_gains(kernel: SquaredExponential, noise_var: float, box_lo, box_hi, Xs
         return gains
     fb = _Batch(kernel, box_lo, box_hi, Xs, view, ws)
     q = fb.a_uq.shape[0]
-    order = np.argsort(set_ids, kind="stable")
-    sizes = np.bincount(set_ids, minlength=n_sets)
-    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    # each set's distinct states (sorted) and its members' places in sigma x actions; sets
-    # with the same states share their pair terms
-    sigmas: dict[tuple, int] = {}
-    set_sigma = np.full(n_sets, -1)
-    set_local: dict[int, np.ndarray] = {}
-    for sid in np.flatnonzero(sizes).tolist():
-        rows = order[starts[sid]:starts[sid] + sizes[sid]]
-        uq, local = np.unique(fb.s_inv[rows], return_inverse=True)
-        set_sigma[sid] = sigmas.setdefault(tuple(uq.tolist()), len(sigmas))
-        set_local[sid] = local.reshape(-1) * q + fb.a_inv[rows]
-    sig_list = list(sigmas)
-    ut_of = np.array([len(st) for st in sig_list])
-    place = np.zeros(len(sig_list), dtype=np.int64)  # index of each sigma within its ut batch
+    layout = _set_layout(ws, set_ids, n_sets, fb)
     blocks = {}  # ut -> (KA, WA, KQ) of shape (n_sig, ut q, ut q) over (state, action) pairs
-    for ut in np.unique(ut_of).tolist():
-        ids = np.flatnonzero(ut_of == ut)
-        place[ids] = np.arange(ids.size)
-        Ga, Gb = fb.pair_terms(np.array([sig_list[i] for i in ids], dtype=np.int64))
+    for ut, sigma in layout.sigmas:
+        Ga, Gb = fb.pair_terms(sigma)
         Ha = Ga @ fb.kap.T  # [c', x, s, t, s', a']: c contracted with kappa[a', c]
         Hb = Gb @ fb.kap.T  # [c', x, s, s', a']
 
@@ -265,27 +344,27 @@ def joint_gains(kernel: SquaredExponential, noise_var: float, box_lo, box_hi, Xs
     ss = k_and_w(fb.k_s, fb.s_uq, fb.s_uq, fb.lo_s, fb.hi_s, np.empty((fb.u, 2, fb.u)))
     aa = k_and_w(fb.k_d, fb.a_uq, fb.a_uq, fb.lo_d, fb.hi_d, np.empty((q, 2, q)))
     KSS, WSS, KAA, WAA = ss[:, 0], ss[:, 1], aa[:, 0], aa[:, 1]
-    for s in np.unique(sizes[sizes > 0]).tolist():
-        sets = np.flatnonzero(sizes == s)
-        idx = order[starts[sets][:, None] + np.arange(s)[None, :]]  # (k, s) candidate rows
-        si, ai = fb.s_inv[idx], fb.a_inv[idx]
-        Kss = KSS[si[:, :, None], si[:, None, :]] * KAA[ai[:, :, None], ai[:, None, :]]
-        Wss = WSS[si[:, :, None], si[:, None, :]] * WAA[ai[:, :, None], ai[:, None, :]]
-        KA = np.empty((sets.size, s, s))
-        WA = np.empty_like(KA)
-        KQ = np.empty_like(KA)
-        for ut in np.unique(ut_of[set_sigma[sets]]).tolist():
-            mine = np.flatnonzero(ut_of[set_sigma[sets]] == ut)
-            x = place[set_sigma[sets[mine]]]
-            li = np.stack([set_local[sid] for sid in sets[mine].tolist()])
-            rows_, cols_ = li[:, :, None], li[:, None, :]
-            for out, full in zip((KA, WA, KQ), blocks[ut], strict=True):
-                if ut * q == s and np.array_equal(li, np.broadcast_to(np.arange(s), li.shape)):
-                    out[mine] = full[x]  # the set is all of sigma x actions, in order
-                else:
-                    out[mine] = full[x[:, None, None], rows_, cols_]
+    for sets, si, ai, parts, whole in layout.by_size:
+        s = si.shape[1]
+        if whole is not None:  # products KSS[s, s'] KAA[a, a'] without gathers (_whole)
+            ut, run, st = whole
+            k = st.shape[0]
+            Kss = _kron_rows(KSS[st[:, :, None], st[:, None, :]], KAA).reshape(k, s, s)
+            Wss = _kron_rows(WSS[st[:, :, None], st[:, None, :]], WAA).reshape(k, s, s)
+            KA, WA, KQ = (full[run] for full in blocks[ut])
+        else:
+            Kss = np.take(KSS, si) * np.take(KAA, ai)
+            Wss = np.take(WSS, si) * np.take(WAA, ai)
+            KA = np.empty((sets.size, s, s))
+            WA = np.empty_like(KA)
+            KQ = np.empty_like(KA)
+            for ut, mine, x, flat in parts:
+                for out, full in zip((KA, WA, KQ), blocks[ut], strict=True):
+                    out[mine] = full[x] if flat is None else np.take(full, flat)
         C = Kss - KA
-        M = Wss - WA - WA.transpose(0, 2, 1) + KQ
+        M = Wss - WA  # (Wss - WA) - WA^T + KQ, in that order, without temporaries
+        M -= WA.transpose(0, 2, 1)
+        M += KQ
         C = 0.5 * (C + C.transpose(0, 2, 1))
         M = 0.5 * (M + M.transpose(0, 2, 1))
         C[:, np.arange(s), np.arange(s)] += noise_var
