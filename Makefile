@@ -67,13 +67,15 @@ headline: install
 	$(BIN)/soarbench report $(REPRO_RUNS) --out $(HEADLINE_OUT)
 
 # The fair test's headline, protocol (b) (docs/tuning/fair_test.md): each learner at the settings
-# its own equal-budget search chose under gp=round4, 20 trials each, paired by seed in the report's
-# claims rows. About 25 min on 2 cores.
+# its own equal-budget search chose under gp=round4 (alpha and gamma pinned: the defaults moved to
+# protocol (a)'s since), 20 trials each, paired by seed in the report's claims rows. About 25 min
+# on 2 cores.
 FAIR_RUNS ?= runs/fair/b
 FAIR_OUT  ?= docs/results/fair_b
 fair-headline: install
-	$(BIN)/soarbench train agent=egp_full gp=round4 seed=0..19 runs_dir=$(FAIR_RUNS)
-	$(BIN)/soarbench train agent=epsilon_greedy gp=round4 agent.alpha=0.8 \
+	$(BIN)/soarbench train agent=egp_full gp=round4 agent.alpha=0.5 agent.gamma=0.9 seed=0..19 \
+	  runs_dir=$(FAIR_RUNS)
+	$(BIN)/soarbench train agent=epsilon_greedy gp=round4 agent.alpha=0.8 agent.gamma=0.9 \
 	  gp.noise_var=2930.1585969019425 seed=0..19 runs_dir=$(FAIR_RUNS)
 	$(BIN)/soarbench report $(FAIR_RUNS) --out $(FAIR_OUT)
 

@@ -104,13 +104,14 @@ class GPConfig:
     """Gaussian-process value function (paper section 3, eq. 8)."""
 
     # The defaults are the starting guesses of the initial run (gp=default; DECISION). The
-    # protocol's set is gp=fitted (conf/gp/fitted.yaml, fitted offline as paper 3.1, with its
-    # provenance: docs/tuning); `soarbench fit-hypers` writes new sets there.
+    # protocol's set is gp=tuned (conf/gp/tuned.yaml: the last round of paper 3.1's fixed-point
+    # fit, conf/gp/round4.yaml, with the noise the fair test tuned; docs/tuning/fair_test.md);
+    # gp=fitted is the earlier protocol's. `soarbench fit-hypers` writes new sets there.
     name: str = "default"  # label of the hyperparameter set (and where it came from)
     # order: r_therm (m), psi_therm (rad), V_a (m/s), roll_cmd, pitch_cmd
     length_scales: list[float] = field(default_factory=lambda: [25.0, 0.8, 3.0, 0.8, 0.8])
     signal_var: float = 1.0e6  # sigma_f^2 in (J/kg)^2
-    noise_var: float = 900.0  # sigma_n^2 in (J/kg)^2 (gp=fitted raises it: see its comments)
+    noise_var: float = 900.0  # sigma_n^2 in (J/kg)^2 (gp=tuned: 10 x its fit; see its comments)
     prior_mean: float = added_later(neutral=0.0)  # m0 in J/kg: the GP models y - m0 and Qbar
     # adds m0 back (DECISION; 0 is Algorithm 1 line 1, an optimistic prior where Q is negative)
     box_lo: list[float] | None = added_later(neutral=None)  # lower corner of eq. 9's integration
@@ -147,9 +148,11 @@ class AgentConfig:
     selection: str = "energy"  # "energy" (w_e, eqs. 17-19), "time" (w_t, eq. 15) or "epsilon"
     rollout: str = "full"  # "full" (eq. 12), "greedy" (eq. 20) or "none"
     gp_kind: str = "exact"  # "exact" or "sparse" (Csato-Opper, section 6.2)
-    alpha: float = 0.5  # SARSA step size (DECISION: docs/tuning, sweeps under gp=fitted)
-    gamma: float = 0.9  # discount (DECISION: docs/tuning)
-    lam: float = 0.8  # trace decay lambda (DECISION: docs/tuning)
+    # alpha, gamma, lam shared by all learners: protocol (a) of the fair test, the best mean rank
+    # over the five learners' equal-budget searches (DECISION: docs/tuning/fair_test.md)
+    alpha: float = 0.8  # SARSA step size (DECISION; 0.5 before the fair test)
+    gamma: float = 0.97  # discount (DECISION; 0.9 before the fair test)
+    lam: float = 0.8  # trace decay lambda (DECISION)
     epsilon: float = 0.01  # epsilon-greedy exploration rate (paper 8)
     tau_steps: float = 100.0  # time-weight constant tau (eq. 15)
     time_clock: str = "episode"  # w_t clock: "episode" (restarts) or "trial" (DECISION)

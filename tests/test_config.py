@@ -58,7 +58,9 @@ def test_defaults_are_the_paper_protocol(compose_cfg):
 
 # Run ids of the protocol's seeds 0-1, as recorded by `soarbench train seed=0..1 agent=...` at
 # commit d35c459, before the agent YAMLs were cut down to their differences from the schema: the
-# resolved configs, and so every run's identity, must not move.
+# resolved configs, and so every run's identity, must not move. The fair test changed the
+# defaults since (values, so ids, move); the earlier protocol is these overrides.
+EARLIER_PROTOCOL = ("gp=fitted", "agent.alpha=0.5", "agent.gamma=0.9")
 RECORDED_RUN_IDS = {
     ("egp_full", 0): "230df7a04ada", ("egp_full", 1): "065830dd6763",
     ("igp_full", 0): "c0d71af48fa9", ("igp_full", 1): "c5aca98b563f",
@@ -74,7 +76,7 @@ RECORDED_RUN_IDS = {
 def test_run_ids_of_the_protocol_are_those_recorded_before(compose_cfg, agent, seed):
     from soarbench import store as st
 
-    c = validate(compose_cfg(f"agent={agent}", f"seed={seed}"))
+    c = validate(compose_cfg(f"agent={agent}", f"seed={seed}", *EARLIER_PROTOCOL))
     assert st.run_id_of(st.config_hash(c)) == RECORDED_RUN_IDS[agent, seed]
 
 

@@ -4,7 +4,7 @@ defaults:
   - run_schema
   - thermal: toroidal
   - airframe: sbxc
-  - gp: fitted  # paper 3.1: fitted offline (docs/tuning); gp=default: the starting guesses
+  - gp: tuned  # paper 3.1's last fitted round with the tuned noise (docs/tuning/fair_test.md)
   - agent: egp_full
   - experiment: paper
   - override hydra/launcher: joblib  # n_jobs -1: one job per core
