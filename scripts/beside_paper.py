@@ -1,7 +1,7 @@
 """The protocol's headline numbers beside the paper's Tables 1-2, one row per agent, from the runs.
 
-Usage: ``python scripts/beside_paper.py RUNS_DIR``; prints a Markdown table (the one at the
-top of docs/results/README.md) and, for each learner, its successes per trial.
+Usage: ``python scripts/beside_paper.py RUNS_DIR [MAX_SEED]``; prints a Markdown table (the one
+at the top of docs/results/README.md) and, for each learner, its successes per trial.
 
 Per agent, over its COMPLETED trials: terminations summed over trials and episodes (paper's
 Table 2 in brackets), the mean final number of observations (Table 1), steps per episode (the
@@ -22,9 +22,14 @@ from soarbench.report.tables import load_reference, to_markdown
 ORDER = ("egp_full", "igp_full", "egp_greedy", "sparse_egp", "epsilon_greedy", "expert", "random")
 
 
-def summary(runs_dir: str) -> tuple[pd.DataFrame, dict[str, list[int]]]:
+def summary(runs_dir: str, max_seed: int | None = None
+            ) -> tuple[pd.DataFrame, dict[str, list[int]]]:
+    """The table and the successes per trial; only seeds up to ``max_seed`` when it is given
+    (the protocol's 0-9 beside the 20-trial headline's runs in the same folder)."""
     eps = store.load_episodes(runs_dir)
     eps = eps[eps["status"] == store.COMPLETED]
+    if max_seed is not None:
+        eps = eps[eps["seed"] <= max_seed]
     t1, t2 = load_reference()  # indexed by agent
     rows, per_trial = [], {}
     for agent in [a for a in ORDER if a in set(eps["agent"])]:
@@ -57,7 +62,7 @@ def summary(runs_dir: str) -> tuple[pd.DataFrame, dict[str, list[int]]]:
 
 
 def main(argv: list[str]) -> None:
-    table, per_trial = summary(argv[0])
+    table, per_trial = summary(argv[0], int(argv[1]) if len(argv) > 1 else None)
     print(to_markdown(table))
     print()
     for agent, counts in per_trial.items():
