@@ -1,6 +1,6 @@
 """Fixtures shared by every test: one BLAS thread, and configs composed from the shipped YAML.
 
-Tiers: ``make test-fast`` runs ``pytest -m "not slow"`` (every edit, under 30 s on an idle
+Tiers: ``make test-fast`` runs ``pytest -m "not slow"`` (every edit, about 30 s on an idle
 2-core machine); ``make test`` runs everything. Mark a test ``@pytest.mark.slow`` when it, or
 a fixture only it and other slow tests use, costs more than about a second
 (``pytest --durations=40`` lists them).

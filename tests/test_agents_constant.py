@@ -84,6 +84,7 @@ def test_action_is_required_in_range_and_only_for_constants(cfg_of):
     assert build.check(cfg_of("agent=constant", "agent.action=7")).agent.action == 7
 
 
+@pytest.mark.slow  # composes and hashes all nine constants and the learners (about 1 s)
 def test_each_action_is_its_own_run_and_no_other_agent_hashes_it(cfg_of):
     ids = {st.run_id_of(st.config_hash(validate(cfg_of("agent=constant", f"agent.action={k}"))))
            for k in range(9)}
