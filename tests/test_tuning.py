@@ -84,10 +84,13 @@ def test_tune_runs_each_option_on_each_seed_and_logs_the_rule(tmp_path):
     """Two coordinates of tiny trials: every trial COMPLETED, the log's numbers are the runs'
     own, a second call reruns nothing."""
     from soarbench import store as st
+    from soarbench.config import AgentConfig
 
+    current_alpha = AgentConfig.alpha  # the search starts from the defaults: one option is them
     args = ["tune", "agent=epsilon_greedy", "experiment=quick", "experiment.episodes=3",
             "experiment.max_steps=12", f"runs_dir={tmp_path / 'runs'}",
-            "--coord", "agent.alpha=0.15,0.5", "--coord", "agent.epsilon=0.2 | agent.lam=0.4",
+            "--coord", f"agent.alpha=0.15,{current_alpha}",
+            "--coord", "agent.epsilon=0.2 | agent.lam=0.4",
             "--seeds", "1000..1001", "--episodes", "2..3", "--out", str(tmp_path / "log.md")]
     res = CliRunner().invoke(app, args)
     assert res.exit_code == 0, res.output
