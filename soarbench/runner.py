@@ -148,7 +148,7 @@ def run_episodes(cfg: RunConfig, run_id: str, env, agent, store: st.RunStore, fi
     """Episodes ``first`` .. cfg.experiment.episodes, each logged and checkpointed when done."""
     commands = np.asarray(env.unwrapped.lookahead_model().action_commands)
     wall_s = float(store.record.get("wall_s") or 0.0)
-    checkpoint_s = float(store.record.get("checkpoint_s") or 0.0)
+    checkpoint_s = store.record.get("checkpoint_s")  # None: resumed from before it was recorded
     for k in range(first, cfg.experiment.episodes + 1):
         t0 = time.perf_counter()
         obs, info = env.reset(seed=cfg.seed, options={"episode": k})
@@ -184,7 +184,8 @@ def run_episodes(cfg: RunConfig, run_id: str, env, agent, store: st.RunStore, fi
         arrays, meta = agent.state_dict()
         store.save_checkpoint(arrays, meta, {"episodes_done": k, "run_id": run_id,
                                              "next_episode": k + 1, "seed": cfg.seed})
-        checkpoint_s += time.perf_counter() - t_ck  # the checkpoint's cost, beside wall_s's
+        if checkpoint_s is not None:  # the checkpoint's cost, beside wall_s's
+            checkpoint_s = float(checkpoint_s) + time.perf_counter() - t_ck
         wall_s += float(row["wall_s"])  # type: ignore[arg-type]  # the float set above
         store.write_record(episodes_done=k, wall_s=wall_s, checkpoint_s=checkpoint_s)
         progress.episode(k, row)

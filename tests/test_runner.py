@@ -290,6 +290,18 @@ def test_a_stale_running_record_is_resumed_a_live_one_left_alone(tmp_path):
     assert rn.run(cfg, d) == st.COMPLETED  # stale: dead, so resumed
 
 
+def test_checkpoint_time_is_kept_on_resume_and_unknown_for_runs_from_before_it(tmp_path):
+    cfg = _cfg(tmp_path)
+    (tmp_path / "r").mkdir()
+    s = st.RunStore(tmp_path / "r")
+    ids = (cfg, st.config_hash(cfg), st.group_hash(cfg), [])
+    assert s.start(*ids, 0)["checkpoint_s"] == 0.0  # a new attempt from episode 0
+    s.write_record(episodes_done=1, checkpoint_s=2.5)
+    assert s.start(*ids, 1)["checkpoint_s"] == 2.5  # a resume adds to it
+    s.record.pop("checkpoint_s")  # a record written before the field existed
+    assert s.start(*ids, 1)["checkpoint_s"] is None  # not a partial sum taken for the whole
+
+
 def test_force_recomputes_a_completed_run(tmp_path):
     cfg = _cfg(tmp_path)
     d = tmp_path / "r"

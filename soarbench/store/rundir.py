@@ -117,7 +117,8 @@ class RunStore:
             git_commit=commit, git_dirty=dirty,
             versions=package_versions(), error=None, overrides=list(overrides),
             config=config_dict(cfg), wall_s=float(rec.get("wall_s", 0.0)) if episodes_done else 0.0,
-            checkpoint_s=float(rec.get("checkpoint_s") or 0.0) if episodes_done else 0.0,
+            # a run resumed from before checkpoint_s was recorded keeps None: its sum is unknown
+            checkpoint_s=rec.get("checkpoint_s") if episodes_done else 0.0,
         )
 
     def finish(self, status: str, error: str | None = None) -> dict[str, Any]:
