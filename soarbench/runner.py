@@ -148,7 +148,6 @@ def run_episodes(cfg: RunConfig, run_id: str, env, agent, store: st.RunStore, fi
     """Episodes ``first`` .. cfg.experiment.episodes, each logged and checkpointed when done."""
     commands = np.asarray(env.unwrapped.lookahead_model().action_commands)
     wall_s = float(store.record.get("wall_s") or 0.0)
-    checkpoint_s = store.record.get("checkpoint_s")  # None: resumed from before it was recorded
     for k in range(first, cfg.experiment.episodes + 1):
         t0 = time.perf_counter()
         obs, info = env.reset(seed=cfg.seed, options={"episode": k})
@@ -180,14 +179,13 @@ def run_episodes(cfg: RunConfig, run_id: str, env, agent, store: st.RunStore, fi
         # Order matters for resume: logs first, checkpoint last (it marks the episode done).
         store.write_episode_steps(k, table)
         store.append_episode(row)
-        t_ck = time.perf_counter()
+        # The checkpoint's files are written now; their commit (fsync, the swap, then the
+        # record) runs behind the next episode, which waits for it at its own checkpoint.
+        wall_s += float(row["wall_s"])  # type: ignore[arg-type]  # the float set above
         arrays, meta = agent.state_dict()
         store.save_checkpoint(arrays, meta, {"episodes_done": k, "run_id": run_id,
-                                             "next_episode": k + 1, "seed": cfg.seed})
-        if checkpoint_s is not None:  # the checkpoint's cost, beside wall_s's
-            checkpoint_s = float(checkpoint_s) + time.perf_counter() - t_ck
-        wall_s += float(row["wall_s"])  # type: ignore[arg-type]  # the float set above
-        store.write_record(episodes_done=k, wall_s=wall_s, checkpoint_s=checkpoint_s)
+                                             "next_episode": k + 1, "seed": cfg.seed},
+                              record={"episodes_done": k, "wall_s": wall_s}, background=True)
         progress.episode(k, row)
 
 
@@ -304,6 +302,7 @@ def _run_locked(c: RunConfig, run_dir: Path, lock: st.RunLock, overrides: list[s
             store.compact()
         store.finish(st.COMPLETED)
         shutil.rmtree(run_dir / st.STEPS_DIR, ignore_errors=True)
+        store.drop_spare()
         return st.COMPLETED
     except (KeyboardInterrupt, Interrupted):
         store.finish(st.INTERRUPTED, error=traceback.format_exc())

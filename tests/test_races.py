@@ -82,9 +82,12 @@ rn.run(job.cfg, run_dir)
 WINDOWS = [  # (name, TARGET, n, WHEN)
     ("step file of episode 2", "episode_0002.parquet", 1, {}),
     ("episode table after episode 2", "/episodes.parquet", 2, {}),
-    # agent.npz is written straight into .checkpoint.tmp/: hang as agent.json joins it
-    ("checkpoint's temporary folder half written", "/agent.json", 2, {}),
+    # the arrays and agent.json are written straight into .checkpoint.tmp/, progress.json last
+    # (in the commit, behind the next episode): hang as it joins them
+    ("checkpoint's temporary folder half written", "/progress.json", 2, {}),
+    ("the spare recycled as the temporary folder", "/.checkpoint.tmp", 1, {}),
     ("between the checkpoint's two renames", "/checkpoint", 2, {}),
+    ("the checkpoint before made the spare", "/.checkpoint.spare", 1, {}),
     ("record after episode 2", "/run.json", 1, {"episodes_done": 2, "status": "RUNNING"}),
     ("compaction into steps.parquet", "/steps.parquet", 1, {}),
     ("record marked COMPLETED", "/run.json", 1, {"status": "COMPLETED"}),

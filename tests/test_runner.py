@@ -106,7 +106,7 @@ def test_step_rows_pair_each_action_with_the_decision_that_chose_it(tmp_path, mo
 # ---------------------------------------------------------------------------------------------
 
 _KILLABLE = """
-import sys, time
+import sys, threading, time
 from pathlib import Path
 import soarbench.build as b
 marker, real = Path(sys.argv[1]), b.make_agent
@@ -120,6 +120,9 @@ def make_agent(cfg, lookahead):
     def hang_then_observe(*args):
         at["step"] += 1
         if at["episode"] == 2 and at["step"] == 3:
+            # once episode 1's checkpoint is committed (its commit runs behind episode 2)
+            while any(t.name == "checkpoint-commit" for t in threading.enumerate()):
+                time.sleep(0.01)
             marker.touch()
             time.sleep(300)
         return observe(*args)

@@ -119,7 +119,86 @@ def test_checkpoint_round_trip_keeps_only_the_latest(tmp_path):
     got, meta, progress = s.load_checkpoint()
     assert progress["episodes_done"] == 2 and meta["rng"]["state"] == 2**70 + 2
     np.testing.assert_array_equal(got["gp/X"], arrays["gp/X"])  # bit for bit
+    # the one before is kept as the spare, whose files the next checkpoint reuses
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".checkpoint.spare", "checkpoint"]
+    s.drop_spare()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["checkpoint"]
+
+
+def test_large_arrays_go_to_npy_files_reused_in_place(tmp_path, monkeypatch):
+    """Arrays of LARGE_BYTES or more: one .npy each (np.load reads it), written over the file
+    of the checkpoint before last (the same inode), cut to a shorter length, and dropped when
+    the array is gone; the small ones stay in agent.npz."""
+    from soarbench.store import arrays as ck_arrays
+
+    monkeypatch.setattr(ck_arrays, "LARGE_BYTES", 100)
+    s = st.RunStore(tmp_path)
+    rng = np.random.default_rng(1)
+    big = {k: rng.normal(size=(n, n)) for k, n in ((1, 30), (2, 31), (3, 20), (4, 20))}
+    inodes = {}
+    for k in (1, 2, 3, 4):
+        arrays = {"gp/Ki": big[k][:, :-1], "gp/n": np.array(k)}  # a strided view, as the GP's
+        if k < 4:
+            arrays["gp/B"] = 2 * big[k]
+        s.save_checkpoint(arrays, {}, {"episodes_done": k})
+        inodes[k] = (tmp_path / "checkpoint" / "gp.Ki.npy").stat().st_ino
+        got, _, progress = s.load_checkpoint()
+        assert set(got) == set(arrays)
+        for key in arrays:
+            np.testing.assert_array_equal(got[key], arrays[key])  # bit for bit
+        np.testing.assert_array_equal(np.load(tmp_path / "checkpoint" / "gp.Ki.npy"),
+                                      big[k][:, :-1])
+        assert set(progress["large_arrays"]) == set(arrays) - {"gp/n"}
+        assert "gp/n" in np.load(tmp_path / "checkpoint" / "agent.npz").files
+    assert inodes[3] == inodes[1] and inodes[4] == inodes[2] and inodes[1] != inodes[2]
+    assert not (tmp_path / "checkpoint" / "gp.B.npy").exists()  # gone with its array
+
+
+def test_a_garbled_large_array_is_found_on_load_and_by_verify(tmp_path, monkeypatch):
+    from soarbench.store import arrays as ck_arrays
+
+    monkeypatch.setattr(ck_arrays, "LARGE_BYTES", 100)
+    s = st.RunStore(tmp_path)
+    s.save_checkpoint({"gp/Ki": np.arange(400.0).reshape(20, 20)}, {}, {"episodes_done": 1})
+    f = tmp_path / "checkpoint" / "gp.Ki.npy"
+    data = bytearray(f.read_bytes())
+    data[-7] ^= 0x10  # one bit of the last element's data
+    f.write_bytes(bytes(data))
+    with pytest.raises(st.RunDamaged, match="gp.Ki.npy: not the array progress.json records"):
+        s.load_checkpoint()
+    from soarbench.store.arrays import array_problems
+
+    problems = array_problems(tmp_path / "checkpoint", json.loads(
+        (tmp_path / "checkpoint" / "progress.json").read_text()), deep=True)
+    assert len(problems) == 1 and "XXH3-128" in problems[0]
+    f.write_bytes(bytes(data[:-8]))  # torn: one element short
+    with pytest.raises(st.RunDamaged, match="gp.Ki.npy: 3320 bytes, progress.json records 3328"):
+        s.load_checkpoint()
+
+
+def test_a_background_commit_is_joined_and_its_failure_raised_once(tmp_path, monkeypatch):
+    from soarbench.store import rundir
+
+    s = st.RunStore(tmp_path)
+    s.write_record(run_id="r", checkpoint_s=0.0, episodes_done=0)
+    s.save_checkpoint({"a": np.arange(3)}, {}, {"episodes_done": 1},
+                      record={"episodes_done": 1}, background=True)
+    s.wait_checkpoint()
+    assert json.loads((tmp_path / "run.json").read_text())["episodes_done"] == 1
+    assert s.load_checkpoint()[2]["episodes_done"] == 1
+    assert s.record["checkpoint_s"] > 0
+
+    def disk_full(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(rundir, "atomic_write_checked_json", disk_full)
+    s.save_checkpoint({"a": np.arange(4)}, {}, {"episodes_done": 2},
+                      record={"episodes_done": 2}, background=True)
+    with pytest.raises(st.CheckpointError, match="commit failed .*No space left on device"):
+        s.wait_checkpoint()
+    s.wait_checkpoint()  # raised once
+    monkeypatch.undo()
+    assert s.load_checkpoint()[2]["episodes_done"] == 1  # the last committed one
 
 
 def test_checkpoint_killed_between_the_two_renames_is_repaired(tmp_path):

@@ -1,13 +1,14 @@
 """The learned value function of one trial, rebuilt from its checkpoint (for Figure 7).
 
 ### Description
-The agent's checkpoint (``checkpoint/agent.npz`` + ``agent.json``) holds the GP's incremental
-arrays as they are, under the key prefix ``gp/``. :func:`load_q_values` returns a function
-``q_values(rel_states (m, 3)) -> (m, 9)``, trying in turn:
+The agent's checkpoint (``checkpoint/``: its arrays, ``agent.json`` and ``progress.json``) holds
+the GP's incremental arrays as they are, under the key prefix ``gp/``. :func:`load_q_values`
+returns a function ``q_values(rel_states (m, 3)) -> (m, 9)``, trying in turn:
 
 1. ``soarbench.build.load_agent(run_path)``: the restored agent's own ``q_values``;
 2. ``soarbench.gp.ExactGP`` / ``SparseGP.from_state_dict`` (by the saved ``kind``) on the
-   ``gp/`` arrays of ``agent.npz``, the GP's posterior mean at each of the 9 actions.
+   ``gp/`` arrays of the checkpoint (read and checked by the store), the GP's posterior mean
+   at each of the 9 actions.
 
 When neither works the figure is skipped, and the reason is returned in one line instead.
 """
@@ -20,28 +21,30 @@ import numpy as np
 
 from soarbench.report.figures import gp_q_values
 
-GP_PREFIX = "gp/"  # key prefix of the GP's arrays in agent.npz (the gp_sarsa agent's state_dict)
+GP_PREFIX = "gp/"  # key prefix of the GP's arrays in the gp_sarsa agent's state_dict
 
 
-def gp_from_checkpoint(npz_path: Path):
-    """The GP saved in an agent.npz, rebuilt with soarbench.gp's from_state_dict."""
+def gp_from_arrays(arrays: dict[str, np.ndarray]):
+    """The GP of a gp_sarsa agent's checkpoint arrays, rebuilt with soarbench.gp's
+    from_state_dict."""
     from soarbench import gp as gpmod
 
-    with np.load(npz_path, allow_pickle=False) as z:
-        arrays = {k[len(GP_PREFIX):]: z[k] for k in z.files if k.startswith(GP_PREFIX)}
-    if not arrays:
-        raise ValueError(f"no '{GP_PREFIX}' arrays in {npz_path} (not a GP agent)")
-    kind = str(arrays.get("kind", "exact"))
+    gp_arrays = {k[len(GP_PREFIX):]: v for k, v in arrays.items() if k.startswith(GP_PREFIX)}
+    if not gp_arrays:
+        raise ValueError(f"no '{GP_PREFIX}' arrays (not a GP agent)")
+    kind = str(gp_arrays.get("kind", "exact"))
     cls = gpmod.SparseGP if kind == "sparse" else gpmod.ExactGP
-    return cls.from_state_dict(arrays)
+    return cls.from_state_dict(gp_arrays)
 
 
 def load_q_values(run_path: str | Path):
     """(q_values, "") or (None, reason): the trial's action values for Figure 7."""
+    from soarbench.store import RunStore
+
     run_path = Path(run_path)
-    ckpt = run_path / "checkpoint" / "agent.npz"
-    if not ckpt.exists():
-        return None, f"no agent checkpoint in {run_path} (checkpoint/agent.npz)"
+    ckpt = run_path / "checkpoint"
+    if not (ckpt / "progress.json").exists():
+        return None, f"no agent checkpoint in {run_path} (checkpoint/)"
     reasons = []
     try:
         from soarbench.build import load_agent
@@ -53,7 +56,9 @@ def load_q_values(run_path: str | Path):
     except Exception as exc:  # e.g. a checkpoint older than the agent code: try the raw arrays
         reasons.append(f"build.load_agent failed: {exc}")
     try:
-        return gp_q_values(gp_from_checkpoint(ckpt)), ""
+        loaded = RunStore(run_path).load_checkpoint()
+        assert loaded is not None  # progress.json is there
+        return gp_q_values(gp_from_arrays(loaded[0])), ""
     except Exception as exc:
         reasons.append(f"cannot rebuild the GP from {ckpt}: {exc}")
     return None, "; ".join(reasons)

@@ -5,13 +5,14 @@
 :class:`RunState`: the record (None when unreadable), the episodes really done, and one line per
 problem, each naming the file. It never writes. ``deep=True`` (``soarbench verify``) also reads
 every step file and every array of the checkpoint whole (the zip checks each array's CRC-32) and
-checks a COMPLETED run's ``steps.parquet`` against its recorded SHA-256; otherwise the large
-``agent.npz`` (about 114 MB at N = 2,400) has only its size and its zip directory's CRC-32s
-compared with those ``progress.json`` records (which finds a swapped file), and is read whole on
-resume, and a COMPLETED run's step log only has its footer read. The small files a resume
-builds on, the episode table and an unfinished run's step files, are always checked against
-their recorded SHA-256 (a Parquet page CRC does not cover the page header, so a garbled header
-can still read back).
+checks a COMPLETED run's ``steps.parquet`` against its recorded SHA-256; otherwise the
+checkpoint's arrays (about 400 MB at N = 5000) have only their sizes, and ``agent.npz`` its zip
+directory's CRC-32s, compared with those ``progress.json`` records (which finds a swapped small
+file), and are read whole and checked on resume (the large ones' XXH3-128, see
+``store/arrays.py``), and a COMPLETED run's step log only has its footer read. The small files
+a resume builds on, the episode table and an unfinished run's step files, are always checked
+against their recorded SHA-256 (a Parquet page CRC does not cover the page header, so a garbled
+header can still read back).
 
 What a whole run holds, with k the episodes done:
 
@@ -23,8 +24,9 @@ What a whole run holds, with k the episodes done:
   add up to; unfinished, ``steps/episode_000e.parquet`` for every e <= k, each with that episode's
   steps.
 - ``checkpoint/progress.json``: this run's ``run_id`` and ``seed`` and k; ``agent.json`` of the
-  run's agent kind; ``agent.npz`` of the recorded size. The record is written after the
-  checkpoint, so an unfinished run's record may say k - 1: the checkpoint's k is what counts.
+  run's agent kind; ``agent.npz`` and each large array's ``.npy`` of the recorded size. The
+  record is written after the checkpoint, so an unfinished run's record may say k - 1: the
+  checkpoint's k is what counts.
 - the SHA-256 of the logs, where recorded (runs written before they were are checked without):
   ``progress.json`` those of the step files 1..k and of the episode table as of episode k,
   a COMPLETED ``run.json`` those of ``steps.parquet`` and ``episodes.parquet``.
@@ -43,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from soarbench.config import SB3_KINDS
+from soarbench.store.arrays import array_problems
 from soarbench.store.atomic import TMP_SUFFIX, checksum_ok, read_json, read_parquet, zip_crcs
 from soarbench.store.folders import iter_run_dirs
 from soarbench.store.identity import RUN_ID_DIGITS
@@ -52,6 +55,7 @@ from soarbench.store.schemas import (
     ARRAYS_FILE,
     CHECKPOINT,
     CHECKPOINT_OLD,
+    CHECKPOINT_SPARE,
     CHECKPOINT_TMP,
     COMPLETED,
     EPISODE_COLUMNS,
@@ -138,7 +142,7 @@ def checkpoint_dir(run_dir: Path) -> Path | None:
     cur, tmp, old = run_dir / CHECKPOINT, run_dir / CHECKPOINT_TMP, run_dir / CHECKPOINT_OLD
     if cur.is_dir():
         return cur
-    if tmp.is_dir() and old.is_dir():
+    if (tmp / PROGRESS_FILE).is_file() and old.is_dir():
         return tmp
     return None
 
@@ -151,8 +155,9 @@ def leftover_files(run_dir: Path, record: dict[str, Any] | None) -> list[Path]:
         out += [p for p in d.glob(f".*{TMP_SUFFIX}")]
     if (run_dir / CHECKPOINT).is_dir():  # else they may be the swap in the middle
         out += [p for p in (run_dir / CHECKPOINT_TMP, run_dir / CHECKPOINT_OLD) if p.exists()]
-    if (record or {}).get("status") == COMPLETED and (run_dir / STEPS_DIR).is_dir():
-        out.append(run_dir / STEPS_DIR)  # compacted into steps.parquet already
+    if (record or {}).get("status") == COMPLETED:
+        # compacted into steps.parquet already; the spare is for the next checkpoint
+        out += [p for p in (run_dir / STEPS_DIR, run_dir / CHECKPOINT_SPARE) if p.is_dir()]
     takeover = run_dir / f".{LOCK_FILE}.takeover"
     if takeover.exists():
         out.append(takeover)
@@ -253,6 +258,7 @@ def _check_checkpoint(path: Path, rec: dict[str, Any], deep: bool, problems: lis
             problems.append(f"{npz}: its SHA-256 differs from the one progress.json records")
     elif deep:  # written before sizes were recorded: can it be read at all?
         _read_npz(npz, problems)
+    problems += array_problems(d, progress, deep)
     return k, progress
 
 

@@ -6,16 +6,21 @@ run.json               the run record (status lifecycle, heartbeat, hashes, prov
 steps/episode_0001.parquet ...   one step log per finished episode, while the run is going
 steps.parquet          the step log, compacted from steps/ when the run ends
 episodes.parquet       one row per finished episode (rewritten atomically after each)
-checkpoint/            agent.npz + agent.json (the agent's state_dict) + progress.json
+checkpoint/            the agent's state_dict: its small arrays in agent.npz, each large one in
+                       a .npy (store/arrays.py), agent.json; progress.json (written last)
+.checkpoint.spare/     the checkpoint before last, whose files the next one overwrites in place
 ```
 
 Every log file's SHA-256 is kept where the checked loader finds it: ``progress.json`` holds those
 of the step files and the episode table as of its episode, ``run.json`` of a COMPLETED run those of
 ``steps.parquet`` and ``episodes.parquet`` (keys ``steps_sha256``, ``episodes_sha256``).
 
-The checkpoint is several files, so it is written as a whole folder ``.checkpoint.tmp`` and
-swapped in by two renames; a kill between them is repaired on the next read. Only the latest
-checkpoint is kept.
+The checkpoint is several files, so it is written as a whole folder ``.checkpoint.tmp`` (the
+spare, recycled) and swapped in by renames; a kill between them is repaired on the next read.
+Its arrays are written at the end of the episode; the fsyncs, progress.json and the swap (the
+commit, mostly a wait for the disk) run in a thread behind the next episode, which waits for it
+before it writes its own logs. A kill before the commit ends resumes from the checkpoint before.
+A COMPLETED run keeps only its last checkpoint.
 """
 
 from __future__ import annotations
@@ -35,25 +40,27 @@ import numpy as np
 import pyarrow as pa
 
 from soarbench.config import RunConfig
+from soarbench.store.arrays import read_arrays, write_arrays
 from soarbench.store.atomic import (
     SELF_SHA256,
-    atomic_write_bytes,
     atomic_write_checked_json,
     read_json,
     read_parquet,
     write_parquet,
-    zip_crcs,
 )
-from soarbench.store.check import RunDamaged, way_out
+from soarbench.store.check import CheckpointError, RunDamaged, way_out
 from soarbench.store.identity import config_dict, git_commit, package_versions, run_id_of
 from soarbench.store.liveness import scheduler_job_id
 from soarbench.store.schemas import (
     ARRAYS_FILE,
     CHECKPOINT,
     CHECKPOINT_OLD,
+    CHECKPOINT_SPARE,
     CHECKPOINT_TMP,
+    COMPLETED,
     EPISODE_SCHEMA,
     EPISODES_FILE,
+    FAILED,
     META_FILE,
     PROGRESS_FILE,
     RECORD,
@@ -84,6 +91,8 @@ class RunStore:
         # SHA-256 of each step file written (episode -> hex) and of the episode table
         self.steps_sha256: dict[int, str] = {}
         self.episodes_sha256: str | None = None
+        self._commit_thread: threading.Thread | None = None  # a checkpoint committing behind
+        self._commit_error: BaseException | None = None
 
     # -- record ------------------------------------------------------------------------------
     def write_record(self, **fields: Any) -> dict[str, Any]:
@@ -122,6 +131,11 @@ class RunStore:
         )
 
     def finish(self, status: str, error: str | None = None) -> dict[str, Any]:
+        try:
+            self.wait_checkpoint()
+        except CheckpointError as exc:  # the run ends anyway: say so in its record
+            status = status if status != COMPLETED else FAILED
+            error = f"{error or ''}{exc}"
         return self.write_record(status=status, error=error, finished_at=now_text())
 
     # -- logs --------------------------------------------------------------------------------
@@ -133,6 +147,8 @@ class RunStore:
         return sorted((self.path / STEPS_DIR).glob("episode_*.parquet"))
 
     def write_episode_steps(self, episode: int, table: pa.Table) -> None:
+        # the logs run at most one episode ahead of the checkpoint that marks them done
+        self.wait_checkpoint()
         (self.path / STEPS_DIR).mkdir(exist_ok=True)
         self.steps_sha256[episode] = write_parquet(table.cast(STEP_SCHEMA),
                                                    self.episode_file(episode))
@@ -147,6 +163,7 @@ class RunStore:
 
     def append_episodes(self, rows: list[dict[str, Any]]) -> None:
         """Rewrite episodes.parquet with ``rows`` appended."""
+        self.wait_checkpoint()
         new = pa.Table.from_pylist(rows, schema=EPISODE_SCHEMA)
         table = pa.concat_tables([self.read_episodes().cast(EPISODE_SCHEMA), new])
         self.episodes_sha256 = write_parquet(table, self.path / EPISODES_FILE)
@@ -167,7 +184,7 @@ class RunStore:
 
     def wipe(self) -> None:
         """Remove every log and checkpoint (a recompute); the record and .hydra/ stay."""
-        for name in (STEPS_DIR, CHECKPOINT, CHECKPOINT_TMP, CHECKPOINT_OLD):
+        for name in (STEPS_DIR, CHECKPOINT, CHECKPOINT_TMP, CHECKPOINT_OLD, CHECKPOINT_SPARE):
             shutil.rmtree(self.path / name, ignore_errors=True)
         for name in (STEPS_FILE, EPISODES_FILE):
             (self.path / name).unlink(missing_ok=True)
@@ -177,6 +194,7 @@ class RunStore:
         """Join the per-episode step files into steps.parquet (steps/ is removed by the caller
         once the run is marked COMPLETED, so a kill in between loses nothing). The record written
         next (``finish``) keeps the SHA-256 of steps.parquet and of the episode table."""
+        self.wait_checkpoint()
         tables = [read_parquet(f).cast(STEP_SCHEMA) for f in self.step_files()]
         table = pa.concat_tables(tables) if tables else STEP_SCHEMA.empty_table()
         self.record["steps_sha256"] = write_parquet(table, self.path / STEPS_FILE)
@@ -197,46 +215,121 @@ class RunStore:
 
     # -- checkpoint --------------------------------------------------------------------------
     def save_checkpoint(self, arrays: dict[str, np.ndarray], meta: dict[str, Any],
-                        progress: dict[str, Any]) -> None:
-        """Write agent.npz, agent.json and progress.json as one folder, swapped in atomically."""
-        tmp, old, cur = (self.path / n for n in (CHECKPOINT_TMP, CHECKPOINT_OLD, CHECKPOINT))
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir()
-        # straight into the (temporary) folder: no copy in memory, and no hash pass of our own,
-        # since the zip already holds each array's CRC-32 (checked by every read)
-        with open(tmp / ARRAYS_FILE, "wb") as f:
-            np.savez(f, **arrays)  # type: ignore[arg-type]  # numpy's stub: **kwds are arrays
-            f.flush()
-            os.fsync(f.fileno())
+                        progress: dict[str, Any], record: dict[str, Any] | None = None,
+                        background: bool = False) -> None:
+        """Write the agent's arrays and agent.json now, into ``.checkpoint.tmp`` (the spare of
+        the checkpoint before last, recycled); then commit them: fsync, progress.json, the
+        folder swap, and ``record``'s fields into run.json. ``background=True`` commits in a
+        thread while the caller goes on (the commit is mostly a wait for the disk);
+        :meth:`wait_checkpoint` joins it, and every log write, save, ``compact`` and ``finish``
+        does first, so that the logs never run more than one episode ahead of the checkpoint.
+        """
+        self.wait_checkpoint()
+        t0 = time.perf_counter()
+        tmp = self._checkpoint_folder()
+        manifest, files = write_arrays(tmp, arrays)
         meta_text = (json.dumps(meta, indent=2, sort_keys=True) + "\n").encode()
-        atomic_write_bytes(tmp / META_FILE, meta_text)
-        # sizes and checksums of the other two files: a check need not read the (large) arrays
-        # to trust them, and a file swapped in from another run is found
-        # and of the logs it marks done (written before it): a log garbled on disk is found
+        (tmp / META_FILE).write_bytes(meta_text)
+        # the hashes of the logs it marks done (written before it), taken now: the next
+        # episode's logs are written while a background commit runs
         done = int(progress["episodes_done"])
         logs: dict[str, Any] = {"steps_sha256": {
             str(e): h for e, h in sorted(self.steps_sha256.items()) if e <= done}}
         if self.episodes_sha256 is not None:
             logs["episodes_sha256"] = self.episodes_sha256
-        atomic_write_checked_json(tmp / PROGRESS_FILE, {
-            **progress, **logs, "arrays_bytes": (tmp / ARRAYS_FILE).stat().st_size,
-            "arrays_crc32": zip_crcs(tmp / ARRAYS_FILE),
-            "meta_sha256": hashlib.sha256(meta_text).hexdigest()})
+        # sizes and checksums of the other files: a check need not read the (large) arrays to
+        # trust them, a file swapped in from another run is found, and so is a garbled log
+        progress = {**progress, **logs, **manifest,
+                    "meta_sha256": hashlib.sha256(meta_text).hexdigest()}
+        files.append(tmp / META_FILE)
+        if background:
+            self._add_checkpoint_time(time.perf_counter() - t0)
+            self._commit_thread = threading.Thread(
+                target=self._commit_in_thread, args=(tmp, files, progress, dict(record or {})),
+                name="checkpoint-commit", daemon=True)
+            self._commit_thread.start()
+        else:
+            self._commit_checkpoint(tmp, files, progress, {})
+            self._add_checkpoint_time(time.perf_counter() - t0)
+            if record:
+                self.write_record(**record)
+
+    def _add_checkpoint_time(self, seconds: float) -> None:
+        """Add to the record's ``checkpoint_s``: the time callers wait for checkpoints (a
+        background commit's own time is not waited for; None stays None: not recorded)."""
+        with self._lock:
+            if self.record.get("checkpoint_s") is not None:
+                self.record["checkpoint_s"] = float(self.record["checkpoint_s"]) + seconds
+
+    def _checkpoint_folder(self) -> Path:
+        """An empty-or-recyclable ``.checkpoint.tmp``: a killed save's, else the spare (the
+        checkpoint before last, whose large files are overwritten in place), else a new one."""
+        tmp = self.path / CHECKPOINT_TMP
+        if tmp.is_dir():
+            (tmp / PROGRESS_FILE).unlink(missing_ok=True)  # not a finished checkpoint any more
+            return tmp
+        for name in (CHECKPOINT_SPARE, CHECKPOINT_OLD):
+            if (self.path / name).is_dir():
+                os.rename(self.path / name, tmp)
+                (tmp / PROGRESS_FILE).unlink(missing_ok=True)
+                return tmp
+        tmp.mkdir()
+        return tmp
+
+    def _commit_checkpoint(self, tmp: Path, files: list[Path], progress: dict[str, Any],
+                           record: dict[str, Any]) -> None:
+        """Make ``tmp`` durable and the current checkpoint, then write ``record`` into run.json.
+        progress.json is written last inside ``tmp``: a folder without it is not a checkpoint."""
+        for f in files:
+            fd = os.open(f, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+        atomic_write_checked_json(tmp / PROGRESS_FILE, progress)
+        old, cur, spare = (self.path / n for n in (CHECKPOINT_OLD, CHECKPOINT, CHECKPOINT_SPARE))
         shutil.rmtree(old, ignore_errors=True)
         if cur.exists():
             os.rename(cur, old)
         os.rename(tmp, cur)
-        shutil.rmtree(old, ignore_errors=True)
+        if old.exists():
+            shutil.rmtree(spare, ignore_errors=True)
+            os.rename(old, spare)
+        if record:
+            self.write_record(**record)
+
+    def _commit_in_thread(self, *args: Any) -> None:
+        try:
+            self._commit_checkpoint(*args)
+        except BaseException as exc:  # noqa: BLE001 -- handed to the caller by wait_checkpoint
+            self._commit_error = exc
+
+    def wait_checkpoint(self) -> None:
+        """Join a background commit; its error, if it had one, is raised here (once)."""
+        thread, self._commit_thread = self._commit_thread, None
+        if thread is not None:
+            t0 = time.perf_counter()
+            thread.join()
+            self._add_checkpoint_time(time.perf_counter() - t0)
+        error, self._commit_error = self._commit_error, None
+        if error is not None:
+            raise CheckpointError(f"{self.path}: the checkpoint's commit failed "
+                                  f"({type(error).__name__}: {error})") from error
+
+    def drop_spare(self) -> None:
+        """Remove the spare checkpoint folder (a finished run keeps only its last checkpoint)."""
+        shutil.rmtree(self.path / CHECKPOINT_SPARE, ignore_errors=True)
 
     def load_checkpoint(self) -> tuple[dict[str, np.ndarray], dict, dict] | None:
         """(arrays, meta, progress) of the latest finished episode, or None before the first.
 
-        The arrays are checked against the size and the arrays' CRC-32s (or, written before
-        those, the SHA-256) in progress.json, and each array's CRC-32 on reading it; a checkpoint
-        that does not read back raises RunDamaged (one line).
+        Every array is checked against what progress.json records (the small ones' zip size and
+        CRC-32s, or before those its SHA-256; each large one's size, dtype, shape and XXH3-128)
+        and the zip's CRC-32s again on reading; a checkpoint that does not read back raises
+        RunDamaged (one line).
         """
         tmp, old, cur = (self.path / n for n in (CHECKPOINT_TMP, CHECKPOINT_OLD, CHECKPOINT))
-        if not cur.exists() and old.exists() and tmp.exists():
+        if not cur.exists() and old.exists() and (tmp / PROGRESS_FILE).exists():
             os.rename(tmp, cur)  # killed between the two renames: tmp was complete
         if not cur.exists():
             return None
@@ -246,22 +339,14 @@ class RunStore:
         if progress is None or meta is None or not npz.exists():
             raise RunDamaged(f"{cur}: progress.json, agent.json or agent.npz missing or "
                              f"unreadable; {way_out(self.record.get('run_id'))}")
-        recorded = progress.get("arrays_crc32")
-        if "arrays_bytes" in progress and npz.stat().st_size != progress["arrays_bytes"]:
-            raise RunDamaged(f"{npz}: not the size progress.json records; "
-                             f"{way_out(self.record.get('run_id'))}")
         if "arrays_sha256" in progress and (
                 hashlib.sha256(npz.read_bytes()).hexdigest() != progress["arrays_sha256"]):
             raise RunDamaged(f"{npz}: not the arrays progress.json records (SHA-256); "
                              f"{way_out(self.record.get('run_id'))}")
         try:
-            if recorded is not None and zip_crcs(npz) != recorded:
-                raise RunDamaged(f"{npz}: not the arrays progress.json records (CRC-32s); "
-                                 f"{way_out(self.record.get('run_id'))}")
-            with np.load(npz, allow_pickle=False) as z:  # each array's CRC-32 checked
-                arrays = {k: z[k] for k in z.files}
-        except RunDamaged:
-            raise
+            arrays = read_arrays(cur, progress)
+        except ValueError as exc:
+            raise RunDamaged(f"{exc}; {way_out(self.record.get('run_id'))}") from exc
         except Exception as exc:  # noqa: BLE001 -- zip and npy raise several types
             raise RunDamaged(f"{npz}: unreadable ({type(exc).__name__}); "
                              f"{way_out(self.record.get('run_id'))}") from exc

@@ -21,6 +21,7 @@ STEPS_DIR, STEPS_FILE, EPISODES_FILE = "steps", "steps.parquet", "episodes.parqu
 EVALS_FILE = "evals.parquet"  # deep-RL runs: evaluations on held-out starts (soarbench.evaltable)
 CHECKPOINT = "checkpoint"
 CHECKPOINT_TMP, CHECKPOINT_OLD = ".checkpoint.tmp", ".checkpoint.old"
+CHECKPOINT_SPARE = ".checkpoint.spare"  # the checkpoint before last: the next one's files, reused
 ARRAYS_FILE, META_FILE, PROGRESS_FILE = "agent.npz", "agent.json", "progress.json"
 LOCK_FILE = "run.lock"  # held by the one process writing the run
 
