@@ -396,3 +396,27 @@ def test_a_refreshed_lock_stays_and_a_taken_over_one_is_not_released_by_its_old_
     _other_process_lock(tmp_path)  # as if another process had taken it over meanwhile
     old.release()
     assert st.read_json(tmp_path / st.LOCK_FILE)["token"] == "other"  # left in place
+
+
+def test_a_checkpoint_of_the_earlier_layout_loads_and_the_next_one_is_written_anew(
+        tmp_path, monkeypatch):
+    """Runs checkpointed before the large arrays had files of their own (every array in
+    agent.npz, no large_arrays in progress.json) resume; their next checkpoint splits."""
+    from soarbench.store import arrays as ck_arrays
+    from soarbench.store.atomic import atomic_write_checked_json, zip_crcs
+
+    monkeypatch.setattr(ck_arrays, "LARGE_BYTES", 100)
+    ck = tmp_path / "checkpoint"
+    ck.mkdir()
+    ki = np.arange(400.0).reshape(20, 20)
+    np.savez(ck / "agent.npz", **{"gp/Ki": ki, "gp/n": np.array(20)})
+    (ck / "agent.json").write_text("{}")
+    atomic_write_checked_json(ck / "progress.json", {
+        "episodes_done": 1, "arrays_bytes": (ck / "agent.npz").stat().st_size,
+        "arrays_crc32": zip_crcs(ck / "agent.npz")})
+    s = st.RunStore(tmp_path)
+    arrays, _, progress = s.load_checkpoint()
+    np.testing.assert_array_equal(arrays["gp/Ki"], ki)
+    s.save_checkpoint({"gp/Ki": 2 * ki, "gp/n": np.array(21)}, {}, {"episodes_done": 2})
+    assert (ck / "gp.Ki.npy").exists() and "gp/Ki" not in np.load(ck / "agent.npz").files
+    np.testing.assert_array_equal(s.load_checkpoint()[0]["gp/Ki"], 2 * ki)
