@@ -171,8 +171,12 @@ class _Batch:
 
     def pair_terms(self, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """For stacked state lists sigma (n_sig, ut): the contractions of the tables with the
-        K_y^-1 products, Ga (g, n_sig, ut, 2, ut, g) [c', s, t, s', c] over t = k, W, and with
-        the B products for t = k only, Gb (g, n_sig, ut, ut, g)."""
+        K_y^-1 products, Ga (n_sig, ut, 2, g, ut, g) [x, s, t, c', s', c] over t = k, W, and
+        with the B products for t = k only, Gb (n_sig, ut, g, ut, g) [x, s, c', s', c].
+
+        The group c' of the sum sits between the two state axes, so the contraction of either
+        group axis with a (q, g) table is one matrix product without a copy (``joint_gains``).
+        """
         n_sig, ut = sigma.shape
         g, n = self.g, self.n
         flat = sigma.reshape(-1)
@@ -186,29 +190,28 @@ class _Batch:
         Pa = Pa.reshape(n_sig, ut * g, n)
         Pb = Pb.reshape(n_sig, ut * g, n)
         # workspace buffers, each written whole below (an empty group's block set to zero)
-        Ga = self.ws.array(f"pairs_a{ut}", (g, n_sig, 2 * ut, g * ut))
-        Gb = self.ws.array(f"pairs_b{ut}", (g, n_sig, ut, g * ut))
+        Ga = self.ws.array(f"pairs_a{ut}", (n_sig, 2 * ut, g, g * ut))
+        Gb = self.ws.array(f"pairs_b{ut}", (n_sig, ut, g, g * ut))
         for c in range(g):
             a, b = self.bounds[c], self.bounds[c + 1]
             if b > a:
-                np.matmul(Ts[:, :, a:b], Pa[:, :, a:b].transpose(0, 2, 1), out=Ga[c])
-                np.matmul(Kt[:, :, a:b], Pb[:, :, a:b].transpose(0, 2, 1), out=Gb[c])
+                np.matmul(Ts[:, :, a:b], Pa[:, :, a:b].transpose(0, 2, 1), out=Ga[:, :, c])
+                np.matmul(Kt[:, :, a:b], Pb[:, :, a:b].transpose(0, 2, 1), out=Gb[:, :, c])
             else:
-                Ga[c] = 0.0
-                Gb[c] = 0.0
+                Ga[:, :, c] = 0.0
+                Gb[:, :, c] = 0.0
         # columns are (s', c): the products' row order is state-major
-        Ga = Ga.reshape(g, n_sig, ut, 2, ut, g)
-        Gb = Gb.reshape(g, n_sig, ut, ut, g)
+        Ga = Ga.reshape(n_sig, ut, 2, g, ut, g)
+        Gb = Gb.reshape(n_sig, ut, g, ut, g)
         if self.corr is not None:  # the buffer's low-rank terms, contracted in O(m) each
             A, Bv, V = (X[flat] for X in self.corr)
             m = A.shape[-1]
-            Vs = V.transpose(0, 1, 2, 3).reshape(n_sig, ut * 2 * g, m)  # rows (s, t, c')
+            Vs = V.reshape(n_sig, ut * 2 * g, m)  # rows (s, t, c')
             As = A.reshape(n_sig, ut * g, m)  # rows (s, c)
             Bs = Bv.reshape(n_sig, ut * g, m)
-            ga = (Vs @ As.transpose(0, 2, 1)).reshape(n_sig, ut, 2, g, ut, g)
-            Ga += ga.transpose(3, 0, 1, 2, 4, 5)
+            Ga += (Vs @ As.transpose(0, 2, 1)).reshape(n_sig, ut, 2, g, ut, g)
             gb = As @ Bs.transpose(0, 2, 1) + Bs @ As.transpose(0, 2, 1)
-            Gb += gb.reshape(n_sig, ut, g, ut, g).transpose(2, 0, 1, 3, 4)
+            Gb += gb.reshape(n_sig, ut, g, ut, g)
         return Ga, Gb
 
 
@@ -216,8 +219,11 @@ def single_terms(kernel: SquaredExponential, box_lo, box_hi, Xs, view, ws: Works
     """(k K_y^-1 k^T, W K_y^-1 k^T, k B k^T) of each candidate alone, (C,) each."""
     fb = _Batch(kernel, box_lo, box_hi, Xs, view, ws)
     Ga, Gb = fb.pair_terms(np.arange(fb.u)[:, None])
-    Ha = Ga[:, :, 0, :, 0] @ fb.kap.T  # (g, u, 2, q): c contracted with kappa[a', c]
-    Hb = Gb[:, :, 0, 0] @ fb.kap.T  # (g, u, q)
+    # group-major copies [c', s, t, c] (small): c contracted with kappa[a', c] in one product
+    Ga = np.ascontiguousarray(Ga[:, 0, :, :, 0].transpose(2, 0, 1, 3))  # (g, u, 2, g)
+    Gb = np.ascontiguousarray(Gb[:, 0, :, 0].transpose(1, 0, 2))  # (g, u, g)
+    Ha = Ga @ fb.kap.T  # (g, u, 2, q)
+    Hb = Gb @ fb.kap.T  # (g, u, q)
     Ha = Ha[:, fb.s_inv, :, fb.a_inv]  # (C, g, 2)
     Hb = Hb[:, fb.s_inv, fb.a_inv].T  # (C, g)
     kap, omg = fb.kap[fb.a_inv], fb.omg[fb.a_inv]
@@ -325,21 +331,21 @@ def joint_gains(kernel: SquaredExponential, noise_var: float, box_lo, box_hi, Xs
     if set_ids.size == 0:
         return gains
     fb = _Batch(kernel, box_lo, box_hi, Xs, view, ws)
-    q = fb.a_uq.shape[0]
+    q, g = fb.a_uq.shape[0], fb.g
     layout = _set_layout(ws, set_ids, n_sets, fb)
     blocks = {}  # ut -> (KA, WA, KQ) of shape (n_sig, ut q, ut q) over (state, action) pairs
     for ut, sigma in layout.sigmas:
         Ga, Gb = fb.pair_terms(sigma)
-        Ha = Ga @ fb.kap.T  # [c', x, s, t, s', a']: c contracted with kappa[a', c]
-        Hb = Gb @ fb.kap.T  # [c', x, s, s', a']
+        n_sig = sigma.shape[0]
 
-        def left(table, H, ut=ut):
-            """sum_c' table[a, c'] H[c', x, s, s', a'] as [x, (s, a), (s', a')]."""
-            out = np.tensordot(table, H, axes=(1, 0)).transpose(1, 2, 0, 3, 4)
-            return out.reshape(out.shape[0], ut * q, ut * q)
+        def both(table, G, ut=ut, n_sig=n_sig):
+            """sum_c' sum_c table[a, c'] kappa[a', c] G[x, s, c', s', c] as [x, (s, a), (s', a')]:
+            c by one product over all rows, then c' by one product per (x, s)."""
+            right = G @ fb.kap.T  # [x, s, c', s', a']
+            left = np.matmul(table, right.reshape(n_sig, ut, g, ut * q))  # [x, s, a, (s', a')]
+            return left.reshape(n_sig, ut * q, ut * q)
 
-        blocks[ut] = (left(fb.kap, Ha[:, :, :, 0]), left(fb.omg, Ha[:, :, :, 1]),
-                      left(fb.kap, Hb))
+        blocks[ut] = (both(fb.kap, Ga[:, :, 0]), both(fb.omg, Ga[:, :, 1]), both(fb.kap, Gb))
     # prior blocks from the distinct states and actions
     ss = k_and_w(fb.k_s, fb.s_uq, fb.s_uq, fb.lo_s, fb.hi_s, np.empty((fb.u, 2, fb.u)))
     aa = k_and_w(fb.k_d, fb.a_uq, fb.a_uq, fb.lo_d, fb.hi_d, np.empty((q, 2, q)))
