@@ -37,12 +37,16 @@ decision.
 
 from __future__ import annotations
 
-import numpy as np
+from typing import Any
 
-from .infogain import checked_set_ids
+import numpy as np
+from numba import njit
+
+from .infogain import checked_set_ids, trace_of_solve
 from .kernel import SquaredExponential, unique_rows
 from .tables import k_and_w
 
+_JIT: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy"}
 _MIN_TRAIN = 64  # an ungrouped GP below this many points takes the plain GEMMs
 _MAX_TRAIN_GROUPS = 32  # distinct D-rows among the training points (ungrouped GP)
 
@@ -56,6 +60,7 @@ class Workspace:
 
     def __init__(self) -> None:
         self._flat: dict[str, np.ndarray] = {}
+        self._memo: dict[str, tuple[tuple[bytes, ...], np.ndarray]] = {}
         self.set_layout: _SetLayout | None = None  # joint_gains' index work, last structure
 
     def array(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
@@ -67,13 +72,32 @@ class Workspace:
             self._flat[name] = buf
         return buf[:size].reshape(shape)
 
+    def memo(self, name: str, inputs: tuple[np.ndarray, ...], compute) -> np.ndarray:
+        """``compute()``, kept and returned again while ``inputs`` are bit for bit the last
+        call's (the action tables: the same 9 commands and groups every decision)."""
+        key = tuple(np.ascontiguousarray(a).tobytes() for a in inputs)
+        last = self._memo.get(name)
+        if last is None or last[0] != key:
+            last = (key, compute())
+            self._memo[name] = last
+        return last[1]
+
 
 def distinct_rows(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Distinct rows of A in order of first appearance, and the inverse index.
 
     (The look-ahead's tree states then keep their tree order, so each set's states are a
-    contiguous run.)
+    contiguous run.) Runs of equal consecutive rows (a state repeated for its 9 actions) are
+    collapsed first, so only the run heads are sorted.
     """
+    n = A.shape[0]
+    if n > 1:
+        head = np.empty(n, dtype=bool)
+        head[0] = True
+        np.any(A[1:] != A[:-1], axis=1, out=head[1:])
+        if not head.all():
+            uq, inv_heads = distinct_rows(A[head])
+            return uq, inv_heads[np.cumsum(head) - 1]
     uq, inv = unique_rows(A)
     first = np.full(uq.shape[0], A.shape[0], dtype=np.int64)
     np.minimum.at(first, inv, np.arange(A.shape[0]))
@@ -137,8 +161,9 @@ class _Batch:
         self.T = k_and_w(self.k_s, self.s_uq, Xt[:, sd], self.lo_s, self.hi_s,
                          ws.array("tables", (u, 2, n)), ws.array)
         keys = np.asarray(keys, dtype=np.float64).reshape(g, len(gd))
-        kw = k_and_w(self.k_d, self.a_uq, keys, self.lo_d, self.hi_d,
-                     np.empty((self.a_uq.shape[0], 2, g)))
+        kw = ws.memo("action_tables", (self.a_uq, keys, self.k_d.length_scales),
+                     lambda: k_and_w(self.k_d, self.a_uq, keys, self.lo_d, self.hi_d,
+                                     np.empty((self.a_uq.shape[0], 2, g))))
         self.kap, self.omg = kw[:, 0], kw[:, 1]  # (q, g): sigma_f^2 and sigma_f^4 included
         n0 = int(bounds[-1])  # folded points; ext columns n0.. are the buffered ones
         P = ws.array("products", (2, u, g, n))
@@ -308,9 +333,32 @@ class _SetLayout:
                 and np.array_equal(k[4], s_inv) and np.array_equal(k[5], a_inv))
 
 
-def _kron_rows(S: np.ndarray, A: np.ndarray) -> np.ndarray:
-    """(k, ut, q, ut, q) products S[k, s, s'] A[a, a'] (a Kronecker product per k)."""
-    return S[:, :, None, :, None] * A[None, None, :, None, :]
+@njit(**_JIT)
+def _whole_set_systems(st, KSS, WSS, KAA, WAA, KA, WA, KQ, noise_var, C, M):
+    """C and M of eq. 10 for k whole sets (``_SetLayout._whole``) in one pass, each set all of
+    its states st[x] (ut,) times the q actions, rows (s, a) state-major:
+
+        C = sym(Kss - KA) + sigma_n^2 I,   M = ((Wss - WA) - WA^T) + KQ,   sym(X) = (X + X^T) / 2
+
+    with the prior blocks Kss[(s, a), (s', a')] = KSS[st_s, st_s'] KAA[a, a'] (and W alike)
+    formed on the fly; every entry is the sum the numpy steps form, in their order."""
+    k, ut = st.shape
+    q = KAA.shape[0]
+    for x in range(k):
+        for s in range(ut):
+            for s2 in range(ut):
+                kss, kss_t = KSS[st[x, s], st[x, s2]], KSS[st[x, s2], st[x, s]]
+                wss = WSS[st[x, s], st[x, s2]]
+                for a in range(q):
+                    i = s * q + a
+                    for a2 in range(q):
+                        j = s2 * q + a2
+                        c_ij = kss * KAA[a, a2] - KA[x, i, j]
+                        c_ji = kss_t * KAA[a2, a] - KA[x, j, i]
+                        C[x, i, j] = 0.5 * (c_ij + c_ji)
+                        M[x, i, j] = ((wss * WAA[a, a2] - WA[x, i, j]) - WA[x, j, i]) + KQ[x, i, j]
+        for i in range(ut * q):
+            C[x, i, i] += noise_var
 
 
 def _set_layout(ws: Workspace, set_ids, n_sets: int, fb: _Batch) -> _SetLayout:
@@ -335,44 +383,47 @@ def joint_gains(kernel: SquaredExponential, noise_var: float, box_lo, box_hi, Xs
     layout = _set_layout(ws, set_ids, n_sets, fb)
     blocks = {}  # ut -> (KA, WA, KQ) of shape (n_sig, ut q, ut q) over (state, action) pairs
     for ut, sigma in layout.sigmas:
-        Ga, Gb = fb.pair_terms(sigma)
-        n_sig = sigma.shape[0]
+        Ga, Gb = fb.pair_terms(sigma)  # [x, s, t, c', s', c] and [x, s, c', s', c]
+        n_sig, w = sigma.shape[0], ut * q
 
-        def both(table, G, ut=ut, n_sig=n_sig):
+        def both(name, table, G, ut=ut, n_sig=n_sig, w=w):
             """sum_c' sum_c table[a, c'] kappa[a', c] G[x, s, c', s', c] as [x, (s, a), (s', a')]:
             c by one product over all rows, then c' by one product per (x, s)."""
-            right = G @ fb.kap.T  # [x, s, c', s', a']
-            left = np.matmul(table, right.reshape(n_sig, ut, g, ut * q))  # [x, s, a, (s', a')]
-            return left.reshape(n_sig, ut * q, ut * q)
+            right = np.matmul(G, fb.kap.T, out=ws.array(f"right_{name}{ut}", G.shape[:-1] + (q,)))
+            left = np.matmul(table, right.reshape(n_sig, ut, g, w),
+                             out=ws.array(f"{name}{ut}", (n_sig, ut, q, w)))
+            return left.reshape(n_sig, w, w)
 
-        blocks[ut] = (both(fb.kap, Ga[:, :, 0]), both(fb.omg, Ga[:, :, 1]), both(fb.kap, Gb))
+        blocks[ut] = (both("ka", fb.kap, Ga[:, :, 0]), both("wa", fb.omg, Ga[:, :, 1]),
+                      both("kq", fb.kap, Gb))
     # prior blocks from the distinct states and actions
     ss = k_and_w(fb.k_s, fb.s_uq, fb.s_uq, fb.lo_s, fb.hi_s, np.empty((fb.u, 2, fb.u)))
-    aa = k_and_w(fb.k_d, fb.a_uq, fb.a_uq, fb.lo_d, fb.hi_d, np.empty((q, 2, q)))
+    aa = ws.memo("action_prior", (fb.a_uq, fb.k_d.length_scales),
+                 lambda: k_and_w(fb.k_d, fb.a_uq, fb.a_uq, fb.lo_d, fb.hi_d, np.empty((q, 2, q))))
     KSS, WSS, KAA, WAA = ss[:, 0], ss[:, 1], aa[:, 0], aa[:, 1]
     for sets, si, ai, parts, whole in layout.by_size:
         s = si.shape[1]
-        if whole is not None:  # products KSS[s, s'] KAA[a, a'] without gathers (_whole)
+        if whole is not None:  # prior blocks KSS[s, s'] KAA[a, a'] without gathers (_whole)
             ut, run, st = whole
-            k = st.shape[0]
-            Kss = _kron_rows(KSS[st[:, :, None], st[:, None, :]], KAA).reshape(k, s, s)
-            Wss = _kron_rows(WSS[st[:, :, None], st[:, None, :]], WAA).reshape(k, s, s)
-            KA, WA, KQ = (full[run] for full in blocks[ut])
-        else:
-            Kss = np.take(KSS, si) * np.take(KAA, ai)
-            Wss = np.take(WSS, si) * np.take(WAA, ai)
-            KA = np.empty((sets.size, s, s))
-            WA = np.empty_like(KA)
-            KQ = np.empty_like(KA)
-            for ut, mine, x, flat in parts:
-                for out, full in zip((KA, WA, KQ), blocks[ut], strict=True):
-                    out[mine] = full[x] if flat is None else np.take(full, flat)
+            C = np.empty((st.shape[0], s, s))
+            M = np.empty_like(C)
+            _whole_set_systems(st, KSS, WSS, KAA, WAA, *(full[run] for full in blocks[ut]),
+                               noise_var, C, M)
+            gains[sets] = trace_of_solve(C, M)
+            continue
+        Kss = np.take(KSS, si) * np.take(KAA, ai)
+        Wss = np.take(WSS, si) * np.take(WAA, ai)
+        KA = np.empty((sets.size, s, s))
+        WA = np.empty_like(KA)
+        KQ = np.empty_like(KA)
+        for ut, mine, x, flat in parts:
+            for out, full in zip((KA, WA, KQ), blocks[ut], strict=True):
+                out[mine] = full[x] if flat is None else np.take(full, flat)
         C = Kss - KA
         M = Wss - WA  # (Wss - WA) - WA^T + KQ, in that order, without temporaries
         M -= WA.transpose(0, 2, 1)
         M += KQ
         C = 0.5 * (C + C.transpose(0, 2, 1))
-        M = 0.5 * (M + M.transpose(0, 2, 1))
         C[:, np.arange(s), np.arange(s)] += noise_var
-        gains[sets] = np.trace(np.linalg.solve(C, M), axis1=1, axis2=2)
+        gains[sets] = trace_of_solve(C, M)
     return gains

@@ -37,11 +37,13 @@ dimension the box bounds are ignored: the integral always spans one period.
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg.lapack import dpotrf, dpotri
 from scipy.special import erf
 
 from .kernel import SquaredExponential, product_of_tables, wrap
 
 _SQRT_PI_2 = 0.5 * np.sqrt(np.pi)
+_CHOLESKY_MIN_SET = 10**9  # sets at least this large take the Cholesky inverse in trace_of_solve
 
 
 def checked_set_ids(set_ids, n_sets: int) -> np.ndarray:
@@ -127,6 +129,35 @@ def k_elementwise(kernel: SquaredExponential, A, B) -> np.ndarray:
     for m in range(kernel.dim):
         out = out * kernel.factor(A[..., m], B[..., m], m)
     return np.asarray(out)
+
+
+def trace_of_solve(C: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """(k,) tr(C_j^-1 M_j) of a batch (k, s, s) of symmetric positive definite C_j, M_j
+    symmetric (eq. 10's joint gain, C = C_SS + sigma_n^2 I).
+
+    Small sets: one batched LU solve. Sets of ``_CHOLESKY_MIN_SET`` or more: C^-1 from its
+    Cholesky factor (LAPACK potrf, potri: s^3 flops against the solve's 8 s^3 / 3), then
+    tr(C^-1 M) = sum_ab (C^-1)_ab M_ab over the lower triangle of C^-1 that potri writes, so M
+    need not be symmetrised; a C that rounding left not positive definite takes the LU solve.
+    """
+    k, s, _ = C.shape
+    if s < _CHOLESKY_MIN_SET:
+        M = 0.5 * (M + M.transpose(0, 2, 1))
+        return np.trace(np.linalg.solve(C, M), axis1=1, axis2=2)
+    out = np.empty(k)
+    for j in range(k):
+        low, info = dpotrf(C[j], lower=1, clean=1)  # the upper triangle zeroed
+        if info == 0:
+            low, info = dpotri(low, lower=1)  # the lower triangle of C^-1, upper still zero
+        if info != 0:
+            Mj = 0.5 * (M[j] + M[j].T)
+            out[j] = np.trace(np.linalg.solve(C[j], Mj))
+            continue
+        # sum over the full symmetric C^-1: twice the lower triangle's, less the diagonal's
+        # (M's two triangles enter through M_ab + M_ba, the symmetrised M's trace form)
+        lower_sum = np.vdot(low, M[j]) + np.vdot(low.T, M[j])
+        out[j] = lower_sum - np.vdot(np.diagonal(low), np.diagonal(M[j]))
+    return out
 
 
 def joint_gains_from_blocks(KsT, AT, QT, WsT, Xs, set_ids, n_sets, kernel, noise_var,
