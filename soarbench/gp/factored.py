@@ -385,17 +385,18 @@ def joint_gains(kernel: SquaredExponential, noise_var: float, box_lo, box_hi, Xs
     for ut, sigma in layout.sigmas:
         Ga, Gb = fb.pair_terms(sigma)  # [x, s, t, c', s', c] and [x, s, c', s', c]
         n_sig, w = sigma.shape[0], ut * q
-
-        def both(name, table, G, ut=ut, n_sig=n_sig, w=w):
-            """sum_c' sum_c table[a, c'] kappa[a', c] G[x, s, c', s', c] as [x, (s, a), (s', a')]:
-            c by one product over all rows, then c' by one product per (x, s)."""
-            right = np.matmul(G, fb.kap.T, out=ws.array(f"right_{name}{ut}", G.shape[:-1] + (q,)))
-            left = np.matmul(table, right.reshape(n_sig, ut, g, w),
-                             out=ws.array(f"{name}{ut}", (n_sig, ut, q, w)))
-            return left.reshape(n_sig, w, w)
-
-        blocks[ut] = (both("ka", fb.kap, Ga[:, :, 0]), both("wa", fb.omg, Ga[:, :, 1]),
-                      both("kq", fb.kap, Gb))
+        # c contracted with kappa[a', c]: one product over all rows of each
+        Ra = np.matmul(Ga.reshape(-1, g), fb.kap.T, out=ws.array(f"right_a{ut}", (Ga.size // g, q)))
+        Rb = np.matmul(Gb.reshape(-1, g), fb.kap.T, out=ws.array(f"right_b{ut}", (Gb.size // g, q)))
+        Ra = Ra.reshape(n_sig, ut, 2, g, w)
+        Rb = Rb.reshape(n_sig, ut, g, w)
+        # then c' with the left table (kappa for k, omega for W), one product per (x, s):
+        # [x, s, a, (s', a')] = [x, (s, a), (s', a')]
+        blocks[ut] = tuple(
+            np.matmul(table, R, out=ws.array(f"{name}{ut}", (n_sig, ut, q, w))).reshape(
+                n_sig, w, w)
+            for name, table, R in (("ka", fb.kap, Ra[:, :, 0]), ("wa", fb.omg, Ra[:, :, 1]),
+                                   ("kq", fb.kap, Rb)))
     # prior blocks from the distinct states and actions
     ss = k_and_w(fb.k_s, fb.s_uq, fb.s_uq, fb.lo_s, fb.hi_s, np.empty((fb.u, 2, fb.u)))
     aa = ws.memo("action_prior", (fb.a_uq, fb.k_d.length_scales),

@@ -43,7 +43,7 @@ from scipy.special import erf
 from .kernel import SquaredExponential, product_of_tables, wrap
 
 _SQRT_PI_2 = 0.5 * np.sqrt(np.pi)
-_CHOLESKY_MIN_SET = 10**9  # sets at least this large take the Cholesky inverse in trace_of_solve
+_CHOLESKY_MIN_SET = 32  # sets at least this large take the Cholesky inverse in trace_of_solve
 
 
 def checked_set_ids(set_ids, n_sets: int) -> np.ndarray:
