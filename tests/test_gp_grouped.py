@@ -146,3 +146,17 @@ def test_group_by_only_before_the_first_point():
         gp.group_by((3, 4))
     with pytest.raises(ValueError, match="group_dims"):
         ExactGP(kernel(), SN2, LO, HI, group_dims=(0, 1, 2, 3, 4))
+
+
+def test_lookahead_level_sets_of_81_equal_volume_differences():
+    """Sets as the look-ahead's deepest level sends them (9 states x 9 actions each: the
+    whole-set assembly and the Cholesky trace) against volume differences of fresh GPs."""
+    rng = np.random.default_rng(3)
+    gp = grown(rng)
+    Xs = lookahead_batch(rng, 1 + 9 + 18)
+    # level 0: the root's 9 actions alone; level 1: each state's 9 actions; level 2: 81 each
+    ids = np.concatenate([np.arange(9), 9 + np.repeat(np.arange(9), 9),
+                          18 + np.repeat(np.arange(2), 81)])
+    joint = gp.joint_information_gain(Xs, ids, 20)
+    for s in (0, 9, 18, 19):
+        assert joint[s] == pytest.approx(volume_gain(gp.X, gp.y, Xs[ids == s]), rel=1e-8)

@@ -203,3 +203,37 @@ def test_unique_rows_matches_numpy():
         uq_ref, inv_ref = np.unique(A, axis=0, return_inverse=True)
         np.testing.assert_array_equal(uq, uq_ref)
         np.testing.assert_array_equal(inv, inv_ref.reshape(-1))
+
+
+def test_trace_of_solve_matches_lu_solves():
+    """tr(C^-1 M) by Cholesky inverse (large sets) and LU (small), against solve + trace;
+    an indefinite C (rounding's worst case) takes the LU solve."""
+    from soarbench.gp.infogain import trace_of_solve
+
+    rng = np.random.default_rng(10)
+    for s in (1, 9, 40, 81):
+        A = rng.standard_normal((4, s, s + 5))
+        C = A @ A.transpose(0, 2, 1) + 0.1 * np.eye(s)
+        M = rng.standard_normal((4, s, s))  # not symmetric: its symmetric part counts
+        want = np.trace(np.linalg.solve(C, 0.5 * (M + M.transpose(0, 2, 1))), axis1=1, axis2=2)
+        np.testing.assert_allclose(trace_of_solve(C, M), want, rtol=1e-10,
+                                   atol=1e-12 * np.abs(want).max())
+    C = np.diag(np.r_[np.ones(39), -1.0])[None]  # symmetric, not positive definite
+    M = rng.standard_normal((1, 40, 40))
+    want = np.trace(np.linalg.solve(C[0], 0.5 * (M[0] + M[0].T)))
+    assert trace_of_solve(C, M)[0] == pytest.approx(want, rel=1e-12)
+
+
+def test_distinct_rows_keep_first_appearance_order():
+    from soarbench.gp.factored import distinct_rows
+
+    rng = np.random.default_rng(11)
+    for A in (np.repeat(rng.integers(0, 3, (30, 2)).astype(float), 9, axis=0),
+              rng.integers(0, 2, (40, 3)).astype(float), rng.random((1, 3)), rng.random((6, 2))):
+        uq, inv = distinct_rows(A)
+        seen = []  # the oracle: a scan keeping each new row
+        for row in A.tolist():
+            if row not in seen:
+                seen.append(row)
+        np.testing.assert_array_equal(uq, np.array(seen))
+        np.testing.assert_array_equal(uq[inv], A)
