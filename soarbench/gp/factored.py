@@ -31,8 +31,10 @@ tables is ``G += (sum_{i in I_c'} T_t[s, i] U[i]) . (sum_{i in I_c} K_S[s', i] Z
 O(N m) per state, so a learner need not fold after every add.
 
 ### Workspace
-The products are written into buffers kept between calls (``Workspace``), not allocated per
-decision.
+The products, the pair terms and their contractions with the action tables are written into
+buffers kept between calls (``Workspace``), not allocated per decision; the action tables
+themselves (the same 9 commands and command groups every decision) are kept while their inputs
+are unchanged.
 """
 
 from __future__ import annotations

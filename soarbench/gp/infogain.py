@@ -132,8 +132,8 @@ def k_elementwise(kernel: SquaredExponential, A, B) -> np.ndarray:
 
 
 def trace_of_solve(C: np.ndarray, M: np.ndarray) -> np.ndarray:
-    """(k,) tr(C_j^-1 M_j) of a batch (k, s, s) of symmetric positive definite C_j, M_j
-    symmetric (eq. 10's joint gain, C = C_SS + sigma_n^2 I).
+    """(k,) tr(C_j^-1 M_j) of a batch (k, s, s): C_j symmetric positive definite, M_j square
+    (its symmetric part is what counts); eq. 10's joint gain with C = C_SS + sigma_n^2 I.
 
     Small sets: one batched LU solve. Sets of ``_CHOLESKY_MIN_SET`` or more: C^-1 from its
     Cholesky factor (LAPACK potrf, potri: s^3 flops against the solve's 8 s^3 / 3), then
