@@ -191,7 +191,7 @@ def test_a_background_commit_is_joined_and_its_failure_raised_once(tmp_path, mon
     def disk_full(*args, **kwargs):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(rundir, "atomic_write_checked_json", disk_full)
+    monkeypatch.setattr(rundir, "atomic_write_checked_json", disk_full)  # progress.json's write
     s.save_checkpoint({"a": np.arange(4)}, {}, {"episodes_done": 2},
                       record={"episodes_done": 2}, background=True)
     with pytest.raises(st.CheckpointError, match="commit failed .*No space left on device"):
@@ -199,6 +199,13 @@ def test_a_background_commit_is_joined_and_its_failure_raised_once(tmp_path, mon
     s.wait_checkpoint()  # raised once
     monkeypatch.undo()
     assert s.load_checkpoint()[2]["episodes_done"] == 1  # the last committed one
+    # a commit that fails behind the last episode turns the run's end into FAILED
+    s._commit_checkpoint = disk_full  # type: ignore[method-assign]
+    s.save_checkpoint({"a": np.arange(4)}, {}, {"episodes_done": 2},
+                      record={"episodes_done": 2}, background=True)
+    rec = s.finish(st.COMPLETED)
+    assert rec["status"] == st.FAILED and "No space left on device" in rec["error"]
+    assert rec["episodes_done"] == 1
 
 
 def test_checkpoint_killed_between_the_two_renames_is_repaired(tmp_path):

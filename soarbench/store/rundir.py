@@ -135,7 +135,7 @@ class RunStore:
             self.wait_checkpoint()
         except CheckpointError as exc:  # the run ends anyway: say so in its record
             status = status if status != COMPLETED else FAILED
-            error = f"{error or ''}{exc}"
+            error = "\n".join(e for e in (error, str(exc)) if e)
         return self.write_record(status=status, error=error, finished_at=now_text())
 
     # -- logs --------------------------------------------------------------------------------
