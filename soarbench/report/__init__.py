@@ -255,8 +255,9 @@ def _write_report(out: Path, runset: RunSet, ci: str, skip_bad: bool, n_resample
            "decision time per step: mean, median, and median over the steps with n_obs within "
            f"{100 * (1 - tables.MAX_N_FRACTION):.0f} % of the group's largest n_obs; "
            "decision_share: the decisions' part of the episodes' time (the rest: env step and "
-           "learning update); checkpoint_share: the checkpoint writes' part of episodes plus "
-           "checkpoints (blank for runs that did not record them). Timings depend on the "
+           "learning update); checkpoint_share: the episode loop's waits for checkpoints as a "
+           "part of episodes plus those waits (the commits behind the next episode not "
+           "included; blank for runs that did not record them). Timings depend on the "
            "machine and its load.")
     files = tables.write_table(comp, out, "compute", f"Compute. {cap}", digits=2)
     res.files += files

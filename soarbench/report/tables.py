@@ -153,7 +153,7 @@ MAX_N_FRACTION = 0.95  # "at the largest N": steps whose n_obs is within 5 % of 
 
 
 def _checkpoint_share(runs: pd.DataFrame, wall_s: np.ndarray) -> float:
-    """Checkpoint writes over episodes plus checkpoint writes, summed over the runs; NaN unless
+    """The loop's checkpoint waits over episodes plus those waits, summed over the runs; NaN unless
     every run recorded ``checkpoint_s``."""
     if "checkpoint_s" not in runs:
         return np.nan
