@@ -180,7 +180,7 @@ def run_episodes(cfg: RunConfig, run_id: str, env, agent, store: st.RunStore, fi
         store.write_episode_steps(k, table)
         store.append_episode(row)
         # The checkpoint's files are written now; their commit (fsync, the swap, then the
-        # record) runs behind the next episode, which waits for it at its own checkpoint.
+        # record) runs behind the next episode, which joins it before it writes its own logs.
         wall_s += float(row["wall_s"])  # type: ignore[arg-type]  # the float set above
         arrays, meta = agent.state_dict()
         store.save_checkpoint(arrays, meta, {"episodes_done": k, "run_id": run_id,

@@ -134,7 +134,7 @@ class RunStore:
         try:
             self.wait_checkpoint()
         except CheckpointError as exc:  # the run ends anyway: say so in its record
-            status = status if status != COMPLETED else FAILED
+            status = FAILED if status == COMPLETED else status
             error = "\n".join(e for e in (error, str(exc)) if e)
         return self.write_record(status=status, error=error, finished_at=now_text())
 
