@@ -144,7 +144,8 @@ def test_admission_with_deletion_in_shared_passes_equals_fold_border_then_delete
     """An admission that deletes folds K_y^-1, B and borders Q in the deletion's passes: bit for
     bit the state of the separate steps (border, fold, then remove), on a grouped GP that keeps
     B, for a deletion of the new point, of an older one, and a new point at the end of the
-    slots (whose fold moves no rows)."""
+    slots (whose fold moves no rows). B alone may differ by rounding (its downdate's GEMV
+    ``Ki_rr W_ri`` is taken with the unfolded K_y^-1 plus the fold's low-rank part)."""
     rng = np.random.default_rng(6)
     k3 = SquaredExponential([1.0, 0.8, 1.0], SF2, [None, 2 * np.pi, None])
     lo3, hi3 = np.r_[LO, -1.0], np.r_[HI, 1.0]
@@ -172,6 +173,10 @@ def test_admission_with_deletion_in_shared_passes_equals_fold_border_then_delete
         twin.remove(removed)
         twin.budget = sp.budget
         for key, arr in twin.state_dict().items():
+            if key == "B":
+                b_ref = np.abs(arr).max()
+                np.testing.assert_allclose(sp.state_dict()[key], arr, rtol=0, atol=1e-12 * b_ref)
+                continue
             assert np.array_equal(arr, sp.state_dict()[key], equal_nan=arr.dtype.kind == "f"), key
         cases.add(("new" if removed == n else "old", bool(at_end)))
     assert {c[0] for c in cases} == {"new", "old"} and {c[1] for c in cases} == {True, False}

@@ -516,25 +516,26 @@ class ExactGP:
 
     def flush(self) -> None:
         """Fold the low-rank buffer into Ki and B (when full, and before gain queries)."""
-        pending = self._fold(defer_b=False)
-        assert pending is None
+        pending = self._fold(defer=False)
+        assert pending == {"Ki": None, "B": None}
 
-    def _fold(self, defer_b: bool):
-        """Fold the buffer into Ki, and into B unless ``defer_b``: then B keeps its old layout
-        and the fold of B is returned as ``(src, L, R)`` of one relayout (the new B is
-        ``B_old[src][:, src] + L R^T`` in the relayout's order of terms), for a deletion to add
-        its own terms in the same pass (``remove``). ``defer_b`` is honoured only when that
-        relayout is the fold's own arithmetic (rows move, rank within ``_FUSED_RANK``), else
-        B is folded here and None returned."""
+    def _fold(self, defer: bool) -> dict:
+        """Fold the buffer into Ki and B; returns ``{"Ki": pending, "B": pending}``.
+
+        With ``defer`` a matrix keeps its old layout and its fold is returned as ``(src, L, R)``
+        of one relayout (the new matrix is ``M_old[src][:, src] + L R^T`` in the relayout's
+        order of terms), for a deletion to add its own terms in the same pass (``remove``).
+        A fold is deferred only when that relayout is the fold's own arithmetic (rows move,
+        rank within ``_FUSED_RANK``); else it is applied here and its entry is None."""
+        pending: dict = {"Ki": None, "B": None}
         m = self._m
         if m == 0:
-            return None
+            return pending
         n, n0 = self._n, self._n0
         U = self._U[:n, :m]
         Z = U / self._s[:m]
         Y = self._b_factors(U, Z) if self._info else None
         src, perm, new_gsize = self._new_layout()
-        pending = None
         if np.array_equal(perm, np.arange(n)):  # appended at the end: no rows move
             mats = [(self._Ki, Z, U)]
             if Y is not None:
@@ -546,12 +547,12 @@ class ExactGP:
                 _add_lowrank(M[:n, :n], L, R)
         else:
             order = np.argsort(perm)  # ext index of each new slot
-            mats = [(self._Ki, Z[order], U[order])]
+            mats = [("Ki", self._Ki, Z[order], U[order])]
             if Y is not None:
-                mats.append((self._B, np.hstack([Y, Z])[order], np.hstack([Z, Y])[order]))
-            for M, L, R in mats:
-                if M is self._B and defer_b and L.shape[1] <= _FUSED_RANK:
-                    pending = (src, L, R)
+                mats.append(("B", self._B, np.hstack([Y, Z])[order], np.hstack([Z, Y])[order]))
+            for name, M, L, R in mats:
+                if defer and L.shape[1] <= _FUSED_RANK:
+                    pending[name] = (src, L, R)
                 elif L.shape[1] <= _FUSED_RANK:
                     relayout(M, n0, src, L, R)
                 else:
@@ -571,28 +572,31 @@ class ExactGP:
         follow in closed form, with one GEMV for ``g = Ki_rr W_ri`` (the W column of point i
         is computed afresh: O(N) box integrals).
 
-        A buffer is folded first; B's fold then shares the deletion's pass over B (its terms
-        added first, so the result is the two passes' bit for bit). Ki is folded on its own:
-        ``g`` is a GEMV with the folded Ki, whose summation order no fused pass reproduces.
+        A buffer is folded in the deletion's passes: the fold's terms of Ki and B are added
+        first in the pass that deletes (relayout.py), so Ki is the two passes' bit for bit;
+        column p comes from the pending fold (``_folded_column``), and ``g`` is a GEMV with the
+        old Ki plus the fold's low-rank part (B then differs from the two passes' B by
+        rounding alone: ``g``'s sum is taken in another order).
         """
         n = self._n
         if not 0 <= i < n:
             raise IndexError(f"index {i} out of range for {n} points")
-        n0_b = self._n0  # B's size until its fold is applied
-        pending = self._fold(defer_b=self._info)  # B's fold joins the deletion's pass below
+        n0_old = self._n0  # the matrices' size until their folds are applied
+        pending = self._fold(defer=True)  # the folds join the deletion's passes below
         p = int(self._slot[i])
-        Ki = self._Ki[:n, :n]
         r = np.r_[0:p, p + 1:n]
-        c = Ki[r, p].copy()
-        d = float(Ki[p, p])
+        ki_col = self._folded_column(self._Ki, p, pending["Ki"])
+        c = ki_col[r]
+        d = float(ki_col[p])
         if self._info:
-            b_col = self._folded_b_column(p, pending)
+            b_col = self._folded_column(self._B, p, pending["B"])
             w = w_cross(self.kernel, self._X[i:i + 1], self._X[:n], self.box_lo,
                         self.box_hi)[0]
             w_col = self._to_ext(w)
             w_ii = float(w_col[p])
             w_col[p] = 0.0
-            g = (w_col @ Ki)[r]  # Ki_rr W_ri (the p entry of w_col is zero)
+            # Ki_rr W_ri (the p entry of w_col is zero)
+            g = self._folded_row_product(w_col, n0_old, pending["Ki"])[r]
             w_ri = w_col[r]
             wc = float(w_ri @ c)
             q = b_col[r] - d * g - wc * c - (d * w_ii) * c  # Ki_rr W_rr c
@@ -600,15 +604,17 @@ class ExactGP:
             h = g + q / d
             cc = cwc / (d * d) - w_ii
         src = r.astype(np.int64)  # a deletion: row and column p leave
-        relayout(self._Ki, n, src, (-c / d)[:, None], c[:, None])
+        terms = [(self._Ki, pending["Ki"], (-c / d)[:, None], c[:, None])]
         if self._info:
-            L, R = np.column_stack([cc * c - h, -c]), np.column_stack([c, h])
-            if pending is None:
-                relayout(self._B, n, src, L, R)
-            else:  # fold and deletion in one pass over B: the fold's terms first, as two passes
-                src_b, Lb, Rb = pending
-                relayout(self._B, n0_b, src_b[src], np.hstack([Lb[src], L]),
-                         np.hstack([Rb[src], R]))
+            terms.append((self._B, pending["B"], np.column_stack([cc * c - h, -c]),
+                          np.column_stack([c, h])))
+        for M, fold, L, R in terms:
+            if fold is None:
+                relayout(M, n, src, L, R)
+            else:  # fold and deletion in one pass: the fold's terms first, as two passes
+                src_f, Lf, Rf = fold
+                relayout(M, n0_old, src_f[src], np.hstack([Lf[src], L]),
+                         np.hstack([Rf[src], R]))
         alpha_i = float(self._alpha[i])
         self._gsize[self._grp[i]] -= 1
         for v in (self._X, self._y, self._alpha, self._grp, self._slot):
@@ -618,21 +624,36 @@ class ExactGP:
         self._alpha[:n - 1] -= (alpha_i / d) * c[slot]  # c is in the new slot order
         self._n = self._n0 = n - 1
 
-    def _folded_b_column(self, p: int, pending) -> np.ndarray:
-        """(n,) column p of B after the fold, from B's pending fold ``(src, L, R)`` (``_fold``)
-        without applying it: the old entry (0 in a new row or column) plus the terms in the
-        relayout's order, so every entry is the one the fold writes, bit for bit."""
+    def _folded_column(self, M: np.ndarray, p: int, pending) -> np.ndarray:
+        """(n,) column p of M (Ki or B) after the fold, from its pending fold ``(src, L, R)``
+        (``_fold``) without applying it: the old entry (0 in a new row or column) plus the
+        terms in the relayout's order, so every entry is the one the fold writes, bit for bit."""
         n = self._n
         if pending is None:
-            return self._B[:n, p].copy()
+            return M[:n, p].copy()
         src, L, R = pending
         col = np.zeros(n)
         if src[p] >= 0:
             old = src >= 0
-            col[old] = self._B[src[old], src[p]]
+            col[old] = M[src[old], src[p]]
         for k in range(L.shape[1]):
             col += L[:, k] * R[p, k]
         return col
+
+    def _folded_row_product(self, v: np.ndarray, n0_old: int, pending) -> np.ndarray:
+        """(n,) v^T K_y^-1 with the folded Ki, from its pending fold ``(src, L, R)`` without
+        applying it: one GEMV with the old Ki (v moved to the old slots) plus ``(v^T L) R^T``."""
+        n = self._n
+        if pending is None:
+            return v @ self._Ki[:n, :n]
+        src, L, R = pending
+        old = src >= 0
+        v_old = np.zeros(n0_old)
+        v_old[src[old]] = v[old]
+        out = np.zeros(n)
+        out[old] = (v_old @ self._Ki[:n0_old, :n0_old])[src[old]]
+        out += R @ (v @ L)
+        return out
 
     # ------------------------------------------------------------------ prediction
     def predict(self, Xs) -> tuple[np.ndarray, np.ndarray]:
