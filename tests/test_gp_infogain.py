@@ -237,3 +237,28 @@ def test_distinct_rows_keep_first_appearance_order():
                 seen.append(row)
         np.testing.assert_array_equal(uq, np.array(seen))
         np.testing.assert_array_equal(uq[inv], A)
+
+
+def test_batch_structure_reuses_the_last_classes_only_when_they_still_hold():
+    """A kept structure (the look-ahead's tree, every decision) gives what the sorts give: for a
+    new tree with the same classes, and after two states merge (a command saturated at its
+    limit) or split again, or the batch changes size."""
+    from soarbench.gp.factored import Workspace, batch_structure
+
+    rng = np.random.default_rng(12)
+    cmds = rng.integers(-1, 2, (9, 2)).astype(float)
+
+    def tree(states):  # each state with the 9 commands, state-major
+        return np.hstack([np.repeat(states, 9, axis=0), np.tile(cmds, (states.shape[0], 1))])
+
+    a, b = rng.random((10, 3)), rng.random((10, 3))
+    merged = b.copy()
+    merged[7] = merged[3]  # two tree states coincide
+    ws = Workspace()
+    for Xs in (tree(a), tree(b), tree(merged), tree(a), tree(a[:6]), tree(b)):
+        got = batch_structure(Xs, (0, 1, 2), (3, 4), ws=ws)
+        want = batch_structure(Xs, (0, 1, 2), (3, 4))
+        assert len(got) == len(want) == 4
+        for g, w in zip(got, want, strict=True):
+            np.testing.assert_array_equal(g, w)
+    assert batch_structure(tree(merged), (0, 1, 2), (3, 4), ws=ws)[0].shape[0] == 9

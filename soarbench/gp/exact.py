@@ -749,7 +749,8 @@ class ExactGP:
             return None
         if self.group_dims is not None:
             state_dims = self.state_dims
-            structure = factored.batch_structure(Xs, state_dims, self.group_dims)
+            structure = factored.batch_structure(Xs, state_dims, self.group_dims,
+                                                 ws=self._workspace)
             if structure is None:
                 return None
             Xt, bounds, keys, Ki, B, buf = self._slot_view()

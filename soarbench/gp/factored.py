@@ -64,6 +64,7 @@ class Workspace:
         self._flat: dict[str, np.ndarray] = {}
         self._memo: dict[str, tuple[tuple[bytes, ...], np.ndarray]] = {}
         self.set_layout: _SetLayout | None = None  # joint_gains' index work, last structure
+        self.structure: tuple | None = None  # batch_structure's last classes (first, inverse)
 
     def array(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
         """A C-contiguous array of ``shape`` carved from a buffer that only grows."""
@@ -109,17 +110,47 @@ def distinct_rows(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return uq[order], rank[inv]
 
 
-def batch_structure(Xs: np.ndarray, state_dims, group_dims, max_frac: float = 0.5):
+def _same_classes(A: np.ndarray, first: np.ndarray, inv: np.ndarray) -> np.ndarray | None:
+    """``distinct_rows(A)[0]`` when A's rows fall into the classes ``inv`` of an earlier
+    batch (every row equal to its class's first row ``A[first]``, those rows distinct), else
+    None: the check costs a gather and a compare, not a sort."""
+    if A.shape[0] != inv.size:
+        return None
+    uq = A[first]
+    if not np.array_equal(uq[inv], A) or unique_rows(uq)[0].shape[0] != uq.shape[0]:
+        return None
+    return uq
+
+
+def batch_structure(Xs: np.ndarray, state_dims, group_dims, max_frac: float = 0.5,
+                    ws: Workspace | None = None):
     """(distinct states, their inverse, distinct actions, their inverse) of a batch with few
     distinct states (at most max_frac of its rows) whose states times actions are at most
-    twice its rows (a product-structured batch), else None. First-appearance order."""
+    twice its rows (a product-structured batch), else None. First-appearance order.
+
+    With ``ws`` the last batch's classes are kept and a batch that repeats them (the
+    look-ahead's tree, every decision) takes them after a check (``_same_classes``).
+    """
     C = Xs.shape[0]
-    s_uq, s_inv = distinct_rows(Xs[:, list(state_dims)])
+    S, D = Xs[:, list(state_dims)], Xs[:, list(group_dims)]
+    last = None if ws is None else ws.structure
+    if last is not None:
+        (s_first, s_inv), (a_first, a_inv) = last
+        s_uq = _same_classes(S, s_first, s_inv)
+        a_uq = None if s_uq is None else _same_classes(D, a_first, a_inv)
+        if a_uq is not None:
+            return s_uq, s_inv, a_uq, a_inv
+    if ws is not None:
+        ws.structure = None
+    s_uq, s_inv = distinct_rows(S)
     if s_uq.shape[0] > max_frac * C:
         return None
-    a_uq, a_inv = distinct_rows(Xs[:, list(group_dims)])
+    a_uq, a_inv = distinct_rows(D)
     if s_uq.shape[0] * a_uq.shape[0] > 2 * C:
         return None
+    if ws is not None:  # first appearances: inverse values are numbered in that order
+        ws.structure = ((np.unique(s_inv, return_index=True)[1], s_inv),
+                        (np.unique(a_inv, return_index=True)[1], a_inv))
     return s_uq, s_inv, a_uq, a_inv
 
 

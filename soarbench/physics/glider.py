@@ -67,7 +67,7 @@ from numba import njit
 
 from soarbench.config import AirframeConfig
 
-from .thermal import JIT, WIND_NONE, wind_at
+from .thermal import JIT, JIT_INLINE, WIND_NONE, wind_at
 
 N_STATE = 7
 N_ACTIONS = 9
@@ -129,7 +129,7 @@ def wrap_heading(heading_rad: np.ndarray) -> np.ndarray:
  _STALL_GUARD, _JAC_T, _N_CONSTS) = range(15)
 
 
-@njit(**JIT)
+@njit(**JIT_INLINE)
 def _zero_past_limit(rate: float, angle: float, limit: float) -> float:
     """A rate pushing an angle past its limit is zeroed (docs/physics.md section 4)."""
     if (angle >= limit and rate > 0.0) or (angle <= -limit and rate < 0.0):
@@ -137,7 +137,7 @@ def _zero_past_limit(rate: float, angle: float, limit: float) -> float:
     return rate
 
 
-@njit(**JIT)
+@njit(**JIT_INLINE)
 def _aero(x, pitch_cmd, c, wind_kind, wp, wind, jac, dwdt):
     """Lift, drag, e_n . dW/dt and (cos, sin) of gamma and psi of one state x (7,).
 
@@ -168,7 +168,7 @@ def _aero(x, pitch_cmd, c, wind_kind, wp, wind, jac, dwdt):
     return lift, drag, en_dw, cg, sg, cp, sp
 
 
-@njit(**JIT)
+@njit(**JIT_INLINE)
 def _derivative(x, roll_cmd, pitch_cmd, c, wind_kind, wp, wind, jac, dwdt, out) -> None:
     """Time derivative (7,) of one state x (7,) under held rate commands (rad/s), in ``out``."""
     v, phi, gam = x[3], x[4], x[5]

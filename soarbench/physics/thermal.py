@@ -46,6 +46,9 @@ from numba import njit
 # Compiled once per machine and cached beside the source; numpy's error model (inf/nan, no
 # exceptions) and no fast-math, so the arithmetic is IEEE as in plain numpy.
 JIT: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy"}
+# Helpers called once per state from the compiled loops: inlined into their callers (numba IR),
+# so a call passes no array structs and takes no reference counts (a third of an RK4 step).
+JIT_INLINE: dict[str, Any] = JIT | {"inline": "always"}
 
 # Below this horizontal distance (m) the radial direction is treated as undefined.
 _AXIS_EPS_M = 1e-9
@@ -115,14 +118,16 @@ def toroidal_wind_at(px, py, pz, p, wind, jac) -> None:
     jac[2, 1] = dwup_dd * sin_t
 
 
-@njit(**JIT)
+@njit(**JIT_INLINE)
 def wind_at(kind, p, px, py, pz, wind, jac) -> None:
     """Wind and Jacobian of a field of ``kind`` (WIND_*) with parameters ``p``, in place."""
     if kind == WIND_TOROIDAL:
         toroidal_wind_at(px, py, pz, p, wind, jac)
-    else:
-        wind[:] = 0.0
-        jac[:, :] = 0.0
+    else:  # element by element: slice assignments cost more than the rest of still air
+        for a in range(3):
+            wind[a] = 0.0
+            for b in range(3):
+                jac[a, b] = 0.0
 
 
 @njit(**JIT)
