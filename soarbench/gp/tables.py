@@ -48,6 +48,16 @@ _NODES_PER_L = 50  # node spacing h = l / 50
 _SQRT_EXP_MAX = 1400.0  # beyond this t^2 exp(-t^2 / 2) may underflow: take exp(-t^2 / 4)
 
 
+def _node_range(l: float, lo: float, hi: float, c_min: float, c_max: float) -> tuple:
+    """The cache key of a table: (l, lo, hi, first node, last node), the range widened to
+    the box and to whole blocks of nodes."""
+    h = l / _NODES_PER_L
+    block = 64
+    q_lo = int(np.floor(min(c_min, lo) / h / block)) * block - block
+    q_hi = int(np.ceil(max(c_max, hi) / h / block)) * block + block
+    return float(l), float(lo), float(hi), q_lo, q_hi
+
+
 def box_factor_table(l: float, lo: float, hi: float, c_min: float, c_max: float):
     """(c0, h, coef (Q, 8)): Taylor coefficients of F (module docstring) at c0 + q h.
 
@@ -55,11 +65,25 @@ def box_factor_table(l: float, lo: float, hi: float, c_min: float, c_max: float)
     asked for; the range is widened to the box and to whole blocks of nodes, and the tables
     are cached (a decision asks for the same few).
     """
-    h = l / _NODES_PER_L
-    block = 64
-    q_lo = int(np.floor(min(c_min, lo) / h / block)) * block - block
-    q_hi = int(np.ceil(max(c_max, hi) / h / block)) * block + block
-    return _box_factor_table(float(l), float(lo), float(hi), q_lo, q_hi)
+    return _box_factor_table(*_node_range(l, lo, hi, c_min, c_max))
+
+
+@functools.lru_cache(maxsize=64)
+def _stacked_tables(keys: tuple):
+    """The tables of several dimensions (``_node_range`` keys) for ``_exponents``: their c0
+    and h (an unused entry appended, so the arrays are never empty), the coefficients stacked
+    (nodes, terms) (one element's terms share a cache line) and each table's first row."""
+    tabs = [_box_factor_table(*key) for key in keys]
+    c0s = np.array([t[0] for t in tabs] + [0.0])
+    hs = np.array([t[1] for t in tabs] + [1.0])
+    if tabs:
+        coef = np.ascontiguousarray(np.vstack([t[2] for t in tabs]))
+        off = np.concatenate([[0], np.cumsum([t[2].shape[0] for t in tabs])]).astype(np.int64)
+    else:
+        coef, off = np.zeros((1, _TAYLOR_TERMS)), np.zeros(1, dtype=np.int64)
+    for a in (c0s, hs, coef, off):
+        a.setflags(write=False)
+    return c0s, hs, coef, off
 
 
 @functools.lru_cache(maxsize=64)
@@ -125,12 +149,11 @@ def _exponents(U, VT, ls, ordinary, periodic, period, shifts, tab_c0, tab_h, tab
     Wf[s] = prod of the F_m (VT is the (d, n) transpose of the training inputs)."""
     u, n = U.shape[0], VT.shape[1]
     nj = shifts.size
-    deg = tab_coef.shape[0] - 1  # tab_coef is (terms, nodes)
+    deg = tab_coef.shape[1] - 1  # tab_coef is (nodes, terms)
     t2 = np.empty(n)
     w = np.zeros(n)
     qi = np.empty(n, dtype=np.int64)
     x = np.empty(n)
-    acc = np.empty(n)
     worst = 0.0
     for s in range(u):
         t2[:] = 0.0
@@ -146,19 +169,20 @@ def _exponents(U, VT, ls, ordinary, periodic, period, shifts, tab_c0, tab_h, tab
             inv_h = 1.0 / h
             base = tab_off[q_tab]
             q_max = float(tab_off[q_tab + 1] - base - 1)
-            # node index and offset first, then Horner over k for the whole row (vectorises)
+            # node index and offset first (vectorises), then Horner at each pair from its
+            # node's row of the table
             for i in range(n):
                 c = 0.5 * (um + v[i])
                 qf = min(max(math.floor((c - c0) * inv_h + 0.5), 0.0), q_max)
                 qi[i] = base + int(qf)
                 x[i] = c - (c0 + qf * h)
             for i in range(n):
-                acc[i] = tab_coef[deg, qi[i]]
-            for k in range(deg - 1, -1, -1):
-                for i in range(n):
-                    acc[i] = acc[i] * x[i] + tab_coef[k, qi[i]]
-            for i in range(n):
-                Wf[s, i] *= acc[i]
+                row = tab_coef[qi[i]]
+                acc = row[deg]
+                xi = x[i]
+                for k in range(deg - 1, -1, -1):
+                    acc = acc * xi + row[k]
+                Wf[s, i] *= acc
         if periodic >= 0:
             up, v = U[s, periodic], VT[periodic]
             for i in range(n):
@@ -169,10 +193,9 @@ def _exponents(U, VT, ls, ordinary, periodic, period, shifts, tab_c0, tab_h, tab
             sh = shifts[j]
             for i in range(n):
                 tj = (w[i] + sh) / lp
-                E[j, s, i] = -0.5 * (t2[i] + tj * tj)
-        for j in range(nj):
-            for i in range(n):
-                worst = min(worst, E[j, s, i])
+                e = -0.5 * (t2[i] + tj * tj)
+                E[j, s, i] = e
+                worst = min(worst, e)
     return worst
 
 
@@ -216,27 +239,20 @@ def _fused(kernel: SquaredExponential, U, V, box_lo, box_hi, out, scratch) -> bo
         shifts = np.zeros(1)
         k_weight = np.array([sf2])
         w_weight = np.array([sf2 * sf2])
-    c0s, hs, coefs = [], [], []
+    keys = []
     for m in np.flatnonzero(kinds == 0).tolist():
         c_min = 0.5 * (float(U[:, m].min()) + float(V[:, m].min()))
         c_max = 0.5 * (float(U[:, m].max()) + float(V[:, m].max()))
-        c0, h, coef = box_factor_table(kernel.length_scales[m], float(box_lo[m]),
-                                       float(box_hi[m]), c_min, c_max)
-        c0s.append(c0)
-        hs.append(h)
-        coefs.append(coef)
-    if coefs:
-        tab_off = np.concatenate([[0], np.cumsum([c.shape[0] for c in coefs])])
-        tab_coef = np.ascontiguousarray(np.vstack(coefs).T)
-    else:
-        tab_off, tab_coef = np.zeros(1, dtype=np.int64), np.zeros((_TAYLOR_TERMS, 1))
+        keys.append(_node_range(kernel.length_scales[m], float(box_lo[m]), float(box_hi[m]),
+                                c_min, c_max))
+    c0s, hs, tab_coef, tab_off = _stacked_tables(tuple(keys))
     E = scratch("exponents", (shifts.size, U.shape[0], V.shape[0]))
     Wf = scratch("box_factors", (U.shape[0], V.shape[0]))
     pm = periodic[0] if periodic else -1
     worst = _exponents(U, np.ascontiguousarray(V.T), kernel.length_scales,
                        np.flatnonzero(kinds == 0).astype(np.int64), pm,
-                       kernel.periods[pm] if periodic else 1.0, shifts, np.array(c0s + [0.0]),
-                       np.array(hs + [1.0]), tab_coef, tab_off.astype(np.int64), E, Wf)
+                       kernel.periods[pm] if periodic else 1.0, shifts, c0s, hs, tab_coef,
+                       tab_off, E, Wf)
     if worst < -_SQRT_EXP_MAX / 2:  # sqrt(exp(a)) would lose digits to underflow
         return False
     np.exp(E, out=E)
