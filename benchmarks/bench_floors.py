@@ -16,7 +16,9 @@ Rows, at N = 3000 and 5000 training points (quick: 500 and 1000):
   that size).
 - ``sparse_egp`` at its budget (BV = 1000 points): decision against its products; an admission
   that deletes (add, fold, deletion, target move) against reading and writing K_y^-1, B and the
-  noise-free inverse Q once for the admission and once for the deletion (6 BV^2 doubles copied).
+  noise-free inverse Q once for the admission and once for the deletion (6 BV^2 doubles copied);
+  and the decision's parts timed alone (simulation, state tables, pair terms, the rest), each
+  against the products.
 Beside each: the naive bound 4 N^2 C flops (C = 819 candidates) at the dgemm rate of the
 (C, N) x (N, N) shape, measured here, and ``/ bound``.
 
@@ -43,9 +45,11 @@ from threadpoolctl import threadpool_limits  # noqa: E402
 from benchmarks._common import dgemm_gflops as _dgemm_gflops  # noqa: E402
 from benchmarks._common import fill_exact_gp, run_from_command_line, training_set, write_report  # noqa: E402  # noqa: E402
 from soarbench import store as st  # noqa: E402
-from soarbench.agents.rollout import n_candidates  # noqa: E402
+from soarbench.agents.rollout import full_tree, n_candidates  # noqa: E402
 from soarbench.agents.sarsa import LOOKAHEAD_FOLD_EVERY  # noqa: E402
 from soarbench.build import make_env_and_agent  # noqa: E402
+from soarbench.gp import factored  # noqa: E402
+from soarbench.gp.tables import k_and_w  # noqa: E402
 from tests._compose import compose  # noqa: E402
 
 
@@ -171,12 +175,14 @@ def sparse_rows(budget: int, reps: int, rng) -> list[dict]:
     C = n_candidates(2)
     gflops = _dgemm_gflops(N, C, reps)
     bound = 4.0 * N * N * C / (gflops * 1e9)
-    f, m, r = paired(products_fn(gp, 91), decisions(agent, starts), reps)
+    # three times the pairs: a decision is ~20 ms, and its ratio the one furthest from 1
+    f, m, r = paired(products_fn(gp, 91), decisions(agent, starts), 3 * reps)
     rows = [{"what": "sparse_egp decision", "N": N, "floor": "own products (91 states)",
-             "floor_s": f, "time_s": m, "ratio": r, "bound_s": bound}]
+             "floor_s": f, "time_s": m, "ratio": r, "bound_s": bound,
+             "parts": sparse_decision_parts(agent, starts, 3 * reps)}]
     src = np.random.default_rng(1).random(3 * N * N)  # K_y^-1, B and Q: 3 N^2 doubles
     dst = src.copy()
-    X, y = training_set(rng, lo, hi, 8 * reps)
+    X, y = training_set(rng, lo, hi, 24 * reps)
     pool = iter(zip(X, y, strict=True))
 
     def admission() -> float:  # an admission that deletes (the set is full)
@@ -188,10 +194,51 @@ def sparse_rows(budget: int, reps: int, rng) -> list[dict]:
                 return time.perf_counter() - t0
         return float("nan")
 
-    f, m, r = paired(lambda: (np.copyto(dst, src), np.copyto(dst, src)), admission, reps)
+    f, m, r = paired(lambda: (np.copyto(dst, src), np.copyto(dst, src)), admission, 3 * reps)
     rows.append({"what": "sparse_egp admission with deletion", "N": N,
                  "floor": "copy K_y^-1, B, Q twice", "floor_s": f, "time_s": m, "ratio": r,
                  "bound_s": bound})
+    return rows
+
+
+def sparse_decision_parts(agent, starts, reps: int) -> list[dict]:
+    """The sparse_egp decision's parts beyond its products, each timed alone on the same GP
+    and the same tree (medians over ``reps`` rounds of all of them, the decision included):
+    what a decision must do besides its GEMMs, at the GP size where the products are small."""
+    gp = getattr(agent.gp, "gp", agent.gp)
+    obs, info = starts[1]
+    state = np.asarray(info["state"], dtype=float)
+    X, set_ids, _ = full_tree(agent.model, state, agent.depth)
+    view = gp._factored_view(X)
+    ws = factored.Workspace()  # the parts' own buffers (warm after the first round)
+    fb = factored._Batch(gp.kernel, gp.box_lo, gp.box_hi, X, view, ws)
+    layout = factored._SetLayout(set_ids, int(set_ids.max()) + 1, fb.s_inv, fb.a_inv, fb.u,
+                                 fb.a_uq.shape[0])
+    sd, Xt = list(view[0]), view[2]
+    tables_out = np.empty((fb.u, 2, fb.n))
+    parts = {
+        "decision": lambda: agent._decide(obs, info),
+        "its products (the floor)": products_fn(gp, fb.u),
+        "look-ahead simulation (1 + 9 + 81 states, RK4)": lambda: full_tree(
+            agent.model, state, agent.depth),
+        f"state tables k, W ({fb.u} states x N)": lambda: k_and_w(
+            fb.k_s, fb.s_uq, Xt[:, sd], fb.lo_s, fb.hi_s, tables_out, ws.array),
+        "pair terms (tables x products inside each set)": lambda: [
+            fb.pair_terms(sigma) for _, sigma in layout.sigmas],
+    }
+    times: dict[str, list[float]] = {name: [] for name in parts}
+    for _ in range(reps + 1):  # the first round warms every part up, not counted
+        for name, fn in parts.items():
+            times[name].append(_timed(fn))
+    med = {name: float(np.median(t[1:])) for name, t in times.items()}
+    floor = med["its products (the floor)"]
+    rows = [{"part": name, "s": t, "of_floor": t / floor, "of_decision": t / med["decision"]}
+            for name, t in med.items()]
+    named = sum(med[name] for name in list(parts)[1:])
+    rows.append({"part": "the rest (action-table contractions, set systems and solves, Qbar, "
+                         "index work)", "s": med["decision"] - named,
+                 "of_floor": (med["decision"] - named) / floor,
+                 "of_decision": (med["decision"] - named) / med["decision"]})
     return rows
 
 
@@ -291,6 +338,23 @@ def main(out_dir: pathlib.Path, quick: bool = False, sparse_only: bool = False) 
             f"| {r['what']} | {r['N']} | {r['floor']} | {1e3 * r['floor_s']:.1f} | "
             f"{1e3 * r['time_s']:.1f} | {r['ratio']:.2f} | "
             f"{1e3 * r['bound_s']:.1f} | {r['time_s'] / r['bound_s']:.2f} |")
+    parts = next(r["parts"] for r in rows if "parts" in r)
+    lines += [
+        "",
+        "## The sparse_egp decision, part by part",
+        "",
+        f"Each part timed alone on the same GP and tree (medians of {3 * reps} rounds, the "
+        "decision in each round). The products, the",
+        "simulation of the look-ahead tree and the state tables are work every decision must "
+        "do; `x floor` is a part's",
+        "time over the products'.",
+        "",
+        "| part | ms | x floor | share of the decision |",
+        "|---|---|---|---|",
+    ]
+    for p in parts:
+        lines.append(f"| {p['part']} | {1e3 * p['s']:.2f} | {p['of_floor']:.2f} | "
+                     f"{100 * p['of_decision']:.0f} % |")
     if not mem:  # --sparse-only
         lines.append("")
         return write_report(out_dir, "floors.md", lines)
