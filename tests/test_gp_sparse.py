@@ -139,13 +139,14 @@ def test_eq22_score_deletes_by_the_papers_formula_from_dense_inverses():
         SparseGP(kernel(), SN2, LO, HI, score="kl")
 
 
-@pytest.mark.parametrize("score", ["loo", "eq22"])
-def test_admission_with_deletion_in_shared_passes_equals_fold_border_then_delete(score):
+@pytest.mark.parametrize("score, keep_b", [("loo", True), ("eq22", True), ("loo", False)])
+def test_admission_with_deletion_in_shared_passes_equals_fold_border_then_delete(score, keep_b):
     """An admission that deletes folds K_y^-1, B and borders Q in the deletion's passes: bit for
     bit the state of the separate steps (border, fold, then remove), on a grouped GP that keeps
     B, for a deletion of the new point, of an older one, and a new point at the end of the
-    slots (whose fold moves no rows). B alone may differ by rounding (its downdate's GEMV
-    ``Ki_rr W_ri`` is taken with the unfolded K_y^-1 plus the fold's low-rank part)."""
+    slots (whose fold moves no rows); and on a GP that never keeps B. B alone may differ by
+    rounding (its downdate's GEMV ``Ki_rr W_ri`` is taken with the unfolded K_y^-1 plus the
+    fold's low-rank part)."""
     rng = np.random.default_rng(6)
     k3 = SquaredExponential([1.0, 0.8, 1.0], SF2, [None, 2 * np.pi, None])
     lo3, hi3 = np.r_[LO, -1.0], np.r_[HI, 1.0]
@@ -155,7 +156,8 @@ def test_admission_with_deletion_in_shared_passes_equals_fold_border_then_delete
 
     sp = SparseGP(k3, SN2, lo3, hi3, budget=25, beta_tol=1e-6, score=score, flush_every=32)
     sp.group_by((2,))
-    sp.information_gain(draw3(2))  # B kept from here on
+    if keep_b:
+        sp.information_gain(draw3(2))  # B kept from here on
     for x in draw3(25):
         sp.add(x, rng.standard_normal())
     cases = set()
