@@ -83,6 +83,44 @@ def test_remove_matches_refit_without_the_point():
     assert max(gp.check().values()) < 1e-9
 
 
+@pytest.mark.parametrize("keep_b", [False, True])
+def test_remove_with_adds_buffered_equals_flush_then_remove(keep_b):
+    """A deletion with 1-6 adds still in the buffer, on a GP grouped by its last input: its
+    folds join the deletion's pass where the moves allow one (else the fold goes first); every
+    array bit for bit that of flush() then remove(), B within rounding. Among the cases: two
+    new slots after the deleted row with an old one between (a fold's insertions and the
+    deletion then move rows both ways, no single pass)."""
+    rng = np.random.default_rng(3)
+    kernel = SquaredExponential([1.0, 1.0, 1.0], 1.0, [None, None, None])
+    lo, hi = np.array([-2.0, -2.0, -1.0]), np.array([2.0, 2.0, 1.0])
+
+    def point(group):
+        return np.r_[rng.uniform(-2, 2, 2), group]
+
+    for trial in range(24):
+        gp = ExactGP(kernel, 0.01, lo, hi, group_dims=(2,), flush_every=16)
+        if keep_b:
+            gp.information_gain(np.array([point(0.0)]))  # B kept from here on
+        for g in (-1, -1, 0, 0, 1, 1, -1, 0, 1):
+            gp.add(point(g), rng.standard_normal())
+        gp.flush()
+        m = 1 + trial % 6
+        for _ in range(m):
+            gp.add(point(float(rng.integers(-1, 2))), rng.standard_normal())
+        i = int(rng.integers(0, gp.n)) if trial % 3 else 0
+        twin = ExactGP.from_state_dict(gp.state_dict())
+        twin.flush()
+        twin.remove(i)
+        gp.remove(i)
+        for key, arr in twin.state_dict().items():
+            if key == "B":
+                np.testing.assert_allclose(gp.state_dict()[key], arr, rtol=0,
+                                           atol=1e-12 * np.abs(arr).max())
+                continue
+            assert np.array_equal(arr, gp.state_dict()[key], equal_nan=arr.dtype.kind == "f"), key
+        assert max(gp.check().values()) < 1e-9
+
+
 def test_state_dict_round_trip_is_bit_exact_and_continues_identically():
     rng = np.random.default_rng(3)
     gp = make_gp(flush_every=6)

@@ -261,4 +261,8 @@ def test_batch_structure_reuses_the_last_classes_only_when_they_still_hold():
         assert len(got) == len(want) == 4
         for g, w in zip(got, want, strict=True):
             np.testing.assert_array_equal(g, w)
-    assert batch_structure(tree(merged), (0, 1, 2), (3, 4), ws=ws)[0].shape[0] == 9
+    kept = batch_structure(tree(merged), (0, 1, 2), (3, 4), ws=ws)
+    assert kept[0].shape[0] == 9
+    assert not kept[1].flags.writeable  # the kept inverse is handed out read-only
+    # another max_frac is another question: 10 states in 90 rows are more than 1 %
+    assert batch_structure(tree(merged), (0, 1, 2), (3, 4), max_frac=0.01, ws=ws) is None

@@ -62,7 +62,7 @@ import scipy.linalg as sla
 from . import factored
 from .infogain import box_measure, joint_gains_from_blocks, w_cross, w_elementwise
 from .kernel import SquaredExponential
-from .relayout import relayout
+from .relayout import one_pass, relayout
 
 _PREDICT_CHUNK = 1 << 21  # entries of one (m, N) kernel block in predict, bounds memory
 _FUSED_RANK = 4  # low-rank terms up to this rank are added inside the relayout pass
@@ -585,6 +585,14 @@ class ExactGP:
         pending = self._fold(defer=True)  # the folds join the deletion's passes below
         p = int(self._slot[i])
         r = np.r_[0:p, p + 1:n]
+        src = r.astype(np.int64)  # a deletion: row and column p leave
+        for name, M in (("Ki", self._Ki), ("B", self._B)):
+            fold = pending[name]
+            if fold is not None and not one_pass(fold[0][src]):
+                # the fold's insertions and the deletion move rows both ways: no single pass;
+                # the fold alone first, as _fold applies it, then the deletion (two passes)
+                relayout(M, n0_old, *fold)
+                pending[name] = None
         ki_col = self._folded_column(self._Ki, p, pending["Ki"])
         c = ki_col[r]
         d = float(ki_col[p])
@@ -603,7 +611,6 @@ class ExactGP:
             cwc = float(b_col[p]) - 2.0 * d * wc - d * d * w_ii  # c^T W_rr c
             h = g + q / d
             cc = cwc / (d * d) - w_ii
-        src = r.astype(np.int64)  # a deletion: row and column p leave
         terms = [(self._Ki, pending["Ki"], (-c / d)[:, None], c[:, None])]
         if self._info:
             terms.append((self._B, pending["B"], np.column_stack([cc * c - h, -c]),

@@ -64,7 +64,7 @@ class Workspace:
         self._flat: dict[str, np.ndarray] = {}
         self._memo: dict[str, tuple[tuple[bytes, ...], np.ndarray]] = {}
         self.set_layout: _SetLayout | None = None  # joint_gains' index work, last structure
-        self.structure: tuple | None = None  # batch_structure's last classes (first, inverse)
+        self.structure: tuple | None = None  # batch_structure's last max_frac and classes
 
     def array(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
         """A C-contiguous array of ``shape`` carved from a buffer that only grows."""
@@ -134,8 +134,8 @@ def batch_structure(Xs: np.ndarray, state_dims, group_dims, max_frac: float = 0.
     C = Xs.shape[0]
     S, D = Xs[:, list(state_dims)], Xs[:, list(group_dims)]
     last = None if ws is None else ws.structure
-    if last is not None:
-        (s_first, s_inv), (a_first, a_inv) = last
+    if last is not None and last[0] == max_frac:
+        _, (s_first, s_inv), (a_first, a_inv) = last
         s_uq = _same_classes(S, s_first, s_inv)
         a_uq = None if s_uq is None else _same_classes(D, a_first, a_inv)
         if a_uq is not None:
@@ -149,7 +149,9 @@ def batch_structure(Xs: np.ndarray, state_dims, group_dims, max_frac: float = 0.
     if s_uq.shape[0] * a_uq.shape[0] > 2 * C:
         return None
     if ws is not None:  # first appearances: inverse values are numbered in that order
-        ws.structure = ((np.unique(s_inv, return_index=True)[1], s_inv),
+        for inv in (s_inv, a_inv):
+            inv.setflags(write=False)  # kept and handed out again: no caller may change it
+        ws.structure = (max_frac, (np.unique(s_inv, return_index=True)[1], s_inv),
                         (np.unique(a_inv, return_index=True)[1], a_inv))
     return s_uq, s_inv, a_uq, a_inv
 

@@ -111,6 +111,16 @@ def _relayout(M, n_old, src, segs, L, RT, descending):
                 row[j] += lik * rk[j]
 
 
+def one_pass(src: np.ndarray) -> bool:
+    """Whether ``relayout`` takes ``src``: strictly increasing over its non-negative entries,
+    and an insertion or a deletion (not rows moving both ways, as a fold's insertions composed
+    with a deletion can)."""
+    src = np.asarray(src)
+    j = np.flatnonzero(src >= 0)
+    valid = src[j]
+    return bool(np.all(np.diff(valid) > 0) and (np.all(valid <= j) or np.all(valid >= j)))
+
+
 def relayout(M: np.ndarray, n_old: int, src: np.ndarray, L: np.ndarray | None = None,
              R: np.ndarray | None = None) -> None:
     """In place: ``M[:n_new, :n_new] = M_old[src][:, src] + L @ R.T`` (see the module docstring).
@@ -128,7 +138,7 @@ def relayout(M: np.ndarray, n_old: int, src: np.ndarray, L: np.ndarray | None = 
         descending = True  # an insertion: sources at or above their destinations
     elif np.all(valid >= j):
         descending = False  # a deletion
-    else:
+    else:  # one_pass(src) is False
         raise ValueError("src must be an insertion or a deletion, not both")
     if L is None:
         L = np.zeros((n_new, 0))
