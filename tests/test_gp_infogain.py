@@ -264,5 +264,5 @@ def test_batch_structure_reuses_the_last_classes_only_when_they_still_hold():
     kept = batch_structure(tree(merged), (0, 1, 2), (3, 4), ws=ws)
     assert kept[0].shape[0] == 9
     assert not kept[1].flags.writeable  # the kept inverse is handed out read-only
-    # another max_frac is another question: 10 states in 90 rows are more than 1 %
+    # another max_frac is another question: 9 states in 90 rows are more than 1 %
     assert batch_structure(tree(merged), (0, 1, 2), (3, 4), max_frac=0.01, ws=ws) is None
