@@ -547,10 +547,10 @@ class ExactGP:
                 _add_lowrank(M[:n, :n], L, R)
         else:
             order = np.argsort(perm)  # ext index of each new slot
-            mats = [("Ki", self._Ki, Z[order], U[order])]
+            named = [("Ki", self._Ki, Z[order], U[order])]
             if Y is not None:
-                mats.append(("B", self._B, np.hstack([Y, Z])[order], np.hstack([Z, Y])[order]))
-            for name, M, L, R in mats:
+                named.append(("B", self._B, np.hstack([Y, Z])[order], np.hstack([Z, Y])[order]))
+            for name, M, L, R in named:
                 if defer and L.shape[1] <= _FUSED_RANK:
                     pending[name] = (src, L, R)
                 elif L.shape[1] <= _FUSED_RANK:
