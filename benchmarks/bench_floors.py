@@ -320,8 +320,8 @@ def main(out_dir: pathlib.Path, quick: bool = False, sparse_only: bool = False) 
         "# Floors benchmark" + (" (quick)" if quick else "") + (
             " (sparse_egp rows only)" if sparse_only else ""),
         "",
-        f"Medians of {reps} pairs (one floor call, one measured call), one BLAS thread; "
-        "`measured / floor` is the median of the",
+        f"Medians of {reps} pairs (one floor call, one measured call; the sparse_egp rows "
+        f"{3 * reps}), one BLAS thread; `measured / floor` is the median of the",
         f"per-pair ratios (load average {load:.1f} at the end of the run, on "
         f"{os.cpu_count()} cores).",
         "Floors: a decision's own BLAS-3 products (the per-state GEMMs with K_y^-1 and B on the",
