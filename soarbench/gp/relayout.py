@@ -111,14 +111,24 @@ def _relayout(M, n_old, src, segs, L, RT, descending):
                 row[j] += lik * rk[j]
 
 
-def one_pass(src: np.ndarray) -> bool:
-    """Whether ``relayout`` takes ``src``: strictly increasing over its non-negative entries,
-    and an insertion or a deletion (not rows moving both ways, as a fold's insertions composed
-    with a deletion can)."""
-    src = np.asarray(src)
+def _move(src: np.ndarray) -> tuple[bool | None, str]:
+    """(descending, "") for a ``src`` relayout takes: True for an insertion (sources at or
+    above their destinations, rows done bottom-up), False for a deletion; else (None, why)."""
     j = np.flatnonzero(src >= 0)
     valid = src[j]
-    return bool(np.all(np.diff(valid) > 0) and (np.all(valid <= j) or np.all(valid >= j)))
+    if np.any(np.diff(valid) <= 0):
+        return None, "src must be strictly increasing over its non-negative entries"
+    if np.all(valid <= j):
+        return True, ""
+    if np.all(valid >= j):
+        return False, ""
+    return None, "src must be an insertion or a deletion, not both"
+
+
+def one_pass(src: np.ndarray) -> bool:
+    """Whether ``relayout`` takes ``src`` (not rows moving both ways, as a fold's insertions
+    composed with a deletion can)."""
+    return _move(np.asarray(src))[0] is not None
 
 
 def relayout(M: np.ndarray, n_old: int, src: np.ndarray, L: np.ndarray | None = None,
@@ -130,16 +140,9 @@ def relayout(M: np.ndarray, n_old: int, src: np.ndarray, L: np.ndarray | None = 
     """
     src = np.ascontiguousarray(src, dtype=np.int64)
     n_new = src.size
-    valid = src[src >= 0]
-    if np.any(np.diff(valid) <= 0):
-        raise ValueError("src must be strictly increasing over its non-negative entries")
-    j = np.flatnonzero(src >= 0)
-    if np.all(valid <= j):
-        descending = True  # an insertion: sources at or above their destinations
-    elif np.all(valid >= j):
-        descending = False  # a deletion
-    else:  # one_pass(src) is False
-        raise ValueError("src must be an insertion or a deletion, not both")
+    descending, why = _move(src)
+    if descending is None:
+        raise ValueError(why)
     if L is None:
         L = np.zeros((n_new, 0))
         R = np.zeros((n_new, 0))
