@@ -165,7 +165,9 @@ def test_sigterm_to_a_sweeps_process_group_ends_every_worker_and_prints_the_summ
                             start_new_session=True)
     deadline = time.time() + 300
     while time.time() < deadline and proc.poll() is None:
-        recs = [st.read_json(f) or {} for f in runs.rglob("run.json")]
+        # run folders sit at runs/<sweep>/<job>/; a recursive walk would step into the
+        # checkpoint folders the running jobs swap and drop (.checkpoint.spare) and fail
+        recs = [st.read_json(f) or {} for f in runs.glob("*/*/run.json")]
         if len(recs) == 2 and all(r.get("episodes_done", 0) >= 1 for r in recs):
             break
         time.sleep(0.2)
