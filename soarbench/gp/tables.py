@@ -146,18 +146,22 @@ def mul_box_factor(out: np.ndarray, u: np.ndarray, v: np.ndarray, l: float, lo: 
 def _exponents(U, VT, ls, ordinary, periodic, period, shifts, tab_c0, tab_h, tab_coef,
                tab_off, E, Wf):
     """Pass 1, row by row: E[j, s] = -(sum over ordinary m of t_m^2 + t_j^2) / 2 and
-    Wf[s] = prod of the F_m (VT is the (d, n) transpose of the training inputs)."""
+    Wf[s] = prod of the F_m (VT is the (d, n) transpose of the training inputs).
+
+    Every loop but Horner's runs over the n training points with no reduction, so the
+    compiler vectorises it; Horner's reads each pair's row of the table (a gather) with its
+    degree unrolled."""
     u, n = U.shape[0], VT.shape[1]
     nj = shifts.size
-    deg = tab_coef.shape[1] - 1  # tab_coef is (nodes, terms)
+    coef = tab_coef.reshape(-1)  # (nodes, _TAYLOR_TERMS) row-major: a node's terms together
     t2 = np.empty(n)
     w = np.zeros(n)
     qi = np.empty(n, dtype=np.int64)
     x = np.empty(n)
-    worst = 0.0
     for s in range(u):
         t2[:] = 0.0
-        Wf[s, :] = 1.0
+        w_row = Wf[s]
+        w_row[:] = 1.0
         for q_tab in range(ordinary.size):
             m = ordinary[q_tab]
             um, lm = U[s, m], ls[m]
@@ -169,20 +173,24 @@ def _exponents(U, VT, ls, ordinary, periodic, period, shifts, tab_c0, tab_h, tab
             inv_h = 1.0 / h
             base = tab_off[q_tab]
             q_max = float(tab_off[q_tab + 1] - base - 1)
-            # node index and offset first (vectorises), then Horner at each pair from its
-            # node's row of the table
+            # node (its first coefficient's flat index) and offset first, then Horner
             for i in range(n):
                 c = 0.5 * (um + v[i])
                 qf = min(max(math.floor((c - c0) * inv_h + 0.5), 0.0), q_max)
-                qi[i] = base + int(qf)
+                qi[i] = (base + int(qf)) * _TAYLOR_TERMS
                 x[i] = c - (c0 + qf * h)
-            for i in range(n):
-                row = tab_coef[qi[i]]
-                acc = row[deg]
+            for i in range(n):  # degree 7 (_TAYLOR_TERMS = 8), highest term first
+                b = qi[i]
                 xi = x[i]
-                for k in range(deg - 1, -1, -1):
-                    acc = acc * xi + row[k]
-                Wf[s, i] *= acc
+                acc = coef[b + 7]
+                acc = acc * xi + coef[b + 6]
+                acc = acc * xi + coef[b + 5]
+                acc = acc * xi + coef[b + 4]
+                acc = acc * xi + coef[b + 3]
+                acc = acc * xi + coef[b + 2]
+                acc = acc * xi + coef[b + 1]
+                acc = acc * xi + coef[b]
+                w_row[i] *= acc
         if periodic >= 0:
             up, v = U[s, periodic], VT[periodic]
             for i in range(n):
@@ -191,28 +199,31 @@ def _exponents(U, VT, ls, ordinary, periodic, period, shifts, tab_c0, tab_h, tab
         lp = ls[max(periodic, 0)]
         for j in range(nj):
             sh = shifts[j]
+            e_row = E[j, s]
             for i in range(n):
                 tj = (w[i] + sh) / lp
-                e = -0.5 * (t2[i] + tj * tj)
-                E[j, s, i] = e
-                worst = min(worst, e)
-    return worst
+                e_row[i] = -0.5 * (t2[i] + tj * tj)
 
 
 @njit(**_JIT)
-def _combine(E, Wf, k_weight, w_weight, K, W):
-    """Pass 2: K = sum_j k_weight[j] E_j, W = Wf sum_j w_weight[j] sqrt(E_j)."""
+def _combine(E, Wf, k_weight, w_weight, out):
+    """Pass 2: K = out[:, 0] = sum_j k_weight[j] E_j, W = out[:, 1] = Wf sum_j w_weight[j]
+    sqrt(E_j), the images summed in the order j = 0, 1, ... (out is C-contiguous, so its
+    rows are, and the loops over the points vectorise)."""
     nj, u, n = E.shape
     for s in range(u):
+        k_row, w_row, f_row = out[s, 0], out[s, 1], Wf[s]
+        k_row[:] = 0.0
+        w_row[:] = 0.0
+        for j in range(nj):
+            kw, ww = k_weight[j], w_weight[j]
+            e_row = E[j, s]
+            for i in range(n):
+                e = e_row[i]
+                k_row[i] += kw * e
+                w_row[i] += ww * math.sqrt(e)
         for i in range(n):
-            ks = 0.0
-            ws = 0.0
-            for j in range(nj):
-                e = E[j, s, i]
-                ks += k_weight[j] * e
-                ws += w_weight[j] * math.sqrt(e)
-            K[s, i] = ks
-            W[s, i] = Wf[s, i] * ws
+            w_row[i] = f_row[i] * w_row[i]
 
 
 def _fused(kernel: SquaredExponential, U, V, box_lo, box_hi, out, scratch) -> bool:
@@ -249,14 +260,13 @@ def _fused(kernel: SquaredExponential, U, V, box_lo, box_hi, out, scratch) -> bo
     E = scratch("exponents", (shifts.size, U.shape[0], V.shape[0]))
     Wf = scratch("box_factors", (U.shape[0], V.shape[0]))
     pm = periodic[0] if periodic else -1
-    worst = _exponents(U, np.ascontiguousarray(V.T), kernel.length_scales,
-                       np.flatnonzero(kinds == 0).astype(np.int64), pm,
-                       kernel.periods[pm] if periodic else 1.0, shifts, c0s, hs, tab_coef,
-                       tab_off, E, Wf)
-    if worst < -_SQRT_EXP_MAX / 2:  # sqrt(exp(a)) would lose digits to underflow
+    _exponents(U, np.ascontiguousarray(V.T), kernel.length_scales,
+               np.flatnonzero(kinds == 0).astype(np.int64), pm,
+               kernel.periods[pm] if periodic else 1.0, shifts, c0s, hs, tab_coef, tab_off, E, Wf)
+    if float(E.min()) < -_SQRT_EXP_MAX / 2:  # sqrt(exp(a)) would lose digits to underflow
         return False
     np.exp(E, out=E)
-    _combine(E, Wf, k_weight, w_weight, out[:, 0], out[:, 1])
+    _combine(E, Wf, k_weight, w_weight, out)
     return True
 
 
