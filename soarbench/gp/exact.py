@@ -525,8 +525,9 @@ class ExactGP:
         With ``defer`` a matrix keeps its old layout and its fold is returned as ``(src, L, R)``
         of one relayout (the new matrix is ``M_old[src][:, src] + L R^T`` in the relayout's
         order of terms), for a deletion to add its own terms in the same pass (``remove``).
-        A fold is deferred only when that relayout is the fold's own arithmetic (rows move,
-        rank within ``_FUSED_RANK``); else it is applied here and its entry is None."""
+        A fold is deferred only when that relayout is the fold's own arithmetic (rank within
+        ``_FUSED_RANK``: one pass, whether rows move or not); else it is applied here and its
+        entry is None."""
         pending: dict = {"Ki": None, "B": None}
         m = self._m
         if m == 0:
@@ -536,28 +537,24 @@ class ExactGP:
         Z = U / self._s[:m]
         Y = self._b_factors(U, Z) if self._info else None
         src, perm, new_gsize = self._new_layout()
-        if np.array_equal(perm, np.arange(n)):  # appended at the end: no rows move
-            mats = [(self._Ki, Z, U)]
-            if Y is not None:
-                mats.append((self._B, np.hstack([Y, Z]), np.hstack([Z, Y])))
-            for M, _, _ in mats:  # the new border of the padded matrices starts at zero
+        at_end = bool(np.array_equal(perm, np.arange(n)))  # appended at the end: no rows move
+        order = np.argsort(perm)  # ext index of each new slot
+        named = [("Ki", self._Ki, Z[order], U[order])]
+        if Y is not None:
+            named.append(("B", self._B, np.hstack([Y, Z])[order], np.hstack([Z, Y])[order]))
+        for name, M, L, R in named:
+            if L.shape[1] <= _FUSED_RANK:  # one pass, whether rows move or not
+                if defer:
+                    pending[name] = (src, L, R)
+                else:
+                    relayout(M, n0, src, L, R)
+            elif at_end:  # the new border of the padded matrix starts at zero
                 M[n0:n, :n] = 0.0
                 M[:n, n0:n] = 0.0
-            for M, L, R in reversed(mats):
                 _add_lowrank(M[:n, :n], L, R)
-        else:
-            order = np.argsort(perm)  # ext index of each new slot
-            named = [("Ki", self._Ki, Z[order], U[order])]
-            if Y is not None:
-                named.append(("B", self._B, np.hstack([Y, Z])[order], np.hstack([Z, Y])[order]))
-            for name, M, L, R in named:
-                if defer and L.shape[1] <= _FUSED_RANK:
-                    pending[name] = (src, L, R)
-                elif L.shape[1] <= _FUSED_RANK:
-                    relayout(M, n0, src, L, R)
-                else:
-                    relayout(M, n0, src)
-                    _add_lowrank(M[:n, :n], L, R)
+            else:
+                relayout(M, n0, src)
+                _add_lowrank(M[:n, :n], L, R)
         self._slot[:n] = perm[self._slot[:n]]
         self._gsize = new_gsize
         self._n0 = n
