@@ -188,8 +188,7 @@ def sparse_rows(budget: int, reps: int, rng) -> list[dict]:
     def admission() -> float:  # an admission that deletes (the set is full)
         for x, t in pool:
             t0 = time.perf_counter()
-            admitted, removed = gp.add(x, t)
-            gp.update_targets(np.ones(gp.n))
+            admitted, removed = gp.learn(x, t, np.ones(gp.n + 1))  # as sparse_egp learns
             if admitted and removed is not None:
                 return time.perf_counter() - t0
         return float("nan")

@@ -49,6 +49,25 @@ def test_relayout_equals_gather_plus_outer_products_bit_for_bit(case, rank):
     np.testing.assert_array_equal(M[:n_new, :n_new], ref)
 
 
+@pytest.mark.parametrize("case", CASES)
+def test_relayout_takes_the_old_matrix_times_vectors_from_the_rows_it_reads(case):
+    """With v (r, n_old) the pass also returns v @ M_old (the old rows weighted as it reads
+    them): against numpy's product, v zero at the old rows that are no source (never read)."""
+    n_old, src = CASES[case]
+    rng = np.random.default_rng(3)
+    M = rng.standard_normal((12, 12))
+    M_old = M[:n_old, :n_old].copy()
+    L, R = rng.standard_normal((src.size, 2)), rng.standard_normal((src.size, 2))
+    V = rng.standard_normal((3, n_old))
+    V[:, np.setdiff1d(np.arange(n_old), src)] = 0.0
+    VM = relayout(M, n_old, src, L, R, v=V)
+    np.testing.assert_allclose(VM, V @ M_old, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(M[:src.size, :src.size], _reference(M_old, src, L, R))
+    assert relayout(M, src.size, np.arange(src.size)) is None  # no v: nothing returned
+    with pytest.raises(ValueError, match="n_old"):
+        relayout(M, n_old, src, v=np.zeros(n_old))  # one vector must be a (1, n_old) row
+
+
 def test_relayout_rejects_a_move_that_is_not_an_insertion_or_deletion():
     M = np.zeros((8, 8))
     with pytest.raises(ValueError, match="increasing"):

@@ -182,3 +182,45 @@ def test_admission_with_deletion_in_shared_passes_equals_fold_border_then_delete
             assert np.array_equal(arr, sp.state_dict()[key], equal_nan=arr.dtype.kind == "f"), key
         cases.add(("new" if removed == n else "old", bool(at_end)))
     assert {c[0] for c in cases} == {"new", "old"} and {c[1] for c in cases} == {True, False}
+
+
+def test_learn_equals_add_then_update_targets():
+    """``learn`` (add, then move the kept points' targets, K_y^-1 v taken in a deletion's pass)
+    against ``add`` then ``update_targets`` of the same moves: the same admissions and
+    deletions, K_y^-1 and Q bit for bit, y and alpha to rounding, through rejections,
+    admissions without a deletion, and deletions of the new point and of older ones."""
+    rng = np.random.default_rng(11)
+    k3 = SquaredExponential([1.0, 0.8, 1.0], SF2, [None, 2 * np.pi, None])
+    lo3, hi3 = np.r_[LO, -1.0], np.r_[HI, 1.0]
+
+    def draw3(n):
+        return np.column_stack([draw(rng, n) * [4.0, 1.0], rng.integers(-1, 2, n)])
+
+    a = SparseGP(k3, SN2, lo3, hi3, budget=20, beta_tol=0.02, flush_every=8)
+    a.group_by((2,))
+    a.information_gain(draw3(2))
+    b = SparseGP.from_state_dict(a.state_dict())
+    seen = set()
+    X = draw3(120)
+    X[60:70] = X[50:60] + 1e-4  # near repeats: rejected by the novelty test
+    for x in X:
+        y, v = rng.standard_normal(), rng.standard_normal(a.n + 1)
+        n = a.n
+        got = a.learn(x, y, v)
+        ok, removed = b.add(x, y)
+        kept = v if ok else v[:n]
+        if removed is not None:
+            kept = np.delete(kept, removed)
+        b.update_targets(kept)
+        assert got == (ok, removed)
+        seen.add("rejected" if not ok else "kept" if removed is None else
+                 "new deleted" if removed == n else "old deleted")
+        assert np.array_equal(a.gp._Ki[:a.n, :a.n], b.gp._Ki[:b.n, :b.n])
+        assert np.array_equal(a._Q[:a.n, :a.n], b._Q[:b.n, :b.n])
+        np.testing.assert_allclose(a.y, b.y, rtol=1e-13, atol=1e-13)
+        scale = np.abs(b.alpha).max()
+        np.testing.assert_allclose(a.alpha, b.alpha, rtol=0, atol=1e-11 * scale)
+    assert seen == {"rejected", "kept", "new deleted", "old deleted"}
+    assert a.check()["alpha"] < 1e-8  # against a refit from scratch
+    with pytest.raises(ValueError, match="new point included"):
+        a.learn(X[0], 0.0, np.zeros(a.n))

@@ -276,13 +276,12 @@ class GPSarsaAgent:
             # add and move every target in one pass over K_y^-1 (ExactGP.learn)
             self.gp.learn(x, qa, self.alpha * delta * self.trace)
             return
-        admitted, removed = self.gp.add(x, qa)
+        # add, maybe delete, and move the targets of the points kept (SparseGP.learn)
+        admitted, removed = self.gp.learn(x, qa, self.alpha * delta * np.append(self.trace, 1.0))
         if admitted:
             self.trace = np.append(self.trace, 1.0)
         if removed is not None:
             self.trace = np.delete(self.trace, removed)
-        if self.trace.size:
-            self.gp.update_targets(self.alpha * delta * self.trace)
 
     # ---------------------------------------------------------------------- persistence
     def state_dict(self) -> tuple[dict[str, np.ndarray], dict]:

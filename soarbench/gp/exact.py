@@ -63,6 +63,7 @@ from . import factored
 from .infogain import box_measure, joint_gains_from_blocks, w_cross, w_elementwise
 from .kernel import SquaredExponential
 from .relayout import one_pass, relayout
+from .tables import k_and_w
 
 _PREDICT_CHUNK = 1 << 21  # entries of one (m, N) kernel block in predict, bounds memory
 _FUSED_RANK = 4  # low-rank terms up to this rank are added inside the relayout pass
@@ -475,12 +476,15 @@ class ExactGP:
         """Y = T + Z E / 2 (ext order, (n, m)) of the fold of B (module docstring)."""
         n, n0, m = self._n, self._n0, self._m
         Kc = self._Kc[:n, :m]
-        R = np.triu(U.T @ Kc, 1)
-        A = np.eye(m) - R / self._s[:m, None]  # unit upper triangular
-        Ainv = sla.solve_triangular(A, np.eye(m), lower=False, unit_diagonal=True)
         U0, Ub = U[:n0], U[n0:]
-        K0 = Kc[:n0] @ Ainv  # K0b F
-        V = self._Gb[:n0, :m] @ Ainv  # B_0 K0b F = Ki_0 W_00 U_0
+        if m == 1:  # A = I: the products with its inverse are the factors themselves
+            K0, V = Kc[:n0], self._Gb[:n0, :m]
+        else:
+            R = np.triu(U.T @ Kc, 1)
+            A = np.eye(m) - R / self._s[:m, None]  # unit upper triangular
+            Ainv = sla.solve_triangular(A, np.eye(m), lower=False, unit_diagonal=True)
+            K0 = Kc[:n0] @ Ainv  # K0b F
+            V = self._Gb[:n0, :m] @ Ainv  # B_0 K0b F = Ki_0 W_00 U_0
         W0b = self._Wc[:n0, :m]
         Wbb = np.triu(self._Wc[n0:n, :m], 1)
         Wbb = Wbb + Wbb.T + np.diag(self._wd[:m])
@@ -562,18 +566,20 @@ class ExactGP:
         return pending
 
     # ------------------------------------------------------------------ removal
-    def remove(self, i: int) -> None:
+    def remove(self, i: int, v=None) -> None:
         """Delete training point i (indices above shift down by one): an O(N^2) downdate.
+        With ``v`` (n - 1,) then move the remaining targets, y += v, as ``update_targets``
+        does, K_y^-1 v taken in the deletion's pass over Ki (no GEMV of its own).
 
         ``K_y^-1`` of the rest is ``Ki_rr - c c^T / d`` (c = Ki[r, i], d = Ki[i, i]); B and alpha
-        follow in closed form, with one GEMV for ``g = Ki_rr W_ri`` (the W column of point i
-        is computed afresh: O(N) box integrals).
+        follow in closed form, with ``g = Ki_rr W_ri`` taken in Ki's pass (the W column of
+        point i is computed afresh: O(N) box integrals).
 
         A buffer is folded in the deletion's passes: the fold's terms of Ki and B are added
         first in the pass that deletes (relayout.py), so Ki is the two passes' bit for bit;
-        column p comes from the pending fold (``_folded_column``), and ``g`` is a GEMV with the
-        old Ki plus the fold's low-rank part (B then differs from the two passes' B by
-        rounding alone: ``g``'s sum is taken in another order).
+        column p comes from the pending fold (``_folded_column``), and ``g`` from the old Ki's
+        rows plus the fold's low-rank part (``_relayout_ki``; B then differs from the two
+        passes' B by rounding alone: ``g``'s sum is taken in another order).
         """
         n = self._n
         if not 0 <= i < n:
@@ -593,40 +599,58 @@ class ExactGP:
         ki_col = self._folded_column(self._Ki, p, pending["Ki"])
         c = ki_col[r]
         d = float(ki_col[p])
+        w_col = None
         if self._info:
             b_col = self._folded_column(self._B, p, pending["B"])
-            w = w_cross(self.kernel, self._X[i:i + 1], self._X[:n], self.box_lo,
-                        self.box_hi)[0]
+            # W(x_i, X) from the box factor's Taylor tables (tables.py, within 1e-14 of the
+            # erf form of w_cross; a deletion is the sparse GP's alone, so B's rounding moves
+            # only there)
+            w = k_and_w(self.kernel, self._X[i:i + 1], self._X[:n], self.box_lo, self.box_hi,
+                        np.empty((1, 2, n)))[0, 1]
             w_col = self._to_ext(w)
             w_ii = float(w_col[p])
             w_col[p] = 0.0
-            # Ki_rr W_ri (the p entry of w_col is zero)
-            g = self._folded_row_product(w_col, n0_old, pending["Ki"])[r]
+        # Ki's pass first: it takes w_col^T K_y^-1 (and v's) from the rows it reads
+        rows = [] if w_col is None else [w_col]
+        if v is not None:
+            v = np.asarray(v, dtype=np.float64).reshape(-1)
+            if v.size != n - 1:
+                raise ValueError(f"v has {v.size} entries, {n - 1} points remain")
+            # the moves in the folded layout, zero at the deleted point
+            rows.append(self._to_ext(np.insert(v, i, 0.0)))
+        prods = self._relayout_ki(n0_old, src, pending["Ki"], (-c / d)[:, None], c[:, None],
+                                  np.stack(rows) if rows else None)
+        if self._info:
+            assert prods is not None and w_col is not None
+            g = prods[0][r]  # Ki_rr W_ri (the p entry of w_col is zero)
             w_ri = w_col[r]
             wc = float(w_ri @ c)
             q = b_col[r] - d * g - wc * c - (d * w_ii) * c  # Ki_rr W_rr c
             cwc = float(b_col[p]) - 2.0 * d * wc - d * d * w_ii  # c^T W_rr c
             h = g + q / d
             cc = cwc / (d * d) - w_ii
-        terms = [(self._Ki, pending["Ki"], (-c / d)[:, None], c[:, None])]
-        if self._info:
-            terms.append((self._B, pending["B"], np.column_stack([cc * c - h, -c]),
-                          np.column_stack([c, h])))
-        for M, fold, L, R in terms:
+            L, R = np.column_stack([cc * c - h, -c]), np.column_stack([c, h])
+            fold = pending["B"]
             if fold is None:
-                relayout(M, n, src, L, R)
+                relayout(self._B, n, src, L, R)
             else:  # fold and deletion in one pass: the fold's terms first, as two passes
                 src_f, Lf, Rf = fold
-                relayout(M, n0_old, src_f[src], np.hstack([Lf[src], L]),
+                relayout(self._B, n0_old, src_f[src], np.hstack([Lf[src], L]),
                          np.hstack([Rf[src], R]))
         alpha_i = float(self._alpha[i])
         self._gsize[self._grp[i]] -= 1
-        for v in (self._X, self._y, self._alpha, self._grp, self._slot):
-            v[i:n - 1] = v[i + 1:n]
+        for arr in (self._X, self._y, self._alpha, self._grp, self._slot):
+            arr[i:n - 1] = arr[i + 1:n]
         slot = self._slot[:n - 1]
         slot[slot > p] -= 1
         self._alpha[:n - 1] -= (alpha_i / d) * c[slot]  # c is in the new slot order
         self._n = self._n0 = n - 1
+        if v is not None:  # y += v: K_y^-1 v of the rest = (v_f^T Ki_f)_r - (c^T v) c / d
+            assert prods is not None
+            v_r = rows[-1][r]
+            ki_v = prods[-1][r] - (float(c @ v_r) / d) * c
+            self._y[:n - 1] += v
+            self._alpha[:n - 1] += ki_v[slot]
 
     def _folded_column(self, M: np.ndarray, p: int, pending) -> np.ndarray:
         """(n,) column p of M (Ki or B) after the fold, from its pending fold ``(src, L, R)``
@@ -644,19 +668,29 @@ class ExactGP:
             col += L[:, k] * R[p, k]
         return col
 
-    def _folded_row_product(self, v: np.ndarray, n0_old: int, pending) -> np.ndarray:
-        """(n,) v^T K_y^-1 with the folded Ki, from its pending fold ``(src, L, R)`` without
-        applying it: one GEMV with the old Ki (v moved to the old slots) plus ``(v^T L) R^T``."""
+    def _relayout_ki(self, n0_old: int, src: np.ndarray, pending, L: np.ndarray, R: np.ndarray,
+                     V: np.ndarray | None) -> np.ndarray | None:
+        """Ki's deletion pass (``src`` over the folded layout, terms L R^T), its pending fold
+        ``(src_f, Lf, Rf)`` first in the same pass; with ``V`` (r, n) in the folded layout it
+        returns V K_y^-1 of the folded Ki (r, n), from the old rows as the pass reads them plus
+        the fold's ``(V Lf) Rf^T``, without GEMVs of its own (V's column at the deleted point
+        must be zero: its row is never read)."""
         n = self._n
         if pending is None:
-            return v @ self._Ki[:n, :n]
-        src, L, R = pending
-        old = src >= 0
-        v_old = np.zeros(n0_old)
-        v_old[src[old]] = v[old]
-        out = np.zeros(n)
-        out[old] = (v_old @ self._Ki[:n0_old, :n0_old])[src[old]]
-        out += R @ (v @ L)
+            return relayout(self._Ki, n, src, L, R, v=V)
+        src_f, Lf, Rf = pending
+        old = src_f >= 0
+        V_old = None
+        if V is not None:
+            V_old = np.zeros((V.shape[0], n0_old))
+            V_old[:, src_f[old]] = V[:, old]
+        VM = relayout(self._Ki, n0_old, src_f[src], np.hstack([Lf[src], L]),
+                      np.hstack([Rf[src], R]), v=V_old)
+        if V is None or VM is None:
+            return None
+        out = np.zeros(V.shape)
+        out[:, old] = VM[:, src_f[old]]
+        out += (V @ Lf) @ Rf.T
         return out
 
     # ------------------------------------------------------------------ prediction

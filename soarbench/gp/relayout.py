@@ -15,7 +15,9 @@ a copy of itself when it keeps its place (its entries then move within it); the 
 vectorises each run. The low-rank terms are added in the order k = 0, 1, ..., the first four in
 the same sweep. The arithmetic per element is the plain IEEE sum
 ``((old + L[i, 0] R[j, 0]) + L[i, 1] R[j, 1]) + ...``, the same for any split of the terms into
-passes (a fold and a deletion in one pass give the two passes' result bit for bit).
+passes (a fold and a deletion in one pass give the two passes' result bit for bit). Products of
+the old matrix with a few vectors, ``v @ M_old``, can be taken in the same pass from the rows as
+it reads them (a sparse deletion's two GEMVs, sparse.py).
 """
 
 from __future__ import annotations
@@ -78,8 +80,9 @@ def _run(out, old, RT, a, b, l0, l1, l2, l3, rank):
 
 
 @njit(**_JIT)
-def _relayout(M, n_old, src, segs, L, RT, descending):
+def _relayout(M, n_old, src, segs, L, RT, descending, v, vM):
     n_new = src.size
+    n_prod = v.shape[0]
     rank = L.shape[1]
     swept = min(rank, _SWEPT_RANK)
     buf = np.zeros(max(n_old, 1))
@@ -94,6 +97,21 @@ def _relayout(M, n_old, src, segs, L, RT, descending):
             old_row = buf
         else:  # another row, not yet written (the order of the rows sees to it)
             old_row = M[max(si, 0), :]
+        if si >= 0:  # vM[q] += v[q, si] M_old[si, :], from the row just read
+            q = 0
+            while q + 1 < n_prod:  # two at a time: the row read once for both
+                v0, v1 = v[q, si], v[q + 1, si]
+                acc0, acc1 = vM[q], vM[q + 1]
+                for j in range(n_old):
+                    x = old_row[j]
+                    acc0[j] += v0 * x
+                    acc1[j] += v1 * x
+                q += 2
+            if q < n_prod:
+                v0 = v[q, si]
+                acc0 = vM[q]
+                for j in range(n_old):
+                    acc0[j] += v0 * old_row[j]
         for k in range(swept):
             lk[k] = L[i, k]
         for q in range(segs.shape[0]):
@@ -132,11 +150,15 @@ def one_pass(src: np.ndarray) -> bool:
 
 
 def relayout(M: np.ndarray, n_old: int, src: np.ndarray, L: np.ndarray | None = None,
-             R: np.ndarray | None = None) -> None:
+             R: np.ndarray | None = None, v: np.ndarray | None = None) -> np.ndarray | None:
     """In place: ``M[:n_new, :n_new] = M_old[src][:, src] + L @ R.T`` (see the module docstring).
 
     ``M`` is a C-contiguous square buffer at least n_new wide; ``src`` (n_new,) the old index of
     each new row and column (-1 for a new one); ``L``, ``R`` (n_new, r) or None (no update).
+    With ``v`` (r, n_old) it returns ``v @ M_old[:n_old, :n_old]`` (r, n_old) taken in the same
+    pass, row by row as the pass reads them (r GEMVs saved, the rows summed in the pass's
+    order); an old row that is no source (a deleted point) is never read, so its column of v
+    must be zero.
     """
     src = np.ascontiguousarray(src, dtype=np.int64)
     n_new = src.size
@@ -150,4 +172,12 @@ def relayout(M: np.ndarray, n_old: int, src: np.ndarray, L: np.ndarray | None = 
     RT = np.ascontiguousarray(np.asarray(R, dtype=np.float64).T)
     if M.shape[0] < n_new or M.shape[1] < n_new or not M.flags.c_contiguous:
         raise ValueError("M must be a C-contiguous square buffer of at least n_new rows")
-    _relayout(M, int(n_old), src, segments(src), L, RT, descending)
+    want_product = v is not None
+    if v is None:
+        v = np.zeros((0, n_old))
+    v = np.ascontiguousarray(v, dtype=np.float64)
+    if v.ndim != 2 or v.shape[1] != n_old:
+        raise ValueError(f"v must be (r, n_old = {n_old}), got shape {v.shape}")
+    vM = np.zeros(v.shape)
+    _relayout(M, int(n_old), src, segments(src), L, RT, descending, v, vM)
+    return vM if want_product else None

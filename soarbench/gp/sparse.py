@@ -24,7 +24,11 @@ admission and downdated on deletion, both O(N^2). ``Q``'s Schur complement is fl
 The deletion is chosen before Q is bordered, so Q's border and downdate are one pass over Q, and
 the exact GP folds its buffer into B in the deletion's pass over B (``ExactGP.remove``): four
 passes over the N x N arrays instead of six, each entry computed as the separate steps compute it
-(relayout.py), so the state is theirs bit for bit (tests/test_gp_sparse.py).
+(relayout.py), so the state is theirs bit for bit (tests/test_gp_sparse.py). ``learn`` (the
+agent's step: add, then move the targets) takes the two products the deletion and the target
+move need with K_y^-1, ``K_y^-1 W_ri`` and ``K_y^-1 v``, from the rows the deletion's pass over
+K_y^-1 reads, instead of two GEMVs (B and alpha then differ from add-then-update_targets by
+rounding: the sums run in another order).
 """
 
 from __future__ import annotations
@@ -134,18 +138,36 @@ class SparseGP:
     # ------------------------------------------------------------------ learning
     def add(self, x, y: float) -> tuple[bool, int | None]:
         """Offer one point; returns (admitted, removed_index or None)."""
+        return self._offer(x, y, None)
+
+    def learn(self, x, y: float, v) -> tuple[bool, int | None]:
+        """``add(x, y)`` then ``update_targets`` of the points kept (Algorithm 1, line 32).
+
+        ``v`` (n + 1,) moves the n points held and the new one; the new point's entry is dropped
+        when it is rejected, a deleted point's when it is deleted. After a deletion K_y^-1 v is
+        taken in the deletion's pass over K_y^-1 (``ExactGP.remove``), no GEMV of its own.
+        """
+        v = np.asarray(v, dtype=np.float64).reshape(-1)
+        if v.size != self.gp.n + 1:
+            raise ValueError(f"v has {v.size} entries, expected {self.gp.n + 1} "
+                             "(the new point included)")
+        return self._offer(x, y, v)
+
+    def _offer(self, x, y: float, v: np.ndarray | None) -> tuple[bool, int | None]:
         self.n_seen += 1
         x = np.asarray(x, dtype=np.float64).reshape(-1)
         n = self.gp.n
         sf2 = self.kernel.signal_var
         if n:
             k = self.kernel.k(x[None, :], self.gp.X)[0]
-            q = self._Q[:n, :n] @ k
+            q = k @ self._Q[:n, :n]  # Q k (Q is symmetric): the row-major GEMV that streams Q
             beta = sf2 - float(k @ q)
         else:
             k, q, beta = None, np.zeros(0), sf2
         if not beta > self.beta_tol:
             self.n_rejected += 1
+            if v is not None and n:
+                self.gp.update_targets(v[:n])
             return False, None
         self.gp.add(x, y, _k=k)
         self._grow_q()
@@ -161,8 +183,10 @@ class SparseGP:
             removed = int(np.argmin(self.scores(bordered=(u, bq))))
         if removed is None:
             self._border_q(n, u, bq)
+            if v is not None:
+                self.gp.update_targets(v)
         else:
-            self.gp.remove(removed)
+            self.gp.remove(removed, v=None if v is None else np.delete(v, removed))
             self._border_and_remove_q(n, u, bq, removed)
             self.n_removed += 1
         return True, removed
