@@ -83,6 +83,35 @@ def test_remove_matches_refit_without_the_point():
     assert max(gp.check().values()) < 1e-9
 
 
+@pytest.mark.parametrize("buffered", [0, 1, 3])
+def test_remove_with_moves_equals_remove_then_update_targets(buffered):
+    """``remove(i, v)`` (K_y^-1 v taken in the deletion's pass over K_y^-1) against
+    ``remove(i)`` then ``update_targets(v)``: K_y^-1 bit for bit, y and alpha to rounding, with
+    0-3 adds in the buffer (their fold in the same pass), B kept; alpha also against a refit."""
+    rng = np.random.default_rng(8)
+    kernel = SquaredExponential([1.0, 1.0, 1.0], 1.0, [None, None, None])
+    lo, hi = np.array([-2.0, -2.0, -1.0]), np.array([2.0, 2.0, 1.0])
+    for i in (0, 7, 19):
+        gp = ExactGP(kernel, 0.01, lo, hi, group_dims=(2,), flush_every=16)
+        gp.information_gain(np.array([[0.0, 0.0, 0.0]]))
+        for _ in range(20):
+            gp.add(np.r_[rng.uniform(-2, 2, 2), rng.integers(-1, 2)], rng.standard_normal())
+        gp.flush()
+        for _ in range(buffered):
+            gp.add(np.r_[rng.uniform(-2, 2, 2), rng.integers(-1, 2)], rng.standard_normal())
+        v = rng.standard_normal(gp.n - 1)
+        twin = ExactGP.from_state_dict(gp.state_dict())
+        twin.remove(i)
+        twin.update_targets(v)
+        gp.remove(i, v)
+        assert np.array_equal(gp.state_dict()["Ki"], twin.state_dict()["Ki"])
+        np.testing.assert_allclose(gp.y, twin.y, rtol=1e-14, atol=1e-14)
+        np.testing.assert_allclose(gp.alpha, twin.alpha, rtol=0,
+                                   atol=1e-12 * np.abs(twin.alpha).max())
+        _, _, a_ref = ref.posterior(gp.X, gp.y, gp.X[:1], [1.0, 1.0, 1.0], 1.0, 0.01, set())
+        assert rel(gp.alpha, a_ref) < 1e-9
+
+
 @pytest.mark.parametrize("keep_b", [False, True])
 def test_remove_with_adds_buffered_equals_flush_then_remove(keep_b):
     """A deletion with 1-6 adds still in the buffer, on a GP grouped by its last input: its

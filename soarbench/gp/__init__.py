@@ -7,12 +7,14 @@
   group_dims=None)``: ``.n``, ``.X``, ``.y``, ``.alpha``; ``add(x, y)``; ``update_targets(v)``;
   ``learn(x, y, v)`` (add then move all targets in one pass); ``predict(Xs) -> (mean, var)``;
   ``variance_volume()``; ``information_gain(Xs) -> (m,)``;
-  ``joint_information_gain(Xs, set_ids, n_sets) -> (n_sets,)``; ``remove(i)``;
+  ``joint_information_gain(Xs, set_ids, n_sets) -> (n_sets,)``; ``remove(i, v=None)`` (then
+  y += v, K_y^-1 v taken in the deletion's pass);
   ``check(repair=False)``; ``state_dict()`` / ``ExactGP.from_state_dict(d)``;
   ``group_by(dims)`` (K_y^-1 and B grouped by the values of those inputs, the look-ahead's
   commands), ``set_flush_every(k)``, ``tracks_information``.
 - ``SparseGP(kernel, noise_var, box_lo, box_hi, budget=1000, beta_tol=None, score="loo")``: the
-  same API, ``add(x, y) -> (admitted, removed_index | None)``, ``.n_seen``.
+  same API, ``add(x, y) -> (admitted, removed_index | None)``, ``learn(x, y, v)`` (the same
+  return; v (n + 1,) moves the kept points' targets), ``.n_seen``.
 - ``fit_hyperparameters(X, y, periods=None, n_starts=5, seed=0) -> (HyperParameters, nlml)``;
   ``fit_pooled([(X, y), ...], ...)`` for several runs' training sets at once.
 - ``HyperParameters(length_scales, signal_var, noise_var, periods)`` with ``.kernel()``.
