@@ -238,6 +238,10 @@ def sparse_decision_parts(agent, starts, reps: int) -> list[dict]:
                          "index work)", "s": med["decision"] - named,
                  "of_floor": (med["decision"] - named) / floor,
                  "of_decision": (med["decision"] - named) / med["decision"]})
+    # the products, the simulation, the tables and the pair terms: what this algorithm must
+    # do with these kernels, the rest set to zero (a decision's lower bound without new ones)
+    rows.append({"part": "products + simulation + tables + pair terms (the rest at zero)",
+                 "s": named, "of_floor": named / floor, "of_decision": named / med["decision"]})
     return rows
 
 
@@ -344,8 +348,9 @@ def main(out_dir: pathlib.Path, quick: bool = False, sparse_only: bool = False) 
         "",
         f"Each part timed alone on the same GP and tree (medians of {3 * reps} rounds, the "
         "decision in each round). The products, the",
-        "simulation of the look-ahead tree and the state tables are work every decision must "
-        "do; `x floor` is a part's",
+        "simulation of the look-ahead tree, the state tables and the pair terms are work every "
+        "decision must do (the last",
+        "row: their sum, the decision's time if all the rest took none); `x floor` is a part's "
         "time over the products'.",
         "",
         "| part | ms | x floor | share of the decision |",
