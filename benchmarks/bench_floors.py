@@ -1,7 +1,10 @@
 """Floors benchmark: each hot path of the learners against its own floor, measured in one run.
 
-Usage: ``python -m benchmarks.bench_floors [OUT_DIR] [--quick] [--sparse-only]``; writes
-``OUT_DIR/floors.md`` (``--sparse-only``: the two sparse_egp rows alone, no memory section).
+Usage: ``python -m benchmarks.bench_floors [OUT_DIR] [--quick] [--sparse-only] [--sparse-sizes]``;
+writes ``OUT_DIR/floors.md`` (``--sparse-only``: the two sparse_egp rows alone, no memory
+section; ``--sparse-sizes``: those rows and the decision's parts at BV = 1000, 2000 and 3000, to
+``OUT_DIR/floors_sparse_sizes.md``: how the ratios move as the products grow with BV^2 and the
+rest with BV or not at all).
 One BLAS thread, medians, every floor timed in the same run as what it bounds (ratios are the
 numbers to read on a loaded machine; absolute times move with the load).
 
@@ -307,21 +310,29 @@ def memory_rows(N: int, budget: int, rng) -> list[dict]:
     return rows
 
 
-def main(out_dir: pathlib.Path, quick: bool = False, sparse_only: bool = False) -> str:
+SPARSE_SIZES = (1000, 2000, 3000)  # --sparse-sizes: basis-vector budgets (the protocol's: 1000)
+
+
+def main(out_dir: pathlib.Path, quick: bool = False, sparse_only: bool = False,
+         sparse_sizes: bool = False) -> str:
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(2015)
     sizes = (500, 1000) if quick else (3000, 5000)
     budget = 300 if quick else 1000
+    budgets = tuple(b // 4 for b in SPARSE_SIZES) if quick else SPARSE_SIZES
+    sparse_only = sparse_only or sparse_sizes
     reps = 3 if quick else 7
     with threadpool_limits(limits=1):  # one BLAS thread, as each sweep job runs
         rows = [] if sparse_only else [r for N in sizes for r in exact_rows(N, reps, rng)]
-        rows += sparse_rows(budget, reps, rng)
+        for b in (budgets if sparse_sizes else (budget,)):
+            rows += sparse_rows(b, reps, rng)
         mem = [] if sparse_only else memory_rows(sizes[-1], budget, rng)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     lines = [
         "# Floors benchmark" + (" (quick)" if quick else "") + (
-            " (sparse_egp rows only)" if sparse_only else ""),
+            " (sparse_egp at several budgets)" if sparse_sizes
+            else " (sparse_egp rows only)" if sparse_only else ""),
         "",
         f"Medians of {reps} pairs (one floor call, one measured call; the sparse_egp rows "
         f"{3 * reps}), one BLAS thread; `measured / floor` is the median of the",
@@ -341,27 +352,29 @@ def main(out_dir: pathlib.Path, quick: bool = False, sparse_only: bool = False) 
             f"| {r['what']} | {r['N']} | {r['floor']} | {1e3 * r['floor_s']:.1f} | "
             f"{1e3 * r['time_s']:.1f} | {r['ratio']:.2f} | "
             f"{1e3 * r['bound_s']:.1f} | {r['time_s'] / r['bound_s']:.2f} |")
-    parts = next(r["parts"] for r in rows if "parts" in r)
-    lines += [
-        "",
-        "## The sparse_egp decision, part by part",
-        "",
-        f"Each part timed alone on the same GP and tree (medians of {3 * reps} rounds, the "
-        "decision in each round). The products, the",
-        "simulation of the look-ahead tree, the state tables and the pair terms are work every "
-        "decision must do (the last",
-        "row: their sum, the decision's time if all the rest took none); `x floor` is a part's "
-        "time over the products'.",
-        "",
-        "| part | ms | x floor | share of the decision |",
-        "|---|---|---|---|",
-    ]
-    for p in parts:
-        lines.append(f"| {p['part']} | {1e3 * p['s']:.2f} | {p['of_floor']:.2f} | "
-                     f"{100 * p['of_decision']:.0f} % |")
+    for r in (r for r in rows if "parts" in r):
+        lines += [
+            "",
+            "## The sparse_egp decision, part by part" + (
+                f" (BV = {r['N']})" if sparse_sizes else ""),
+            "",
+            f"Each part timed alone on the same GP and tree (medians of {3 * reps} rounds, the "
+            "decision in each round). The products, the",
+            "simulation of the look-ahead tree, the state tables and the pair terms are work "
+            "every decision must do (the last",
+            "row: their sum, the decision's time if all the rest took none); `x floor` is a "
+            "part's time over the products'.",
+            "",
+            "| part | ms | x floor | share of the decision |",
+            "|---|---|---|---|",
+        ]
+        for p in r["parts"]:
+            lines.append(f"| {p['part']} | {1e3 * p['s']:.2f} | {p['of_floor']:.2f} | "
+                         f"{100 * p['of_decision']:.0f} % |")
     if not mem:  # --sparse-only
         lines.append("")
-        return write_report(out_dir, "floors.md", lines)
+        return write_report(out_dir, "floors_sparse_sizes.md" if sparse_sizes else "floors.md",
+                            lines)
     lines += [
         "",
         "## Memory and checkpoints",
@@ -384,4 +397,4 @@ def main(out_dir: pathlib.Path, quick: bool = False, sparse_only: bool = False) 
 
 
 if __name__ == "__main__":
-    run_from_command_line(main, flags=("--sparse-only",))
+    run_from_command_line(main, flags=("--sparse-only", "--sparse-sizes"))
