@@ -87,11 +87,13 @@ def test_remove_matches_refit_without_the_point():
 def test_remove_with_moves_equals_remove_then_update_targets(buffered):
     """``remove(i, v)`` (K_y^-1 v taken in the deletion's pass over K_y^-1) against
     ``remove(i)`` then ``update_targets(v)``: K_y^-1 bit for bit, y and alpha to rounding, with
-    0-3 adds in the buffer (their fold in the same pass), B kept; alpha also against a refit."""
+    0-3 adds in the buffer (their fold in the same pass), B kept; alpha and B also against a
+    refit. The deleted point is the first, one inside, and the last (a buffered one when there
+    are any)."""
     rng = np.random.default_rng(8)
     kernel = SquaredExponential([1.0, 1.0, 1.0], 1.0, [None, None, None])
     lo, hi = np.array([-2.0, -2.0, -1.0]), np.array([2.0, 2.0, 1.0])
-    for i in (0, 7, 19):
+    for i in (0, 7, 19 + buffered):
         gp = ExactGP(kernel, 0.01, lo, hi, group_dims=(2,), flush_every=16)
         gp.information_gain(np.array([[0.0, 0.0, 0.0]]))
         for _ in range(20):
@@ -108,8 +110,42 @@ def test_remove_with_moves_equals_remove_then_update_targets(buffered):
         np.testing.assert_allclose(gp.y, twin.y, rtol=1e-14, atol=1e-14)
         np.testing.assert_allclose(gp.alpha, twin.alpha, rtol=0,
                                    atol=1e-12 * np.abs(twin.alpha).max())
+        np.testing.assert_allclose(gp.state_dict()["B"], twin.state_dict()["B"], rtol=0,
+                                   atol=1e-12 * np.abs(twin.state_dict()["B"]).max())
         _, _, a_ref = ref.posterior(gp.X, gp.y, gp.X[:1], [1.0, 1.0, 1.0], 1.0, 0.01, set())
         assert rel(gp.alpha, a_ref) < 1e-9
+        assert gp.check()["B"] < 1e-9  # B against Ki W Ki of a Cholesky refit
+
+
+@pytest.mark.parametrize("n_points", [1, 2])
+def test_remove_with_moves_from_a_tiny_gp(n_points):
+    """``remove(i, v)`` from a GP of one or two points (folded or still buffered, B kept),
+    each point in turn: y and alpha as ``remove(i)`` then ``update_targets(v)``, and the one
+    point left against the closed form alpha = (y + v) / (k(x, x) + sigma_n^2)."""
+    rng = np.random.default_rng(9)
+    kernel = SquaredExponential([1.0, 1.0, 1.0], 1.0, [None, None, None])
+    lo, hi = np.array([-2.0, -2.0, -1.0]), np.array([2.0, 2.0, 1.0])
+    for flushed in (True, False):
+        for i in range(n_points):
+            gp = ExactGP(kernel, 0.01, lo, hi, group_dims=(2,), flush_every=16)
+            gp.information_gain(np.array([[0.0, 0.0, 0.0]]))
+            for _ in range(n_points):
+                gp.add(np.r_[rng.uniform(-2, 2, 2), rng.integers(-1, 2)], rng.standard_normal())
+            if flushed:
+                gp.flush()
+            v = rng.standard_normal(n_points - 1)
+            y_left = np.delete(gp.y, i) + v
+            twin = ExactGP.from_state_dict(gp.state_dict())
+            twin.remove(i)
+            twin.update_targets(v)
+            gp.remove(i, v)
+            assert gp.n == n_points - 1
+            np.testing.assert_allclose(gp.y, twin.y, rtol=1e-14, atol=1e-14)
+            np.testing.assert_allclose(gp.alpha, twin.alpha, rtol=1e-12, atol=1e-14)
+            if gp.n:
+                np.testing.assert_allclose(gp.y, y_left, rtol=1e-14)
+                np.testing.assert_allclose(gp.alpha, y_left / (1.0 + 0.01), rtol=1e-12)
+                assert max(gp.check().values()) < 1e-9
 
 
 @pytest.mark.parametrize("keep_b", [False, True])

@@ -66,6 +66,13 @@ def test_relayout_takes_the_old_matrix_times_vectors_from_the_rows_it_reads(case
     assert relayout(M, src.size, np.arange(src.size)) is None  # no v: nothing returned
     with pytest.raises(ValueError, match="n_old"):
         relayout(M, n_old, src, v=np.zeros(n_old))  # one vector must be a (1, n_old) row
+    unread = np.setdiff1d(np.arange(n_old), src)
+    if unread.size:  # a weight on a row the pass never reads: refused, M untouched
+        V[0, unread[0]] = 1.0
+        before = M.copy()
+        with pytest.raises(ValueError, match="no source"):
+            relayout(M, n_old, src, L, R, v=V)
+        np.testing.assert_array_equal(M, before)
 
 
 def test_relayout_rejects_a_move_that_is_not_an_insertion_or_deletion():

@@ -184,11 +184,13 @@ def test_admission_with_deletion_in_shared_passes_equals_fold_border_then_delete
     assert {c[0] for c in cases} == {"new", "old"} and {c[1] for c in cases} == {True, False}
 
 
-def test_learn_equals_add_then_update_targets():
+@pytest.mark.parametrize("budget", [1, 2, 20])
+def test_learn_equals_add_then_update_targets(budget):
     """``learn`` (add, then move the kept points' targets, K_y^-1 v taken in a deletion's pass)
     against ``add`` then ``update_targets`` of the same moves: the same admissions and
-    deletions, K_y^-1 and Q bit for bit, y and alpha to rounding, through rejections,
-    admissions without a deletion, and deletions of the new point and of older ones."""
+    deletions, K_y^-1 and Q bit for bit, y, alpha and B to rounding (and against a refit),
+    through rejections, admissions without a deletion, and deletions of the new point and of
+    older ones; budgets down to one point."""
     rng = np.random.default_rng(11)
     k3 = SquaredExponential([1.0, 0.8, 1.0], SF2, [None, 2 * np.pi, None])
     lo3, hi3 = np.r_[LO, -1.0], np.r_[HI, 1.0]
@@ -196,14 +198,15 @@ def test_learn_equals_add_then_update_targets():
     def draw3(n):
         return np.column_stack([draw(rng, n) * [4.0, 1.0], rng.integers(-1, 2, n)])
 
-    a = SparseGP(k3, SN2, lo3, hi3, budget=20, beta_tol=0.02, flush_every=8)
+    a = SparseGP(k3, SN2, lo3, hi3, budget=budget, beta_tol=0.02, flush_every=8)
     a.group_by((2,))
     a.information_gain(draw3(2))
     b = SparseGP.from_state_dict(a.state_dict())
     seen = set()
     X = draw3(120)
-    X[60:70] = X[50:60] + 1e-4  # near repeats: rejected by the novelty test
-    for x in X:
+    for t, x in enumerate(X):
+        if 60 <= t < 70:  # near repeats of a kept point: rejected by the novelty test
+            x = a.X[t % a.n] + [1e-4, 0.0, 0.0]
         y, v = rng.standard_normal(), rng.standard_normal(a.n + 1)
         n = a.n
         got = a.learn(x, y, v)
@@ -220,7 +223,14 @@ def test_learn_equals_add_then_update_targets():
         np.testing.assert_allclose(a.y, b.y, rtol=1e-13, atol=1e-13)
         scale = np.abs(b.alpha).max()
         np.testing.assert_allclose(a.alpha, b.alpha, rtol=0, atol=1e-11 * scale)
+        b_a, b_b = a.state_dict()["B"], b.state_dict()["B"]
+        np.testing.assert_allclose(b_a, b_b, rtol=0, atol=1e-12 * np.abs(b_b).max(initial=0.0))
     assert seen == {"rejected", "kept", "new deleted", "old deleted"}
-    assert a.check()["alpha"] < 1e-8  # against a refit from scratch
+    errs = a.check()  # against a refit from scratch
+    assert errs["alpha"] < 1e-8
+    # one or two kept points far outside the box can have W, so B, exactly 0 in the refit,
+    # where check's relative measure means nothing
+    if budget > 2:
+        assert errs["B"] < 1e-8
     with pytest.raises(ValueError, match="new point included"):
         a.learn(X[0], 0.0, np.zeros(a.n))

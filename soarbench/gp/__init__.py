@@ -14,7 +14,8 @@
   commands), ``set_flush_every(k)``, ``tracks_information``.
 - ``SparseGP(kernel, noise_var, box_lo, box_hi, budget=1000, beta_tol=None, score="loo")``: the
   same API, ``add(x, y) -> (admitted, removed_index | None)``, ``learn(x, y, v)`` (the same
-  return; v (n + 1,) moves the kept points' targets), ``.n_seen``.
+  return; v (n + 1,) moves the kept points' targets), ``.n_seen``; its ``remove(i)`` takes no v
+  (``learn`` moves the targets of a deletion).
 - ``fit_hyperparameters(X, y, periods=None, n_starts=5, seed=0) -> (HyperParameters, nlml)``;
   ``fit_pooled([(X, y), ...], ...)`` for several runs' training sets at once.
 - ``HyperParameters(length_scales, signal_var, noise_var, periods)`` with ``.kernel()``.

@@ -17,7 +17,7 @@ the same sweep. The arithmetic per element is the plain IEEE sum
 ``((old + L[i, 0] R[j, 0]) + L[i, 1] R[j, 1]) + ...``, the same for any split of the terms into
 passes (a fold and a deletion in one pass give the two passes' result bit for bit). Products of
 the old matrix with a few vectors, ``v @ M_old``, can be taken in the same pass from the rows as
-it reads them (a sparse deletion's two GEMVs, sparse.py).
+it reads them (the two GEMVs of a sparse GP's deletion, ``ExactGP.remove``).
 """
 
 from __future__ import annotations
@@ -154,11 +154,11 @@ def relayout(M: np.ndarray, n_old: int, src: np.ndarray, L: np.ndarray | None = 
     """In place: ``M[:n_new, :n_new] = M_old[src][:, src] + L @ R.T`` (see the module docstring).
 
     ``M`` is a C-contiguous square buffer at least n_new wide; ``src`` (n_new,) the old index of
-    each new row and column (-1 for a new one); ``L``, ``R`` (n_new, r) or None (no update).
-    With ``v`` (r, n_old) it returns ``v @ M_old[:n_old, :n_old]`` (r, n_old) taken in the same
-    pass, row by row as the pass reads them (r GEMVs saved, the rows summed in the pass's
-    order); an old row that is no source (a deleted point) is never read, so its column of v
-    must be zero.
+    each new row and column (-1 for a new one); ``L``, ``R`` (n_new, rank) or None (no update).
+    With ``v`` (n_vec, n_old) it returns ``v @ M_old[:n_old, :n_old]`` (n_vec, n_old) taken in
+    the same pass, row by row as the pass reads them (n_vec GEMVs saved, the rows summed in the
+    pass's order); an old row that is no source (a deleted point) is never read, so its column
+    of v must be zero (a ValueError otherwise).
     """
     src = np.ascontiguousarray(src, dtype=np.int64)
     n_new = src.size
@@ -177,7 +177,12 @@ def relayout(M: np.ndarray, n_old: int, src: np.ndarray, L: np.ndarray | None = 
         v = np.zeros((0, n_old))
     v = np.ascontiguousarray(v, dtype=np.float64)
     if v.ndim != 2 or v.shape[1] != n_old:
-        raise ValueError(f"v must be (r, n_old = {n_old}), got shape {v.shape}")
+        raise ValueError(f"v must be (n_vec, n_old = {n_old}), got shape {v.shape}")
+    if want_product:
+        unread = np.ones(n_old, dtype=bool)
+        unread[src[src >= 0]] = False
+        if np.any(v[:, unread]):
+            raise ValueError("v must be zero at the old rows that are no source (never read)")
     vM = np.zeros(v.shape)
     _relayout(M, int(n_old), src, segments(src), L, RT, descending, v, vM)
     return vM if want_product else None

@@ -160,7 +160,9 @@ class SparseGP:
         sf2 = self.kernel.signal_var
         if n:
             k = self.kernel.k(x[None, :], self.gp.X)[0]
-            q = k @ self._Q[:n, :n]  # Q k (Q is symmetric): the row-major GEMV that streams Q
+            # Q k as k^T Q (Q is symmetric to rounding, not bit for bit): the GEMV that streams
+            # Q's rows; beta differs from Q @ k's by rounding alone
+            q = k @ self._Q[:n, :n]
             beta = sf2 - float(k @ q)
         else:
             k, q, beta = None, np.zeros(0), sf2
@@ -194,7 +196,9 @@ class SparseGP:
     def _border_q(self, n: int, u: np.ndarray, bq: float) -> None:
         """Q <- pad(Q) + u u^T / bq in one pass (relayout.py), Q of n points before."""
         relayout(self._Q, n, np.append(np.arange(n), -1), (u / bq)[:, None], u[:, None])
-        self._Q[n, :n] = -u[:n] / bq  # the new row as its column, bit for bit (Q stays symmetric)
+        # the new row as its column, bit for bit (elsewhere (u_a / bq) u_b and (u_b / bq) u_a
+        # may differ in the last bit: Q is symmetric to rounding)
+        self._Q[n, :n] = -u[:n] / bq
 
     def _bordered_column(self, n: int, u: np.ndarray, bq: float, i: int) -> np.ndarray:
         """(n + 1,) column i of the bordered Q of ``_border_q``, entry by entry as it writes

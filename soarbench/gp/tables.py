@@ -43,7 +43,7 @@ from scipy.special import erf
 from .kernel import SquaredExponential, wrap
 
 _JIT: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy"}
-_TAYLOR_TERMS = 8  # degree 7
+_TAYLOR_TERMS = 8  # degree 7: _fused's Horner is unrolled for exactly this many terms
 _NODES_PER_L = 50  # node spacing h = l / 50
 _SQRT_EXP_MAX = 1400.0  # beyond this t^2 exp(-t^2 / 2) may underflow: take exp(-t^2 / 4)
 
@@ -153,6 +153,8 @@ def _exponents(U, VT, ls, ordinary, periodic, period, shifts, tab_c0, tab_h, tab
     degree unrolled."""
     u, n = U.shape[0], VT.shape[1]
     nj = shifts.size
+    if tab_coef.shape[1] != _TAYLOR_TERMS:
+        raise ValueError("the unrolled Horner below takes exactly _TAYLOR_TERMS coefficients")
     coef = tab_coef.reshape(-1)  # (nodes, _TAYLOR_TERMS) row-major: a node's terms together
     t2 = np.empty(n)
     w = np.zeros(n)
