@@ -227,10 +227,6 @@ def test_learn_equals_add_then_update_targets(budget):
         np.testing.assert_allclose(b_a, b_b, rtol=0, atol=1e-12 * np.abs(b_b).max(initial=0.0))
     assert seen == {"rejected", "kept", "new deleted", "old deleted"}
     errs = a.check()  # against a refit from scratch
-    assert errs["alpha"] < 1e-8
-    # one or two kept points far outside the box can have W, so B, exactly 0 in the refit,
-    # where check's relative measure means nothing
-    if budget > 2:
-        assert errs["B"] < 1e-8
+    assert errs["alpha"] < 1e-8 and errs["B"] < 1e-8
     with pytest.raises(ValueError, match="new point included"):
         a.learn(X[0], 0.0, np.zeros(a.n))

@@ -880,7 +880,8 @@ class ExactGP:
 
     # ------------------------------------------------------------------ self-check
     def check(self, repair: bool = False) -> dict:
-        """Refactor from scratch (Cholesky) and compare; returns the relative discrepancies.
+        """Refactor from scratch (Cholesky) and compare; returns the relative discrepancies
+        (max |incremental - fresh| over max |fresh|; the absolute one where fresh is all zero).
 
         With ``repair=True`` and a discrepancy above ``check_rtol`` the incremental arrays are
         replaced by the fresh ones (counted in ``n_repairs``). If K_y is not positive definite
@@ -900,8 +901,9 @@ class ExactGP:
             self.last_check = dict.fromkeys(keys, np.inf) | {"indefinite": 1.0}
             return self.last_check
 
-        def rel(a, b):
-            return float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300))
+        def rel(a, b):  # against an all-zero reference (B when every W underflows) absolute
+            scale = float(np.max(np.abs(b)))
+            return float(np.max(np.abs(a - b))) / (scale if scale > 0.0 else 1.0)
 
         slot = self._slot[:n]
         errs = {"Ki": rel(self._Ki[:n, :n][np.ix_(slot, slot)], Ki_ref),

@@ -46,6 +46,8 @@ _JIT: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy"}
 _TAYLOR_TERMS = 8  # degree 7: _fused's Horner is unrolled for exactly this many terms
 _NODES_PER_L = 50  # node spacing h = l / 50
 _SQRT_EXP_MAX = 1400.0  # beyond this t^2 exp(-t^2 / 2) may underflow: take exp(-t^2 / 4)
+if _TAYLOR_TERMS != 8:  # _exponents' Horner is written out term by term for these 8
+    raise ImportError("_exponents' Horner is unrolled for 8 Taylor terms; unroll it anew")
 
 
 def _node_range(l: float, lo: float, hi: float, c_min: float, c_max: float) -> tuple:
@@ -153,8 +155,6 @@ def _exponents(U, VT, ls, ordinary, periodic, period, shifts, tab_c0, tab_h, tab
     degree unrolled."""
     u, n = U.shape[0], VT.shape[1]
     nj = shifts.size
-    if tab_coef.shape[1] != _TAYLOR_TERMS:
-        raise ValueError("the unrolled Horner below takes exactly _TAYLOR_TERMS coefficients")
     coef = tab_coef.reshape(-1)  # (nodes, _TAYLOR_TERMS) row-major: a node's terms together
     t2 = np.empty(n)
     w = np.zeros(n)
