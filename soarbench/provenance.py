@@ -18,15 +18,22 @@ from soarbench.store.identity import git_commit_text
 
 
 def run_commits(runs_dir: str) -> str:
-    """The commits of the code the runs imported (their records' ``git_commit``), comma-joined.
+    """The commits of the code the runs imported (their records' ``git_commit``), comma-joined,
+    each with ``+dirty`` when its runs' work tree differed from it (the records' ``git_dirty``).
 
     These, not HEAD when the note is written, are what produced the logs: a docs commit made while
     a long protocol ran must not be named as its code.
     """
+    import pandas as pd
+
     from soarbench.store import load_runs
 
     runs = load_runs(runs_dir)
-    commits = sorted({str(c) for c in runs.get("git_commit", []) if c}) if len(runs) else []
+    if not len(runs) or "git_commit" not in runs:
+        return "unknown"
+    dirty = runs["git_dirty"] if "git_dirty" in runs else pd.Series(False, index=runs.index)
+    commits = sorted({str(c) + ("+dirty" if pd.notna(d) and bool(d) else "")
+                      for c, d in zip(runs["git_commit"], dirty, strict=True) if c})
     return ", ".join(f"`{c}`" for c in commits) or "unknown"
 
 

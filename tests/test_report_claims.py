@@ -113,3 +113,66 @@ def test_paired_claim_does_not_hold_when_the_interval_holds_zero():
     holds, evidence = claims.paired_claim(trials, "a", "b", "successes", "successes")
     assert holds == "no" and "excludes 0: no" in evidence
     assert claims.paired_claim(trials.iloc[:1], "a", "b", "successes", "s")[0] == "n/a"
+
+
+# Student-t quantiles t(0.975, df) from printed tables: df = 9 and df = 19
+T975_9, T975_19 = 2.262157, 2.093024
+
+
+def test_totals_of_unequal_trial_counts_are_compared_per_trial():
+    # crashes 51 over 20 trials (2.55 each) against 40 over 10 (4.00): igp_full crashes most per
+    # trial, though egp_full's total is the largest
+    t2 = _t2([41, 14, 16, 38, 128], [51, 40, 25, 28, 26])
+    holds, why = claims._argmax_claim(t2, "crash", "igp_full", "crashes", totals=True)
+    assert holds == "no" and "(most: egp_full)" in why  # no trial counts: totals as given
+    t2["trials"] = [20, 10, 10, 10, 20, 10]
+    holds, why = claims._argmax_claim(t2, "crash", "igp_full", "crashes", totals=True)
+    assert holds == "yes" and "igp_full 4.00" in why and "egp_full 2.55" in why
+    assert "per trial" in why and "egp_full 20" in why
+    # successes per trial: 41 / 20 = 2.05 against epsilon_greedy's 128 / 20 = 6.40
+    holds, why = claims._argmax_claim(t2, "success", "egp_full", "successes", totals=True)
+    assert holds == "no" and "epsilon_greedy 6.40" in why
+    # equal counts: the totals, as before (Table 1's means are never divided)
+    t2["trials"] = 10
+    assert claims._argmax_claim(t2, "crash", "igp_full", "crashes", totals=True)[0] == "no"
+
+
+def _t_curves(spread, n_trials, n_episodes=6):
+    """Student-t curves of agents a, b: each episode's interval 2 t(n - 1) s / sqrt(n) wide for a
+    spread s across trials (``spread`` (2,) times the shared episode factors)."""
+    t_of = {10: T975_9, 20: T975_19}
+    rows = []
+    for a, s, n in zip(["a", "b"], spread, n_trials, strict=True):
+        for e, scale in zip(range(1, n_episodes + 1), SCALES, strict=False):
+            half = t_of[n] * s * scale / np.sqrt(n)
+            rows.append({"agent": a, "role": "learner", "episode": e, "n_trials": n,
+                         "centre": 0.0, "ci_lo": -half, "ci_hi": half})
+    return pd.DataFrame(rows)
+
+
+def test_interval_widths_of_unequal_trial_counts_are_rescaled():
+    # the same spread on 20 and on 10 trials: equal widths once rescaled to 10 trials
+    # (2 t(9) s / sqrt(10) = 1.4307 s each), though the raw 20-trial width is 0.9360 s
+    # (the shared episode factors average 1.05: mean widths 1.50 s)
+    same = _t_curves([1.0, 1.0], [20, 10])
+    holds, why = claims.wider_interval(same, "a", ["b"])
+    assert "a 1.5, b 1.5" in why and "rescaled to 10 trials" in why
+    # a 10 % larger spread on 20 trials: wider once rescaled (raw: 1.03 s against 1.43 s)
+    assert claims.wider_interval(_t_curves([1.1, 1.0], [20, 10]), "a", ["b"])[0] == "yes"
+    wa = claims._widths(same, "a", 10)
+    wb = claims._widths(same, "b", 10)
+    assert np.allclose(wa, wb, rtol=1e-6)  # the t quantiles above have 7 digits
+    assert np.isclose(claims._widths(same, "a").iloc[0], 2 * T975_19 / np.sqrt(20), rtol=1e-12)
+    # a 20 % larger spread on twice the trials: narrower raw intervals (1.12 against 1.43 per
+    # unit), wider rescaled ones: not significantly narrower
+    wider = _t_curves([1.2, 1.0], [20, 10])
+    holds, why = claims.significantly_narrower(wider, "a", ["b"])
+    assert holds == "no" and "rescaled to 10 trials" in why
+    # a 10 % smaller spread: narrower at every one of 6 episodes, p = 1 / 2^6
+    narrower = _t_curves([0.9, 1.0], [20, 10])
+    holds, why = claims.significantly_narrower(narrower, "a", ["b"])
+    assert holds == "yes" and "p = 0.0156" in why
+    # equal counts: widths as they are, no note
+    equal = _t_curves([0.9, 1.0], [10, 10])
+    holds, why = claims.significantly_narrower(equal, "a", ["b"])
+    assert holds == "yes" and "rescaled" not in why

@@ -6,15 +6,22 @@ names is missing), and the numbers it was decided on.
 
 Inputs (as built by :mod:`soarbench.report.tables`, Student-t curves: the paper's statistic):
 - ``t1``: Table 1 rows, columns ``agent``, ``role``, ``n_obs_mean``.
-- ``t2``: Table 2 rows, columns ``agent``, ``role``, ``success``, ``crash``.
+- ``t2``: Table 2 rows, columns ``agent``, ``role``, ``success``, ``crash`` (totals over the
+  trials) and optionally ``trials``.
 - ``reward``, ``energy``: curve tables, one row per (agent, episode), columns ``agent``,
-  ``role``, ``episode``, ``centre``, ``ci_lo``, ``ci_hi``.
+  ``role``, ``episode``, ``centre``, ``ci_lo``, ``ci_hi`` and optionally ``n_trials``.
 
 - ``trials`` (optional): :func:`per_trial` of the episode tables, for the paired headline rows.
 
 Interval widths are compared episode by episode (the width ``ci_hi - ci_lo`` across trials at each
 episode); "larger" means a larger mean width over the episodes, and "significantly smaller" a
 one-sided Wilcoxon signed-rank test on the paired per-episode widths at the 5 % level.
+
+Agents with different numbers of trials (a report over the protocol's 10 and the headline's 20)
+are compared per trial: Table 2's totals are divided by each agent's trials, and a Student-t
+interval's width, ``2 t(n - 1) s / sqrt(n)``, is rescaled to the smallest trial count n_ref of
+the agents compared, ``w t(n_ref - 1) / t(n - 1) sqrt(n / n_ref)`` (the width the same spread s
+would give on n_ref trials). With equal counts nothing is rescaled; the evidence says when it is.
 """
 
 from __future__ import annotations
@@ -22,6 +29,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 from scipy import stats
+
+from soarbench.report.stats import CONFIDENCE as CURVE_CONFIDENCE  # the curves' interval level
 
 SIGNIFICANCE = 0.05  # level of the one-sided Wilcoxon test on paired interval widths
 CONFIDENCE = 0.95  # level of the paired per-trial difference's Student-t interval
@@ -35,14 +44,25 @@ def _learners(df: pd.DataFrame) -> pd.DataFrame:
     return df[df["role"] == "learner"] if "role" in df else df
 
 
-def _argmax_claim(df: pd.DataFrame, column: str, agent: str, what: str) -> tuple[str, str]:
-    """Does ``agent`` have the largest ``column`` among the learners?"""
-    rows = _learners(df).set_index("agent")[column].astype(float)
+def _argmax_claim(df: pd.DataFrame, column: str, agent: str, what: str,
+                  totals: bool = False) -> tuple[str, str]:
+    """Does ``agent`` have the largest ``column`` among the learners?
+
+    ``totals``: the column sums over each agent's trials (Table 2's counts); when the agents ran
+    different numbers of trials (column ``trials``) they are compared per trial.
+    """
+    learners = _learners(df).set_index("agent")
+    rows = learners[column].astype(float)
     if agent not in rows.index:
         return "n/a", f"no {agent} runs"
+    fmt = ".0f"
+    if totals and "trials" in learners and learners["trials"].nunique() > 1:
+        rows = rows / learners["trials"].astype(float)
+        counts = ", ".join(f"{a} {int(n)}" for a, n in learners["trials"].items())
+        what, fmt = f"{what} per trial (trials: {counts})", ".2f"
     best = rows.idxmax()
     holds = rows[agent] == rows.max() and (rows == rows.max()).sum() == 1
-    listing = ", ".join(f"{a} {v:.0f}" for a, v in rows.sort_values(ascending=False).items())
+    listing = ", ".join(f"{a} {v:{fmt}}" for a, v in rows.sort_values(ascending=False).items())
     return ("yes" if holds else "no"), f"{what}: {listing} (most: {best})"
 
 
@@ -52,9 +72,28 @@ def _final(curves: pd.DataFrame) -> pd.Series:
     return last.set_index("agent")["centre"].astype(float)
 
 
-def _widths(curves: pd.DataFrame, agent: str) -> pd.Series:
+def _trial_counts(curves: pd.DataFrame, agents: list[str]) -> tuple[int | None, str]:
+    """(n_ref, note): the smallest trial count of ``agents`` when their counts differ, with a
+    note for the evidence; (None, "") when they are equal or the table does not give them."""
+    if "n_trials" not in curves:
+        return None, ""
+    counts = {a: int(curves.loc[curves["agent"] == a, "n_trials"].max()) for a in agents}
+    if len(set(counts.values())) < 2:
+        return None, ""
+    n_ref = min(counts.values())
+    listing = ", ".join(f"{a} {n}" for a, n in counts.items())
+    return n_ref, f" (Student-t widths rescaled to {n_ref} trials; trials: {listing})"
+
+
+def _widths(curves: pd.DataFrame, agent: str, n_ref: int | None = None) -> pd.Series:
+    """Interval width per episode; with ``n_ref``, rescaled to n_ref trials (module docstring)."""
     rows = curves[curves["agent"] == agent].set_index("episode")
-    return (rows["ci_hi"] - rows["ci_lo"]).astype(float)
+    width = (rows["ci_hi"] - rows["ci_lo"]).astype(float)
+    if n_ref is None:
+        return width
+    n = rows["n_trials"].astype(float)
+    q = 0.5 + CURVE_CONFIDENCE / 2.0
+    return width * (stats.t.ppf(q, n_ref - 1) / stats.t.ppf(q, n - 1)) * np.sqrt(n / n_ref)
 
 
 def lowest_final_energy(energy: pd.DataFrame, agent: str) -> tuple[str, str]:
@@ -80,10 +119,11 @@ def wider_interval(curves: pd.DataFrame, agent: str, others: list[str]) -> tuple
     present = set(curves["agent"])
     if agent not in present or not set(others) <= present:
         return "n/a", f"needs {agent} and {', '.join(others)}"
-    w = {a: float(np.nanmean(_widths(curves, a))) for a in [agent, *others]}
+    n_ref, note = _trial_counts(curves, [agent, *others])
+    w = {a: float(np.nanmean(_widths(curves, a, n_ref))) for a in [agent, *others]}
     holds = all(w[agent] > w[o] for o in others)
     listing = ", ".join(f"{a} {v:.1f}" for a, v in w.items())
-    return ("yes" if holds else "no"), f"mean 95 % interval width: {listing}"
+    return ("yes" if holds else "no"), f"mean 95 % interval width: {listing}{note}"
 
 
 def significantly_narrower(curves: pd.DataFrame, agent: str, others: list[str]) -> tuple[str, str]:
@@ -91,17 +131,18 @@ def significantly_narrower(curves: pd.DataFrame, agent: str, others: list[str]) 
     present = set(curves["agent"])
     if agent not in present or not set(others) <= present:
         return "n/a", f"needs {agent} and {', '.join(others)}"
-    mine = _widths(curves, agent)
+    n_ref, note = _trial_counts(curves, [agent, *others])
+    mine = _widths(curves, agent, n_ref)
     parts, holds = [], True
     for o in others:
-        pair = pd.concat([mine, _widths(curves, o)], axis=1, keys=["a", "b"]).dropna()
+        pair = pd.concat([mine, _widths(curves, o, n_ref)], axis=1, keys=["a", "b"]).dropna()
         if len(pair) < 2:
             return "n/a", "fewer than 2 episodes with intervals (a single trial?)"
         p = stats.wilcoxon(pair["a"], pair["b"], alternative="less").pvalue
         holds &= bool(p < SIGNIFICANCE)
         parts.append(f"vs {o}: mean width {pair['a'].mean():.1f} vs {pair['b'].mean():.1f}, "
                      f"p = {p:.3g}")
-    return ("yes" if holds else "no"), "; ".join(parts)
+    return ("yes" if holds else "no"), "; ".join(parts) + note
 
 
 def per_trial(episodes: pd.DataFrame, late: int = LATE_EPISODES) -> pd.DataFrame:
@@ -159,11 +200,11 @@ def check_claims(t1: pd.DataFrame, t2: pd.DataFrame, reward: pd.DataFrame,
     """
     rows = [
         ("egp_full has the most successful episodes (Table 2)",
-         *_argmax_claim(t2, "success", "egp_full", "successes")),
+         *_argmax_claim(t2, "success", "egp_full", "successes", totals=True)),
         ("egp_full has the most observations (Table 1)",
          *_argmax_claim(t1, "n_obs_mean", "egp_full", "mean observations per trial")),
         ("igp_full has the most crashes (Table 2)",
-         *_argmax_claim(t2, "crash", "igp_full", "crashes")),
+         *_argmax_claim(t2, "crash", "igp_full", "crashes", totals=True)),
         ("sparse_egp has the lowest specific energy gain per step by the last episode (Fig. 5)",
          *lowest_final_energy(energy, "sparse_egp")),
         ("sparse_egp is the only agent below zero there (Fig. 5)",

@@ -58,4 +58,4 @@ STEP_COLUMNS = tuple(STEP_SCHEMA.names)
 EPISODE_COLUMNS = tuple(EPISODE_SCHEMA.names)
 RUN_COLUMNS = ("run_id", "status", "alive", "agent", "seed", "experiment", "config_hash",
                "group_hash", "episodes_done", "episodes_total", "wall_s", "checkpoint_s", "path",
-               "started_at", "finished_at", "heartbeat_at", "git_commit", "error")
+               "started_at", "finished_at", "heartbeat_at", "git_commit", "git_dirty", "error")
