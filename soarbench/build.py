@@ -57,7 +57,9 @@ def check(cfg: Any) -> RunConfig:
     if a.kind in SB3_KINDS:
         why = sb3_missing_reason()
         if why:
-            raise ConfigError(f"agent.kind={a.kind!r} is out of range here: {why}")
+            raise ConfigError(f"agent.kind={a.kind!r} cannot run here: {why}")
+        assert a.sb3 is not None  # validate has made sure
+        _check_sb3_hyperparams(a.kind, dict(a.sb3.hyperparams))
     if a.kind == "constant":
         from soarbench.physics.glider import N_ACTIONS
 
@@ -71,6 +73,31 @@ def check(cfg: Any) -> RunConfig:
 
 
 SB3_EXTRA = "pip install -e '.[rl]' (or: make install-rl)"
+# keyword arguments of the SB3 constructor that the deep-RL runner sets itself (sb3_runner.train)
+SB3_RUNNER_KWARGS = ("policy", "env", "seed", "device", "verbose")
+
+
+def sb3_algorithm(kind: str):
+    """The stable-baselines3 class of ``agent.kind`` (``ppo`` or ``dqn``)."""
+    from stable_baselines3 import DQN, PPO
+
+    return {"ppo": PPO, "dqn": DQN}[kind]
+
+
+def _check_sb3_hyperparams(kind: str, hyperparams: dict[str, Any]) -> None:
+    """Every ``agent.sb3.hyperparams`` key must be a keyword of the algorithm's constructor that
+    the runner does not set itself: a misspelt one fails here, before any run is written."""
+    import inspect
+
+    algo = sb3_algorithm(kind)
+    allowed = sorted(k for k in inspect.signature(algo.__init__).parameters
+                     if k not in ("self", *SB3_RUNNER_KWARGS) and not k.startswith("_"))
+    for key in hyperparams:
+        if key not in allowed:
+            raise ConfigError(
+                f"agent.sb3.hyperparams.{key} is not a keyword argument of stable-baselines3's "
+                f"{algo.__name__} that a run may set; allowed: {', '.join(allowed)} (the runner "
+                f"sets {', '.join(SB3_RUNNER_KWARGS)})")
 
 
 def sb3_missing_reason() -> str | None:

@@ -26,14 +26,43 @@ import hashlib
 import os
 import re
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any, NoReturn
 
 import typer
+from typer.core import TyperGroup
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+
+class _OneLineErrors(TyperGroup):
+    """Click's own usage errors (a bad option value, a missing argument, an unknown option) as
+    one ``error:`` line and exit code 2, as every error of soarbench's own checks, instead of
+    Typer's multi-line panel; everything else (help, exit codes, Ctrl-C) as Typer does it."""
+
+    # click's base of its usage errors: the one Typer's public BadParameter derives from (Typer
+    # 0.2x ships its own copy of click, older ones use click's)
+    _click_error: type[Exception] = next(
+        c for c in typer.BadParameter.__mro__ if c.__name__ == "ClickException")
+
+    def main(self, args: Sequence[str] | None = None, prog_name: str | None = None,
+             complete_var: str | None = None, standalone_mode: bool = True,
+             windows_expand_args: bool = True, **extra: Any) -> Any:
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, False, windows_expand_args, **extra)
+        try:
+            code = super().main(args, prog_name, complete_var, False, windows_expand_args, **extra)
+        except self._click_error as exc:
+            typer.echo(f"error: {exc.format_message()}", err=True)  # type: ignore[attr-defined]
+            sys.exit(exc.exit_code)  # type: ignore[attr-defined]
+        except typer.Abort:
+            typer.echo("Aborted!", err=True)
+            sys.exit(1)
+        sys.exit(code if isinstance(code, int) else 0)
+
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, cls=_OneLineErrors,
                   help="soarbench: resource-constrained RL for soaring gliders (IJRR 2015 repro).")
 
 BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
@@ -133,7 +162,11 @@ def explain(exc: BaseException) -> str:
         if m:
             cause = exc.__cause__
             why = (str(cause).splitlines() or ["bad value"])[0] if cause else "bad value"
-            return f"bad value in '{m.group(1)}': {why}"
+            hint = ""
+            dashed = re.fullmatch(r"([\w.]+)=(\d+)-(\d+)", m.group(1))
+            if dashed:  # seed=0-9 for seed=0..9
+                hint = f" (a range of integers is {dashed[1]}={dashed[2]}..{dashed[3]})"
+            return f"bad value in '{m.group(1)}': {why}{hint}"
         return first
     return first
 
@@ -229,7 +262,31 @@ def _checked(compose, overrides: list[str]):
     try:
         return check(compose("config", overrides=overrides))
     except Exception as exc:  # noqa: BLE001 -- any composition or check error is bad input
-        raise UsageError(explain(exc)) from exc
+        raise UsageError(_null_parent(compose, overrides) or explain(exc)) from exc
+
+
+def _null_parent(compose, overrides: list[str]) -> str | None:
+    """The line for an override of a key under a node this config leaves null (``agent.sb3.*``
+    with an agent that is not deep RL), whose composition error says only "Unexpected type for
+    root: NoneType"; None when no override is such a key."""
+    from omegaconf import OmegaConf
+
+    groups = [o for o in overrides if "." not in o.split("=", 1)[0].lstrip("+~")]
+    try:
+        base = compose("config", overrides=groups)
+    except Exception:  # noqa: BLE001 -- the group choices themselves are bad: explain() says so
+        return None
+    for o in overrides:
+        key = o.split("=", 1)[0].lstrip("+~")
+        parts = key.split(".")
+        for i in range(1, len(parts)):
+            parent = ".".join(parts[:i])
+            if OmegaConf.select(base, parent, default="absent") is None:
+                agent = OmegaConf.select(base, "agent.name")
+                hint = " (only the deep-RL agents, agent=ppo or agent=dqn, have one)" \
+                    if parent == "agent.sb3" else ""
+                return f"cannot set '{key}' with agent={agent}: its {parent} is null{hint}"
+    return None
 
 
 def sweep_name(jobs: list[Job]) -> str:
@@ -548,7 +605,9 @@ def runs(
     if status:
         states = [s for s in states if s.status == status.upper()]
     if not states:
-        typer.echo(f"no runs under {runs_dir}")
+        what = " ".join(f for f in (f"--agent {agent}" if agent else "",
+                                    f"--status {status}" if status else "") if f)
+        typer.echo(f"no runs under {runs_dir}" + (f" match {what}" if what else ""))
         return
     states.sort(key=lambda s: (str((s.record or {}).get("agent", "")),
                                (s.record or {}).get("seed", -1)
@@ -643,6 +702,8 @@ def sweep_table(
         first, last = (int(v) for v in episodes.split(".."))
     except ValueError:
         _fail(f"--episodes {episodes!r}: write a..b with integers, e.g. 41..50")
+    if not 1 <= first <= last:
+        _fail(f"--episodes {episodes}: empty range; a..b needs 1 <= a <= b")
     if not runs_dir.is_dir():
         _fail(f"{runs_dir} is not a folder")
     try:
@@ -858,6 +919,9 @@ def tune(
         first, last = (int(v) for v in episodes.split(".."))
     except ValueError:
         _fail(f"--seeds {seeds!r} / --episodes {episodes!r}: write a..b with integers")
+    for flag, (lo, hi) in (("--seeds", (a, b)), ("--episodes", (first, last))):
+        if lo > hi:
+            _fail(f"{flag} {lo}..{hi}: empty range; a..b needs a <= b")
     seed_list = list(range(a, b + 1))
     if len(seed_list) < 2 or a < 1000:
         _fail(f"--seeds {seeds}: need at least 2 tuning seeds, all 1000 or above (the report's "
@@ -870,6 +934,10 @@ def tune(
         jobs, _, _ = expand_jobs([*current, f"seed={a}"])
     except UsageError as exc:
         _fail(str(exc))
+    n_episodes = jobs[0].cfg.experiment.episodes
+    if not 1 <= first <= last <= n_episodes:
+        _fail(f"--episodes {episodes}: the window must lie in 1..{n_episodes}, the episodes of "
+              "each trial (experiment.episodes)")
     runs_dir = Path(jobs[0].cfg.runs_dir).resolve()
     log: list[dict[str, Any]] = []
     lines = [f"# Coordinate search: {' '.join(current)}", "",
@@ -878,7 +946,8 @@ def tune(
              "an option replaces the current one only if it beats it by more than one SE of "
              "the per-seed paired differences.", "",
              "Command: `soarbench tune " + " ".join(
-                 [*args, *(f"--coord '{c}'" for c in coord), f"--seeds {seeds}"]) + "`", ""]
+                 [*args, *(f"--coord '{c}'" for c in coord), f"--seeds {seeds}",
+                  f"--episodes {episodes}"]) + "`", ""]
     for number, options in enumerate(coords, 1):
         settings, hashes = [current], []
         for opt in options:

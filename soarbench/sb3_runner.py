@@ -359,12 +359,6 @@ def _callback(loop: _Loop):
     return Callback()
 
 
-def _algorithm(kind: str):
-    from stable_baselines3 import DQN, PPO
-
-    return {"ppo": PPO, "dqn": DQN}[kind]
-
-
 def train(cfg: RunConfig, run_id: str, store: st.RunStore, ckpt, label: str) -> None:
     """Train (or resume) one deep-RL run into ``store``; the runner records its status.
 
@@ -385,7 +379,7 @@ def train(cfg: RunConfig, run_id: str, store: st.RunStore, ckpt, label: str) -> 
         else None
     if normalizer is not None:
         venv = normalizer
-    algo = _algorithm(a.kind)
+    algo = build.sb3_algorithm(a.kind)
     steps_done = int(ckpt[2]["steps_done"]) if ckpt else 0
     if ckpt is None:
         (store.path / EVALS_FILE).unlink(missing_ok=True)

@@ -35,6 +35,7 @@ def test_expand_ranges():
     (["agent.nokey=1"], ["unknown config key 'agent.nokey'", "alpha"]),
     (["+agent.nokey=1"], ["unknown config key 'agent.nokey'", "alpha"]),
     (["seed=one"], ["seed=one", "Integer"]),
+    (["seed=0-9"], ["seed=0-9", "Integer", "seed=0..9"]),
     (["seed=3..1"], ["seed=3..1", "a <= b"]),
     (["experiment.episodes=0"], ["experiment.episodes=0", ">= 1"]),
     (["gp.length_scales=[25,0.8,-3,0.8,0.8]"], ["gp.length_scales", "> 0"]),
@@ -43,6 +44,10 @@ def test_expand_ranges():
     (["env.substep_s=0.3"], ["env.substep_s", "whole number of RK4 substeps"]),
     (["experiment.max_steps=10000000"], ["experiment.max_steps", "[1, 1000000]"]),
     (["agent=expert", "+agent.params.nope=1"], ["agent.params", "capture_radius_m"]),
+    # a deep-RL node set for an agent that has none (OmegaConf says only "Unexpected type")
+    (["agent.sb3.total_steps=100"], ["'agent.sb3.total_steps'", "agent=egp_full",
+                                     "agent.sb3 is null", "agent=ppo"]),
+    (["agent=random,ppo", "agent.sb3.total_steps=100"], ["agent=random", "agent.sb3 is null"]),
 ])
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, words):
     runs = tmp_path / "runs"
@@ -286,3 +291,27 @@ def test_the_printed_plan_is_what_the_runner_does(tmp_path):
     assert res.exit_code == 0
     assert st.read_json(rec_file)["attempts"] == 1  # skipped, as printed
     assert len(st.load_runs(runs)) == 3
+
+
+@pytest.mark.parametrize("args, words", [
+    (["report", "runs", "--ci", "boot"], ["'--ci'", "'boot'", "bootstrap"]),
+    (["compare", "a"], ["Missing argument", "runs_b"]),
+    (["runs", "--nope"], ["No such option", "--nope"]),
+    (["nosuchcommand"], ["No such command"]),
+    (["sweep-table", "runs", "--episodes", "2..1"], ["--episodes 2..1", "empty range"]),
+])
+def test_click_usage_errors_are_one_line_exit_2(tmp_path, monkeypatch, args, words):
+    monkeypatch.chdir(tmp_path)
+    line = _one_error_line(runner.invoke(app, args))
+    for w in words:
+        assert w in line, line
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_runs_says_which_filter_matched_nothing(tmp_path):
+    runs = tmp_path / "runs"
+    assert runner.invoke(app, ["train", "agent=random", "experiment=quick",
+                               "experiment.episodes=1", "experiment.max_steps=5",
+                               f"runs_dir={runs}"]).exit_code == 0
+    res = runner.invoke(app, ["runs", str(runs), "--agent", "nope"])
+    assert res.exit_code == 0 and f"no runs under {runs} match --agent nope" in res.output

@@ -84,6 +84,17 @@ def test_bad_budget_or_eval_seed_is_one_line(override, key):
         build.check(compose_cfg("agent=ppo", "seed=0", override))
 
 
+@needs_rl
+def test_hyperparams_must_be_keywords_of_the_algorithm_that_a_run_may_set():
+    with pytest.raises(ConfigError, match=r"^agent\.sb3\.hyperparams\.n_stpes is not a keyword "
+                                          r"argument of stable-baselines3's PPO.*n_steps"):
+        build.check(compose_cfg("agent=ppo", "+agent.sb3.hyperparams.n_stpes=512"))
+    with pytest.raises(ConfigError, match=r"hyperparams\.seed .* DQN.*the runner sets.*seed"):
+        build.check(compose_cfg("agent=dqn", "+agent.sb3.hyperparams.seed=3"))
+    ok = build.check(compose_cfg("agent=ppo", "+agent.sb3.hyperparams.n_steps=512"))
+    assert ok.agent.sb3 is not None and ok.agent.sb3.hyperparams["n_steps"] == 512
+
+
 def test_gp_agents_do_not_hash_the_sb3_node_and_ppo_dqn_differ():
     gp = hashed_dict(compose_cfg("agent=egp_full"))
     assert "sb3" not in gp["agent"]

@@ -107,6 +107,8 @@ def test_tune_runs_each_option_on_each_seed_and_logs_the_rule(tmp_path):
     last = log["coordinates"][-1]
     assert log["final"] == last["settings"][last["chosen"]]
     assert last["settings"][0] == log["coordinates"][0]["settings"][log["coordinates"][0]["chosen"]]
+    # the log's command reruns the same search (its --episodes window included)
+    assert "--seeds 1000..1001 --episodes 2..3`" in (tmp_path / "log.md").read_text()
     before = {p: p.stat().st_mtime_ns for p in (tmp_path / "runs").rglob("episodes.parquet")}
     assert CliRunner().invoke(app, args).exit_code == 0
     assert {p: p.stat().st_mtime_ns for p in before} == before
@@ -116,4 +118,21 @@ def test_tune_refuses_the_report_seeds(tmp_path):
     res = CliRunner().invoke(app, ["tune", "agent=epsilon_greedy", "--coord", "agent.alpha=0.1",
                                    "--seeds", "0..2", f"runs_dir={tmp_path}"])
     assert res.exit_code == 2 and "1000 or above" in res.output
+    assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("flags, words", [
+    (["--seeds", "1001..1000"], ["--seeds 1001..1000", "empty range"]),
+    (["--episodes", "3..2"], ["--episodes 3..2", "empty range"]),
+    # the default window 41..50 beyond trials of 3 episodes: refused before any trial runs
+    ([], ["--episodes 41..50", "1..3", "experiment.episodes"]),
+])
+def test_tune_refuses_an_empty_or_unreachable_window_before_running(tmp_path, flags, words):
+    res = CliRunner().invoke(app, ["tune", "agent=epsilon_greedy", "experiment=quick",
+                                   "experiment.episodes=3", "--coord", "agent.alpha=0.1",
+                                   f"runs_dir={tmp_path / 'runs'}", *flags])
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert res.exit_code == 2 and len(lines) == 1, res.output
+    for w in words:
+        assert w in lines[0], lines[0]
     assert not any(tmp_path.iterdir())
