@@ -54,12 +54,19 @@ class _OneLineErrors(TyperGroup):
         try:
             code = super().main(args, prog_name, complete_var, False, windows_expand_args, **extra)
         except self._click_error as exc:
-            typer.echo(f"error: {exc.format_message()}", err=True)  # type: ignore[attr-defined]
+            message = exc.format_message()  # type: ignore[attr-defined]
+            if type(exc).__name__ == "NoArgsIsHelpError":  # no arguments: the help, not an error
+                if message:  # (Typer's rich help has been printed already, and says nothing here)
+                    typer.echo(message, err=True)
+            else:
+                typer.echo(f"error: {message}", err=True)
             sys.exit(exc.exit_code)  # type: ignore[attr-defined]
         except typer.Abort:
             typer.echo("Aborted!", err=True)
             sys.exit(1)
-        sys.exit(code if isinstance(code, int) else 0)
+        # typer.Exit(k) comes back as k; a command's own return value is never an exit code
+        # (every command returns None and exits through typer.Exit)
+        sys.exit(code if isinstance(code, int) and not isinstance(code, bool) else 0)
 
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, cls=_OneLineErrors,
@@ -702,8 +709,10 @@ def sweep_table(
         first, last = (int(v) for v in episodes.split(".."))
     except ValueError:
         _fail(f"--episodes {episodes!r}: write a..b with integers, e.g. 41..50")
-    if not 1 <= first <= last:
-        _fail(f"--episodes {episodes}: empty range; a..b needs 1 <= a <= b")
+    if first > last:
+        _fail(f"--episodes {episodes}: empty range; a..b needs a <= b")
+    if first < 1:
+        _fail(f"--episodes {episodes}: out of range; episodes are numbered from 1")
     if not runs_dir.is_dir():
         _fail(f"{runs_dir} is not a folder")
     try:

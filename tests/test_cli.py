@@ -299,6 +299,7 @@ def test_the_printed_plan_is_what_the_runner_does(tmp_path):
     (["runs", "--nope"], ["No such option", "--nope"]),
     (["nosuchcommand"], ["No such command"]),
     (["sweep-table", "runs", "--episodes", "2..1"], ["--episodes 2..1", "empty range"]),
+    (["sweep-table", "runs", "--episodes", "0..5"], ["--episodes 0..5", "numbered from 1"]),
 ])
 def test_click_usage_errors_are_one_line_exit_2(tmp_path, monkeypatch, args, words):
     monkeypatch.chdir(tmp_path)
@@ -306,6 +307,13 @@ def test_click_usage_errors_are_one_line_exit_2(tmp_path, monkeypatch, args, wor
     for w in words:
         assert w in line, line
     assert list(tmp_path.iterdir()) == []
+
+
+def test_no_arguments_print_the_help_and_no_error_line():
+    res = runner.invoke(app, [])
+    assert res.exit_code == 2 and "Usage" in res.output and "error:" not in res.output
+    res = runner.invoke(app, ["--help"])
+    assert res.exit_code == 0 and "train" in res.output
 
 
 def test_runs_says_which_filter_matched_nothing(tmp_path):
