@@ -168,3 +168,22 @@ def test_budget_cuts_training_episodes_and_picks_the_evaluations(tmp_path):
     curves = bl.efficiency_curves(runset)
     assert set(curves.source) == {"training episodes", "held-out evaluation"}
     assert 0 not in set(curves[curves.source == "held-out evaluation"].steps)  # log axis
+
+
+def test_a_zero_ncr_left_as_rounding_noise_neither_outranks_zero_nor_climbs_out():
+    # per-trial NCRs 0.1, 0.2, -0.3: their mean is 0, but the floating-point mean is 1.85e-17
+    scores = pd.DataFrame({"run_id": ["a", "b", "c"], "episodes": 10,
+                           "success_rate": [0.2, 0.3, 0.0], "crash_rate": [0.1, 0.1, 0.3],
+                           "ncr": [0.1, 0.2, -0.3], "energy_gain_per_step": 0.3, "steps": 400})
+    noisy = bl._summary(scores)
+    assert 0 < noisy["ncr"] < 1e-15  # the noise this guards against
+    budget = pd.DataFrame([
+        {"algorithm": "learner_at_zero", "role": "learner",
+         "measured_on": "training episodes 41-50", **noisy},
+        {"algorithm": "straight", "role": "reference", "measured_on": "its episodes",
+         "trials": 10, "ncr": 0.0, "ncr_ci_lo": 0.0, "ncr_ci_hi": 0.0, "success_rate": 0.0,
+         "crash_rate": 0.0, "energy_gain_per_step": 6.1},
+    ])
+    head = bl.headline_table(budget).set_index("algorithm")
+    assert head.loc["learner_at_zero", "rank_ncr"] == head.loc["straight", "rank_ncr"] == 1.0
+    assert bl.misleading_note(bl.headline_table(budget)) == ""  # it does not climb out, net

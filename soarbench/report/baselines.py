@@ -196,6 +196,16 @@ def budget_table(runset: RunSet) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+NCR_DECIMALS = 12  # NCR compared (ranks, "climbs out") at this many decimals (_ncr_key)
+
+
+def _ncr_key(ncr: pd.Series) -> pd.Series:
+    """NCR as ranks and the "climbs out" test compare it: a mean of per-trial rationals whose
+    floating-point sum leaves noise of ~1e-17 (0.1 + 0.2 - 0.3 is not 0), rounded away; distinct
+    rates of up to 10^6 episodes differ by far more than 10^-12."""
+    return ncr.astype(float).round(NCR_DECIMALS)
+
+
 def headline_table(budget: pd.DataFrame) -> pd.DataFrame:
     """One row per algorithm at the end of its budget, ranked by NCR, with the paper's energy
     gain per step and its rank beside it: GP learners over their last 10 episodes, deep RL's final
@@ -205,8 +215,9 @@ def headline_table(budget: pd.DataFrame) -> pd.DataFrame:
                   | budget["measured_on"].str.contains("final evaluation")]
     cols = ["algorithm", "role", "measured_on", "trials", "ncr", "ncr_ci_lo", "ncr_ci_hi",
             "success_rate", "crash_rate", "energy_gain_per_step"]
-    out = keep[cols].sort_values("ncr", ascending=False, kind="stable").reset_index(drop=True)
-    out.insert(1, "rank_ncr", out["ncr"].rank(ascending=False, method="min"))
+    out = keep[cols].assign(_key=_ncr_key(keep["ncr"]))
+    out = out.sort_values("_key", ascending=False, kind="stable").reset_index(drop=True)
+    out.insert(1, "rank_ncr", out.pop("_key").rank(ascending=False, method="min"))
     out["rank_energy_gain"] = out["energy_gain_per_step"].rank(ascending=False, method="min")
     return out
 
@@ -215,7 +226,7 @@ def misleading_note(headline: pd.DataFrame) -> str:
     """Where the paper's energy gain per step ranks a policy that never climbs out above one that
     does, by the numbers of this report ('' when it does not happen)."""
     never = headline[headline["success_rate"] == 0]
-    climbers = headline[(headline["role"] == "learner") & (headline["ncr"] > 0)]
+    climbers = headline[(headline["role"] == "learner") & (_ncr_key(headline["ncr"]) > 0)]
     pairs = [(n, c) for n in never.to_dict("records") for c in climbers.to_dict("records")
              if n["energy_gain_per_step"] > c["energy_gain_per_step"]]
     if not pairs:
