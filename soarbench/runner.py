@@ -230,6 +230,9 @@ def run(cfg: Any, run_dir: str | Path, overrides: list[str] | tuple[str, ...] = 
         return st.RUNNING
     try:
         return _run_locked(c, run_dir, lock, list(overrides), interactive, label)
+    except st.LockLost as exc:  # paused past its heartbeat and taken over: the run is theirs
+        log.warning("%s: %s", label, exc)
+        return st.RUNNING
     finally:
         lock.release()
 
@@ -259,7 +262,7 @@ def _run_locked(c: RunConfig, run_dir: Path, lock: st.RunLock, overrides: list[s
         log.info("%s: COMPLETED already in %s (use --force to recompute)", label, run_dir)
         return st.COMPLETED
 
-    store = st.RunStore(run_dir)
+    store = st.RunStore(run_dir, guard=lock.ensure_held)  # no write once the lock is lost
     ckpt = store.load_checkpoint() if todo.action is st.Action.RESUME else None
     done = int(ckpt[2]["episodes_done"]) if ckpt else 0
     try:
@@ -271,7 +274,7 @@ def _run_locked(c: RunConfig, run_dir: Path, lock: st.RunLock, overrides: list[s
             env, agent = build.make_env_and_agent(c)
             if ckpt is not None:
                 build.restore_agent(agent, ckpt[0], ckpt[1], run_dir)
-    except st.CheckpointError:
+    except (st.CheckpointError, st.LockLost):
         raise
     except Exception:
         store.start(c, h, g, overrides, done)
@@ -286,7 +289,10 @@ def _run_locked(c: RunConfig, run_dir: Path, lock: st.RunLock, overrides: list[s
         log.info("%s: resuming after episode %d of %d", label, done, c.experiment.episodes)
 
     def beat() -> None:
-        store.heartbeat()
+        try:
+            store.heartbeat()
+        except st.LockLost:
+            return  # the main thread stops at its next write
         lock.refresh()
 
     try:
@@ -304,6 +310,8 @@ def _run_locked(c: RunConfig, run_dir: Path, lock: st.RunLock, overrides: list[s
         shutil.rmtree(run_dir / st.STEPS_DIR, ignore_errors=True)
         store.drop_spare()
         return st.COMPLETED
+    except st.LockLost:
+        raise  # the new holder's record and logs are not this process's to mark
     except (KeyboardInterrupt, Interrupted):
         store.finish(st.INTERRUPTED, error=traceback.format_exc())
         raise

@@ -331,3 +331,49 @@ def test_a_run_started_under_another_log_schema_is_not_resumed(tmp_path):
     cfg.force = True
     assert rn.run(cfg, d) == st.COMPLETED
     assert st.read_json(d / "run.json")["schema_version"] == st.SCHEMA_VERSION
+
+
+@pytest.mark.parametrize("after", ["episode_row", "checkpoint"])
+def test_a_writer_whose_lock_was_taken_over_writes_nothing_more(tmp_path, monkeypatch, after):
+    """A writer paused past its heartbeat (SIGSTOP) whose run another process took over must
+    not overwrite the new holder's files when it wakes: simulated by the lock file changing
+    hands after episode 1's row (or its checkpoint) is written."""
+    import json
+    import socket
+
+    run_dir = tmp_path / "run"
+    cfg = compose("agent=epsilon_greedy", "seed=1", f"runs_dir={tmp_path}",
+                  "experiment.episodes=3", "experiment.max_steps=10")
+    seen: dict[str, dict[str, bytes]] = {}
+
+    def take_over(store) -> None:
+        holder = {"host": socket.gethostname(), "pid": os.getppid(), "token": "other",
+                  "scheduler_job_id": None, "heartbeat_unix": time.time()}
+        (store.path / st.LOCK_FILE).write_text(json.dumps(holder))
+        seen["files"] = {str(p.relative_to(run_dir)): p.read_bytes()
+                         for p in run_dir.rglob("*") if p.is_file() and p.name != st.LOCK_FILE}
+
+    if after == "episode_row":
+        real = st.RunStore.append_episodes
+
+        def append_then_take_over(self, rows):
+            real(self, rows)
+            if rows[-1]["episode"] == 1:
+                take_over(self)
+
+        monkeypatch.setattr(st.RunStore, "append_episodes", append_then_take_over)
+    else:
+        real_save = st.RunStore.save_checkpoint
+
+        def save_then_take_over(self, arrays, meta, progress, record=None, background=False):
+            real_save(self, arrays, meta, progress, record, background=False)
+            if progress["episodes_done"] == 1:
+                take_over(self)
+
+        monkeypatch.setattr(st.RunStore, "save_checkpoint", save_then_take_over)
+    assert rn.run(cfg, run_dir) == st.RUNNING  # left to the process that took it over
+    now = {str(p.relative_to(run_dir)): p.read_bytes()
+           for p in run_dir.rglob("*") if p.is_file() and p.name != st.LOCK_FILE}
+    assert now == seen["files"]  # not one byte written after the takeover
+    assert st.read_json(run_dir / st.LOCK_FILE)["token"] == "other"  # and its lock left alone
+    assert st.read_json(run_dir / st.RECORD)["status"] == st.RUNNING

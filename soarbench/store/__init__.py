@@ -60,7 +60,7 @@ from soarbench.store.liveness import (
     is_alive,
     scheduler_job_id,
 )
-from soarbench.store.lock import RunLock, locked_elsewhere
+from soarbench.store.lock import LockLost, RunLock, locked_elsewhere
 from soarbench.store.plan import Action, Plan, plan, plan_run, schema_mismatch
 from soarbench.store.queries import (
     apply_filters,
@@ -96,7 +96,8 @@ from soarbench.store.schemas import (
 )
 
 __all__ = [
-    "BROKEN", "LOCK_FILE", "RunDamaged", "RunLock", "RunState", "check_run", "check_runs",
+    "BROKEN", "LOCK_FILE", "LockLost", "RunDamaged", "RunLock", "RunState", "check_run",
+    "check_runs",
     "locate_runs", "seed_hashes", "locked_elsewhere", "atomic_write_checked_json", "checksum_ok",
     "plan_run", "remove_leftovers", "way_out",
     "CHECKPOINT", "COMPLETED", "EPISODES_FILE", "EVALS_FILE", "EPISODE_COLUMNS", "EPISODE_SCHEMA",

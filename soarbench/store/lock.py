@@ -5,7 +5,11 @@ holder's host, pid, scheduler job id and heartbeat, refreshed with the record's.
 holder is dead by the liveness rules (heartbeat older than ``STALE_S``, process gone on this host,
 an earlier attempt of this SLURM job) is taken over; the takeover itself is guarded by a second
 exclusive file, ``.run.lock.takeover``, so two processes finding one stale lock cannot both take
-it. A process that finds a live lock leaves the run alone ("running elsewhere").
+it. A process that finds a live lock leaves the run alone ("running elsewhere"). A holder that
+was only paused (SIGSTOP, a frozen node) and wakes after its lock was taken over finds out at its
+next write: the run's store calls ``ensure_held`` before each one, and it stops with
+:class:`LockLost` instead of overwriting the new holder's files (one write already under way at
+the pause can still land: the check narrows the window to it, it does not fence the file system).
 """
 
 from __future__ import annotations
@@ -23,6 +27,12 @@ from soarbench.store.liveness import STALE_S, holder_alive, scheduler_job_id
 from soarbench.store.schemas import LOCK_FILE
 
 _HELD: set[str] = set()  # tokens of the locks this process holds
+
+
+class LockLost(RuntimeError):
+    """This process's lock on a run was taken over while it ran: its heartbeat went stale (the
+    process was paused, or cut off from the file system) and another process took the run. The
+    store checks before every write (``RunLock.ensure_held``), so from then on it writes nothing."""
 
 
 def lock_alive(holder: dict[str, Any], now: float | None = None) -> bool:
@@ -100,6 +110,16 @@ class RunLock:
             return True
         finally:
             guard.unlink(missing_ok=True)
+
+    def ensure_held(self) -> None:
+        """Raise :class:`LockLost` unless the lock file still names this lock (a write guard:
+        ``RunStore(path, guard=lock.ensure_held)``)."""
+        if not self.held or (self.holder() or {}).get("token") != self.token:
+            self.held = False
+            _HELD.discard(self.token)
+            raise LockLost(f"{self.file.parent}: another process took this run over after this "
+                           "one's heartbeat went stale (paused or cut off); this one stops and "
+                           "writes nothing more")
 
     def refresh(self) -> None:
         """Renew the heartbeat (only while this lock is still ours)."""

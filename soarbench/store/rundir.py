@@ -33,6 +33,7 @@ import shutil
 import socket
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -51,6 +52,7 @@ from soarbench.store.atomic import (
 from soarbench.store.check import CheckpointError, RunDamaged, way_out
 from soarbench.store.identity import config_dict, git_commit, package_versions, run_id_of
 from soarbench.store.liveness import scheduler_job_id
+from soarbench.store.lock import LockLost
 from soarbench.store.schemas import (
     ARRAYS_FILE,
     CHECKPOINT,
@@ -84,8 +86,10 @@ def episode_of(step_file: Path) -> int:
 class RunStore:
     """Reading and writing inside one run directory; every write is atomic."""
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, guard: Callable[[], None] | None = None):
         self.path = Path(path)
+        # called before every write: the runner's RunLock.ensure_held (raises LockLost)
+        self.guard: Callable[[], None] = guard if guard is not None else (lambda: None)
         self.record: dict[str, Any] = read_json(self.path / RECORD) or {}
         self._lock = threading.Lock()
         # SHA-256 of each step file written (episode -> hex) and of the episode table
@@ -98,6 +102,7 @@ class RunStore:
     def write_record(self, **fields: Any) -> dict[str, Any]:
         """Update fields of run.json (and the heartbeat) and rewrite it atomically."""
         with self._lock:
+            self.guard()
             self.record.update(fields)
             self.record["updated_at"] = now_text()
             self.record["heartbeat_at"] = self.record["updated_at"]
@@ -149,6 +154,7 @@ class RunStore:
     def write_episode_steps(self, episode: int, table: pa.Table) -> None:
         # the logs run at most one episode ahead of the checkpoint that marks them done
         self.wait_checkpoint()
+        self.guard()
         (self.path / STEPS_DIR).mkdir(exist_ok=True)
         self.steps_sha256[episode] = write_parquet(table.cast(STEP_SCHEMA),
                                                    self.episode_file(episode))
@@ -164,12 +170,14 @@ class RunStore:
     def append_episodes(self, rows: list[dict[str, Any]]) -> None:
         """Rewrite episodes.parquet with ``rows`` appended."""
         self.wait_checkpoint()
+        self.guard()
         new = pa.Table.from_pylist(rows, schema=EPISODE_SCHEMA)
         table = pa.concat_tables([self.read_episodes().cast(EPISODE_SCHEMA), new])
         self.episodes_sha256 = write_parquet(table, self.path / EPISODES_FILE)
 
     def truncate(self, episodes_done: int) -> None:
         """Drop every log of an episode after ``episodes_done`` (a killed attempt's leftovers)."""
+        self.guard()
         for f in self.step_files():
             if episode_of(f) > episodes_done:
                 f.unlink()
@@ -184,6 +192,7 @@ class RunStore:
 
     def wipe(self) -> None:
         """Remove every log and checkpoint (a recompute); the record and .hydra/ stay."""
+        self.guard()
         for name in (STEPS_DIR, CHECKPOINT, CHECKPOINT_TMP, CHECKPOINT_OLD, CHECKPOINT_SPARE):
             shutil.rmtree(self.path / name, ignore_errors=True)
         for name in (STEPS_FILE, EPISODES_FILE):
@@ -195,6 +204,7 @@ class RunStore:
         once the run is marked COMPLETED, so a kill in between loses nothing). The record written
         next (``finish``) keeps the SHA-256 of steps.parquet and of the episode table."""
         self.wait_checkpoint()
+        self.guard()
         tables = [read_parquet(f).cast(STEP_SCHEMA) for f in self.step_files()]
         table = pa.concat_tables(tables) if tables else STEP_SCHEMA.empty_table()
         self.record["steps_sha256"] = write_parquet(table, self.path / STEPS_FILE)
@@ -225,6 +235,7 @@ class RunStore:
         does first, so that the logs never run more than one episode ahead of the checkpoint.
         """
         self.wait_checkpoint()
+        self.guard()
         t0 = time.perf_counter()
         tmp = self._checkpoint_folder()
         manifest, files = write_arrays(tmp, arrays)
@@ -287,6 +298,7 @@ class RunStore:
             finally:
                 os.close(fd)
         atomic_write_checked_json(tmp / PROGRESS_FILE, progress)
+        self.guard()  # the swap below replaces the current checkpoint: only while the run is ours
         old, cur, spare = (self.path / n for n in (CHECKPOINT_OLD, CHECKPOINT, CHECKPOINT_SPARE))
         shutil.rmtree(old, ignore_errors=True)
         if cur.exists():
@@ -312,12 +324,15 @@ class RunStore:
             thread.join()
             self._add_checkpoint_time(time.perf_counter() - t0)
         error, self._commit_error = self._commit_error, None
+        if isinstance(error, LockLost):
+            raise error
         if error is not None:
             raise CheckpointError(f"{self.path}: the checkpoint's commit failed "
                                   f"({type(error).__name__}: {error})") from error
 
     def drop_spare(self) -> None:
         """Remove the spare checkpoint folder (a finished run keeps only its last checkpoint)."""
+        self.guard()
         shutil.rmtree(self.path / CHECKPOINT_SPARE, ignore_errors=True)
 
     def load_checkpoint(self) -> tuple[dict[str, np.ndarray], dict, dict] | None:
