@@ -343,13 +343,13 @@ def _job_states(jobs: list[Job], runs_dir: Path, sweep_dir: Path) -> list:
         path = where.get(j.config_hash)
         own = sweep_dir / str(j.num)
         if path is None and (own / st.RECORD).exists():
-            state = st.check_run(own)
+            state = st.check_run(own, resume=True)
             if state.config_hash in (None, j.config_hash):
                 state.config_hash = j.config_hash
                 found: st.RunState | None = state
                 out.append(found)
                 continue
-        out.append(st.check_run(path) if path is not None else None)
+        out.append(st.check_run(path, resume=True) if path is not None else None)
     return out
 
 
@@ -646,8 +646,10 @@ def verify(
             typer.echo(f"BROKEN {p}")
             n_problems += 1
         if s.dead_running:
-            typer.echo(f"DEAD {s.path / st.RECORD}: RUNNING, but its job is dead (not complete;"
-                       " the next train resumes it)")
+            why = st.schema_mismatch(s.path, s.record or {})
+            then = f"the next train refuses it: {why}" if why else "the next train resumes it"
+            typer.echo(f"DEAD {s.path / st.RECORD}: RUNNING, but its job is dead (not complete; "
+                       f"{then})")
             n_problems += 1
         if clean:
             for f in st.remove_leftovers(s):
@@ -766,8 +768,10 @@ def compare(
             elif s.status == st.COMPLETED and s.config_hash:
                 done[d].add(s.config_hash)
     df = compare_run_dirs(runs_a, runs_b, rtol)
-    if df.empty and not problems:
-        _fail(f"no COMPLETED run of {runs_a} has the config hash of a COMPLETED run of {runs_b}")
+    if df.empty and not problems:  # nothing in common: most likely the wrong pair of folders
+        _fail(f"no COMPLETED run of {runs_a} ({len(done[runs_a])} COMPLETED) has the config "
+              f"hash of a COMPLETED run of {runs_b} ({len(done[runs_b])} COMPLETED): nothing "
+              "to compare")
     if not df.empty:
         typer.echo(to_markdown(df, digits=0))
     for d, other in ((runs_a, runs_b), (runs_b, runs_a)):

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 
 from soarbench import store as st
 from soarbench.evaltable import read_evals
@@ -121,7 +122,18 @@ def compare_run_dirs(a: str | Path, b: str | Path, rtol: float = 0.0) -> pd.Data
     rows = []
     for h in sorted(set(runs_a) & set(runs_b)):
         (path_a, ra), (path_b, rb) = runs_a[h], runs_b[h]
-        (sa, ea, va), (sb, eb, vb) = _logs(path_a), _logs(path_b)
+        try:
+            (sa, ea, va), (sb, eb, vb) = _logs(path_a), _logs(path_b)
+        except (OSError, pa.ArrowException) as exc:  # a log the quick check could not see is bad
+            rows.append({"run_id": ra.get("run_id"), "agent": ra.get("agent"),
+                         "seed": ra.get("seed"), "steps": 0, "equal": False,
+                         "first_difference": f"unreadable log ({type(exc).__name__}: "
+                                             f"{str(exc).splitlines()[0]}): soarbench verify "
+                                             "names the file",
+                         "max_value_rel": "", "only_in_one": "",
+                         "commit_a": (ra.get("git_commit") or "")[:10],
+                         "commit_b": (rb.get("git_commit") or "")[:10]})
+            continue
         diff = ""
         for name, x, y in (("steps", sa, sb), ("episodes", ea, eb), ("evals", va, vb)):
             d = first_difference(x, y, rtol)

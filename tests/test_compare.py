@@ -109,3 +109,20 @@ def test_compare_rtol_option(tmp_path):
     assert res.exit_code == 1 and "steps: reward at row 4" in res.output
     res = CliRunner().invoke(app, ["compare", str(a), str(b), "--rtol", "-1"])
     assert res.exit_code == 2 and res.output.count("\n") == 1 and "--rtol" in res.output
+
+
+def test_a_log_that_does_not_read_back_is_a_difference_not_a_crash(tmp_path):
+    a = _db(tmp_path / "a", [0])
+    b = _db(tmp_path / "b", [0])
+    f = b / "run0" / "steps.parquet"
+    meta = pq.ParquetFile(f).metadata.row_group(0)
+    reward = next(meta.column(i) for i in range(meta.num_columns)
+                  if meta.column(i).path_in_schema == "reward")
+    raw = bytearray(f.read_bytes())
+    end = reward.data_page_offset + reward.total_compressed_size
+    raw[end - 4] ^= 0xFF  # one flipped byte at the end of the reward column's data page
+    f.write_bytes(bytes(raw))
+    res = CliRunner().invoke(app, ["compare", str(a), str(b)])
+    assert res.exit_code == 1, res.output
+    assert res.exception is None or isinstance(res.exception, SystemExit)  # no crash
+    assert "unreadable log" in res.output and "0 of 1 shared run(s) equal" in res.output

@@ -259,6 +259,16 @@ def test_verify_names_every_damaged_run_and_dead_records(templates, tmp_path):
         f"BROKEN {runs / 'a' / 'steps.parquet'}: unreadable Parquet (ArrowInvalid)"]
     assert [ln.split()[1] for ln in lines if ln.startswith("DEAD")] == [
         str(runs / "c" / "run.json") + ":"]
+    assert "the next train resumes it" in res.output
+    # a dead run of another step-log schema cannot resume: verify says what train will do
+    rec.update(schema_version="1")
+    st.atomic_write_checked_json(runs / "c" / "run.json", rec)
+    res = cli.invoke(app, ["verify", str(runs)])
+    (dead,) = [ln for ln in res.output.splitlines() if ln.startswith("DEAD")]
+    assert "the next train refuses it" in dead and "step-log schema 1" in dead, dead
+    rec.update(schema_version=st.SCHEMA_VERSION)
+    st.atomic_write_checked_json(runs / "c" / "run.json", rec)
+    res = cli.invoke(app, ["verify", str(runs)])
     res = cli.invoke(app, ["runs", str(runs)])
     assert res.exit_code == 0
     (row,) = [ln for ln in res.output.splitlines() if ln.startswith("BROKEN")]
@@ -391,3 +401,22 @@ def test_compare_names_damaged_and_one_sided_runs_without_a_traceback(trained, t
     rid = st.read_json(by_seed[0] / "run.json")["run_id"]
     assert f"only in {trained}: run {rid}" in res.output
     assert "1 of 1 shared run(s) equal" in res.output
+
+
+def test_a_garbled_array_of_a_run_to_resume_is_refused_in_the_plan(templates, tmp_path):
+    """A byte flipped inside the checkpoint's arrays of an unfinished run: the quick check reads
+    only their directory, so the plan used to say "resume" and the launched job failed (exit 1);
+    the plan reads the arrays of a run it is about to resume and refuses it (one line, exit 2)."""
+    runs = tmp_path / "runs"
+    shutil.copytree(templates["part", 0], runs / "x")
+    npz = runs / "x" / "checkpoint" / "agent.npz"
+    raw = bytearray(npz.read_bytes())
+    raw[int(0.3 * len(raw))] ^= 0xFF
+    npz.write_bytes(bytes(raw))
+    assert st.check_run(runs / "x").problems == []  # the quick check cannot see it
+    before = _snapshot(runs)
+    res = cli.invoke(app, ["train", *ARGS, "seed=0", f"runs_dir={runs}", "hydra/launcher=basic"])
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert res.exit_code == 2 and len(lines) == 1, res.output
+    assert lines[0].startswith("error: ") and str(npz) in lines[0] and "--force-run" in lines[0]
+    assert _snapshot(runs) == before

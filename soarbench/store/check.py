@@ -371,8 +371,14 @@ def _span(episodes: list[int]) -> str:
     return f"{episodes[0]}..{episodes[-1]} ({len(episodes)} rows)"
 
 
-def check_run(path: str | Path, deep: bool = False, now: float | None = None) -> RunState:
-    """Check the run folder ``path`` (see the module docstring); never writes."""
+def check_run(path: str | Path, deep: bool = False, now: float | None = None,
+              resume: bool = False) -> RunState:
+    """Check the run folder ``path`` (see the module docstring); never writes.
+
+    ``resume=True`` (``train``'s plan, before anything launches) also reads an unfinished run's
+    checkpoint arrays whole, as ``deep`` does: the one a resume is about to build on, so a
+    garbled array is refused in the plan, not found by the job after launch.
+    """
     path = Path(path)
     rec = read_json(path / RECORD)
     state = RunState(path, rec, leftovers=leftover_files(path, rec))
@@ -391,7 +397,8 @@ def check_run(path: str | Path, deep: bool = False, now: float | None = None) ->
         return state
     if not _check_record(path, rec, state.problems) or rec is None:
         return state
-    k, progress = _check_checkpoint(path, rec, deep, state.problems)
+    k, progress = _check_checkpoint(path, rec, deep or (resume and rec["status"] != COMPLETED),
+                                    state.problems)
     recorded = rec["episodes_done"]
     if rec["status"] == COMPLETED:
         if recorded != rec["episodes_total"]:
