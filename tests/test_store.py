@@ -302,6 +302,9 @@ def test_reading_api_filters_runs_episodes_and_steps(tmp_path):
     assert list(eps.seed) == [0, 1] and list(eps.total_reward) == [-2.0, -2.0]
     steps = st.load_steps(tmp_path, columns=["reward"], agent="b")
     assert list(steps.columns[:2]) == ["run_id", "reward"] and len(steps) == 3
+    none = st.load_steps(tmp_path, columns=["reward"], agent="nobody")  # the same columns, empty
+    assert none.empty and list(none.columns[:2]) == ["run_id", "reward"]
+    assert "action" not in none.columns
     with pytest.raises(KeyError, match="unknown filter"):
         st.load_runs(tmp_path, nonsense=1)
     assert st.load_runs(tmp_path / "none").empty

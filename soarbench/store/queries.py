@@ -108,7 +108,8 @@ _RUN_JOIN = ("agent", "seed", "experiment", "group_hash", "config_hash", "status
 
 
 def _load_table(runs_dir: str | Path, filters: dict[str, Any], table_cols: tuple[str, ...],
-                read: Callable[[RunStore], pa.Table]) -> pd.DataFrame:
+                read: Callable[[RunStore], pa.Table],
+                read_cols: list[str] | None = None) -> pd.DataFrame:
     own, run_filters = _split_filters(filters, table_cols)
     runs = load_runs(runs_dir, **run_filters)
     frames = []
@@ -120,8 +121,8 @@ def _load_table(runs_dir: str | Path, filters: dict[str, Any], table_cols: tuple
         for c in _RUN_JOIN:
             df[c] = r[c]
         frames.append(df)
-    if not frames:
-        return pd.DataFrame(columns=list(table_cols) + list(_RUN_JOIN))
+    if not frames:  # the columns a match would have had (those read, when only some are)
+        return pd.DataFrame(columns=list(read_cols or table_cols) + list(_RUN_JOIN))
     out = pd.concat(frames, ignore_index=True)
     return apply_filters(out, own) if own else out
 
@@ -141,7 +142,7 @@ def load_steps(runs_dir: str | Path = "runs", columns: list[str] | None = None,
     if columns is not None:
         own = [k for k in filters if k in STEP_COLUMNS]
         cols = list(dict.fromkeys(["run_id", *columns, *own]))
-    return _load_table(runs_dir, filters, STEP_COLUMNS, lambda s: s.read_steps(cols))
+    return _load_table(runs_dir, filters, STEP_COLUMNS, lambda s: s.read_steps(cols), cols)
 
 
 def load_config(run_path: str | Path) -> RunConfig:
