@@ -233,7 +233,16 @@ def test_leftover_temporary_files_are_listed_and_cleaned_alone(templates, tmp_pa
     assert sorted(ln.split()[1].rstrip(":") for ln in res.output.splitlines()
                   if ln.startswith("LEFTOVER")) == sorted(map(str, junk))
     keep = {p for p in (runs / "a").rglob("*") if p not in junk}
+    # a COMPLETED run's steps/ left by a kill before its removal, a killed write inside it:
+    # listed once, as the folder
+    (runs / "a" / "steps").mkdir()
+    (runs / "a" / "steps" / ".episode_0001.parquet.9-9.tmp").write_bytes(b"half")
+    res = cli.invoke(app, ["verify", str(runs)])
+    assert [ln.split()[1].rstrip(":") for ln in res.output.splitlines()
+            if "steps" in ln and ln.startswith("LEFTOVER")] == [str(runs / "a" / "steps")]
     res = cli.invoke(app, ["verify", str(runs), "--clean"])
+    assert res.exit_code == 0, res.output  # what it found it removed: no problem is left
+    assert sum(ln.startswith("removed") for ln in res.output.splitlines()) == 3
     assert {p for p in (runs / "a").rglob("*")} == keep  # only the temporary files went
     res = cli.invoke(app, ["verify", str(runs)])
     assert res.exit_code == 0 and "1 run(s) checked, 0 problem(s)" in res.output

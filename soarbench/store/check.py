@@ -161,7 +161,8 @@ def leftover_files(run_dir: Path, record: dict[str, Any] | None) -> list[Path]:
     takeover = run_dir / f".{LOCK_FILE}.takeover"
     if takeover.exists():
         out.append(takeover)
-    return sorted(set(out))
+    dirs = {p for p in out if p.is_dir()}  # a file inside a listed folder goes with it
+    return sorted({p for p in out if not any(d in p.parents for d in dirs)})
 
 
 def _hash_from_hydra(run_dir: Path) -> str | None:
