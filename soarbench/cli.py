@@ -329,11 +329,13 @@ def _fmt_wall(s: Any) -> str:
     return f"{h}h{m:02d}m{sec:02d}s" if h else f"{m}m{sec:02d}s" if m else f"{s:.1f}s"
 
 
-def _job_states(jobs: list[Job], runs_dir: Path, sweep_dir: Path) -> list:
+def _job_states(jobs: list[Job], runs_dir: Path, sweep_dir: Path, resume: bool = False) -> list:
     """The checked state of each job's existing run (None: no run yet).
 
     A run is found by its config hash anywhere under runs_dir (its record's, or for an unreadable
     record its .hydra config's), else in the job's own Hydra folder ``sweep_dir/<num>``.
+    ``resume``: read the arrays of the checkpoints a resume would build on (the plan, before
+    launch: ``store.check_run(resume=True)``); the summary after the runs does not.
     """
     from soarbench import store as st
 
@@ -343,13 +345,13 @@ def _job_states(jobs: list[Job], runs_dir: Path, sweep_dir: Path) -> list:
         path = where.get(j.config_hash)
         own = sweep_dir / str(j.num)
         if path is None and (own / st.RECORD).exists():
-            state = st.check_run(own, resume=True)
+            state = st.check_run(own, resume=resume)
             if state.config_hash in (None, j.config_hash):
                 state.config_hash = j.config_hash
                 found: st.RunState | None = state
                 out.append(found)
                 continue
-        out.append(st.check_run(path, resume=True) if path is not None else None)
+        out.append(st.check_run(path, resume=resume) if path is not None else None)
     return out
 
 
@@ -515,7 +517,7 @@ def train(
         extra.append("hydra/launcher=basic")  # one job: in this process, with a progress bar
     if force:
         extra.append("force=true")
-    states = _job_states(jobs, runs_dir, sweep_dir)
+    states = _job_states(jobs, runs_dir, sweep_dir, resume=not force)
     plans = [st.plan_run(s, force, force_run=j.run_id in (force_run or ()))
              for j, s in zip(jobs, states, strict=True)]
     refused = [p.reason for p in plans if p.action is st.Action.REFUSE]

@@ -277,8 +277,11 @@ def _run_locked(c: RunConfig, run_dir: Path, lock: st.RunLock, overrides: list[s
     except (st.CheckpointError, st.LockLost):
         raise
     except Exception:
-        store.start(c, h, g, overrides, done)
-        store.finish(st.FAILED, error=traceback.format_exc())
+        try:
+            store.start(c, h, g, overrides, done)
+        except st.LockLost:
+            raise
+        _finish_if_ours(store, st.FAILED)
         raise
     if todo.action is st.Action.RECOMPUTE:
         store.wipe()
@@ -313,11 +316,21 @@ def _run_locked(c: RunConfig, run_dir: Path, lock: st.RunLock, overrides: list[s
     except st.LockLost:
         raise  # the new holder's record and logs are not this process's to mark
     except (KeyboardInterrupt, Interrupted):
-        store.finish(st.INTERRUPTED, error=traceback.format_exc())
+        _finish_if_ours(store, st.INTERRUPTED)
         raise
     except BaseException:
-        store.finish(st.FAILED, error=traceback.format_exc())
+        _finish_if_ours(store, st.FAILED)
         raise
+
+
+def _finish_if_ours(store: st.RunStore, status: str) -> None:
+    """Record how the run ended, unless its lock was taken over meanwhile: then the record is the
+    new holder's, and the exception being handled (Ctrl-C, SIGTERM, a failure) goes on as it is,
+    with its own exit code."""
+    try:
+        store.finish(status, error=traceback.format_exc())
+    except st.LockLost:
+        pass
 
 
 def _discard_fresh_dir(out_dir: Path) -> None:

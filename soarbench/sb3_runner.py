@@ -307,6 +307,7 @@ class _Loop:
             for table, row in done:  # one step file per episode, as for every run
                 self.store.write_episode_steps(int(row["episode"]), table)
             self.store.append_episodes([r for _, r in done])
+        self.store.guard()  # evals.parquet is written beside the store: only while the run is ours
         append_evals(self.store.path, self.pending_evals)
         self.pending_evals = []
 
@@ -381,6 +382,7 @@ def train(cfg: RunConfig, run_id: str, store: st.RunStore, ckpt, label: str) -> 
         venv = normalizer
     algo = build.sb3_algorithm(a.kind)
     steps_done = int(ckpt[2]["steps_done"]) if ckpt else 0
+    store.guard()
     if ckpt is None:
         (store.path / EVALS_FILE).unlink(missing_ok=True)
         model = algo("MlpPolicy", venv, seed=cfg.seed, device="cpu", verbose=0,

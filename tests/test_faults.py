@@ -277,7 +277,6 @@ def test_verify_names_every_damaged_run_and_dead_records(templates, tmp_path):
     assert "the next train refuses it" in dead and "step-log schema 1" in dead, dead
     rec.update(schema_version=st.SCHEMA_VERSION)
     st.atomic_write_checked_json(runs / "c" / "run.json", rec)
-    res = cli.invoke(app, ["verify", str(runs)])
     res = cli.invoke(app, ["runs", str(runs)])
     assert res.exit_code == 0
     (row,) = [ln for ln in res.output.splitlines() if ln.startswith("BROKEN")]

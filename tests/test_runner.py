@@ -377,3 +377,33 @@ def test_a_writer_whose_lock_was_taken_over_writes_nothing_more(tmp_path, monkey
     assert now == seen["files"]  # not one byte written after the takeover
     assert st.read_json(run_dir / st.LOCK_FILE)["token"] == "other"  # and its lock left alone
     assert st.read_json(run_dir / st.RECORD)["status"] == st.RUNNING
+
+
+def test_ctrl_c_after_the_lock_was_taken_over_still_ends_the_process_as_ctrl_c(tmp_path,
+                                                                             monkeypatch):
+    """Ctrl-C (or SIGTERM) arriving once the lock is lost: nothing is written (not even the
+    INTERRUPTED record), and the interrupt goes on, so the process ends with its exit code."""
+    import json
+    import socket
+
+    run_dir = tmp_path / "run"
+    cfg = compose("agent=epsilon_greedy", "seed=1", f"runs_dir={tmp_path}",
+                  "experiment.episodes=3", "experiment.max_steps=10")
+    seen: dict[str, dict[str, bytes]] = {}
+    real_save = st.RunStore.save_checkpoint
+
+    def save_take_over_then_ctrl_c(self, arrays, meta, progress, record=None, background=False):
+        real_save(self, arrays, meta, progress, record, background=False)
+        holder = {"host": socket.gethostname(), "pid": os.getppid(), "token": "other",
+                  "scheduler_job_id": None, "heartbeat_unix": time.time()}
+        (self.path / st.LOCK_FILE).write_text(json.dumps(holder))
+        seen["files"] = {str(p.relative_to(run_dir)): p.read_bytes()
+                         for p in run_dir.rglob("*") if p.is_file() and p.name != st.LOCK_FILE}
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(st.RunStore, "save_checkpoint", save_take_over_then_ctrl_c)
+    with pytest.raises(KeyboardInterrupt):
+        rn.run(cfg, run_dir)
+    now = {str(p.relative_to(run_dir)): p.read_bytes()
+           for p in run_dir.rglob("*") if p.is_file() and p.name != st.LOCK_FILE}
+    assert now == seen["files"] and st.read_json(run_dir / st.RECORD)["status"] == st.RUNNING

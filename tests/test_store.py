@@ -430,3 +430,22 @@ def test_a_checkpoint_of_the_earlier_layout_loads_and_the_next_one_is_written_an
     s.save_checkpoint({"gp/Ki": 2 * ki, "gp/n": np.array(21)}, {}, {"episodes_done": 2})
     assert (ck / "gp.Ki.npy").exists() and "gp/Ki" not in np.load(ck / "agent.npz").files
     np.testing.assert_array_equal(s.load_checkpoint()[0]["gp/Ki"], 2 * ki)
+
+
+def test_a_lock_that_reads_back_wrong_for_a_moment_is_still_ours_a_gone_one_is_not(tmp_path):
+    lock = st.RunLock(tmp_path)
+    assert lock.acquire()
+    lock.ensure_held()  # the file names it
+    good = (tmp_path / st.LOCK_FILE).read_text()
+    (tmp_path / st.LOCK_FILE).write_text("{")  # unreadable now (a transient error): trusted
+    lock.ensure_held()
+    (tmp_path / st.LOCK_FILE).write_text(good)
+    _other_process_lock(tmp_path)  # taken over: another token
+    with pytest.raises(st.LockLost, match="took this run over"):
+        lock.ensure_held()
+    lock2 = st.RunLock(tmp_path / "b")
+    (tmp_path / "b").mkdir()
+    assert lock2.acquire()
+    (tmp_path / "b" / st.LOCK_FILE).unlink()  # released by a new holder that finished
+    with pytest.raises(st.LockLost):
+        lock2.ensure_held()

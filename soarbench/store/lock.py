@@ -114,12 +114,26 @@ class RunLock:
     def ensure_held(self) -> None:
         """Raise :class:`LockLost` unless the lock file still names this lock (a write guard:
         ``RunStore(path, guard=lock.ensure_held)``)."""
-        if not self.held or (self.holder() or {}).get("token") != self.token:
-            self.held = False
-            _HELD.discard(self.token)
-            raise LockLost(f"{self.file.parent}: another process took this run over after this "
-                           "one's heartbeat went stale (paused or cut off); this one stops and "
-                           "writes nothing more")
+        if self.held and self._token_on_disk() in (self.token, None):
+            return
+        self.held = False
+        _HELD.discard(self.token)
+        raise LockLost(f"{self.file.parent}: another process took this run over after this "
+                       "one's heartbeat went stale (paused or cut off); this one stops and "
+                       "writes nothing more")
+
+    def _token_on_disk(self) -> str | None:
+        """The token the lock file names: "" when it is gone (released by a new holder that
+        finished), None when it exists but cannot be read now (a transient error: trusted, as
+        the heartbeat trusts one), after a few short retries."""
+        for _ in range(3):
+            try:
+                return str(json.loads(self.file.read_text()).get("token", ""))
+            except FileNotFoundError:
+                return ""
+            except (OSError, ValueError, AttributeError):
+                time.sleep(0.05)
+        return None
 
     def refresh(self) -> None:
         """Renew the heartbeat (only while this lock is still ours)."""
