@@ -280,3 +280,31 @@ def test_an_evaluation_draws_from_no_generator(kind):
     assert np_after[2:] == np_before[2:]
     assert random.getstate() == py_before
     assert model.action_space.np_random.bit_generator.state == space_before
+
+
+@needs_rl
+def test_a_deep_rl_run_whose_lock_was_taken_over_writes_nothing_more(tmp_path, monkeypatch):
+    """As for the GP agents (tests/test_runner.py): the lock changes hands right after the first
+    episode rows are written, before that write's evaluations (evals.parquet, written beside the
+    store); the run stops, and not one file changes after that."""
+    import json
+    import socket
+
+    run_dir = tmp_path / "run"
+    seen: dict[str, dict[str, bytes]] = {}
+    real_append = st.RunStore.append_episodes
+
+    def append_then_take_over(self, rows):
+        real_append(self, rows)
+        if "files" not in seen:
+            holder = {"host": socket.gethostname(), "pid": os.getppid(), "token": "other",
+                      "scheduler_job_id": None, "heartbeat_unix": time.time()}
+            (self.path / st.LOCK_FILE).write_text(json.dumps(holder))
+            seen["files"] = {str(p.relative_to(run_dir)): p.read_bytes() for p in
+                             run_dir.rglob("*") if p.is_file() and p.name != st.LOCK_FILE}
+
+    monkeypatch.setattr(st.RunStore, "append_episodes", append_then_take_over)
+    assert rn.run(compose_cfg(*tiny("ppo", seed=4)), run_dir) == st.RUNNING
+    now = {str(p.relative_to(run_dir)): p.read_bytes()
+           for p in run_dir.rglob("*") if p.is_file() and p.name != st.LOCK_FILE}
+    assert now == seen["files"] and st.read_json(run_dir / st.LOCK_FILE)["token"] == "other"
