@@ -122,17 +122,16 @@ def compare_run_dirs(a: str | Path, b: str | Path, rtol: float = 0.0) -> pd.Data
     rows = []
     for h in sorted(set(runs_a) & set(runs_b)):
         (path_a, ra), (path_b, rb) = runs_a[h], runs_b[h]
+        ids = {"run_id": ra.get("run_id"), "agent": ra.get("agent"), "seed": ra.get("seed"),
+               "commit_a": (ra.get("git_commit") or "")[:10],
+               "commit_b": (rb.get("git_commit") or "")[:10]}
         try:
             (sa, ea, va), (sb, eb, vb) = _logs(path_a), _logs(path_b)
         except (OSError, pa.ArrowException) as exc:  # a log the quick check could not see is bad
-            rows.append({"run_id": ra.get("run_id"), "agent": ra.get("agent"),
-                         "seed": ra.get("seed"), "steps": 0, "equal": False,
+            rows.append({**ids, "steps": 0, "equal": False, "max_value_rel": "", "only_in_one": "",
                          "first_difference": f"unreadable log ({type(exc).__name__}: "
                                              f"{str(exc).splitlines()[0]}): soarbench verify "
-                                             "names the file",
-                         "max_value_rel": "", "only_in_one": "",
-                         "commit_a": (ra.get("git_commit") or "")[:10],
-                         "commit_b": (rb.get("git_commit") or "")[:10]})
+                                             "names the file"})
             continue
         diff = ""
         for name, x, y in (("steps", sa, sb), ("episodes", ea, eb), ("evals", va, vb)):
@@ -143,10 +142,7 @@ def compare_run_dirs(a: str | Path, b: str | Path, rtol: float = 0.0) -> pd.Data
         only = sorted(set(sa.columns) ^ set(sb.columns))
         rel = max_value_rel(sa, sb)
         rows.append({
-            "run_id": ra.get("run_id"), "agent": ra.get("agent"), "seed": ra.get("seed"),
-            "steps": len(sa), "equal": not diff, "first_difference": diff,
-            "max_value_rel": "" if np.isnan(rel) else f"{rel:.1e}",
-            "only_in_one": ",".join(only), "commit_a": (ra.get("git_commit") or "")[:10],
-            "commit_b": (rb.get("git_commit") or "")[:10],
+            **ids, "steps": len(sa), "equal": not diff, "first_difference": diff,
+            "max_value_rel": "" if np.isnan(rel) else f"{rel:.1e}", "only_in_one": ",".join(only),
         })
     return pd.DataFrame(rows, columns=list(RESULT_COLUMNS))

@@ -277,10 +277,7 @@ def _run_locked(c: RunConfig, run_dir: Path, lock: st.RunLock, overrides: list[s
     except (st.CheckpointError, st.LockLost):
         raise
     except Exception:
-        try:
-            store.start(c, h, g, overrides, done)
-        except st.LockLost:
-            raise
+        store.start(c, h, g, overrides, done)  # (a lost lock raises LockLost here: nothing written)
         _finish_if_ours(store, st.FAILED)
         raise
     if todo.action is st.Action.RECOMPUTE:
