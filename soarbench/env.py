@@ -85,6 +85,7 @@ from gymnasium import spaces
 
 from soarbench import ENV_ID  # noqa: F401  (re-exported: the id this env is registered under)
 from soarbench.config import EnvConfig
+from soarbench.physics import libm
 from soarbench.physics.glider import (
     ACTION_COMMANDS,
     N_ACTIONS,
@@ -115,9 +116,9 @@ def relative_state(states: np.ndarray, centre_xy_m: np.ndarray) -> np.ndarray:
     states = np.asarray(states, dtype=np.float64)
     east = centre_xy_m[0] - states[..., 0]
     north = centre_xy_m[1] - states[..., 1]
-    bearing = np.arctan2(east, north)  # compass bearing of the centre, clockwise from north
+    bearing = libm.atan2(east, north)  # compass bearing of the centre, clockwise from north
     return np.stack(
-        [np.hypot(east, north), wrap_pi(bearing - states[..., 6]), states[..., 3]], axis=-1
+        [libm.hypot(east, north), wrap_pi(bearing - states[..., 6]), states[..., 3]], axis=-1
     )
 
 
@@ -216,7 +217,7 @@ class SoaringEnv(gym.Env):
         rng = np.random.default_rng([int(seed), int(episode)])
         x_m, y_m = rng.uniform(p.start_xy_min_m, p.start_xy_max_m, size=2)
         alt_m = rng.uniform(p.start_alt_min_m, p.start_alt_max_m)
-        heading = np.arctan2(self.centre_xy_m[0] - x_m, self.centre_xy_m[1] - y_m)
+        heading = libm.atan2(self.centre_xy_m[0] - x_m, self.centre_xy_m[1] - y_m)
         heading_rad = float(np.mod(heading, 2.0 * np.pi))
         return np.array([x_m, y_m, alt_m, p.start_airspeed_mps, 0.0, 0.0, heading_rad])
 

@@ -23,7 +23,9 @@ def test_golden_run_reproduces_its_stored_logs(name, tmp_path):
     for table in gt.TABLES:
         diff = gt.first_difference(golden[table], now[table])
         assert diff is None, (
-            f"{name} {table} departs from {gt.log_path(name, table).name}: {diff}")
+            f"{name} {table} departs from {gt.log_path(name, table).name}: {diff} (stored on "
+            f"{gt.stored_platform()}, flown on {gt.platform()}: where the two differ, look for "
+            "a CPU-dispatched function first, tests/golden/trajectory.py)")
 
 
 @pytest.mark.parametrize("name", gt.CASES)

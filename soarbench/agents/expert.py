@@ -32,6 +32,8 @@ from typing import Any
 
 import numpy as np
 
+from soarbench.physics import libm
+
 # The keyword constants of expert_action and the sign each must have ("positive" or "any"). Their
 # values live in one place, conf/agent/expert.yaml (agent.params), checked by soarbench.build.check.
 EXPERT_CONSTANTS = {
@@ -68,8 +70,8 @@ def expert_action(
     """Action (0..8) of the scripted pilot at full state (7,); see the module docstring."""
     x_m, y_m, _, airspeed_mps, bank_rad, gamma_rad, heading_rad = np.asarray(state, float)
     east, north = centre_xy[0] - x_m, centre_xy[1] - y_m
-    r_therm_m = float(np.hypot(east, north))
-    psi_therm = float(np.pi - np.mod(np.pi - (np.arctan2(east, north) - heading_rad), 2 * np.pi))
+    r_therm_m = float(libm.hypot(east, north))
+    psi_therm = float(np.pi - np.mod(np.pi - (libm.atan2(east, north) - heading_rad), 2 * np.pi))
 
     bank_limit = np.deg2rad(params.bank_limit_deg)
     if r_therm_m <= capture_radius_m:

@@ -6,9 +6,9 @@ Say in the commit message which change it is and why the old trajectory was wron
 wanted, and look at the diff of the CSV files (where the flight departs, by how much).
 
 When it is not: to make tests/test_golden.py pass after a refactor, a speed-up, a dependency
-upgrade or a config restructuring. Those must reproduce the stored logs (values to the tolerance
-stated in ``trajectory.py``, everything else exactly); a failure there is a finding to explain,
-not a file to refresh.
+upgrade, a move to another machine or a config restructuring. Those must reproduce the stored
+logs (values to the tolerance stated in ``trajectory.py``, everything else exactly); a failure
+there is a finding to explain, not a file to refresh.
 
 The pinned YAML files are inputs and are never rewritten here. Each written file is read back and
 must equal what was flown, so the CSV round trip itself loses nothing.
@@ -48,6 +48,10 @@ def main(argv: list[str] | None = None) -> int:
     for name in names:  # the runner caps BLAS at the config's blas_threads (1) itself
         for path in regenerate(name):
             print(f"wrote {path}")
+    import json
+
+    gt.PLATFORM_FILE.write_text(json.dumps(gt.platform(), indent=2) + "\n")
+    print(f"wrote {gt.PLATFORM_FILE}")
     return 0
 
 

@@ -11,6 +11,12 @@ How they are compared: the value columns ``VALUE_COLUMNS`` to a relative toleran
 ``VALUE_RTOL`` = 1e-9 (they come out of GP solves, whose last bits may move when BLAS work is
 batched or reordered; a real change of the learner moves them far more), every other column
 exactly (a different action, state or reward is a different run).
+
+Where they were made: ``platform.json`` names the CPU, numpy's AVX-512 dispatch and OpenBLAS's
+kernels of the machine that wrote them. The trajectory columns hold across x86-64 CPUs only where
+no CPU-dispatched function decides them: numpy's float64 ``arctan2`` once did (SIMD code on
+AVX-512, the C library's elsewhere; physics/libm.py), and a failure message names both platforms.
+The value columns move with BLAS's kernels and numpy's exp (1e-14 here), inside ``VALUE_RTOL``.
 """
 
 from __future__ import annotations
@@ -36,6 +42,35 @@ VALUE_RTOL = 1e-9
 NOT_COMPARED = ("run_id",)
 _SCHEMAS = {"steps": st.STEP_SCHEMA, "episodes": st.EPISODE_SCHEMA}
 _DROPPED = {"steps": ("run_id", *st.TIMING_COLUMNS), "episodes": st.TIMING_COLUMNS}  # if present
+
+
+PLATFORM_FILE = GOLDEN_DIR / "platform.json"
+
+
+def platform() -> dict[str, Any]:
+    """What decides the last bits of a run on this machine: the CPU, whether numpy dispatches
+    its AVX-512 code, and OpenBLAS's kernels (threadpoolctl's reading)."""
+    from threadpoolctl import threadpool_info
+
+    cpu = "unknown"
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next((line.split(":", 1)[1].strip() for line in f
+                        if line.startswith("model name")), cpu)
+    except OSError:
+        pass
+    from numpy._core._multiarray_umath import __cpu_features__ as features
+
+    blas = [f"{i.get('internal_api')} {i.get('architecture')}" for i in threadpool_info()
+            if i.get("user_api") == "blas"]
+    return {"cpu": cpu, "numpy_avx512_skx": bool(features.get("AVX512_SKX")),
+            "blas": sorted(blas), "numpy": np.__version__}
+
+
+def stored_platform() -> dict[str, Any] | None:
+    import json
+
+    return json.loads(PLATFORM_FILE.read_text()) if PLATFORM_FILE.exists() else None
 
 
 def config_path(name: str) -> Path:

@@ -1,0 +1,31 @@
+"""The C library's atan2 and hypot as numpy ufuncs, so that trajectories are the same bits on every
+x86-64 CPU.
+
+numpy picks some of its float64 functions (``arctan2``, exp, sin, ...) at import by the CPU: on one
+with AVX-512 (``AVX512_SKX``) it runs SIMD code whose results differ from the C library's in the
+last bit for some inputs; elsewhere it calls the C library. The env's geometry (the start heading
+towards the thermal, the relative state ``psi_therm_rad``) went through ``np.arctan2``, so one
+config and seed gave trajectories one ulp apart on an Intel Xeon and an AMD EPYC (the golden test
+found it: the same actions, the start heading of an episode one ulp off). These ufuncs call the C
+library's functions (numba's ``math.atan2`` and ``math.hypot``; hypot beside atan2 so that the
+geometry takes both from one place) whatever the CPU, as the compiled glider and thermal models
+do (glider.py, thermal.py).
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import vectorize
+
+
+@vectorize(["float64(float64, float64)"], cache=True)
+def atan2(y: float, x: float) -> float:
+    """atan2(y, x) of the C library, elementwise (a numpy ufunc, broadcasting)."""
+    return math.atan2(y, x)
+
+
+@vectorize(["float64(float64, float64)"], cache=True)
+def hypot(x: float, y: float) -> float:
+    """hypot(x, y) of the C library, elementwise (a numpy ufunc, broadcasting)."""
+    return math.hypot(x, y)
