@@ -32,7 +32,6 @@ import pandas as pd
 import pyarrow as pa
 
 from soarbench import store as st
-from soarbench.evaltable import read_evals
 
 RESULT_COLUMNS = ("run_id", "agent", "seed", "steps", "equal", "first_difference",
                   "max_value_rel", "only_in_one", "commit_a", "commit_b")
@@ -106,7 +105,7 @@ def max_value_rel(a: pd.DataFrame, b: pd.DataFrame) -> float:
 def _logs(path: Path) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
     store = st.RunStore(path)
     s, e = store.read_steps().to_pandas(), store.read_episodes().to_pandas()
-    v = read_evals(path).to_pandas()  # empty for every run but a deep-RL one
+    v = store.read_evals().to_pandas()  # empty for every run but a deep-RL one
     drop = list(st.TIMING_COLUMNS)
     s, e, v = (t.drop(columns=[c for c in drop if c in t]) for t in (s, e, v))
     return s, e, v

@@ -17,8 +17,8 @@ training episode k is episode k of trial ``seed`` of the env (the same start sta
 agents see), its step rows carry NaN for the GP's decision columns and ``n_obs`` counts the
 training steps so far; ``bv_size`` is the DQN replay buffer's fill (PPO keeps no points: 0). The
 episode under way when the budget runs out is not logged. Besides, the evaluation table
-(:mod:`soarbench.evaltable`): the deterministic policy on held-out starts at step 0, every
-``agent.sb3.eval_every`` steps and after the last step (``final_eval_starts`` of them).
+(``evals.parquet``, ``store.EVAL_SCHEMA``): the deterministic policy on held-out starts at step
+0, every ``agent.sb3.eval_every`` steps and after the last step (``final_eval_starts`` of them).
 
 ## Checkpoints and resume
 
@@ -50,7 +50,6 @@ from soarbench import build
 from soarbench import store as st
 from soarbench.config import RunConfig
 from soarbench.env import SoaringEnv
-from soarbench.evaltable import EVALS_FILE, append_evals, truncate_evals
 from soarbench.steplog import DECISION_DEFAULTS, StepLog, episode_row
 
 log = logging.getLogger("soarbench.sb3")
@@ -307,8 +306,7 @@ class _Loop:
             for table, row in done:  # one step file per episode, as for every run
                 self.store.write_episode_steps(int(row["episode"]), table)
             self.store.append_episodes([r for _, r in done])
-        self.store.guard()  # evals.parquet is written beside the store: only while the run is ours
-        append_evals(self.store.path, self.pending_evals)
+        self.store.append_evals(self.pending_evals)
         self.pending_evals = []
 
     def checkpoint(self) -> None:
@@ -382,13 +380,12 @@ def train(cfg: RunConfig, run_id: str, store: st.RunStore, ckpt, label: str) -> 
         venv = normalizer
     algo = build.sb3_algorithm(a.kind)
     steps_done = int(ckpt[2]["steps_done"]) if ckpt else 0
-    store.guard()
     if ckpt is None:
-        (store.path / EVALS_FILE).unlink(missing_ok=True)
+        store.truncate_evals(None)  # a fresh start: no evaluation of an earlier attempt stays
         model = algo("MlpPolicy", venv, seed=cfg.seed, device="cpu", verbose=0,
                      **dict(b.hyperparams))
     else:
-        truncate_evals(store.path, steps_done)
+        store.truncate_evals(steps_done)
         arrays, meta, _ = ckpt
         if meta.get("kind") != a.kind:
             raise st.CheckpointError(f"{store.path}: checkpoint of kind {meta.get('kind')!r}, "

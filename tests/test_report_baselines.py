@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from soarbench.evaltable import append_evals
+from soarbench import store as st
 from soarbench.report import baselines as bl
 from soarbench.report.data import Group, RunSet
 
@@ -142,7 +142,7 @@ def test_budget_cuts_training_episodes_and_picks_the_evaluations(tmp_path):
                       "start_alt_m": 100.0, "eval_steps": 50, "total_reward": 0.0,
                       "mean_energy_gain_per_step": 3.0, "energy_gain_jpkg": 0.0,
                       "termination": e} for k, e in enumerate(ends)]
-        append_evals(d, rows)
+        st.RunStore(d).append_evals(rows)
         paths.append(str(d))
     runset = RunSet(tmp_path, pd.DataFrame(), [_group("egp_full", "gp_sarsa", gp, {})], [],
                     [_group("ppo", "ppo", rl, {"sb3": {"total_steps": 1000}}, paths)])

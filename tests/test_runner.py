@@ -6,6 +6,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -333,11 +334,13 @@ def test_a_run_started_under_another_log_schema_is_not_resumed(tmp_path):
     assert st.read_json(d / "run.json")["schema_version"] == st.SCHEMA_VERSION
 
 
-@pytest.mark.parametrize("after", ["episode_row", "checkpoint"])
+@pytest.mark.parametrize("after", ["episode_row", "checkpoint", "commit_start"])
 def test_a_writer_whose_lock_was_taken_over_writes_nothing_more(tmp_path, monkeypatch, after):
     """A writer paused past its heartbeat (SIGSTOP) whose run another process took over must
     not overwrite the new holder's files when it wakes: simulated by the lock file changing
-    hands after episode 1's row (or its checkpoint) is written."""
+    hands after episode 1's row (or its checkpoint) is written, or as episode 1's checkpoint
+    starts its commit in the background thread (its arrays written, not yet its progress.json
+    nor the swap)."""
     import json
     import socket
 
@@ -362,7 +365,7 @@ def test_a_writer_whose_lock_was_taken_over_writes_nothing_more(tmp_path, monkey
                 take_over(self)
 
         monkeypatch.setattr(st.RunStore, "append_episodes", append_then_take_over)
-    else:
+    elif after == "checkpoint":
         real_save = st.RunStore.save_checkpoint
 
         def save_then_take_over(self, arrays, meta, progress, record=None, background=False):
@@ -371,7 +374,20 @@ def test_a_writer_whose_lock_was_taken_over_writes_nothing_more(tmp_path, monkey
                 take_over(self)
 
         monkeypatch.setattr(st.RunStore, "save_checkpoint", save_then_take_over)
+    else:
+        real_commit = st.RunStore._commit_checkpoint
+        threads: list[str] = []
+
+        def take_over_then_commit(self, tmp, files, progress, record):
+            if progress["episodes_done"] == 1:
+                threads.append(threading.current_thread().name)
+                take_over(self)
+            real_commit(self, tmp, files, progress, record)
+
+        monkeypatch.setattr(st.RunStore, "_commit_checkpoint", take_over_then_commit)
     assert rn.run(cfg, run_dir) == st.RUNNING  # left to the process that took it over
+    if after == "commit_start":
+        assert threads == ["checkpoint-commit"]  # the background commit, as a run makes it
     now = {str(p.relative_to(run_dir)): p.read_bytes()
            for p in run_dir.rglob("*") if p.is_file() and p.name != st.LOCK_FILE}
     assert now == seen["files"]  # not one byte written after the takeover

@@ -8,8 +8,10 @@ uninterrupted one. Skipped, with the reason, where the ``rl`` extra is not insta
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -18,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 from hydra import compose, initialize_config_dir
@@ -26,7 +29,6 @@ from soarbench import build
 from soarbench import runner as rn
 from soarbench import store as st
 from soarbench.config import CONF_DIR, ConfigError, hashed_dict, register_configs
-from soarbench.evaltable import EVAL_SCHEMA, EVALS_FILE
 
 MISSING = build.sb3_missing_reason()
 needs_rl = pytest.mark.skipif(MISSING is not None, reason=str(MISSING))
@@ -53,7 +55,7 @@ def tiny(kind: str, seed: int = 0) -> list[str]:
 
 def logs(run_dir: Path) -> dict[str, pd.DataFrame]:
     out = {}
-    for name in (st.STEPS_FILE, st.EPISODES_FILE, EVALS_FILE):
+    for name in (st.STEPS_FILE, st.EPISODES_FILE, st.EVALS_FILE):
         df = pd.read_parquet(run_dir / name)
         out[name] = df.drop(columns=[c for c in st.TIMING_COLUMNS if c in df])
     return out
@@ -111,13 +113,59 @@ def ppo_run(tmp_path_factory):
     return run_dir
 
 
+def _garble_evals(run: Path) -> None:
+    """evals.parquet rewritten as valid Parquet, the same rows, one value changed: only the
+    recorded SHA-256 can tell."""
+    df = pd.read_parquet(run / st.EVALS_FILE)
+    df.loc[df.index[-1], "total_reward"] += 1.0
+    st.write_parquet(pa.Table.from_pandas(df, preserve_index=False, schema=st.EVAL_SCHEMA),
+                     run / st.EVALS_FILE)
+    assert len(pd.read_parquet(run / st.EVALS_FILE)) == len(df)
+
+
+@needs_rl
+@pytest.mark.slow  # the ppo_run fixture: a short PPO training
+def test_the_evaluation_table_is_trusted_only_as_its_sha256_records(ppo_run, tmp_path):
+    """As the step and episode logs: run.json of a COMPLETED run and progress.json of a
+    checkpoint keep evals.parquet's SHA-256; a garbled, missing or replaced table is found and
+    train refuses the run; a record from before the key is checked without it."""
+    run = tmp_path / "run"
+    shutil.copytree(ppo_run, run)
+    rec = st.read_json(run / st.RECORD)
+    progress = st.read_json(run / st.CHECKPOINT / "progress.json")
+    sha = hashlib.sha256((run / st.EVALS_FILE).read_bytes()).hexdigest()
+    assert rec["evals_sha256"] == progress["evals_sha256"] == sha
+    assert not st.check_run(run).broken
+    _garble_evals(run)
+    found = st.check_run(run)
+    assert any("evals.parquet: garbled or replaced" in p and "run.json" in p
+               for p in found.problems), found.problems
+    with pytest.raises(st.RunDamaged, match="SHA-256"):
+        rn.run(compose_cfg(*tiny("ppo", seed=3)), run)
+    # the same table in a run killed after its last checkpoint (RUNNING, its process gone)
+    st.atomic_write_checked_json(run / st.RECORD, {**rec, "status": st.RUNNING, "pid": 2**22 + 7,
+                                                   "heartbeat_unix": 0.0})
+    found = st.check_run(run)
+    assert any("evals.parquet: garbled or replaced" in p and "progress.json" in p
+               for p in found.problems), found.problems
+    (run / st.EVALS_FILE).unlink()
+    found = st.check_run(run)
+    assert any("evals.parquet: missing" in p for p in found.problems), found.problems
+    # a run finished before evals_sha256 existed: checked without it (schema evolution)
+    shutil.copy(ppo_run / st.EVALS_FILE, run / st.EVALS_FILE)
+    _garble_evals(run)
+    old = {k: v for k, v in rec.items() if k not in ("evals_sha256", "record_sha256")}
+    st.atomic_write_checked_json(run / st.RECORD, old)
+    assert not st.check_run(run).broken
+
+
 @needs_rl
 @pytest.mark.slow  # the ppo_run fixture: a short PPO training
 def test_logs_have_the_documented_schemas(ppo_run):
     assert pq.read_schema(ppo_run / st.STEPS_FILE).equals(st.STEP_SCHEMA, check_metadata=False)
     assert pq.read_schema(ppo_run / st.EPISODES_FILE).equals(st.EPISODE_SCHEMA,
                                                              check_metadata=False)
-    assert pq.read_schema(ppo_run / EVALS_FILE).equals(EVAL_SCHEMA, check_metadata=False)
+    assert pq.read_schema(ppo_run / st.EVALS_FILE).equals(st.EVAL_SCHEMA, check_metadata=False)
     rec = st.read_json(ppo_run / st.RECORD)
     eps = pd.read_parquet(ppo_run / st.EPISODES_FILE)
     assert rec["status"] == st.COMPLETED and rec["steps_total"] == 400
@@ -149,7 +197,7 @@ def test_training_episodes_are_the_envs_episodes_of_the_trial(ppo_run):
 @needs_rl
 @pytest.mark.slow  # the ppo_run fixture: a short PPO training
 def test_evaluations_fly_the_held_out_starts_at_the_schedule(ppo_run):
-    ev = pd.read_parquet(ppo_run / EVALS_FILE)
+    ev = pd.read_parquet(ppo_run / st.EVALS_FILE)
     periodic = ev[~ev.final]
     assert sorted(set(periodic.steps)) == [0, 150, 300]
     assert (periodic.groupby("steps").size() == 4).all()
@@ -184,7 +232,7 @@ def test_the_final_evaluation_is_the_checkpointed_policy_flown_by_hand(ppo_run):
         n += 1
         if term or trunc:
             break
-    row = pd.read_parquet(ppo_run / EVALS_FILE).query("final and eval_episode == 2").iloc[0]
+    row = pd.read_parquet(ppo_run / st.EVALS_FILE).query("final and eval_episode == 2").iloc[0]
     assert (row.eval_steps, row.termination) == (n, info["termination"])
     assert row.energy_gain_jpkg == pytest.approx(info["energy_jpkg"] - e0, abs=1e-9)
     assert progress["steps_done"] == 448
@@ -248,9 +296,13 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path, kind):
     from soarbench.compare import compare_run_dirs
 
     assert compare_run_dirs(ref, killed)["equal"].tolist() == [True]
-    ev = pd.read_parquet(ref / EVALS_FILE)  # one evaluation's ending changed: compare says so
+    ev = pd.read_parquet(ref / st.EVALS_FILE)  # one evaluation's ending changed: compare says so
     ev.loc[3, "termination"] = "timeout" if ev.loc[3, "termination"] != "timeout" else "crash"
-    ev.to_parquet(ref / EVALS_FILE)
+    st.write_parquet(pa.Table.from_pandas(ev, preserve_index=False, schema=st.EVAL_SCHEMA),
+                     ref / st.EVALS_FILE)
+    rec = st.read_json(ref / st.RECORD)  # as if the run had computed it: its checksum recorded
+    rec["evals_sha256"] = hashlib.sha256((ref / st.EVALS_FILE).read_bytes()).hexdigest()
+    st.atomic_write_checked_json(ref / st.RECORD, rec)
     (row,) = compare_run_dirs(ref, killed).itertuples()
     assert not row.equal and row.first_difference.startswith("evals: termination at row 3")
 
@@ -285,8 +337,8 @@ def test_an_evaluation_draws_from_no_generator(kind):
 @needs_rl
 def test_a_deep_rl_run_whose_lock_was_taken_over_writes_nothing_more(tmp_path, monkeypatch):
     """As for the GP agents (tests/test_runner.py): the lock changes hands right after the first
-    episode rows are written, before that write's evaluations (evals.parquet, written beside the
-    store); the run stops, and not one file changes after that."""
+    episode rows are written, before that write's evaluations (evals.parquet); the run stops, and
+    not one file changes after that."""
     import json
     import socket
 

@@ -44,8 +44,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from soarbench import store as st  # noqa: E402
 from soarbench.config import SB3_KINDS  # noqa: E402
-from soarbench.evaltable import read_evals  # noqa: E402
 from soarbench.report import stats  # noqa: E402
 from soarbench.report.data import Group, ReportError, RunSet  # noqa: E402
 from soarbench.report.html import Section  # noqa: E402
@@ -108,7 +108,7 @@ def group_evals(group: Group) -> pd.DataFrame:
     frames = []
     for r in group.runs.itertuples():
         try:
-            ev = read_evals(str(r.path)).to_pandas()
+            ev = st.RunStore(r.path).read_evals().to_pandas()
         except Exception as exc:  # pyarrow raises several types for a torn file
             raise ReportError(f"corrupt or unreadable evals.parquet in {r.path}: {exc}") from exc
         frames.append(ev.assign(run_id=r.run_id))

@@ -6,12 +6,12 @@ st; st.load_runs(...)``):
 
 | module | concern |
 |---|---|
-| ``schemas`` | the Parquet step and episode schemas, ``SCHEMA_VERSION``, file names, statuses |
+| ``schemas`` | Parquet schemas (steps, episodes, evals), ``SCHEMA_VERSION``, file names, statuses |
 | ``identity`` | config hash, group hash, run id; provenance (``git_commit``, package versions) |
 | ``atomic`` | atomic file writes (hidden temporary file, then ``os.replace``) |
 | ``liveness`` | heartbeats and the rules deciding whether a RUNNING record's job still runs |
 | ``rundir`` | ``RunStore``: one run folder's record, logs and checkpoint |
-| ``queries`` | finding runs under a root; ``load_runs``, ``load_episodes``, ``load_steps`` |
+| ``queries`` | finding runs under a root; ``load_runs``, ``load_episodes``, ``load_steps`` ... |
 | ``check`` | the checked loader: is a run folder whole? (``check_run``, ``RunState``) |
 | ``lock`` | ``RunLock``: one writer per run |
 | ``plan`` | ``plan(record, force)``: what happens to an existing run |
@@ -69,6 +69,7 @@ from soarbench.store.queries import (
     iter_run_dirs,
     load_config,
     load_episodes,
+    load_evals,
     load_runs,
     load_steps,
 )
@@ -79,6 +80,8 @@ from soarbench.store.schemas import (
     EPISODE_COLUMNS,
     EPISODE_SCHEMA,
     EPISODES_FILE,
+    EVAL_COLUMNS,
+    EVAL_SCHEMA,
     EVALS_FILE,
     FAILED,
     INTERRUPTED,
@@ -101,13 +104,13 @@ __all__ = [
     "locate_runs", "seed_hashes", "locked_elsewhere", "atomic_write_checked_json", "checksum_ok",
     "plan_run", "remove_leftovers", "way_out",
     "CHECKPOINT", "COMPLETED", "EPISODES_FILE", "EVALS_FILE", "EPISODE_COLUMNS", "EPISODE_SCHEMA",
-    "FAILED",
+    "EVAL_COLUMNS", "EVAL_SCHEMA", "FAILED",
     "HEARTBEAT_S", "INTERRUPTED", "RECORD", "RUNNING", "RUN_COLUMNS", "SCHEMA_VERSION",
     "STALE_S", "STATUSES", "STEPS_DIR", "STEPS_FILE", "STEP_COLUMNS", "STEP_SCHEMA",
     "TIMING_COLUMNS", "Action", "CheckpointError", "Heartbeat", "Plan", "RunStore", "apply_filters",
     "atomic_write_bytes", "atomic_write_json", "config_dict", "config_hash", "find_run",
     "git_commit", "git_commit_text", "group_hash", "index_runs", "is_alive", "iter_run_dirs",
-    "load_config", "load_episodes", "load_runs", "load_steps", "package_versions",
+    "load_config", "load_episodes", "load_evals", "load_runs", "load_steps", "package_versions",
     "plan", "read_json", "run_id_of", "schema_mismatch", "scheduler_job_id",
     "write_parquet",
 ]

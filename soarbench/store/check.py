@@ -419,15 +419,35 @@ def check_run(path: str | Path, deep: bool = False, now: float | None = None,
         done = k or 0
     state.episodes_done = done
     _check_logs(path, rec, done, progress, deep, state.problems)
-    _check_evals(path, rec, state.problems)
+    _check_evals(path, rec, progress, state.problems)
     return state
 
 
-def _check_evals(path: Path, rec: dict[str, Any], problems: list[str]) -> None:
-    """A deep-RL run's evaluation table, where there is one: readable, of this run only."""
+def _check_evals(path: Path, rec: dict[str, Any], progress: dict[str, Any],
+                 problems: list[str]) -> None:
+    """A deep-RL run's evaluation table: readable, of this run only, and the bytes its SHA-256
+    records (run.json's once COMPLETED, else the checkpoint's when the table is the one the
+    checkpoint marked done: a kill after its rewrite, before the checkpoint, leaves it ahead)."""
     f = path / EVALS_FILE
-    if f.exists():
-        _rows(f, rec["run_id"], False, problems)
+    completed = rec["status"] == COMPLETED
+    want = rec.get("evals_sha256") if completed else progress.get("evals_sha256")
+    if not f.exists():
+        if isinstance(want, str):
+            problems.append(f"{f}: missing ({RECORD if completed else PROGRESS_FILE} records it)")
+        return
+    if _rows(f, rec["run_id"], False, problems) is None:
+        return
+    if completed:
+        _sha_differs(f, want, RECORD, problems)
+        return
+    try:
+        last_step = max(read_parquet(f, columns=["steps"]).column("steps").to_pylist(),
+                        default=0)
+    except Exception as exc:  # noqa: BLE001 -- pyarrow raises several types for a torn file
+        problems.append(f"{f}: unreadable Parquet ({type(exc).__name__})")
+        return
+    if last_step <= int(progress.get("steps_done") or 0):
+        _sha_differs(f, want, PROGRESS_FILE, problems)
 
 
 def check_runs(runs_dir: str | Path, deep: bool = False) -> list[RunState]:

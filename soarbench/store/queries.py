@@ -22,6 +22,7 @@ from soarbench.store.liveness import is_alive
 from soarbench.store.rundir import RunStore
 from soarbench.store.schemas import (
     EPISODE_COLUMNS,
+    EVAL_COLUMNS,
     RECORD,
     RUN_COLUMNS,
     STEP_COLUMNS,
@@ -132,6 +133,13 @@ def load_episodes(runs_dir: str | Path = "runs", **filters: Any) -> pd.DataFrame
     config_hash and status of the run added. Filters on episode columns (``episode=range(1, 11)``)
     apply to rows, the others select runs as in :func:`load_runs`."""
     return _load_table(runs_dir, filters, EPISODE_COLUMNS, lambda s: s.read_episodes())
+
+
+def load_evals(runs_dir: str | Path = "runs", **filters: Any) -> pd.DataFrame:
+    """The evaluation tables of the matching deep-RL runs (held-out starts, ``EVAL_SCHEMA``),
+    with the run columns of :func:`load_episodes` added. Filters as in :func:`load_episodes`
+    (``final=True``: the evaluations after the last training step)."""
+    return _load_table(runs_dir, filters, EVAL_COLUMNS, lambda s: s.read_evals())
 
 
 def load_steps(runs_dir: str | Path = "runs", columns: list[str] | None = None,

@@ -6,14 +6,18 @@ run.json               the run record (status lifecycle, heartbeat, hashes, prov
 steps/episode_0001.parquet ...   one step log per finished episode, while the run is going
 steps.parquet          the step log, compacted from steps/ when the run ends
 episodes.parquet       one row per finished episode (rewritten atomically after each)
+evals.parquet          a deep-RL run's evaluations on held-out starts (rewritten before each
+                       checkpoint)
 checkpoint/            the agent's state_dict: its small arrays in agent.npz, each large one in
                        a .npy (store/arrays.py), agent.json; progress.json (written last)
 .checkpoint.spare/     the checkpoint before last, whose files the next one overwrites in place
 ```
 
 Every log file's SHA-256 is kept where the checked loader finds it: ``progress.json`` holds those
-of the step files and the episode table as of its episode, ``run.json`` of a COMPLETED run those of
-``steps.parquet`` and ``episodes.parquet`` (keys ``steps_sha256``, ``episodes_sha256``).
+of the step files, the episode table and the evaluation table as of its checkpoint, ``run.json``
+of a COMPLETED run those of ``steps.parquet``, ``episodes.parquet`` and ``evals.parquet`` (keys
+``steps_sha256``, ``episodes_sha256``, ``evals_sha256``; a run written before a key existed
+lacks it and is checked without it).
 
 The checkpoint is several files, so it is written as a whole folder ``.checkpoint.tmp`` (the
 spare, recycled) and swapped in by renames; a kill between them is repaired on the next read.
@@ -62,6 +66,8 @@ from soarbench.store.schemas import (
     COMPLETED,
     EPISODE_SCHEMA,
     EPISODES_FILE,
+    EVAL_SCHEMA,
+    EVALS_FILE,
     FAILED,
     META_FILE,
     PROGRESS_FILE,
@@ -72,6 +78,8 @@ from soarbench.store.schemas import (
     STEPS_DIR,
     STEPS_FILE,
 )
+
+_LOG_SHA_KEYS = ("steps_sha256", "episodes_sha256", "evals_sha256")  # run.json, COMPLETED
 
 
 def now_text() -> str:
@@ -95,6 +103,7 @@ class RunStore:
         # SHA-256 of each step file written (episode -> hex) and of the episode table
         self.steps_sha256: dict[int, str] = {}
         self.episodes_sha256: str | None = None
+        self.evals_sha256: str | None = None
         self._commit_thread: threading.Thread | None = None  # a checkpoint committing behind
         self._commit_error: BaseException | None = None
 
@@ -119,7 +128,7 @@ class RunStore:
         """Mark the run RUNNING (a new attempt), keeping the creation time of earlier attempts."""
         commit, dirty = git_commit()
         rec = self.record
-        for key in ("steps_sha256", "episodes_sha256"):  # a COMPLETED run's, until it ends again
+        for key in _LOG_SHA_KEYS:  # a COMPLETED run's, until it ends again
             rec.pop(key, None)
         return self.write_record(
             schema_version=SCHEMA_VERSION, run_id=run_id_of(cfg_hash), status=RUNNING,
@@ -190,14 +199,45 @@ class RunStore:
             self.episodes_sha256 = write_parquet(eps.filter(pa.array(keep)),
                                                  self.path / EPISODES_FILE)
 
+    def read_evals(self) -> pa.Table:
+        """The evaluation table (empty for every run but a deep-RL one)."""
+        f = self.path / EVALS_FILE
+        return read_parquet(f) if f.exists() else EVAL_SCHEMA.empty_table()
+
+    def append_evals(self, rows: list[dict[str, Any]]) -> None:
+        """Rewrite evals.parquet with ``rows`` appended (nothing to do for none)."""
+        if not rows:
+            return
+        self.wait_checkpoint()
+        self.guard()
+        new = pa.Table.from_pylist(rows, schema=EVAL_SCHEMA)
+        table = pa.concat_tables([self.read_evals().cast(EVAL_SCHEMA), new])
+        self.evals_sha256 = write_parquet(table, self.path / EVALS_FILE)
+
+    def truncate_evals(self, steps_done: int | None) -> None:
+        """Drop the evaluations after ``steps_done`` training steps (a killed attempt's) and
+        any final one (a run being resumed has not finished: its final evaluation is redone);
+        None: remove the table (a run starting from its first step)."""
+        self.guard()
+        if steps_done is None:
+            (self.path / EVALS_FILE).unlink(missing_ok=True)
+            self.evals_sha256 = None
+            return
+        t = self.read_evals()
+        if not t.num_rows:
+            return
+        keep = (np.asarray(t.column("steps")) <= steps_done) & ~np.asarray(t.column("final"))
+        if not keep.all():
+            self.evals_sha256 = write_parquet(t.filter(pa.array(keep)), self.path / EVALS_FILE)
+
     def wipe(self) -> None:
         """Remove every log and checkpoint (a recompute); the record and .hydra/ stay."""
         self.guard()
         for name in (STEPS_DIR, CHECKPOINT, CHECKPOINT_TMP, CHECKPOINT_OLD, CHECKPOINT_SPARE):
             shutil.rmtree(self.path / name, ignore_errors=True)
-        for name in (STEPS_FILE, EPISODES_FILE):
+        for name in (STEPS_FILE, EPISODES_FILE, EVALS_FILE):
             (self.path / name).unlink(missing_ok=True)
-        self.steps_sha256, self.episodes_sha256 = {}, None
+        self.steps_sha256, self.episodes_sha256, self.evals_sha256 = {}, None, None
 
     def compact(self) -> None:
         """Join the per-episode step files into steps.parquet (steps/ is removed by the caller
@@ -208,9 +248,10 @@ class RunStore:
         tables = [read_parquet(f).cast(STEP_SCHEMA) for f in self.step_files()]
         table = pa.concat_tables(tables) if tables else STEP_SCHEMA.empty_table()
         self.record["steps_sha256"] = write_parquet(table, self.path / STEPS_FILE)
-        episodes = self.path / EPISODES_FILE
-        if episodes.exists():
-            self.record["episodes_sha256"] = hashlib.sha256(episodes.read_bytes()).hexdigest()
+        for key, name in (("episodes_sha256", EPISODES_FILE), ("evals_sha256", EVALS_FILE)):
+            f = self.path / name
+            if f.exists():
+                self.record[key] = hashlib.sha256(f.read_bytes()).hexdigest()
 
     def read_steps(self, columns: list[str] | None = None) -> pa.Table:
         """The step log: steps.parquet once compacted, else the per-episode files so far."""
@@ -248,6 +289,8 @@ class RunStore:
             str(e): h for e, h in sorted(self.steps_sha256.items()) if e <= done}}
         if self.episodes_sha256 is not None:
             logs["episodes_sha256"] = self.episodes_sha256
+        if self.evals_sha256 is not None:
+            logs["evals_sha256"] = self.evals_sha256
         # sizes and checksums of the other files: a check need not read the (large) arrays to
         # trust them, a file swapped in from another run is found, and so is a garbled log
         progress = {**progress, **logs, **manifest,
@@ -297,8 +340,11 @@ class RunStore:
                 os.fsync(fd)
             finally:
                 os.close(fd)
+        # progress.json makes tmp a finished checkpoint and the swap makes it the current one:
+        # both only while the run is ours (a background commit can outlive the lock)
+        self.guard()
         atomic_write_checked_json(tmp / PROGRESS_FILE, progress)
-        self.guard()  # the swap below replaces the current checkpoint: only while the run is ours
+        self.guard()
         old, cur, spare = (self.path / n for n in (CHECKPOINT_OLD, CHECKPOINT, CHECKPOINT_SPARE))
         shutil.rmtree(old, ignore_errors=True)
         if cur.exists():
@@ -367,6 +413,7 @@ class RunStore:
                              f"{way_out(self.record.get('run_id'))}") from exc
         self.steps_sha256 = {int(e): h for e, h in (progress.get("steps_sha256") or {}).items()}
         self.episodes_sha256 = progress.get("episodes_sha256")
+        self.evals_sha256 = progress.get("evals_sha256")
         return arrays, meta, progress
 
     def reset(self, identity: dict[str, Any]) -> None:

@@ -18,7 +18,7 @@ STATUSES = (RUNNING, COMPLETED, FAILED, INTERRUPTED)
 # The files of one run folder
 RECORD = "run.json"
 STEPS_DIR, STEPS_FILE, EPISODES_FILE = "steps", "steps.parquet", "episodes.parquet"
-EVALS_FILE = "evals.parquet"  # deep-RL runs: evaluations on held-out starts (soarbench.evaltable)
+EVALS_FILE = "evals.parquet"  # deep-RL runs: evaluations on held-out starts (EVAL_SCHEMA)
 CHECKPOINT = "checkpoint"
 CHECKPOINT_TMP, CHECKPOINT_OLD = ".checkpoint.tmp", ".checkpoint.old"
 CHECKPOINT_SPARE = ".checkpoint.spare"  # the checkpoint before last: the next one's files, reused
@@ -54,8 +54,24 @@ EPISODE_SCHEMA = _schema("episodes", [
     ("termination", pa.string()), ("n_obs", _I64), ("bv_size", _I64), ("start_x_m", _F64),
     ("start_y_m", _F64), ("start_alt_m", _F64), ("wall_s", _F64),
 ])
+# A deep-RL run's evaluations: the deterministic policy on held-out starts (episodes 1..n of trial
+# agent.sb3.eval_trial_seed, the same starts for every seed and algorithm, none trained on), every
+# agent.sb3.eval_every training steps and once after the last; one row per (evaluation, start).
+EVAL_SCHEMA = _schema("evals", [
+    ("run_id", pa.string()),
+    ("steps", _I64),  # training env steps taken when the policy was evaluated
+    ("episodes_done", _I64),  # training episodes finished by then
+    ("final", pa.bool_()),  # the evaluation after the last training step
+    ("eval_episode", _I32),  # the held-out start: episode k of trial eval_trial_seed
+    ("start_x_m", _F64), ("start_y_m", _F64), ("start_alt_m", _F64),
+    ("eval_steps", _I32),  # steps of the evaluation episode
+    ("total_reward", _F64), ("mean_energy_gain_per_step", _F64),
+    ("energy_gain_jpkg", _F64),  # specific energy at the end minus at the start
+    ("termination", pa.string()),
+])
 STEP_COLUMNS = tuple(STEP_SCHEMA.names)
 EPISODE_COLUMNS = tuple(EPISODE_SCHEMA.names)
+EVAL_COLUMNS = tuple(EVAL_SCHEMA.names)
 RUN_COLUMNS = ("run_id", "status", "alive", "agent", "seed", "experiment", "config_hash",
                "group_hash", "episodes_done", "episodes_total", "wall_s", "checkpoint_s", "path",
                "started_at", "finished_at", "heartbeat_at", "git_commit", "git_dirty", "error")
