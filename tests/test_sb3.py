@@ -360,3 +360,13 @@ def test_a_deep_rl_run_whose_lock_was_taken_over_writes_nothing_more(tmp_path, m
     now = {str(p.relative_to(run_dir)): p.read_bytes()
            for p in run_dir.rglob("*") if p.is_file() and p.name != st.LOCK_FILE}
     assert now == seen["files"] and st.read_json(run_dir / st.LOCK_FILE)["token"] == "other"
+
+
+@needs_rl
+@pytest.mark.slow  # the ppo_run fixture: a short PPO training
+def test_load_evals_reads_the_evaluation_tables_with_the_run_columns(ppo_run):
+    ev = pd.read_parquet(ppo_run / st.EVALS_FILE)
+    got = st.load_evals(ppo_run.parent, final=True)
+    assert len(got) == int(ev.final.sum()) == 6  # final_eval_starts of tiny()
+    assert set(got.agent) == {"ppo"} and set(got.seed) == {3} and set(got.status) == {"COMPLETED"}
+    assert st.load_evals(ppo_run.parent, agent="dqn").empty
