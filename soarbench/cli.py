@@ -211,7 +211,7 @@ def expand_jobs(overrides: list[str]) -> tuple[list[Job], list[str], list[str]]:
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
     from soarbench import store as st
-    from soarbench.config import CONF_DIR, register_configs
+    from soarbench.config import CONF_DIR, SEED_MAX, register_configs
 
     register_configs()
     try:
@@ -243,8 +243,9 @@ def expand_jobs(overrides: list[str]) -> tuple[list[Job], list[str], list[str]]:
         for rest, members in seeded.items():
             base = _checked(compose, [*hydra_ov, *rest])
             for _, _ov, seed in members:
-                if seed < 0:
-                    raise UsageError(f"seed={seed} is out of range: must be an integer >= 0")
+                if not 0 <= seed <= SEED_MAX:
+                    raise UsageError(f"seed={seed} is out of range: must be an integer in "
+                                     f"[0, {SEED_MAX}] (it is stored as a 64-bit integer)")
             hashes = st.seed_hashes(base, [seed for _, _, seed in members])
             for (num, ov, seed), h in zip(members, hashes, strict=True):
                 jobs.append(Job(num, list(ov), dataclasses.replace(base, seed=seed), h))
@@ -255,6 +256,9 @@ def expand_jobs(overrides: list[str]) -> tuple[list[Job], list[str], list[str]]:
             raise UsageError(f"jobs {seen[j.config_hash]} and {j.num} have the same config "
                              f"({' '.join(j.overrides)}): drop the repeated sweep value")
         seen[j.config_hash] = j.num
+    if not jobs:
+        raise UsageError("the overrides give no job (an empty sweep, e.g. range(3,0)); "
+                         "write a..b with a <= b or list the values")
     dirs = {str(Path(j.cfg.runs_dir).resolve()) for j in jobs}
     if len(dirs) > 1:
         raise UsageError("runs_dir cannot be swept: all jobs of one command share one database")
@@ -423,6 +427,19 @@ def _check_writable(path: Path, what: str) -> None:
             return
 
 
+def _check_out_file(out: Path | None) -> None:
+    """Bad input (UsageError) when ``out`` cannot be written as a file: checked before any
+    work, so a long search or table is never lost to a bad path at the end."""
+    if out is None:
+        return
+    if out.is_dir():
+        raise UsageError(f"--out {out}: is a folder; give a file name")
+    under = next((p for p in out.parents if p.exists()), None)
+    if under is not None and not under.is_dir():
+        raise UsageError(f"--out {out}: lies under the file {under}; give a file in a folder")
+    _check_writable(out.parent, "--out's folder")
+
+
 def _check_hydra_overrides(hydra_ov: list[str], runs_dir: Path) -> Path | None:
     """The user's hydra.sweep.dir (None if not given), refused outside runs_dir; a bad
     hydra.launcher.n_jobs refused."""
@@ -434,6 +451,10 @@ def _check_hydra_overrides(hydra_ov: list[str], runs_dir: Path) -> Path | None:
             if not _INT.match(value.strip()) or int(value) == 0:
                 raise UsageError(f"{o}: n_jobs takes a non-zero integer (-1: one job per core, "
                                  "n > 0: at most n at once)")
+        if key == "hydra.sweep.subdir":
+            raise UsageError(f"{o}: a job's folder is <sweep dir>/<job number>, which the run "
+                             "database relies on; leave hydra.sweep.subdir out (hydra.sweep.dir "
+                             "may be set, inside runs_dir)")
         if key == "hydra.sweep.dir":
             sweep_dir = Path(value).resolve()
             if runs_dir != sweep_dir and runs_dir not in sweep_dir.parents:
@@ -688,6 +709,11 @@ def report(
 
     try:
         _check_writable(out, "--out")
+        if runs_dir.is_dir():
+            root, dest = runs_dir.resolve(), out.resolve()
+            if dest == root or root in dest.parents:
+                raise UsageError(f"--out {out}: lies inside the run database {runs_dir}; give a "
+                                 "folder outside it (the report is not a run)")
     except UsageError as exc:
         _fail(str(exc))
     try:
@@ -719,6 +745,10 @@ def sweep_table(
         _fail(f"--episodes {episodes}: out of range; episodes are numbered from 1")
     if not runs_dir.is_dir():
         _fail(f"{runs_dir} is not a folder")
+    try:
+        _check_out_file(out)
+    except UsageError as exc:
+        _fail(str(exc))
     try:
         df = table_of(str(runs_dir), [k.strip() for k in by.split(",")], first, last)
     except KeyError as exc:
@@ -813,15 +843,10 @@ def fit_hypers(
     if n_starts < 1:
         _fail(f"--n-starts={n_starts} is out of range: must be an integer >= 1")
     sets, lines, kernel_forms = [], [], set()
+    if seed < 0:
+        _fail(f"--seed={seed} is out of range: must be an integer >= 0")
     try:
-        if out is not None:
-            if out.is_dir():
-                raise UsageError(f"--out {out}: is a folder; give a file name")
-            under = next((p for p in out.parents if p.exists()), None)
-            if under is not None and not under.is_dir():
-                raise UsageError(f"--out {out}: lies under the file {under}; give a file in a "
-                                 "folder")
-            _check_writable(out.parent, "--out's folder")
+        _check_out_file(out)
     except UsageError as exc:
         _fail(str(exc))
     for run_path in run_paths:
@@ -937,6 +962,10 @@ def tune(
     for flag, (lo, hi) in (("--seeds", (a, b)), ("--episodes", (first, last))):
         if lo > hi:
             _fail(f"{flag} {lo}..{hi}: empty range; a..b needs a <= b")
+    try:
+        _check_out_file(out)
+    except UsageError as exc:
+        _fail(str(exc))
     seed_list = list(range(a, b + 1))
     if len(seed_list) < 2 or a < 1000:
         _fail(f"--seeds {seeds}: need at least 2 tuning seeds, all 1000 or above (the report's "

@@ -69,9 +69,9 @@ class AirframeConfig:
     n_max: float = 2.0  # maximum positive load factor
     n_min: float = 0.0  # maximum negative load factor (0: no negative lift)
     cl_max: float = 1.2  # maximum lift coefficient
-    max_roll_rate_dps: float = 30.0  # maximum roll rate (deg/s)
-    max_bank_deg: float = 60.0  # platform maximum roll angle (never reached: env limit is 45)
-    max_climb_angle_deg: float = 50.0  # maximum air-relative climb angle
+    max_roll_rate_dps: float = 30.0  # maximum roll rate (deg/s): bounds env.roll_rate_cmd_dps
+    max_bank_deg: float = 60.0  # platform maximum roll angle: bounds env.bank_limit_deg (45)
+    max_climb_angle_deg: float = 50.0  # maximum climb angle: bounds env.gamma_limit_deg
     stall_speed_mps: float = 9.54  # stall speed (1-g stall at CL = 1.0)
     max_airspeed_mps: float = 36.6  # maximum allowable airspeed
 
@@ -91,9 +91,9 @@ class EnvConfig:
     rho_kgpm3: float = 1.225  # air density, constant (DECISION)
     g_mps2: float = 9.81  # gravity
     start_xy_min_m: float = 20.0  # start x, y drawn uniformly from [min, max] (DECISION)
-    start_xy_max_m: float = 280.0
+    start_xy_max_m: float = 280.0  # upper end of the start x, y range (DECISION)
     start_alt_min_m: float = 50.0  # start altitude drawn uniformly from [min, max] (DECISION)
-    start_alt_max_m: float = 250.0
+    start_alt_max_m: float = 250.0  # upper end of the start altitude range (DECISION)
     start_airspeed_mps: float = 15.0  # start airspeed, wings level, heading at centre (DECISION)
     stall_penalty_frac: float = 0.25  # r_stall = -frac * v_stall^2 / 2 (paper eq. 24)
     crash_penalty_mult: float = 2.0  # r_crash = -mult * E_max / m (paper eq. 25)
@@ -109,7 +109,7 @@ class GPConfig:
     # gp=fitted is the earlier protocol's. `soarbench fit-hypers` writes new sets there.
     name: str = "default"  # label of the hyperparameter set (and where it came from)
     # order: r_therm (m), psi_therm (rad), V_a (m/s), roll_cmd, pitch_cmd
-    length_scales: list[float] = field(default_factory=lambda: [25.0, 0.8, 3.0, 0.8, 0.8])
+    length_scales: list[float] = field(default_factory=lambda: [25.0, 0.8, 3.0, 0.8, 0.8])  # SE
     signal_var: float = 1.0e6  # sigma_f^2 in (J/kg)^2
     noise_var: float = 900.0  # sigma_n^2 in (J/kg)^2 (gp=tuned: 10 x its fit; see its comments)
     prior_mean: float = added_later(neutral=0.0)  # m0 in J/kg: the GP models y - m0 and Qbar
@@ -166,8 +166,8 @@ class AgentConfig:
     info_scale: float = added_later(neutral=1.0)  # multiplies the information weight w_e or w_t
     # (0: the zero-information twin, greedy on Qbar with the same look-ahead logged)
     params: dict[str, Any] = field(default_factory=dict)  # extra constants of reference policies
-    # the one action of agent.kind=constant, 0..8 = 3 * roll_index + pitch_index (None otherwise)
-    action: int | None = added_later(neutral=None)
+    action: int | None = added_later(neutral=None)  # agent.kind=constant's one action, 0..8
+    # (3 * roll_index + pitch_index; None for every other kind)
     sb3: SB3Config | None = added_later(neutral=None)  # agent.kind=ppo|dqn only
 
 
@@ -185,12 +185,12 @@ class RunConfig:
     """The root config of one job."""
 
     seed: int = 0  # trial seed: start states and every generator derive from it
-    agent: AgentConfig = field(default_factory=AgentConfig)
-    experiment: ExperimentConfig = field(default_factory=ExperimentConfig)
-    thermal: ThermalConfig = field(default_factory=ThermalConfig)
-    airframe: AirframeConfig = field(default_factory=AirframeConfig)
-    env: EnvConfig = field(default_factory=EnvConfig)
-    gp: GPConfig = field(default_factory=GPConfig)
+    agent: AgentConfig = field(default_factory=AgentConfig)  # the learner or policy (agent/)
+    experiment: ExperimentConfig = field(default_factory=ExperimentConfig)  # episodes, step cap
+    thermal: ThermalConfig = field(default_factory=ThermalConfig)  # the wind field (thermal/)
+    airframe: AirframeConfig = field(default_factory=AirframeConfig)  # the glider (airframe/)
+    env: EnvConfig = field(default_factory=EnvConfig)  # the task: box, step, starts, rewards
+    gp: GPConfig = field(default_factory=GPConfig)  # the value GP's hyperparameters (gp/)
     runs_dir: str = "runs"  # root of the run database
     force: bool = False  # recompute even a COMPLETED run (runtime flag: not in the config hash)
     blas_threads: int = 1  # BLAS threads inside the job (runtime: not in the config hash)
@@ -216,6 +216,7 @@ PERIODIC_FORMS = ("images", "wrapped")
 THERMAL_KINDS = ("toroidal", "none")
 N_GP_INPUTS = 5  # [r_therm, psi_therm, V_a, roll_cmd, pitch_cmd]
 MAX_STEPS_CAP = 1_000_000  # the step log preallocates one row per allowed step
+SEED_MAX = 2**63 - 1  # seeds are int64 in the logs and the report's tables
 
 
 class ConfigError(ValueError):
@@ -317,7 +318,8 @@ def validate(cfg: Any) -> RunConfig:
     checks that need the agents' code are :func:`soarbench.build.check`'s.
     """
     c = as_run_config(cfg)
-    _check(isinstance(c.seed, int) and c.seed >= 0, "seed", c.seed, "must be an integer >= 0")
+    _check(isinstance(c.seed, int) and 0 <= c.seed <= SEED_MAX, "seed", c.seed,
+           f"must be an integer in [0, {SEED_MAX}] (it is stored as a 64-bit integer)")
     _check(c.experiment.episodes >= 1, "experiment.episodes", c.experiment.episodes,
            "must be an integer >= 1")
     _check(1 <= c.experiment.max_steps <= MAX_STEPS_CAP, "experiment.max_steps",
@@ -404,6 +406,12 @@ def validate(cfg: Any) -> RunConfig:
                 "rho_kgpm3", "g_mps2", "start_airspeed_mps"):
         _positive(f"env.{key}", getattr(e, key))
     _check(e.substep_s <= e.dt_s, "env.substep_s", e.substep_s, "must not exceed env.dt_s")
+    # the task's commands and saturations within the platform's limits (the Appendix table)
+    for key, limit in (("roll_rate_cmd_dps", "max_roll_rate_dps"),
+                       ("bank_limit_deg", "max_bank_deg"),
+                       ("gamma_limit_deg", "max_climb_angle_deg")):
+        _check(getattr(e, key) <= getattr(f, limit), f"env.{key}", getattr(e, key),
+               f"must not exceed the platform's airframe.{limit}={getattr(f, limit)}")
     n_sub = e.dt_s / e.substep_s
     _check(abs(n_sub - round(n_sub)) < 1e-9, "env.substep_s", e.substep_s,
            f"must divide env.dt_s={e.dt_s} into a whole number of RK4 substeps")

@@ -294,6 +294,13 @@ class SoaringEnv(gym.Env):
         g = self.params.g_mps2
         e_before = float(specific_energy_jpkg(self.state, g))
         self.state = self.model.step(self.state[None, :], np.array([int(action)]))[0]
+        if not np.all(np.isfinite(self.state)):
+            # a config with absurd magnitudes (a 1e300 m/s thermal, say) would otherwise log
+            # NaN states and rewards as if they were a flight
+            raise FloatingPointError(
+                f"the glider's state is not finite after step {self.steps + 1} "
+                f"({self.state.tolist()}): the thermal, airframe or env values are out of any "
+                "physical range")
         self.steps += 1
         self._track_xy_m.append(self.state[:2].copy())
         e_after = float(specific_energy_jpkg(self.state, g))

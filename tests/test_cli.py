@@ -191,10 +191,11 @@ def test_report_is_wired_and_its_errors_exit_2(tmp_path, monkeypatch):
             raise report.ReportError("no runs to report")
 
     monkeypatch.setattr(report, "build_report", fake)
-    res = runner.invoke(app, ["report", str(tmp_path), "--out", str(tmp_path / "o"),
-                              "--skip-bad"])
-    assert res.exit_code == 0 and calls[-1] == (str(tmp_path), str(tmp_path / "o"), "t", True)
-    res = runner.invoke(app, ["report", str(tmp_path), "--ci", "bootstrap"])
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    res = runner.invoke(app, ["report", str(runs), "--out", str(tmp_path / "o"), "--skip-bad"])
+    assert res.exit_code == 0 and calls[-1] == (str(runs), str(tmp_path / "o"), "t", True)
+    res = runner.invoke(app, ["report", str(runs), "--ci", "bootstrap"])
     assert res.exit_code == 2 and "no runs to report" in res.output
     res = runner.invoke(app, ["report", "--ci", "nonsense"])
     assert res.exit_code == 2
@@ -219,8 +220,11 @@ def _one_error_line(res) -> str:
       "1.0,0.15,0.25,0.35,0.45,0.55,0.65,0.75,0.85,0.95,0.05,0.01,0.02,0.03,0.04,0.06,0.07,"
       "0.08,0.09,0.11,0.12,0.13,0.14,0.16,0.17,0.18,0.19,0.21,0.22,0.23,0.24,0.26,0.27,0.28,"
       "0.29,0.31,0.32,0.33,0.34,0.36,0.37,0.38"], ["10200 jobs", "at most 10000"]),
-    (["seed=-1"], ["seed=-1", ">= 0"]),
+    (["seed=-1"], ["seed=-1", "[0, 9223372036854775807]"]),
+    (["seed=99999999999999999999"], ["seed=99999999999999999999", "64-bit"]),
     (["runs_dir=a,b", "agent=random"], ["runs_dir"]),
+    (["agent=random", "seed=range(3,0)"], ["no job", "range(3,0)"]),
+    (["agent=random", "hydra.sweep.subdir=../../escape"], ["hydra.sweep.subdir", "job number"]),
 ])
 def test_more_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, words):
     res = runner.invoke(app, ["train", "experiment=quick", f"runs_dir={tmp_path / 'runs'}",
@@ -323,3 +327,28 @@ def test_runs_says_which_filter_matched_nothing(tmp_path):
                                f"runs_dir={runs}"]).exit_code == 0
     res = runner.invoke(app, ["runs", str(runs), "--agent", "nope"])
     assert res.exit_code == 0 and f"no runs under {runs} match --agent nope" in res.output
+
+
+def test_output_paths_are_checked_before_any_work(tmp_path):
+    """A bad --out is one line before the search or table is computed (tune used to run the
+    whole search, then fail writing its log); the report is never written into the database."""
+    f = tmp_path / "afile.txt"
+    f.write_text("x")
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    bad = str(f / "x.md")
+    res = runner.invoke(app, ["sweep-table", str(runs), "--out", bad])
+    assert "lies under the file" in _one_error_line(res)
+    res = runner.invoke(app, ["tune", "agent=random", "experiment=quick", f"runs_dir={runs}",
+                              "--coord", "agent.alpha=0.1,0.2", "--seeds", "1000..1001",
+                              "--episodes", "1..2", "--out", bad])
+    assert "lies under the file" in _one_error_line(res)
+    assert list(runs.iterdir()) == []  # no trial was run
+    res = runner.invoke(app, ["fit-hypers", str(runs), "--seed", "-1"])
+    assert "--seed=-1" in _one_error_line(res)
+    for out in (runs, runs / "sub"):
+        res = runner.invoke(app, ["report", str(runs), "--out", str(out)])
+        assert "inside the run database" in _one_error_line(res)
+    assert list(runs.iterdir()) == []
+    res = runner.invoke(app, ["report", str(f)])
+    assert "is a file, not a folder" in _one_error_line(res)

@@ -157,6 +157,10 @@ def test_unknown_keys_and_wrong_types_fail_at_composition(compose_cfg, override)
     ("airframe.stall_speed_mps=40", "airframe.stall_speed_mps"),
     ("env.start_airspeed_mps=5", "env.start_airspeed_mps"),  # below the stall speed
     ("env.start_airspeed_mps=40", "env.start_airspeed_mps"),  # above the maximum airspeed
+    ("seed=9223372036854775808", "seed"),  # 2^63: beyond the logs' int64
+    ("env.roll_rate_cmd_dps=100", "env.roll_rate_cmd_dps"),  # beyond the platform's 30 deg/s
+    ("env.bank_limit_deg=80", "env.bank_limit_deg"),  # beyond its 60 deg
+    ("env.gamma_limit_deg=60", "env.gamma_limit_deg"),  # beyond its 50 deg climb angle
 ])
 def test_range_checks_name_the_key_and_what_is_allowed(compose_cfg, override, key):
     cfg = compose_cfg(override)

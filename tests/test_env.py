@@ -302,3 +302,13 @@ def test_import_soarbench_registers_the_id_and_loads_the_physics_lazily():
             "assert 'soarbench.env' in sys.modules and obs.shape == (3,)\n")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
+
+
+def test_a_state_that_is_no_longer_finite_stops_the_episode_with_one_line():
+    """A 1e300 m/s thermal core (a magnitude no range check bounds) used to give a COMPLETED run
+    of NaN states and rewards; the env now raises at the first non-finite state."""
+    env = SoaringEnv(thermal=ToroidalThermal(w_core_mps=1e300))
+    env.reset(seed=0)
+    with pytest.raises(FloatingPointError, match="not finite after step 1"):
+        for _ in range(5):
+            env.step(4)

@@ -158,7 +158,8 @@ def load_runset(runs_dir: str | Path, skip_bad: bool = False,
     the store's checked loader) are left out, each named in the notes."""
     runs_dir = Path(runs_dir)
     if not runs_dir.is_dir():
-        raise ReportError(f"runs directory {runs_dir} does not exist")
+        what = "is a file, not a folder" if runs_dir.exists() else "does not exist"
+        raise ReportError(f"runs directory {runs_dir} {what}")
     notes: list[str] = []
     records = store.load_runs(str(runs_dir))
     if records.empty:
