@@ -220,6 +220,11 @@ def expand_jobs(overrides: list[str]) -> tuple[list[Job], list[str], list[str]]:
         raise UsageError(explain(exc)) from exc
     hydra_ov = [str(o.input_line) for o in parsed if o.is_hydra_override()]
     task = [o for o in parsed if not o.is_hydra_override()]
+    globbed = [str(o.input_line) for o in task if o.value_type is not None
+               and o.value_type.name == "GLOB_CHOICE_SWEEP"]
+    if globbed:
+        raise UsageError(f"{globbed[0]}: glob() sweeps are not supported here; list the values "
+                         "(key=a,b) or give a range (key=a..b)")
     try:
         batches = BasicSweeper.split_arguments(task, None)[0] if task else [[]]
     except Exception as exc:  # noqa: BLE001
@@ -745,12 +750,19 @@ def sweep_table(
         _fail(f"--episodes {episodes}: out of range; episodes are numbered from 1")
     if not runs_dir.is_dir():
         _fail(f"{runs_dir} is not a folder")
+    keys = [k.strip() for k in by.split(",")]
+    if not all(keys):
+        _fail(f"--by {by!r}: an empty key; give comma-separated config keys")
     try:
         _check_out_file(out)
     except UsageError as exc:
         _fail(str(exc))
+    from soarbench import store as st
+
+    if st.load_runs(str(runs_dir), status=st.COMPLETED).empty:
+        _fail(f"no COMPLETED run under {runs_dir}")
     try:
-        df = table_of(str(runs_dir), [k.strip() for k in by.split(",")], first, last)
+        df = table_of(str(runs_dir), keys, first, last)
     except KeyError as exc:
         _fail(str(exc.args[0]))
     if df.empty:
@@ -905,6 +917,15 @@ def parse_coordinate(spec: str) -> list[list[str]]:
         options = [[f"{key.strip()}={v.strip()}"] for v in values.split(",")]
     if not options or any(not o or any("=" not in ov for ov in o) for o in options):
         raise UsageError(f"--coord {spec!r}: every option needs key=value overrides")
+    for o in options:
+        for ov in o:
+            key = ov.split("=", 1)[0].lstrip("+~")
+            if key in ("seed", "runs_dir", "force", "blas_threads") or key.startswith("hydra"):
+                raise UsageError(f"--coord {spec!r}: {key} is not a setting of the learner "
+                                 "(seeds come from --seeds; how to run is not tuned)")
+    seen = [tuple(sorted(o)) for o in options]
+    if len(set(seen)) < len(seen):
+        raise UsageError(f"--coord {spec!r}: an option is listed twice")
     return options
 
 
@@ -971,6 +992,9 @@ def tune(
         _fail(f"--seeds {seeds}: need at least 2 tuning seeds, all 1000 or above (the report's "
               "seeds are below 1000)")
     args = expand_ranges(list(ctx.args))
+    if any(ov.split("=", 1)[0].lstrip("+~") == "seed" for ov in args):
+        _fail("tune takes its seeds from --seeds (tuning seeds 1000 and up); drop seed= from "
+              "the overrides")
     hydra_ov = [ov for ov in args if ov.startswith("hydra")]
     current = [ov for ov in args if not ov.startswith("hydra") and not ov.startswith("seed=")]
     try:

@@ -225,6 +225,7 @@ def _one_error_line(res) -> str:
     (["runs_dir=a,b", "agent=random"], ["runs_dir"]),
     (["agent=random", "seed=range(3,0)"], ["no job", "range(3,0)"]),
     (["agent=random", "hydra.sweep.subdir=../../escape"], ["hydra.sweep.subdir", "job number"]),
+    (["agent=glob(egp*)"], ["glob() sweeps are not supported", "key=a,b"]),
 ])
 def test_more_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, words):
     res = runner.invoke(app, ["train", "experiment=quick", f"runs_dir={tmp_path / 'runs'}",
@@ -352,3 +353,26 @@ def test_output_paths_are_checked_before_any_work(tmp_path):
     assert list(runs.iterdir()) == []
     res = runner.invoke(app, ["report", str(f)])
     assert "is a file, not a folder" in _one_error_line(res)
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--coord", "seed=1,2"], ["seed is not a setting of the learner"]),
+    (["--coord", "runs_dir=a,b"], ["runs_dir is not a setting"]),
+    (["--coord", "agent.alpha=0.5,0.5"], ["listed twice"]),
+    (["seed=3", "--coord", "agent.alpha=0.4,0.5"], ["drop seed="]),
+])
+def test_tune_refuses_coordinates_that_are_not_the_learners(tmp_path, args, words):
+    runs = tmp_path / "runs"
+    res = runner.invoke(app, ["tune", "agent=epsilon_greedy", "experiment=quick",
+                              f"runs_dir={runs}", "--seeds", "1000..1001", "--episodes", "1..2",
+                              *args])
+    line = _one_error_line(res)
+    assert all(w in line for w in words), line
+    assert not runs.exists()
+
+
+def test_sweep_table_of_a_folder_without_runs_says_so(tmp_path):
+    assert "no COMPLETED run under" in _one_error_line(
+        runner.invoke(app, ["sweep-table", str(tmp_path)]))
+    assert "an empty key" in _one_error_line(
+        runner.invoke(app, ["sweep-table", str(tmp_path), "--by", "agent.alpha,"]))
