@@ -233,9 +233,13 @@ def load_agent(run_path: str | Path):
     from soarbench.store import RunStore, load_config
 
     cfg = load_config(run_path)
-    ckpt = RunStore(run_path).load_checkpoint()
+    store = RunStore(run_path)
+    ckpt = store.load_checkpoint()
     if ckpt is None:
-        raise FileNotFoundError(f"{run_path} has no checkpoint yet (no finished episode)")
+        done = store.record.get("episodes_done") or 0
+        why = (f"its checkpoint/ is missing, though {done} episode(s) are done" if done
+               else "no checkpoint yet (no finished episode)")
+        raise FileNotFoundError(f"{run_path}: {why}")
     agent = make_agent(cfg, make_env(cfg).unwrapped.lookahead_model())
     arrays, meta, _ = ckpt
     restore_agent(agent, arrays, meta, run_path)

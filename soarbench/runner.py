@@ -307,9 +307,6 @@ def _run_locked(c: RunConfig, run_dir: Path, lock: st.RunLock, overrides: list[s
                     run_episodes(c, run_id, env, agent, store, done + 1, progress)
             store.compact()
         store.finish(st.COMPLETED)
-        shutil.rmtree(run_dir / st.STEPS_DIR, ignore_errors=True)
-        store.drop_spare()
-        return st.COMPLETED
     except st.LockLost:
         raise  # the new holder's record and logs are not this process's to mark
     except (KeyboardInterrupt, Interrupted):
@@ -318,6 +315,11 @@ def _run_locked(c: RunConfig, run_dir: Path, lock: st.RunLock, overrides: list[s
     except BaseException:
         _finish_if_ours(store, st.FAILED)
         raise
+    # COMPLETED is on disk: a Ctrl-C or SIGTERM from here on (deleting a spare checkpoint of
+    # hundreds of MB takes a while) leaves leftovers that verify removes, never another status
+    shutil.rmtree(run_dir / st.STEPS_DIR, ignore_errors=True)
+    store.drop_spare()
+    return st.COMPLETED
 
 
 def _finish_if_ours(store: st.RunStore, status: str) -> None:

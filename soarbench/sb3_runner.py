@@ -79,7 +79,7 @@ class LoggedEnv(gym.Wrapper):
         self.next_episode = 1
         self.episodes_done = 0  # training episodes finished
         self.steps_total = 0  # training transitions so far
-        self.bv_size = 0  # set by the loop: the replay buffer's fill (DQN)
+        self.bv_size: int | None = 0  # set by the loop: the replay buffer's fill (DQN)
         self.finished: list[tuple[pa.Table, dict[str, Any]]] = []
         self.steplog: StepLog | None = None
         self.start_state = np.zeros(7)
@@ -113,6 +113,7 @@ class LoggedEnv(gym.Wrapper):
         meta: dict[str, Any] = {"next_episode": self.next_episode,
                                 "episodes_done": self.episodes_done,
                                 "steps_total": self.steps_total,
+                                "bv_size": self.bv_size,
                                 "env": self.soaring.episode_state(), "steplog": None}
         if self.steplog is not None:
             a, m = self.steplog.state_dict()
@@ -124,6 +125,9 @@ class LoggedEnv(gym.Wrapper):
         self.next_episode = int(meta["next_episode"])
         self.episodes_done = int(meta["episodes_done"])
         self.steps_total = int(meta["steps_total"])
+        # the loop's last reading of the replay fill (an episode ending on the first step after
+        # a resume logs it); None in a checkpoint from before it was kept: train sets it then
+        self.bv_size = meta.get("bv_size")
         self.soaring.set_episode_state(meta["env"])
         self.start_state = np.asarray(arrays["start_state"], dtype=np.float64).copy()
         if meta["steplog"] is not None:
@@ -396,6 +400,8 @@ def train(cfg: RunConfig, run_id: str, store: st.RunStore, ckpt, label: str) -> 
         _set_normalizer_state(normalizer, arrays, meta["normalizer"])
         _set_replay_state(model, arrays, meta["replay"])
         logged.load_state_dict(arrays, meta["env"])
+        if logged.bv_size is None:  # an older checkpoint: the fill after its last stored step
+            logged.bv_size = replay_fill(model)
         _set_generator_state(model, arrays, meta["rng"])  # last: loading reseeds
         log.info("%s: resuming at step %d of %d", label, steps_done, b.total_steps)
     store.write_record(episodes_total=int(ckpt[2]["episodes_done"]) if ckpt else 0,

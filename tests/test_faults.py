@@ -428,3 +428,16 @@ def test_a_garbled_array_of_a_run_to_resume_is_refused_in_the_plan(templates, tm
     assert res.exit_code == 2 and len(lines) == 1, res.output
     assert lines[0].startswith("error: ") and str(npz) in lines[0] and "--force-run" in lines[0]
     assert _snapshot(runs) == before
+
+
+def test_a_completed_run_without_its_checkpoint_is_not_whole(templates, tmp_path):
+    """A COMPLETED run keeps its last checkpoint (the trained agent); one deleted used to pass
+    every check, and load_agent then said the run had no finished episode."""
+    run = tmp_path / "run"
+    shutil.copytree(templates["done", 0], run)
+    assert build.load_agent(run) is not None
+    shutil.rmtree(run / st.CHECKPOINT)
+    found = st.check_run(run)
+    assert any("checkpoint: missing" in p for p in found.problems), found.problems
+    with pytest.raises(FileNotFoundError, match="checkpoint/ is missing, though 3 episode"):
+        build.load_agent(run)

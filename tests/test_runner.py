@@ -423,3 +423,39 @@ def test_ctrl_c_after_the_lock_was_taken_over_still_ends_the_process_as_ctrl_c(t
     now = {str(p.relative_to(run_dir)): p.read_bytes()
            for p in run_dir.rglob("*") if p.is_file() and p.name != st.LOCK_FILE}
     assert now == seen["files"] and st.read_json(run_dir / st.RECORD)["status"] == st.RUNNING
+
+
+@pytest.mark.parametrize("during", ["steps_cleanup", "spare_cleanup"])
+def test_ctrl_c_after_completed_is_written_leaves_the_run_completed(tmp_path, monkeypatch,
+                                                                    during):
+    """A Ctrl-C or SIGTERM landing once COMPLETED is on disk, while steps/ or the spare
+    checkpoint is being deleted, used to rewrite the record INTERRUPTED with step files gone (a
+    BROKEN run that train refused); now the run stays COMPLETED and whole, the leftovers are
+    verify's, and the interrupt still ends the process."""
+    run_dir = tmp_path / "run"
+    cfg = compose("agent=epsilon_greedy", "seed=2", f"runs_dir={tmp_path}",
+                  "experiment.episodes=3", "experiment.max_steps=10")
+    if during == "steps_cleanup":
+        real_rmtree = rn.shutil.rmtree
+
+        def rmtree_interrupted(path, *args, **kwargs):
+            if Path(path).name != st.STEPS_DIR:
+                return real_rmtree(path, *args, **kwargs)
+            next(iter(sorted(Path(path).glob("*.parquet")))).unlink()  # one step file, then ^C
+            raise KeyboardInterrupt
+
+        monkeypatch.setattr(rn.shutil, "rmtree", rmtree_interrupted)
+    else:
+        def drop_spare_interrupted(self):
+            raise KeyboardInterrupt
+
+        monkeypatch.setattr(st.RunStore, "drop_spare", drop_spare_interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        rn.run(cfg, run_dir)
+    monkeypatch.undo()
+    assert st.read_json(run_dir / st.RECORD)["status"] == st.COMPLETED
+    state = st.check_run(run_dir, deep=True)
+    assert not state.broken, state.reason()
+    assert rn.run(cfg, run_dir) == st.COMPLETED  # a rerun skips it, nothing recomputed
+    assert len(pd.read_parquet(run_dir / st.STEPS_FILE)) == sum(
+        pd.read_parquet(run_dir / st.EPISODES_FILE).steps)

@@ -370,3 +370,23 @@ def test_load_evals_reads_the_evaluation_tables_with_the_run_columns(ppo_run):
     assert len(got) == int(ev.final.sum()) == 6  # final_eval_starts of tiny()
     assert set(got.agent) == {"ppo"} and set(got.seed) == {3} and set(got.status) == {"COMPLETED"}
     assert st.load_evals(ppo_run.parent, agent="dqn").empty
+
+
+@needs_rl  # build.check of agent=dqn asks for the extra
+def test_the_replay_fill_logged_by_an_episode_survives_a_resume():
+    """An episode that ends on the first step after a resume logs the loop's last reading of
+    the replay fill (DQN); the env wrapper's checkpoint keeps it (it was 0 after a resume)."""
+    from soarbench.sb3_runner import LoggedEnv
+
+    cfg = build.check(compose_cfg(*tiny("dqn")))
+    a = LoggedEnv(build.make_env(cfg), "r", 0, cfg.experiment.max_steps)
+    a.reset()
+    a.step(4)
+    a.bv_size = 999
+    arrays, meta = a.state_dict()
+    b = LoggedEnv(build.make_env(cfg), "r", 0, cfg.experiment.max_steps)
+    b.load_state_dict(arrays, meta)
+    assert b.bv_size == 999
+    del meta["bv_size"]  # a checkpoint from before the key: left for train to read off the buffer
+    b.load_state_dict(arrays, meta)
+    assert b.bv_size is None
