@@ -15,6 +15,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from soarbench import store as st
+from soarbench.store.lock import TAKEOVER_STALE_S
 from soarbench.config import RunConfig
 
 # Typed out from docs/design.md section 4, not imported: the contract, independently of the code.
@@ -393,6 +394,24 @@ def test_one_writer_per_run_and_the_liveness_rules_free_a_dead_holders_lock(tmp_
     monkeypatch.delenv("SLURM_JOB_ID")
     _other_process_lock(tmp_path, host="elsewhere")  # a fresh foreign heartbeat: trusted
     assert not st.RunLock(tmp_path).acquire()
+
+
+def test_a_takeover_guard_left_by_a_killed_takeover_blocks_no_later_attempt(tmp_path):
+    """A takeover killed half-way leaves ``.run.lock.takeover``; one in progress holds it for
+    milliseconds. A fresh guard is respected; an old one used to cost the next attempt too
+    (removed, then False): now that attempt takes the dead holder's lock."""
+    dead = int(subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                              capture_output=True, text=True).stdout)
+    _other_process_lock(tmp_path, pid=dead)
+    guard = tmp_path / f".{st.LOCK_FILE}.takeover"
+    guard.touch()
+    assert not st.RunLock(tmp_path).acquire()  # another takeover is under way: left to it
+    old = time.time() - TAKEOVER_STALE_S - 1
+    os.utime(guard, (old, old))
+    c = st.RunLock(tmp_path)
+    assert c.acquire() and st.read_json(tmp_path / st.LOCK_FILE)["token"] == c.token
+    assert not guard.exists()
+    c.release()
 
 
 def test_a_refreshed_lock_stays_and_a_taken_over_one_is_not_released_by_its_old_holder(

@@ -27,6 +27,7 @@ from soarbench.store.liveness import STALE_S, holder_alive, scheduler_job_id
 from soarbench.store.schemas import LOCK_FILE
 
 _HELD: set[str] = set()  # tokens of the locks this process holds
+TAKEOVER_STALE_S = 10.0  # a takeover guard older than this was left by a killed takeover
 
 
 class LockLost(RuntimeError):
@@ -80,7 +81,7 @@ class RunLock:
         self.held = True
         _HELD.add(self.token)
 
-    def _take_over(self) -> bool:
+    def _take_over(self, retried: bool = False) -> bool:
         seen = self.holder()
         if seen is None:
             # being written by its creator this instant, or torn: judge it by its age
@@ -95,11 +96,16 @@ class RunLock:
         try:
             fd = os.open(guard, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
         except FileExistsError:
-            try:  # a takeover killed half-way leaves its guard: old ones do not count
-                if time.time() - guard.stat().st_mtime > STALE_S:
-                    guard.unlink(missing_ok=True)
+            # a takeover lasts milliseconds: a guard older than TAKEOVER_STALE_S was left by one
+            # killed half-way; it is removed and this takeover goes on (once), instead of
+            # leaving the run blocked for one more attempt
+            try:
+                stale = time.time() - guard.stat().st_mtime > TAKEOVER_STALE_S
             except FileNotFoundError:
-                pass
+                stale = True  # the other takeover has just ended: look at the lock again
+            if stale and not retried:
+                guard.unlink(missing_ok=True)
+                return self._take_over(retried=True)
             return False
         os.close(fd)
         try:
