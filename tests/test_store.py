@@ -15,8 +15,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from soarbench import store as st
-from soarbench.store.lock import TAKEOVER_STALE_S
 from soarbench.config import RunConfig
+from soarbench.store.lock import TAKEOVER_STALE_S
 
 # Typed out from docs/design.md section 4, not imported: the contract, independently of the code.
 DESIGN_STEP_COLUMNS = (
