@@ -285,7 +285,7 @@ def _run_locked(c: RunConfig, run_dir: Path, lock: st.RunLock, overrides: list[s
     (run_dir / st.STEPS_FILE).unlink(missing_ok=True)  # rebuilt from steps/ at the end
     store.truncate(done)
     store.start(c, h, g, overrides, done)
-    if done:
+    if done and c.agent.kind not in SB3_KINDS:  # a deep-RL run counts steps (sb3_runner says)
         log.info("%s: resuming after episode %d of %d", label, done, c.experiment.episodes)
 
     def beat() -> None:
