@@ -16,7 +16,6 @@ import pytest
 
 from soarbench import store as st
 from soarbench.config import RunConfig
-from soarbench.store.lock import TAKEOVER_STALE_S
 
 # Typed out from docs/design.md section 4, not imported: the contract, independently of the code.
 DESIGN_STEP_COLUMNS = (
@@ -397,21 +396,25 @@ def test_one_writer_per_run_and_the_liveness_rules_free_a_dead_holders_lock(tmp_
 
 
 def test_a_takeover_guard_left_by_a_killed_takeover_blocks_no_later_attempt(tmp_path):
-    """A takeover killed half-way leaves ``.run.lock.takeover``; one in progress holds it for
-    milliseconds. A fresh guard is respected; an old one used to cost the next attempt too
-    (removed, then False): now that attempt takes the dead holder's lock."""
+    """The takeover holds an flock on ``.run.lock.takeover``: while another holds it (a takeover
+    this instant) the lock is left alone; the file a killed takeover leaves behind, with no
+    flock on it, blocks nothing (it used to block the run for 60 s and one more attempt)."""
+    import fcntl
+
     dead = int(subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
                               capture_output=True, text=True).stdout)
     _other_process_lock(tmp_path, pid=dead)
     guard = tmp_path / f".{st.LOCK_FILE}.takeover"
-    guard.touch()
-    assert not st.RunLock(tmp_path).acquire()  # another takeover is under way: left to it
-    old = time.time() - TAKEOVER_STALE_S - 1
-    os.utime(guard, (old, old))
+    with open(guard, "w") as held:  # another takeover under way (a second open file: flock's
+        fcntl.flock(held, fcntl.LOCK_EX)  # locks conflict even within one process)
+        assert not st.RunLock(tmp_path).acquire()
+    assert guard.exists()  # as a killed takeover leaves it: the file, no flock
     c = st.RunLock(tmp_path)
     assert c.acquire() and st.read_json(tmp_path / st.LOCK_FILE)["token"] == c.token
-    assert not guard.exists()
     c.release()
+    from soarbench.store.check import leftover_files
+
+    assert guard not in leftover_files(tmp_path, None)  # part of the lock, not a leftover
 
 
 def test_a_refreshed_lock_stays_and_a_taken_over_one_is_not_released_by_its_old_holder(

@@ -61,7 +61,6 @@ from soarbench.store.schemas import (
     EPISODE_COLUMNS,
     EPISODES_FILE,
     EVALS_FILE,
-    LOCK_FILE,
     META_FILE,
     PROGRESS_FILE,
     RECORD,
@@ -158,9 +157,6 @@ def leftover_files(run_dir: Path, record: dict[str, Any] | None) -> list[Path]:
     if (record or {}).get("status") == COMPLETED:
         # compacted into steps.parquet already; the spare is for the next checkpoint
         out += [p for p in (run_dir / STEPS_DIR, run_dir / CHECKPOINT_SPARE) if p.is_dir()]
-    takeover = run_dir / f".{LOCK_FILE}.takeover"
-    if takeover.exists():
-        out.append(takeover)
     dirs = {p for p in out if p.is_dir()}  # a file inside a listed folder goes with it
     return sorted({p for p in out if not any(d in p.parents for d in dirs)})
 

@@ -3,17 +3,20 @@
 ``run.lock`` is created with ``O_CREAT | O_EXCL`` (exactly one process succeeds) and holds the
 holder's host, pid, scheduler job id and heartbeat, refreshed with the record's. A lock whose
 holder is dead by the liveness rules (heartbeat older than ``STALE_S``, process gone on this host,
-an earlier attempt of this SLURM job) is taken over; the takeover itself is guarded by a second
-exclusive file, ``.run.lock.takeover``, so two processes finding one stale lock cannot both take
-it. A process that finds a live lock leaves the run alone ("running elsewhere"). A holder that
-was only paused (SIGSTOP, a frozen node) and wakes after its lock was taken over finds out at its
-next write: the run's store calls ``ensure_held`` before each one, and it stops with
+an earlier attempt of this SLURM job) is taken over; the takeover itself holds an exclusive
+``flock`` on a second file, ``.run.lock.takeover``, so two processes finding one stale lock cannot
+both take it, and a takeover killed half-way blocks none after it (the kernel drops its flock; the
+empty file stays, part of the lock like run.lock). A process that finds a live lock leaves the
+run alone ("running elsewhere"). A holder that was only paused (SIGSTOP, a frozen node) and wakes
+after its lock was taken over finds out at its next write: the run's store calls ``ensure_held``
+before each one, and it stops with
 :class:`LockLost` instead of overwriting the new holder's files (one write already under way at
 the pause can still land: the check narrows the window to it, it does not fence the file system).
 """
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import socket
@@ -27,7 +30,6 @@ from soarbench.store.liveness import STALE_S, holder_alive, scheduler_job_id
 from soarbench.store.schemas import LOCK_FILE
 
 _HELD: set[str] = set()  # tokens of the locks this process holds
-TAKEOVER_STALE_S = 10.0  # a takeover guard older than this was left by a killed takeover
 
 
 class LockLost(RuntimeError):
@@ -81,7 +83,7 @@ class RunLock:
         self.held = True
         _HELD.add(self.token)
 
-    def _take_over(self, retried: bool = False) -> bool:
+    def _take_over(self) -> bool:
         seen = self.holder()
         if seen is None:
             # being written by its creator this instant, or torn: judge it by its age
@@ -93,29 +95,21 @@ class RunLock:
         elif lock_alive(seen):
             return False
         guard = self.file.with_name(f".{LOCK_FILE}.takeover")
+        fd = os.open(guard, os.O_CREAT | os.O_WRONLY, 0o644)
         try:
-            fd = os.open(guard, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-        except FileExistsError:
-            # a takeover lasts milliseconds: a guard older than TAKEOVER_STALE_S was left by one
-            # killed half-way; it is removed and this takeover goes on (once), instead of
-            # leaving the run blocked for one more attempt
+            # an flock, not a file's existence: the kernel drops it when its holder dies, so a
+            # takeover killed half-way leaves nothing that blocks the next one (the file stays)
             try:
-                stale = time.time() - guard.stat().st_mtime > TAKEOVER_STALE_S
-            except FileNotFoundError:
-                stale = True  # the other takeover has just ended: look at the lock again
-            if stale and not retried:
-                guard.unlink(missing_ok=True)
-                return self._take_over(retried=True)
-            return False
-        os.close(fd)
-        try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                return False  # another process is taking it over this instant
             if self.holder() != seen:  # someone else took it meanwhile
                 return False
             atomic_write_json(self.file, self._content())
             self._mark_held()
             return True
         finally:
-            guard.unlink(missing_ok=True)
+            os.close(fd)  # releases the flock
 
     def ensure_held(self) -> None:
         """Raise :class:`LockLost` unless the lock file still names this lock (a write guard:
