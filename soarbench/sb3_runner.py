@@ -389,7 +389,8 @@ def train(cfg: RunConfig, run_id: str, store: st.RunStore, ckpt, label: str) -> 
         model = algo("MlpPolicy", venv, seed=cfg.seed, device="cpu", verbose=0,
                      **dict(b.hyperparams))
     else:
-        store.truncate_evals(steps_done)
+        if steps_done < b.total_steps:  # the final checkpoint keeps its final evaluation
+            store.truncate_evals(steps_done)
         arrays, meta, _ = ckpt
         if meta.get("kind") != a.kind:
             raise st.CheckpointError(f"{store.path}: checkpoint of kind {meta.get('kind')!r}, "
@@ -400,8 +401,11 @@ def train(cfg: RunConfig, run_id: str, store: st.RunStore, ckpt, label: str) -> 
         _set_normalizer_state(normalizer, arrays, meta["normalizer"])
         _set_replay_state(model, arrays, meta["replay"])
         logged.load_state_dict(arrays, meta["env"])
-        if logged.bv_size is None:  # an older checkpoint: the fill after its last stored step
-            logged.bv_size = replay_fill(model)
+        if logged.bv_size is None:  # an older checkpoint: read the fill off the buffer, less
+            # the step stored after the loop's last reading (SB3 stores after the callback)
+            buf = getattr(model, "replay_buffer", None)
+            logged.bv_size = replay_fill(model) - int(buf is not None and not buf.full
+                                                      and buf.pos > 0)
         _set_generator_state(model, arrays, meta["rng"])  # last: loading reseeds
         log.info("%s: resuming at step %d of %d", label, steps_done, b.total_steps)
     store.write_record(episodes_total=int(ckpt[2]["episodes_done"]) if ckpt else 0,
@@ -413,5 +417,7 @@ def train(cfg: RunConfig, run_id: str, store: st.RunStore, ckpt, label: str) -> 
     if remaining > 0:
         model.learn(total_timesteps=remaining, callback=_callback(loop),
                     reset_num_timesteps=ckpt is None)
+    if ckpt is not None and steps_done >= b.total_steps:
+        return  # killed after its final checkpoint (evaluated, committed): only the ending is left
     loop.evaluate(int(model.num_timesteps), final=True)
     loop.checkpoint()  # the trained model stays in the run folder (checkpoint/)

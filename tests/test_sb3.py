@@ -27,6 +27,7 @@ from hydra import compose, initialize_config_dir
 
 from soarbench import build
 from soarbench import runner as rn
+from soarbench import sb3_runner
 from soarbench import store as st
 from soarbench.config import CONF_DIR, ConfigError, hashed_dict, register_configs
 
@@ -390,3 +391,33 @@ def test_the_replay_fill_logged_by_an_episode_survives_a_resume():
     del meta["bv_size"]  # a checkpoint from before the key: left for train to read off the buffer
     b.load_state_dict(arrays, meta)
     assert b.bv_size is None
+
+
+@needs_rl
+@pytest.mark.slow  # a short PPO training, killed at its end and resumed
+def test_a_run_killed_after_its_final_checkpoint_resumes_without_redoing_it(ppo_run, tmp_path,
+                                                                            monkeypatch):
+    """Killed between its final checkpoint and the compaction: the resume keeps the final
+    evaluation the checkpoint committed (it used to drop and redo it, and a second kill in that
+    window left an evaluation table its checkpoint did not record: a run train refused)."""
+    run = tmp_path / "run"
+    real_compact = st.RunStore.compact
+
+    def killed_compact(self):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(st.RunStore, "compact", killed_compact)
+    with pytest.raises(KeyboardInterrupt):
+        rn.run(compose_cfg(*tiny("ppo", seed=3)), run)
+    monkeypatch.setattr(st.RunStore, "compact", real_compact)
+    evals_before = (run / st.EVALS_FILE).read_bytes()
+    assert not st.check_run(run).broken
+    evaluated = []
+    real_evaluate = sb3_runner._Loop.evaluate
+    monkeypatch.setattr(sb3_runner._Loop, "evaluate",
+                        lambda self, steps, final: (evaluated.append(steps),
+                                                    real_evaluate(self, steps, final)))
+    assert rn.run(compose_cfg(*tiny("ppo", seed=3)), run) == st.COMPLETED
+    assert evaluated == [] and (run / st.EVALS_FILE).read_bytes() == evals_before
+    assert not st.check_run(run, deep=True).broken
+    assert_same_logs(ppo_run, run)
