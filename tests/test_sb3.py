@@ -25,9 +25,8 @@ import pyarrow.parquet as pq
 import pytest
 from hydra import compose, initialize_config_dir
 
-from soarbench import build
+from soarbench import build, sb3_runner
 from soarbench import runner as rn
-from soarbench import sb3_runner
 from soarbench import store as st
 from soarbench.config import CONF_DIR, ConfigError, hashed_dict, register_configs
 
