@@ -53,6 +53,7 @@ retraining (lines 33-35; the paper fits them offline, gp/hypers.py).
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any
 
@@ -279,7 +280,8 @@ def energy_weight(alt_m: float, alt_max_m: float, energy_jpkg: float,
                   energy_max_jpkg: float) -> float:
     """Eqs. 18-19: w_e = (2/pi) arctan(h) E / E_max, h = 100 z / z_max with z in [0, z_max]."""
     h_pct = 100.0 * min(max(alt_m, 0.0), alt_max_m) / alt_max_m
-    return float((2.0 / np.pi) * np.arctan(h_pct) * (energy_jpkg / energy_max_jpkg))
+    # the C library's atan (math.atan): numpy's arctan is CPU-dispatched (physics/libm.py)
+    return float((2.0 / np.pi) * math.atan(h_pct) * (energy_jpkg / energy_max_jpkg))
 
 
 def time_weight(step: int, tau_steps: float) -> float:

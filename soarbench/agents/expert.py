@@ -28,6 +28,7 @@ The action index ``3 * roll_index + pitch_index`` (0..8).
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -82,7 +83,7 @@ def expert_action(
         bank_rad, bank_target, np.deg2rad(params.roll_rate_cmd_dps) * params.dt_s, bank_limit
     )
 
-    v_next = airspeed_mps - params.g_mps2 * np.sin(gamma_rad) * params.dt_s
+    v_next = airspeed_mps - params.g_mps2 * math.sin(gamma_rad) * params.dt_s  # C library
     gamma_limit = np.deg2rad(params.gamma_limit_deg)
     gamma_target = np.deg2rad(gamma_base_deg + gamma_per_mps_deg * (v_next - v_ref_mps))
     pitch_index = _closest_command(

@@ -20,6 +20,8 @@ than dividing by zero.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 TIE_ATOL = 1e-12  # tolerance on normalised objectives (which lie in [-2, 2]) for a tie
@@ -42,7 +44,8 @@ def energy_weight(
     below the ground has weight 0 rather than a negative one.
     """
     h_pct = 100.0 * min(max(alt_m, 0.0), alt_max_m) / alt_max_m
-    return float((2.0 / np.pi) * np.arctan(h_pct) * (energy_jpkg / energy_max_jpkg))
+    # the C library's atan (math.atan): numpy's arctan is CPU-dispatched (physics/libm.py)
+    return float((2.0 / np.pi) * math.atan(h_pct) * (energy_jpkg / energy_max_jpkg))
 
 
 def time_weight(step: int | float, tau_steps: float) -> float:

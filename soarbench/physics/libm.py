@@ -1,5 +1,5 @@
-"""The C library's atan2 and hypot as numpy ufuncs, so that trajectories are the same bits on every
-x86-64 CPU.
+"""The C library's atan2 and hypot as numpy ufuncs, so that the env's geometry is the same bits on
+every x86-64 CPU.
 
 numpy picks some of its float64 functions (``arctan2``, exp, sin, ...) at import by the CPU: on one
 with AVX-512 (``AVX512_SKX``) it runs SIMD code whose results differ from the C library's in the
@@ -9,7 +9,9 @@ config and seed gave trajectories one ulp apart on an Intel Xeon and an AMD EPYC
 found it: the same actions, the start heading of an episode one ulp off). These ufuncs call the C
 library's functions (numba's ``math.atan2`` and ``math.hypot``; hypot beside atan2 so that the
 geometry takes both from one place) whatever the CPU, as the compiled glider and thermal models
-do (glider.py, thermal.py).
+do (glider.py, thermal.py); the energy weight and the expert's scalars use ``math`` alike. The
+GP's kernels still go through numpy's exp and OpenBLAS, both picked by the CPU: values move by
+about 1e-14 between CPUs, and an action can change only at a near-tie.
 """
 
 from __future__ import annotations
