@@ -714,11 +714,15 @@ def report(
 
     try:
         _check_writable(out, "--out")
-        if runs_dir.is_dir():
+        if runs_dir.is_dir():  # not over the database, nor inside one of its run folders
+            from soarbench import store as st
+
             root, dest = runs_dir.resolve(), out.resolve()
-            if dest == root or root in dest.parents:
-                raise UsageError(f"--out {out}: lies inside the run database {runs_dir}; give a "
-                                 "folder outside it (the report is not a run)")
+            inside = [d for d in (dest, *dest.parents) if d == root or root in d.parents]
+            if dest == root or any((d / st.RECORD).exists() for d in inside):
+                where = "is the run database" if dest == root else "lies inside a run folder"
+                raise UsageError(f"--out {out}: {where} ({runs_dir}); give a folder of its own "
+                                 "(the report is not a run)")
     except UsageError as exc:
         _fail(str(exc))
     try:

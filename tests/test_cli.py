@@ -347,10 +347,15 @@ def test_output_paths_are_checked_before_any_work(tmp_path):
     assert list(runs.iterdir()) == []  # no trial was run
     res = runner.invoke(app, ["fit-hypers", str(runs), "--seed", "-1"])
     assert "--seed=-1" in _one_error_line(res)
-    for out in (runs, runs / "sub"):
+    res = runner.invoke(app, ["report", str(runs), "--out", str(runs)])
+    assert "is the run database" in _one_error_line(res)
+    run = runs / "sweep" / "0"
+    run.mkdir(parents=True)
+    (run / st.RECORD).write_text("{}")
+    for out in (run, run / "sub"):
         res = runner.invoke(app, ["report", str(runs), "--out", str(out)])
-        assert "inside the run database" in _one_error_line(res)
-    assert list(runs.iterdir()) == []
+        assert "lies inside a run folder" in _one_error_line(res)
+    assert sorted(p.name for p in runs.rglob("*")) == ["0", st.RECORD, "sweep"]
     res = runner.invoke(app, ["report", str(f)])
     assert "is a file, not a folder" in _one_error_line(res)
 
