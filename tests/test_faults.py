@@ -430,14 +430,15 @@ def test_a_garbled_array_of_a_run_to_resume_is_refused_in_the_plan(templates, tm
     assert _snapshot(runs) == before
 
 
-def test_a_completed_run_without_its_checkpoint_is_not_whole(templates, tmp_path):
-    """A COMPLETED run keeps its last checkpoint (the trained agent); one deleted used to pass
-    every check, and load_agent then said the run had no finished episode."""
+def test_a_completed_run_without_its_checkpoint_says_so_when_its_agent_is_asked_for(templates,
+                                                                                   tmp_path):
+    """A COMPLETED run's logs are its results (the report reads nothing else), so a run whose
+    checkpoint/ was deleted (to save disk) stays whole; load_agent, which needs it, used to say
+    the run had no finished episode."""
     run = tmp_path / "run"
     shutil.copytree(templates["done", 0], run)
     assert build.load_agent(run) is not None
     shutil.rmtree(run / st.CHECKPOINT)
-    found = st.check_run(run)
-    assert any("checkpoint: missing" in p for p in found.problems), found.problems
+    assert not st.check_run(run).broken
     with pytest.raises(FileNotFoundError, match="checkpoint/ is missing, though 3 episode"):
         build.load_agent(run)

@@ -404,9 +404,6 @@ def check_run(path: str | Path, deep: bool = False, now: float | None = None,
         if k is not None and k != recorded:
             state.problems.append(f"{path / CHECKPOINT / PROGRESS_FILE}: checkpoint after "
                                   f"episode {k}, the run completed {recorded}")
-        if k is None and recorded and not any("progress.json" in p for p in state.problems):
-            state.problems.append(f"{path / CHECKPOINT}: missing; a COMPLETED run keeps its "
-                                  "last checkpoint (the trained agent, load_agent)")
         done = recorded
     else:
         if k is None and recorded and not any("progress.json" in p for p in state.problems):

@@ -247,11 +247,13 @@ class RunStore:
         self.guard()
         tables = [read_parquet(f).cast(STEP_SCHEMA) for f in self.step_files()]
         table = pa.concat_tables(tables) if tables else STEP_SCHEMA.empty_table()
-        self.record["steps_sha256"] = write_parquet(table, self.path / STEPS_FILE)
+        shas = {"steps_sha256": write_parquet(table, self.path / STEPS_FILE)}
         for key, name in (("episodes_sha256", EPISODES_FILE), ("evals_sha256", EVALS_FILE)):
             f = self.path / name
             if f.exists():
-                self.record[key] = hashlib.sha256(f.read_bytes()).hexdigest()
+                shas[key] = hashlib.sha256(f.read_bytes()).hexdigest()
+        with self._lock:  # the heartbeat thread serialises the record meanwhile
+            self.record.update(shas)
 
     def read_steps(self, columns: list[str] | None = None) -> pa.Table:
         """The step log: steps.parquet once compacted, else the per-episode files so far."""
