@@ -209,6 +209,7 @@ def expand_jobs(overrides: list[str]) -> tuple[list[Job], list[str], list[str]]:
     from hydra import compose, initialize_config_dir
     from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
     from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.core.override_parser.types import ValueType
 
     from soarbench import store as st
     from soarbench.config import CONF_DIR, SEED_MAX, register_configs
@@ -220,8 +221,7 @@ def expand_jobs(overrides: list[str]) -> tuple[list[Job], list[str], list[str]]:
         raise UsageError(explain(exc)) from exc
     hydra_ov = [str(o.input_line) for o in parsed if o.is_hydra_override()]
     task = [o for o in parsed if not o.is_hydra_override()]
-    globbed = [str(o.input_line) for o in task if o.value_type is not None
-               and o.value_type.name == "GLOB_CHOICE_SWEEP"]
+    globbed = [str(o.input_line) for o in task if o.value_type == ValueType.GLOB_CHOICE_SWEEP]
     if globbed:
         raise UsageError(f"{globbed[0]}: glob() sweeps are not supported here; list the values "
                          "(key=a,b) or give a range (key=a..b)")
@@ -761,13 +761,13 @@ def sweep_table(
         _check_out_file(out)
     except UsageError as exc:
         _fail(str(exc))
-    from soarbench import store as st
-
-    if st.load_runs(str(runs_dir), status=st.COMPLETED).empty:
-        _fail(f"no COMPLETED run under {runs_dir}")
     try:
         df = table_of(str(runs_dir), keys, first, last)
-    except KeyError as exc:
+    except KeyError as exc:  # no such config column: or no run to have one
+        from soarbench import store as st
+
+        if st.load_runs(str(runs_dir), status=st.COMPLETED).empty:
+            _fail(f"no COMPLETED run under {runs_dir}")
         _fail(str(exc.args[0]))
     if df.empty:
         _fail(f"no COMPLETED run under {runs_dir} reaches episode {last}")
@@ -1000,7 +1000,7 @@ def tune(
         _fail("tune takes its seeds from --seeds (tuning seeds 1000 and up); drop seed= from "
               "the overrides")
     hydra_ov = [ov for ov in args if ov.startswith("hydra")]
-    current = [ov for ov in args if not ov.startswith("hydra") and not ov.startswith("seed=")]
+    current = [ov for ov in args if not ov.startswith("hydra")]  # seed= refused above
     try:
         coords = [parse_coordinate(c) for c in coord]
         jobs, _, _ = expand_jobs([*current, f"seed={a}"])
