@@ -224,7 +224,7 @@ def sparse_decision_parts(agent, starts, reps: int) -> list[dict]:
         "look-ahead simulation (1 + 9 + 81 states, RK4)": lambda: full_tree(
             agent.model, state, agent.depth),
         f"state tables k, W ({fb.u} states x N)": lambda: k_and_w(
-            fb.k_s, fb.s_uq, Xt[:, sd], fb.lo_s, fb.hi_s, tables_out, ws.array),
+            fb.k_s, fb.s_uq, Xt[:, sd], fb.lo_s, fb.hi_s, tables_out),
         "pair terms (tables x products inside each set)": lambda: [
             fb.pair_terms(sigma) for _, sigma in layout.sigmas],
     }

@@ -194,7 +194,7 @@ class _Batch:
         self.u, self.n, self.g = u, n, g
         self.ws = ws
         self.T = k_and_w(self.k_s, self.s_uq, Xt[:, sd], self.lo_s, self.hi_s,
-                         ws.array("tables", (u, 2, n)), ws.array)
+                         ws.array("tables", (u, 2, n)))
         keys = np.asarray(keys, dtype=np.float64).reshape(g, len(gd))
         kw = ws.memo("action_tables", (self.a_uq, keys, self.k_d.length_scales),
                      lambda: k_and_w(self.k_d, self.a_uq, keys, self.lo_d, self.hi_d,

@@ -15,10 +15,12 @@ only other work is F_m, a smooth function of the one variable c.
 
 ### One pass
 For the look-ahead's state kernel (ordinary dimensions and at most one periodic dimension of the
-images form) a compiled pass writes the exponents ``a_j = -(sum_m t_m^2 + t_j^2) / 2`` of each
-image j and the product of the F_m; numpy's vectorised exp turns them into ``E_j``, and a second
-pass forms ``k = sigma_f^2 sum_j E_j / Z`` and ``W = sigma_f^4 (sqrt(pi) l / Z^2) prod F_m
-sum_j sqrt(E_j)``. Other kernels take the same formulas dimension by dimension in numpy.
+images form) a compiled loop takes one row U_s at a time: it writes the exponents
+``a_j = -(sum_m t_m^2 + t_j^2) / 2`` of each image j and the product of the F_m, turns the
+exponents into ``E_j`` with a vectorised exp (fastexp.py: the same bits on every CPU) and forms
+``k = sigma_f^2 sum_j E_j / Z`` and ``W = sigma_f^4 (sqrt(pi) l / Z^2) prod F_m sum_j sqrt(E_j)``,
+the row's work arrays staying in the cache. Other kernels take the same formulas dimension by
+dimension in numpy.
 
 ### The box factor F_m
 Evaluating F_m by two erf calls per pair costs more than everything else of a decision. F_m is
@@ -40,6 +42,7 @@ import numpy as np
 from numba import njit
 from scipy.special import erf
 
+from .fastexp import exp_blocks
 from .kernel import SquaredExponential, wrap
 
 _JIT: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy"}
@@ -145,12 +148,16 @@ def mul_box_factor(out: np.ndarray, u: np.ndarray, v: np.ndarray, l: float, lo: 
 
 
 @njit(**_JIT)
-def _exponents(U, VT, ls, ordinary, periodic, period, shifts, tab_c0, tab_h, tab_coef,
-               tab_off, E, Wf):
-    """Pass 1, row by row: E[j, s] = -(sum over ordinary m of t_m^2 + t_j^2) / 2 and
-    Wf[s] = prod of the F_m (VT is the (d, n) transpose of the training inputs).
+def _fused_rows(U, VT, ls, ordinary, periodic, period, shifts, tab_c0, tab_h, tab_coef,
+                tab_off, k_weight, w_weight, out) -> bool:
+    """out[:, 0] = K, out[:, 1] = W row by row (VT is the (d, n) transpose of the training
+    inputs); False, out unfinished, as soon as a row's exponent falls below -_SQRT_EXP_MAX / 2.
 
-    Every loop but Horner's runs over the n training points with no reduction, so the
+    Per row s, into work arrays that stay in the cache: the exponents ``E_j = -(sum over
+    ordinary m of t_m^2 + t_j^2) / 2`` of each image j and the product of the F_m (written into
+    W's row), then ``E_j = exp(E_j)`` (fastexp), then ``K = sum_j k_weight[j] E_j`` and
+    ``W = prod F_m sum_j w_weight[j] sqrt(E_j)``, the images summed in the order j = 0, 1, ...
+    Every loop but Horner's runs over the n training points with no float reduction, so the
     compiler vectorises it; Horner's reads each pair's row of the table (a gather) with its
     degree unrolled."""
     u, n = U.shape[0], VT.shape[1]
@@ -160,9 +167,12 @@ def _exponents(U, VT, ls, ordinary, periodic, period, shifts, tab_c0, tab_h, tab
     w = np.zeros(n)
     qi = np.empty(n, dtype=np.int64)
     x = np.empty(n)
+    E = np.empty((nj, n))
+    E_flat = E.reshape(-1)
+    lim = -0.5 * _SQRT_EXP_MAX  # below: sqrt(exp(a)) would lose digits to underflow
     for s in range(u):
         t2[:] = 0.0
-        w_row = Wf[s]
+        k_row, w_row = out[s, 0], out[s, 1]
         w_row[:] = 1.0
         for q_tab in range(ordinary.size):
             m = ordinary[q_tab]
@@ -199,36 +209,34 @@ def _exponents(U, VT, ls, ordinary, periodic, period, shifts, tab_c0, tab_h, tab
                 diff = up - v[i]
                 w[i] = diff - period * math.floor(diff / period + 0.5)
         lp = ls[max(periodic, 0)]
+        low = 0
         for j in range(nj):
             sh = shifts[j]
-            e_row = E[j, s]
+            e_row = E[j]
             for i in range(n):
                 tj = (w[i] + sh) / lp
-                e_row[i] = -0.5 * (t2[i] + tj * tj)
-
-
-@njit(**_JIT)
-def _combine(E, Wf, k_weight, w_weight, out):
-    """Pass 2: K = out[:, 0] = sum_j k_weight[j] E_j, W = out[:, 1] = Wf sum_j w_weight[j]
-    sqrt(E_j), the images summed in the order j = 0, 1, ... (out is C-contiguous, so its
-    rows are, and the loops over the points vectorise)."""
-    nj, u, n = E.shape
-    for s in range(u):
-        k_row, w_row, f_row = out[s, 0], out[s, 1], Wf[s]
+                e = -0.5 * (t2[i] + tj * tj)
+                e_row[i] = e
+                low |= e < lim
+        if low:
+            return False
+        exp_blocks(E_flat)  # every exponent is <= 0 and >= lim, or NaN: fastexp's domain
         k_row[:] = 0.0
-        w_row[:] = 0.0
+        for i in range(n):
+            x[i] = 0.0  # the sum of the images' square roots
         for j in range(nj):
             kw, ww = k_weight[j], w_weight[j]
-            e_row = E[j, s]
+            e_row = E[j]
             for i in range(n):
                 e = e_row[i]
                 k_row[i] += kw * e
-                w_row[i] += ww * math.sqrt(e)
+                x[i] += ww * math.sqrt(e)
         for i in range(n):
-            w_row[i] = f_row[i] * w_row[i]
+            w_row[i] = w_row[i] * x[i]
+    return True
 
 
-def _fused(kernel: SquaredExponential, U, V, box_lo, box_hi, out, scratch) -> bool:
+def _fused(kernel: SquaredExponential, U, V, box_lo, box_hi, out) -> bool:
     """The one-pass form (module docstring) if the kernel allows it; False otherwise."""
     periodic = [m for m, p in enumerate(kernel.periods) if p is not None]
     if len(periodic) > 1 or (periodic and not kernel.is_images(periodic[0])):
@@ -259,32 +267,20 @@ def _fused(kernel: SquaredExponential, U, V, box_lo, box_hi, out, scratch) -> bo
         keys.append(_node_range(kernel.length_scales[m], float(box_lo[m]), float(box_hi[m]),
                                 c_min, c_max))
     c0s, hs, tab_coef, tab_off = _stacked_tables(tuple(keys))
-    E = scratch("exponents", (shifts.size, U.shape[0], V.shape[0]))
-    Wf = scratch("box_factors", (U.shape[0], V.shape[0]))
     pm = periodic[0] if periodic else -1
-    _exponents(U, np.ascontiguousarray(V.T), kernel.length_scales,
-               np.flatnonzero(kinds == 0).astype(np.int64), pm,
-               kernel.periods[pm] if periodic else 1.0, shifts, c0s, hs, tab_coef, tab_off, E, Wf)
-    if float(E.min()) < -_SQRT_EXP_MAX / 2:  # sqrt(exp(a)) would lose digits to underflow
-        return False
-    np.exp(E, out=E)
-    _combine(E, Wf, k_weight, w_weight, out)
-    return True
+    return _fused_rows(U, np.ascontiguousarray(V.T), kernel.length_scales,
+                       np.flatnonzero(kinds == 0).astype(np.int64), pm,
+                       kernel.periods[pm] if periodic else 1.0, shifts, c0s, hs, tab_coef, tab_off,
+                       k_weight, w_weight, out)
 
 
 def k_and_w(kernel: SquaredExponential, U: np.ndarray, V: np.ndarray, box_lo, box_hi,
-            out: np.ndarray, scratch=None) -> np.ndarray:
-    """out[:, 0] = k(U, V), out[:, 1] = W(U, V) (eqs. 8, 11); out is (u, 2, n), returned.
-
-    ``scratch(name, shape)`` gives reusable work arrays (``factored.Workspace.array``);
-    default: fresh ones.
-    """
-    if scratch is None:
-        def scratch(name, shape):
-            return np.empty(shape)
+            out: np.ndarray) -> np.ndarray:
+    """out[:, 0] = k(U, V), out[:, 1] = W(U, V) (eqs. 8, 11); out is (u, 2, n) C-contiguous,
+    returned."""
     U = np.ascontiguousarray(np.atleast_2d(U), dtype=np.float64)
     V = np.ascontiguousarray(np.atleast_2d(V), dtype=np.float64)
-    if _fused(kernel, U, V, box_lo, box_hi, out, scratch):
+    if _fused(kernel, U, V, box_lo, box_hi, out):
         return out
     K, W = out[:, 0], out[:, 1]
     t2 = np.zeros((U.shape[0], V.shape[0]))  # sum of t^2 over the ordinary dimensions

@@ -10,8 +10,10 @@ found it: the same actions, the start heading of an episode one ulp off). These 
 library's functions (numba's ``math.atan2`` and ``math.hypot``; hypot beside atan2 so that the
 geometry takes both from one place) whatever the CPU, as the compiled glider and thermal models
 do (glider.py, thermal.py); the energy weight and the expert's scalars use ``math`` alike. The
-GP's kernels still go through numpy's exp and OpenBLAS, both picked by the CPU: values move by
-about 1e-14 between CPUs, and an action can change only at a near-tie.
+look-ahead's state tables take their exp from gp/fastexp.py (the same bits on every CPU); the
+GP's kernel matrices still go through numpy's exp, and its products through OpenBLAS, both
+picked by the CPU: values move by about 1e-14 between CPUs, and an action can change only at a
+near-tie.
 """
 
 from __future__ import annotations
