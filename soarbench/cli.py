@@ -274,11 +274,16 @@ def expand_jobs(overrides: list[str]) -> tuple[list[Job], list[str], list[str]]:
 def _checked(compose, overrides: list[str]):
     """The composed config of ``overrides``, checked (build.check); UsageError if bad."""
     from soarbench.build import check
+    from soarbench.config import unread_override
 
     try:
-        return check(compose("config", overrides=overrides))
+        cfg = check(compose("config", overrides=overrides))
     except Exception as exc:  # noqa: BLE001 -- any composition or check error is bad input
         raise UsageError(_null_parent(compose, overrides) or explain(exc)) from exc
+    unread = unread_override(cfg, overrides)
+    if unread:
+        raise UsageError(unread)
+    return cfg
 
 
 def _null_parent(compose, overrides: list[str]) -> str | None:

@@ -310,6 +310,69 @@ def _validate_sb3(seed: int, b: SB3Config) -> None:
            b.eval_trial_seed, f"must be an integer >= 0 other than seed={seed} (held-out starts)")
 
 
+def agent_fields_read(a: AgentConfig) -> frozenset[str]:
+    """The ``agent.*`` fields that a run of agent ``a`` reads (the rest cannot change what it
+    computes, only its config hash). The references read their own few; a learner reads its
+    selection rule's and, when it looks ahead, the look-ahead's; ``agent.sb3`` is the deep-RL
+    baselines' whole config."""
+    common = {"name", "kind"}
+    if a.kind == "random":
+        return frozenset(common)
+    if a.kind == "expert":
+        return frozenset(common | {"params"})
+    if a.kind == "constant":
+        return frozenset(common | {"action"})
+    if a.kind in SB3_KINDS:
+        return frozenset(common | {"sb3"})
+    read = common | {"alpha", "gamma", "lam", "selection", "gp_kind"}
+    if a.gp_kind == "sparse":
+        read |= {"sparse_budget", "beta_tol", "sparse_score"}
+    if a.selection == "epsilon":  # greedy on Qbar or uniform: no information value at all
+        return frozenset(read | {"epsilon"})
+    read.add("rollout")
+    if a.rollout != "none":  # with no look-ahead the information value is zero, w unused
+        read |= {"gamma_r", "gamma_thres", "info_scale"}
+        if a.rollout == "full":
+            read.add("level_gain")
+        if a.selection == "time":
+            read |= {"tau_steps", "time_clock"}
+    return frozenset(read)
+
+
+def reads_gp(a: AgentConfig) -> bool:
+    """Whether a run of agent ``a`` has a value GP, so reads ``gp.*`` (the learners only)."""
+    return a.kind == "gp_sarsa"
+
+
+def unread_override(cfg: RunConfig, overrides: list[str]) -> str | None:
+    """The line for the first override in ``overrides`` that sets a key the run does not read
+    (``agent.alpha=0.3`` with ``agent=random``, ``gp=round4`` with ``agent=expert``), or None.
+
+    Such a key would give the same computation a second run id (the config hash covers every
+    field), so a command that sets one stops before anything runs. Only what the command line
+    sets is checked: the presets' own values stay as they are.
+    """
+    a = cfg.agent
+    read = agent_fields_read(a)
+    for o in overrides:
+        key = o.split("=", 1)[0].lstrip("+~")
+        parts = key.split(".")
+        if parts[0] == "agent" and len(parts) > 1 and parts[1] not in read:
+            field_name = f"agent.{parts[1]}"
+        elif parts[0] == "gp" and not reads_gp(a):
+            field_name = "gp"
+        else:
+            continue
+        why = f"agent.kind={a.kind}"
+        if a.kind == "gp_sarsa":
+            why += f", agent.selection={a.selection}, agent.rollout={a.rollout}, " \
+                   f"agent.gp_kind={a.gp_kind}"
+        return (f"{o}: agent={a.name} ({why}) does not read {field_name}; it would only give "
+                "the same run another run id (drop it, or set it in a command of its own for "
+                "the agents that read it)")
+    return None
+
+
 def validate(cfg: Any) -> RunConfig:
     """Check every range the schema's types cannot express; return the config as a RunConfig.
 

@@ -103,13 +103,44 @@ def test_dry_run_prints_the_expanded_job_list(tmp_path):
 
 
 def test_a_sweep_over_any_config_values_is_their_product(tmp_path):
-    res = runner.invoke(app, ["train", "agent=random", "agent.alpha=0.1,0.3",
+    res = runner.invoke(app, ["train", "agent=epsilon_greedy", "agent.alpha=0.1,0.3",
                               "gp.noise_var=0.01,0.1", f"runs_dir={tmp_path / 'r'}",
                               "--dry-run"])
     assert res.exit_code == 0 and "4 job(s)" in res.output
     for a in ("0.1", "0.3"):
         for v in ("0.01", "0.1"):
             assert f"agent.alpha={a} gp.noise_var={v}" in res.output
+
+
+@pytest.mark.parametrize("args, key", [
+    (["agent=random", "agent.alpha=0.3"], "agent.alpha"),  # a reference has no learner
+    (["agent=expert", "gp=round4"], "gp"),  # nor a GP
+    (["agent=egp_full", "agent.epsilon=0.5"], "agent.epsilon"),  # energy selection
+    (["agent=egp_greedy", "agent.level_gain=sum"], "agent.level_gain"),  # a greedy look-ahead
+    (["agent=egp_full", "agent.tau_steps=30"], "agent.tau_steps"),  # w_e, not w_t
+    (["agent=egp_full", "agent.beta_tol=2.0"], "agent.beta_tol"),  # an exact GP
+    (["agent=epsilon_greedy", "agent.gamma_r=0.3"], "agent.gamma_r"),  # no look-ahead
+    (["agent=egp_full,random", "agent.alpha=0.5", "seed=0..1"], "agent.alpha"),  # one job of four
+])
+def test_an_override_the_agent_does_not_read_stops_the_command(tmp_path, args, key):
+    """It could only give the same computation a second run id (the hash covers every key)."""
+    runs = tmp_path / "r"
+    res = runner.invoke(app, ["train", *args, f"runs_dir={runs}", "--dry-run"])
+    assert res.exit_code == 2, res.output
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1 and f"does not read {key};" in lines[0], res.output
+    assert not runs.exists()
+
+
+@pytest.mark.parametrize("args", [
+    ["agent=epsilon_greedy", "agent.epsilon=0.1"], ["agent=igp_full", "agent.tau_steps=30"],
+    ["agent=sparse_egp", "agent.beta_tol=2.0"], ["agent=egp_full", "agent.level_gain=sum"],
+    ["agent=constant", "agent.action=3"], ["agent=random", "thermal.w_core_mps=2.0"],
+])
+def test_an_override_the_agent_reads_is_taken(tmp_path, args):
+    res = runner.invoke(app, ["train", *args, f"runs_dir={tmp_path / 'r'}", "--dry-run"])
+    assert res.exit_code == 0, res.output
+    assert "1 job(s)" in res.output
 
 
 EXPECTED_STEP_TYPES = {  # the README's "Run database" table, typed out

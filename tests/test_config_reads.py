@@ -1,0 +1,77 @@
+"""config.agent_fields_read against the agents themselves: a field it calls unread changes nothing.
+
+``soarbench train`` refuses a command-line override of a field the agent does not read (it would
+give the same computation a second run id). The oracle here is the code that runs: every field
+the table calls unread is changed at once, and two short episodes must log the same actions,
+states and decision values as with the preset's own values.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from soarbench import build
+from soarbench.config import AgentConfig, agent_fields_read, reads_gp
+from tests._compose import compose
+
+# a value other than every preset's for each field the table can call unread (params, action
+# and sb3 are checked by validate: only their own kinds may set them)
+OTHER_VALUES = {
+    "selection": "time", "rollout": "greedy", "gp_kind": "sparse", "alpha": 0.3, "gamma": 0.5,
+    "lam": 0.3, "epsilon": 0.5, "tau_steps": 7.0, "time_clock": "trial", "gamma_r": 0.3,
+    "gamma_thres": 0.05, "level_gain": "sum", "sparse_budget": 5, "beta_tol": 1e-3,
+    "sparse_score": "eq22", "info_scale": 0.0,
+}
+PRESETS = ("egp_full", "igp_full", "egp_greedy", "sparse_egp", "epsilon_greedy", "random",
+           "expert", "constant_turn_up")
+
+
+def _flight(cfg, episodes: int = 2) -> tuple[list, list]:
+    """(per-step actions and states, per-step decision values) of ``episodes`` episodes."""
+    env, agent = build.make_env_and_agent(build.check(cfg))
+    steps, values = [], []
+    for episode in range(1, episodes + 1):
+        obs, info = env.reset(seed=cfg.seed, options={"episode": episode})
+        action = agent.begin_episode(obs, info)
+        while action is not None:
+            obs, reward, term, trunc, info = env.step(action)
+            steps.append((action, *info["state"]))
+            rec = getattr(agent, "last_decision", None) or {}
+            values.append(tuple(rec.get(k, np.nan) for k in ("q_value", "info_value", "omega")))
+            action = agent.observe(reward, obs, info, term, trunc)
+    return steps, values
+
+
+@pytest.mark.parametrize("preset", PRESETS)
+def test_fields_the_table_calls_unread_change_nothing_the_agent_does(preset):
+    cfg = compose(f"agent={preset}", "seed=3", "experiment.max_steps=12")
+    read = agent_fields_read(cfg.agent)
+    unread = {f.name for f in dataclasses.fields(AgentConfig)} - read
+    changed = {k: v for k, v in OTHER_VALUES.items() if k in unread}
+    assert changed  # every preset leaves some field unread
+    other = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, **changed))
+    if not reads_gp(cfg.agent):
+        other = dataclasses.replace(other, gp=dataclasses.replace(
+            other.gp, noise_var=7.0 * other.gp.noise_var, length_scales=[
+                2.0 * v for v in other.gp.length_scales]))
+    steps, values = _flight(cfg)
+    steps_other, values_other = _flight(other)
+    assert np.array_equal(np.array(steps), np.array(steps_other)), sorted(changed)
+    assert np.array_equal(np.array(values, dtype=float), np.array(values_other, dtype=float),
+                          equal_nan=True), sorted(changed)
+
+
+@pytest.mark.parametrize("preset, field, value", [
+    ("egp_full", "alpha", 0.3), ("egp_full", "level_gain", "sum"),
+    ("igp_full", "tau_steps", 7.0), ("epsilon_greedy", "epsilon", 0.5),
+    ("sparse_egp", "sparse_budget", 5), ("egp_greedy", "gamma_r", 0.3),
+])
+def test_a_field_the_table_calls_read_does_change_the_flight(preset, field, value):
+    """The other direction, for one field of each rule: the table is not just permissive."""
+    cfg = compose(f"agent={preset}", "seed=3", "experiment.max_steps=12")
+    assert field in agent_fields_read(cfg.agent)
+    other = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, **{field: value}))
+    assert _flight(cfg, episodes=3) != _flight(other, episodes=3)
