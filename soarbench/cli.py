@@ -255,6 +255,7 @@ def expand_jobs(overrides: list[str]) -> tuple[list[Job], list[str], list[str]]:
             for (num, ov, seed), h in zip(members, hashes, strict=True):
                 jobs.append(Job(num, list(ov), dataclasses.replace(base, seed=seed), h))
     jobs.sort(key=lambda j: j.num)
+    _check_read(jobs)
     seen: dict[str, int] = {}
     for j in jobs:
         if j.config_hash in seen:
@@ -274,16 +275,37 @@ def expand_jobs(overrides: list[str]) -> tuple[list[Job], list[str], list[str]]:
 def _checked(compose, overrides: list[str]):
     """The composed config of ``overrides``, checked (build.check); UsageError if bad."""
     from soarbench.build import check
-    from soarbench.config import unread_override
 
     try:
-        cfg = check(compose("config", overrides=overrides))
+        return check(compose("config", overrides=overrides))
     except Exception as exc:  # noqa: BLE001 -- any composition or check error is bad input
         raise UsageError(_null_parent(compose, overrides) or explain(exc)) from exc
-    unread = unread_override(cfg, overrides)
-    if unread:
-        raise UsageError(unread)
-    return cfg
+
+
+def _check_read(jobs: list[Job]) -> None:
+    """UsageError for an override whose key no job of the command reads (``agent=random
+    agent.alpha=0.3``): it could only give the same computation a second run id. A key that
+    some job reads is set for every job, as before (``agent=egp_full,random agent.alpha=0.5``:
+    the earlier protocols' reference runs were made so, and their run ids stay reachable)."""
+    from soarbench.config import unread_override
+
+    unread: dict[str, str] = {}
+    read: set[str] = set()
+    checked: set[tuple[int, str]] = set()
+    for j in jobs:
+        for o in j.overrides:
+            key = o.split("=", 1)[0].lstrip("+~")
+            if key == "seed" or (id(j.cfg.agent), o) in checked:
+                continue
+            checked.add((id(j.cfg.agent), o))  # jobs that differ in their seed share an agent
+            line = unread_override(j.cfg, o)
+            if line is None:
+                read.add(key)
+            else:
+                unread.setdefault(key, line)
+    for key, line in unread.items():
+        if key not in read:
+            raise UsageError(line)
 
 
 def _null_parent(compose, overrides: list[str]) -> str | None:

@@ -330,12 +330,12 @@ def agent_fields_read(a: AgentConfig) -> frozenset[str]:
     if a.selection == "epsilon":  # greedy on Qbar or uniform: no information value at all
         return frozenset(read | {"epsilon"})
     read.add("rollout")
-    if a.rollout != "none":  # with no look-ahead the information value is zero, w unused
+    if a.selection == "time":  # w_t is logged (omega) even with no look-ahead to weigh
+        read |= {"tau_steps", "time_clock"}
+    if a.rollout != "none":  # with no look-ahead the information value is zero
         read |= {"gamma_r", "gamma_thres", "info_scale"}
         if a.rollout == "full":
             read.add("level_gain")
-        if a.selection == "time":
-            read |= {"tau_steps", "time_clock"}
     return frozenset(read)
 
 
@@ -344,33 +344,25 @@ def reads_gp(a: AgentConfig) -> bool:
     return a.kind == "gp_sarsa"
 
 
-def unread_override(cfg: RunConfig, overrides: list[str]) -> str | None:
-    """The line for the first override in ``overrides`` that sets a key the run does not read
-    (``agent.alpha=0.3`` with ``agent=random``, ``gp=round4`` with ``agent=expert``), or None.
-
-    Such a key would give the same computation a second run id (the config hash covers every
-    field), so a command that sets one stops before anything runs. Only what the command line
-    sets is checked: the presets' own values stay as they are.
-    """
+def unread_override(cfg: RunConfig, override: str) -> str | None:
+    """The line saying that run ``cfg`` does not read the key ``override`` sets
+    (``agent.alpha=0.3`` with ``agent=random``, ``gp=round4`` with ``agent=expert``), or None
+    when it reads it (or the key is not an ``agent.*`` or ``gp`` one)."""
     a = cfg.agent
-    read = agent_fields_read(a)
-    for o in overrides:
-        key = o.split("=", 1)[0].lstrip("+~")
-        parts = key.split(".")
-        if parts[0] == "agent" and len(parts) > 1 and parts[1] not in read:
-            field_name = f"agent.{parts[1]}"
-        elif parts[0] == "gp" and not reads_gp(a):
-            field_name = "gp"
-        else:
-            continue
-        why = f"agent.kind={a.kind}"
-        if a.kind == "gp_sarsa":
-            why += f", agent.selection={a.selection}, agent.rollout={a.rollout}, " \
-                   f"agent.gp_kind={a.gp_kind}"
-        return (f"{o}: agent={a.name} ({why}) does not read {field_name}; it would only give "
-                "the same run another run id (drop it, or set it in a command of its own for "
-                "the agents that read it)")
-    return None
+    key = override.split("=", 1)[0].lstrip("+~")
+    parts = key.split(".")
+    if parts[0] == "agent" and len(parts) > 1 and parts[1] not in agent_fields_read(a):
+        field_name = f"agent.{parts[1]}"
+    elif parts[0] == "gp" and not reads_gp(a):
+        field_name = "gp"
+    else:
+        return None
+    why = f"agent.kind={a.kind}"
+    if a.kind == "gp_sarsa":
+        why += f", agent.selection={a.selection}, agent.rollout={a.rollout}, " \
+               f"agent.gp_kind={a.gp_kind}"
+    return (f"{override}: no agent of this command reads {field_name} (agent={a.name}: {why}); "
+            "it would only give the same run another run id: drop it")
 
 
 def validate(cfg: Any) -> RunConfig:

@@ -120,7 +120,7 @@ def test_a_sweep_over_any_config_values_is_their_product(tmp_path):
     (["agent=egp_full", "agent.tau_steps=30"], "agent.tau_steps"),  # w_e, not w_t
     (["agent=egp_full", "agent.beta_tol=2.0"], "agent.beta_tol"),  # an exact GP
     (["agent=epsilon_greedy", "agent.gamma_r=0.3"], "agent.gamma_r"),  # no look-ahead
-    (["agent=egp_full,random", "agent.alpha=0.5", "seed=0..1"], "agent.alpha"),  # one job of four
+    (["agent=random,expert", "agent.alpha=0.5", "seed=0..1"], "agent.alpha"),  # no job reads it
 ])
 def test_an_override_the_agent_does_not_read_stops_the_command(tmp_path, args, key):
     """It could only give the same computation a second run id (the hash covers every key)."""
@@ -128,7 +128,7 @@ def test_an_override_the_agent_does_not_read_stops_the_command(tmp_path, args, k
     res = runner.invoke(app, ["train", *args, f"runs_dir={runs}", "--dry-run"])
     assert res.exit_code == 2, res.output
     lines = res.output.strip().splitlines()
-    assert len(lines) == 1 and f"does not read {key};" in lines[0], res.output
+    assert len(lines) == 1 and f"no agent of this command reads {key} (" in lines[0], res.output
     assert not runs.exists()
 
 
@@ -136,11 +136,26 @@ def test_an_override_the_agent_does_not_read_stops_the_command(tmp_path, args, k
     ["agent=epsilon_greedy", "agent.epsilon=0.1"], ["agent=igp_full", "agent.tau_steps=30"],
     ["agent=sparse_egp", "agent.beta_tol=2.0"], ["agent=egp_full", "agent.level_gain=sum"],
     ["agent=constant", "agent.action=3"], ["agent=random", "thermal.w_core_mps=2.0"],
+    ["agent=igp_full", "agent.rollout=none", "agent.tau_steps=30"],  # w_t is still logged
 ])
 def test_an_override_the_agent_reads_is_taken(tmp_path, args):
     res = runner.invoke(app, ["train", *args, f"runs_dir={tmp_path / 'r'}", "--dry-run"])
     assert res.exit_code == 0, res.output
     assert "1 job(s)" in res.output
+
+
+def test_a_key_one_agent_of_a_sweep_reads_is_set_for_all_as_before(tmp_path):
+    """agent=egp_full,random agent.alpha=0.5: egp_full reads alpha; the random jobs keep the
+    run ids such sweeps always gave them (the earlier protocols' reference runs)."""
+    from soarbench import store as st
+    from tests._compose import compose
+
+    res = runner.invoke(app, ["train", "agent=egp_full,random", "agent.alpha=0.5", "seed=0..1",
+                              f"runs_dir={tmp_path / 'r'}", "--dry-run"])
+    assert res.exit_code == 0, res.output
+    assert "4 job(s)" in res.output
+    rid = st.run_id_of(st.config_hash(compose("agent=random", "agent.alpha=0.5", "seed=1")))
+    assert rid in res.output
 
 
 EXPECTED_STEP_TYPES = {  # the README's "Run database" table, typed out

@@ -25,8 +25,20 @@ OTHER_VALUES = {
     "gamma_thres": 0.05, "level_gain": "sum", "sparse_budget": 5, "beta_tol": 1e-3,
     "sparse_score": "eq22", "info_scale": 0.0,
 }
-PRESETS = ("egp_full", "igp_full", "egp_greedy", "sparse_egp", "epsilon_greedy", "random",
-           "expert", "constant_turn_up")
+# fields only their own kinds may set (validate refuses them elsewhere), and the labels
+NOT_CHANGED_HERE = {"name", "kind", "params", "action", "sb3"}
+# (preset, overrides): the presets, and combinations no preset has (w_t without a look-ahead)
+CASES = [(p, ()) for p in ("egp_full", "igp_full", "egp_greedy", "sparse_egp", "epsilon_greedy",
+                           "random", "expert", "constant_turn_up")] + [
+    ("igp_full", ("agent.rollout=none",)), ("egp_full", ("agent.rollout=none",)),
+    ("sparse_egp", ("agent.selection=epsilon",))]
+
+
+def test_every_agent_field_has_a_value_to_change_it_to():
+    """A field added to AgentConfig gets a row here (and in agent_fields_read), or the test
+    below would never change it and the table could call it unread unchecked."""
+    names = {f.name for f in dataclasses.fields(AgentConfig)}
+    assert names == set(OTHER_VALUES) | NOT_CHANGED_HERE
 
 
 def _flight(cfg, episodes: int = 2) -> tuple[list, list]:
@@ -45,9 +57,9 @@ def _flight(cfg, episodes: int = 2) -> tuple[list, list]:
     return steps, values
 
 
-@pytest.mark.parametrize("preset", PRESETS)
-def test_fields_the_table_calls_unread_change_nothing_the_agent_does(preset):
-    cfg = compose(f"agent={preset}", "seed=3", "experiment.max_steps=12")
+@pytest.mark.parametrize("preset, extra", CASES)
+def test_fields_the_table_calls_unread_change_nothing_the_agent_does(preset, extra):
+    cfg = compose(f"agent={preset}", *extra, "seed=3", "experiment.max_steps=12")
     read = agent_fields_read(cfg.agent)
     unread = {f.name for f in dataclasses.fields(AgentConfig)} - read
     changed = {k: v for k, v in OTHER_VALUES.items() if k in unread}
@@ -64,14 +76,15 @@ def test_fields_the_table_calls_unread_change_nothing_the_agent_does(preset):
                           equal_nan=True), sorted(changed)
 
 
-@pytest.mark.parametrize("preset, field, value", [
-    ("egp_full", "alpha", 0.3), ("egp_full", "level_gain", "sum"),
-    ("igp_full", "tau_steps", 7.0), ("epsilon_greedy", "epsilon", 0.5),
-    ("sparse_egp", "sparse_budget", 5), ("egp_greedy", "gamma_r", 0.3),
+@pytest.mark.parametrize("preset, field, value, extra", [
+    ("egp_full", "alpha", 0.3, ()), ("egp_full", "level_gain", "sum", ()),
+    ("igp_full", "tau_steps", 7.0, ()), ("epsilon_greedy", "epsilon", 0.5, ()),
+    ("sparse_egp", "sparse_budget", 5, ()), ("egp_greedy", "gamma_r", 0.3, ()),
+    ("igp_full", "tau_steps", 7.0, ("agent.rollout=none",)),  # omega, the logged w_t, moves
 ])
-def test_a_field_the_table_calls_read_does_change_the_flight(preset, field, value):
+def test_a_field_the_table_calls_read_does_change_the_flight(preset, field, value, extra):
     """The other direction, for one field of each rule: the table is not just permissive."""
-    cfg = compose(f"agent={preset}", "seed=3", "experiment.max_steps=12")
+    cfg = compose(f"agent={preset}", *extra, "seed=3", "experiment.max_steps=12")
     assert field in agent_fields_read(cfg.agent)
     other = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, **{field: value}))
     assert _flight(cfg, episodes=3) != _flight(other, episodes=3)
