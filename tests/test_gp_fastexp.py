@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
+import numba
 import numpy as np
 import pytest
 
+import soarbench
 from soarbench.gp.fastexp import exp_inplace
 
 
@@ -73,3 +78,40 @@ def test_a_strided_or_integer_array_is_refused():
     with pytest.raises(ValueError, match="C-contiguous float64"):
         exp_inplace(np.zeros(4, dtype=np.int64))
     assert exp_inplace(np.zeros(0))
+
+
+def test_the_look_ahead_tables_take_this_exp_bit_for_bit():
+    """k_and_w's compiled rows call fastexp's loop (a cached numba function that inlines another
+    module's: soarbench/__init__.py keys numba's cache by the compiled sources, so an edit of
+    fastexp.py recompiles the tables too). On one ordinary dimension k = sigma_f^2 exp(-t^2 / 2)
+    with every other step exact, so the table's k is sigma_f^2 times this exp, bit for bit,
+    and not numpy's exp everywhere."""
+    from soarbench.gp.kernel import SquaredExponential
+    from soarbench.gp.tables import k_and_w
+
+    rng = np.random.default_rng(2)
+    u, v = rng.uniform(0.0, 200.0, (7, 1)), rng.uniform(0.0, 200.0, (300, 1))
+    kernel = SquaredExponential([31.0], 2.5)
+    out = k_and_w(kernel, u, v, np.array([0.0]), np.array([200.0]), np.empty((7, 2, 300)))
+    t = (u - v.T) / 31.0
+    e = np.ascontiguousarray(-0.5 * (t * t))
+    numpy_k = 2.5 * np.exp(e)
+    assert exp_inplace(e)
+    assert np.array_equal(out[:, 0], 2.5 * e)
+    assert not np.array_equal(out[:, 0], numpy_k)  # the two exps do differ on these inputs
+
+
+def test_numba_cache_folder_follows_the_compiled_sources_only(tmp_path):
+    pkg = tmp_path / "pkg"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "plain.py").write_text("x = 1\n")
+    (pkg / "sub" / "fast.py").write_text("from numba import njit\ny = 2\n")
+    first = soarbench.numba_cache_dir(pkg)
+    assert first.parent == pkg / "__pycache__" and first.name.startswith("numba-")
+    (pkg / "plain.py").write_text("x = 3\n")  # no numba in it: the compiled code is the same
+    assert soarbench.numba_cache_dir(pkg) == first
+    (pkg / "sub" / "fast.py").write_text("from numba import njit\ny = 4\n")
+    assert soarbench.numba_cache_dir(pkg) != first
+    ours = soarbench.numba_cache_dir(Path(soarbench.__file__).resolve().parent)
+    if os.environ["NUMBA_CACHE_DIR"] == str(ours):  # else the environment chose its own
+        assert numba.config.CACHE_DIR == str(ours)
