@@ -16,12 +16,14 @@ from pathlib import Path
 __version__ = "0.1.0"
 
 ENV_ID = "soarbench/ThermalSoaring-v0"
-_STALE_CACHE_S = 3600.0  # an older code version's numba cache unused this long is removed
+_STALE_CACHE_S = 86400.0  # an older code version's numba cache unused this long is removed
+_OURS = "SOARBENCH_NUMBA_CACHE_DIR"  # the NUMBA_CACHE_DIR this package set (children inherit both)
 
 
-def numba_cache_dir(package_root: Path) -> Path:
-    """Where numba keeps this code's compiled functions: ``__pycache__/numba-<hash>``, the hash
-    of every module of the package that uses numba.
+def numba_cache_dir(package_root: Path, fallback_root: Path | None = None) -> Path:
+    """Where numba keeps this code's compiled functions: ``numba-<hash>``, the hash of every
+    module of the package that uses numba, in the package's ``__pycache__`` or, when that cannot
+    be written (a read-only install), in ``fallback_root`` (default ``~/.cache/soarbench``).
 
     numba checks a cached function against its own file only, but some compiled functions
     inline others from other modules (tables.py's rows call fastexp.py's exp, the glider's
@@ -33,20 +35,28 @@ def numba_cache_dir(package_root: Path) -> Path:
         text = f.read_bytes()
         if b"numba" in text:
             h.update(f.relative_to(package_root).as_posix().encode() + b"\0" + text)
-    return package_root / "__pycache__" / f"numba-{h.hexdigest()[:16]}"
+    name = f"numba-{h.hexdigest()[:16]}"
+    here = package_root / "__pycache__"
+    if os.access(here if here.is_dir() else package_root, os.W_OK):
+        return here / name
+    return (fallback_root or Path.home() / ".cache" / "soarbench") / name
 
 
 def _use_numba_cache_dir() -> None:
-    """Point numba at :func:`numba_cache_dir` (unless NUMBA_CACHE_DIR is set) and remove the
-    folders of other versions left unused for an hour (best effort)."""
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return
-    root = Path(__file__).resolve().parent
-    cache = numba_cache_dir(root)
-    os.environ["NUMBA_CACHE_DIR"] = str(cache)  # read when numba is imported; workers inherit it
+    """Point numba at :func:`numba_cache_dir` (unless NUMBA_CACHE_DIR was set by someone else),
+    mark the folder used, and remove the folders of other versions unused for a day."""
+    given = os.environ.get("NUMBA_CACHE_DIR")
+    if given and given != os.environ.get(_OURS):
+        return  # the user's choice (a value we set, inherited from a parent, is recomputed)
+    cache = numba_cache_dir(Path(__file__).resolve().parent)
+    os.environ["NUMBA_CACHE_DIR"] = os.environ[_OURS] = str(cache)  # workers inherit both
     if "numba" in sys.modules:  # imported before us: its config is read per function
         sys.modules["numba"].config.CACHE_DIR = str(cache)
     if cache.is_dir():
+        try:
+            os.utime(cache)  # in use: the clean-up below in another version leaves it alone
+        except OSError:
+            pass
         return
     for old in cache.parent.glob("numba-*"):
         try:

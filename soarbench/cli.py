@@ -284,25 +284,35 @@ def _checked(compose, overrides: list[str]):
 
 def _check_read(jobs: list[Job]) -> None:
     """UsageError for an override whose key no job of the command reads (``agent=random
-    agent.alpha=0.3``): it could only give the same computation a second run id. A key that
-    some job reads is set for every job, as before (``agent=egp_full,random agent.alpha=0.5``:
-    the earlier protocols' reference runs were made so, and their run ids stay reachable)."""
+    agent.alpha=0.3``), and for two jobs that differ only in keys their agent does not read
+    (``agent=egp_full,random agent.alpha=0.3,0.5``: two random jobs, one computation): either
+    would give the same computation a second run id. A key that some job reads is set for every
+    job, as before (``agent=egp_full,random agent.alpha=0.5``: the earlier protocols' reference
+    runs were made so, and their run ids stay reachable)."""
     from soarbench.config import unread_override
 
     unread: dict[str, str] = {}
     read: set[str] = set()
-    checked: set[tuple[int, str]] = set()
+    verdicts: dict[tuple[int, str], str | None] = {}  # jobs differing in their seed share an agent
+    same: dict[tuple[str, ...], Job] = {}
     for j in jobs:
+        kept = []
         for o in j.overrides:
             key = o.split("=", 1)[0].lstrip("+~")
-            if key == "seed" or (id(j.cfg.agent), o) in checked:
-                continue
-            checked.add((id(j.cfg.agent), o))  # jobs that differ in their seed share an agent
-            line = unread_override(j.cfg, o)
+            if (id(j.cfg.agent), o) not in verdicts:
+                verdicts[id(j.cfg.agent), o] = unread_override(j.cfg, o)
+            line = verdicts[id(j.cfg.agent), o]
             if line is None:
                 read.add(key)
+                kept.append(o)
             else:
                 unread.setdefault(key, line)
+        twin = same.setdefault(tuple(sorted(kept)), j)
+        if twin is not j:
+            dropped = " ".join(o for o in j.overrides if o not in kept)
+            raise UsageError(f"jobs {twin.num} and {j.num} are one computation: agent="
+                             f"{j.cfg.agent.name} does not read {dropped}; sweep it in a command "
+                             "of the agents that read it")
     for key, line in unread.items():
         if key not in read:
             raise UsageError(line)
@@ -966,6 +976,20 @@ def _with(base: list[str], option: list[str]) -> list[str]:
     return [ov for ov in base if ov.split("=", 1)[0] not in keys] + option
 
 
+def _without_unread(setting: list[str], option: list[str]) -> list[str]:
+    """``setting`` without the overrides carried over from the current one that its own config
+    does not read (an option ``agent.rollout=none`` after ``agent.gamma_r=0.7``); the option's
+    own keys stay, so one it does not read is refused as on the command line."""
+    from hydra import compose, initialize_config_dir
+
+    from soarbench.config import CONF_DIR, register_configs, unread_override
+
+    register_configs()
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3", job_name="tune"):
+        cfg = _checked(compose, setting)
+    return [o for o in setting if o in option or unread_override(cfg, o) is None]
+
+
 def _trial_hashes(overrides: list[str], seeds: list[int]) -> list[str]:
     """The config hash of each seed's trial of ``overrides`` (validated; UsageError if bad)."""
     jobs, _, _ = expand_jobs([*overrides, f"seed={','.join(map(str, seeds))}"])
@@ -1049,9 +1073,9 @@ def tune(
                   f"--episodes {episodes}"]) + "`", ""]
     for number, options in enumerate(coords, 1):
         settings, hashes = [current], []
-        for opt in options:
-            settings.append(_with(current, opt))
         try:
+            for opt in options:
+                settings.append(_without_unread(_with(current, opt), opt))
             for s in settings:
                 hashes.append(_trial_hashes(s, seed_list))
         except UsageError as exc:

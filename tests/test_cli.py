@@ -144,6 +144,18 @@ def test_an_override_the_agent_reads_is_taken(tmp_path, args):
     assert "1 job(s)" in res.output
 
 
+def test_two_jobs_that_differ_in_keys_their_agent_does_not_read_stop_the_command(tmp_path):
+    """agent=egp_full,random agent.alpha=0.3,0.5: egp_full reads alpha, but the two random jobs
+    of each seed would be one computation under two run ids."""
+    runs = tmp_path / "r"
+    res = runner.invoke(app, ["train", "agent=egp_full,random", "agent.alpha=0.3,0.5",
+                              "seed=0..1", f"runs_dir={runs}", "--dry-run"])
+    assert res.exit_code == 2, res.output
+    line = res.output.strip()
+    assert "are one computation: agent=random does not read agent.alpha=" in line, line
+    assert len(line.splitlines()) == 1 and not runs.exists()
+
+
 def test_a_key_one_agent_of_a_sweep_reads_is_set_for_all_as_before(tmp_path):
     """agent=egp_full,random agent.alpha=0.5: egp_full reads alpha; the random jobs keep the
     run ids such sweeps always gave them (the earlier protocols' reference runs)."""

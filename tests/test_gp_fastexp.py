@@ -115,3 +115,32 @@ def test_numba_cache_folder_follows_the_compiled_sources_only(tmp_path):
     ours = soarbench.numba_cache_dir(Path(soarbench.__file__).resolve().parent)
     if os.environ["NUMBA_CACHE_DIR"] == str(ours):  # else the environment chose its own
         assert numba.config.CACHE_DIR == str(ours)
+
+
+def test_numba_cache_folder_falls_back_when_the_package_cannot_be_written(tmp_path, monkeypatch):
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "fast.py").write_text("from numba import njit\n")
+    writable = soarbench.numba_cache_dir(pkg, fallback_root=tmp_path / "user")
+    monkeypatch.setattr(os, "access", lambda path, mode: False)  # a read-only install
+    fallback = soarbench.numba_cache_dir(pkg, fallback_root=tmp_path / "user")
+    assert writable.parent == pkg / "__pycache__"
+    assert fallback == tmp_path / "user" / writable.name  # the same version's name
+
+
+@pytest.mark.parametrize("ours", [True, False])
+def test_an_inherited_cache_folder_is_recomputed_a_chosen_one_kept(tmp_path, ours):
+    """A child of a process that imported soarbench inherits NUMBA_CACHE_DIR; after a source
+    edit between the two it must not reuse the parent's folder. The user's own choice stays."""
+    import subprocess
+    import sys
+
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "chosen"))
+    env.pop("SOARBENCH_NUMBA_CACHE_DIR", None)
+    if ours:
+        env["SOARBENCH_NUMBA_CACHE_DIR"] = env["NUMBA_CACHE_DIR"]
+    out = subprocess.run([sys.executable, "-c", "import os, soarbench; "
+                          "print(os.environ['NUMBA_CACHE_DIR'])"],
+                         env=env, capture_output=True, text=True, check=True).stdout.strip()
+    ours_now = soarbench.numba_cache_dir(Path(soarbench.__file__).resolve().parent)
+    assert out == (str(ours_now) if ours else str(tmp_path / "chosen"))

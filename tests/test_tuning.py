@@ -136,3 +136,26 @@ def test_tune_refuses_an_empty_or_unreachable_window_before_running(tmp_path, fl
     for w in words:
         assert w in lines[0], lines[0]
     assert not any(tmp_path.iterdir())
+
+
+def test_a_tuning_option_that_switches_mode_drops_the_keys_it_no_longer_reads(tmp_path):
+    """From agent.gamma_r=0.7, the option agent.rollout=none reads no gamma_r: the carried-over
+    key is dropped (it would be refused on the command line); the option's own keys stay."""
+    from soarbench.cli import _with, _without_unread
+
+    current = ["agent=egp_full", "agent.gamma_r=0.7"]
+    none, greedy = ["agent.rollout=none"], ["agent.rollout=greedy"]
+    assert _without_unread(_with(current, none), none) == ["agent=egp_full", "agent.rollout=none"]
+    assert _without_unread(_with(current, greedy), greedy) == [*current, "agent.rollout=greedy"]
+    own = ["agent.rollout=none", "agent.level_gain=sum"]  # its own unread key: kept, refused later
+    assert "agent.level_gain=sum" in _without_unread(_with(current, own), own)
+    res = CliRunner().invoke(app, ["tune", *current, "--coord", "agent.rollout=none | "
+                                   "agent.rollout=greedy", f"runs_dir={tmp_path / 'runs'}",
+                                   "--dry-run"])
+    assert res.exit_code == 0, res.output
+    assert "coordinate 1: 3 setting(s)" in res.output
+    res = CliRunner().invoke(app, ["tune", *current, "--coord", "agent.rollout=greedy | "
+                                   "agent.rollout=none agent.level_gain=sum",
+                                   f"runs_dir={tmp_path / 'runs'}",
+                                   "--dry-run"])
+    assert res.exit_code == 2 and "no agent of this command reads agent.level_gain" in res.output
