@@ -22,7 +22,7 @@ $(RL_STAMP): $(STAMP)
 	$(BIN)/pip install --quiet -e '.[dev,bench,rl]'
 	touch $(RL_STAMP)
 
-# Every test. test-fast leaves out the ones marked slow (75 s on an idle 2-core machine):
+# Every test. test-fast leaves out the ones marked slow (80 s on an idle 2-core machine):
 # run it after every edit, and make test before a commit that others build on.
 test: install
 	$(BIN)/python -m pytest -q
