@@ -170,6 +170,61 @@ def test_a_log_rewritten_as_valid_parquet_with_one_value_changed_is_found(templa
     assert _snapshot(run) == before
 
 
+def test_a_table_rewritten_with_the_same_rows_in_other_bytes_still_resumes(templates, tmp_path):
+    """A resume under another pyarrow version rewrites a truncated episode table with bytes
+    other than the checkpoint recorded; a second kill before the next checkpoint must not make
+    the run look damaged: the checkpoint keeps the rows' digest beside the bytes'."""
+    import pyarrow.parquet as pq
+
+    run = tmp_path / "run"
+    shutil.copytree(templates["part", 0], run)
+    f = run / st.EPISODES_FILE
+    progress = st.read_json(run / "checkpoint" / "progress.json")
+    assert isinstance(progress.get("episodes_rows_sha256"), str)
+    pq.write_table(pq.read_table(f), f, compression="gzip")  # the same rows, other bytes
+    assert f.read_bytes() != (templates["part", 0] / st.EPISODES_FILE).read_bytes()
+    assert st.check_run(run, deep=True).problems == []
+    assert rn.run(_cfg(0, tmp_path), run) == st.COMPLETED
+    done = pd.read_parquet(templates["done", 0] / st.EPISODES_FILE)
+    timing = [c for c in done.columns if c.endswith("_s") or c.endswith("_ms")]
+    pd.testing.assert_frame_equal(pd.read_parquet(f).drop(columns=timing),
+                                  done.drop(columns=timing))
+
+
+def test_a_resume_under_another_pyarrow_killed_again_before_its_checkpoint_resumes(
+        templates, tmp_path, monkeypatch):
+    """The case itself: a kill left one episode row past the checkpoint; the resume truncates
+    the table with another writer's bytes (here gzip, as another pyarrow version's), and is
+    killed at once, before its next checkpoint. The run is not damaged and resumes."""
+    import hashlib
+
+    import pyarrow.parquet as pq
+
+    from soarbench.store import rundir
+
+    run = tmp_path / "run"
+    shutil.copytree(templates["part", 0], run)
+    f = run / st.EPISODES_FILE
+    eps = pd.read_parquet(f)
+    ahead = pd.concat([eps, eps.tail(1).assign(episode=3)], ignore_index=True)
+    st.write_parquet(pa.Table.from_pandas(ahead, preserve_index=False), f)  # the killed write
+    assert st.check_run(run, deep=True).problems == []
+
+    def other_writer(table, path):
+        pq.write_table(table, path, compression="gzip", write_page_checksum=True)
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+    monkeypatch.setattr(rundir, "write_parquet", other_writer)
+    monkeypatch.setattr(build, "make_agent", _interrupt_at_episode(1))  # killed at once
+    with pytest.raises(KeyboardInterrupt):
+        rn.run(_cfg(0, tmp_path), run)
+    monkeypatch.undo()
+    assert len(pd.read_parquet(f)) == 2 and f.read_bytes() != (
+        templates["part", 0] / st.EPISODES_FILE).read_bytes()
+    assert st.check_run(run, deep=True).problems == []
+    assert rn.run(_cfg(0, tmp_path), run) == st.COMPLETED
+
+
 def test_a_checkpoint_of_another_seed_is_refused_before_any_change(templates, tmp_path):
     run = tmp_path / "run"
     shutil.copytree(templates["part", 0], run)

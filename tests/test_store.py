@@ -471,3 +471,24 @@ def test_a_lock_that_reads_back_wrong_for_a_moment_is_still_ours_a_gone_one_is_n
     (tmp_path / "b" / st.LOCK_FILE).unlink()  # released by a new holder that finished
     with pytest.raises(st.LockLost):
         lock2.ensure_held()
+
+
+def test_rows_sha256_follows_the_rows_not_the_parquet_bytes(tmp_path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from soarbench.store.schemas import EPISODE_SCHEMA
+
+    rows = [{name: None for name in EPISODE_SCHEMA.names} for _ in range(3)]
+    for i, r in enumerate(rows):
+        r.update(run_id="abc", episode=i + 1, total_reward=0.1 * (i + 1))
+    table = pa.Table.from_pylist(rows, schema=EPISODE_SCHEMA)
+    digest = st.rows_sha256(table, EPISODE_SCHEMA)
+    for i, opts in enumerate(({}, {"compression": "gzip"}, {"use_dictionary": False})):
+        pq.write_table(table, tmp_path / f"t{i}.parquet", **opts)
+        assert st.rows_sha256(pq.read_table(tmp_path / f"t{i}.parquet"), EPISODE_SCHEMA) == digest
+    assert len({(tmp_path / f"t{i}.parquet").read_bytes() for i in range(3)}) == 3
+    changed = table.set_column(table.schema.get_field_index("total_reward"), "total_reward",
+                               pa.array([0.1, 0.2, 0.3]))  # 0.1 * 3 is 0.30000000000000004
+    assert st.rows_sha256(changed, EPISODE_SCHEMA) != digest  # one ulp of one value
+    assert st.rows_sha256(table.drop_columns(["episode"]), EPISODE_SCHEMA) is None

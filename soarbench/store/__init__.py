@@ -30,6 +30,7 @@ from soarbench.store.atomic import (
     atomic_write_json,
     checksum_ok,
     read_json,
+    rows_sha256,
     write_parquet,
 )
 from soarbench.store.check import (
@@ -112,6 +113,7 @@ __all__ = [
     "git_commit", "git_commit_text", "group_hash", "index_runs", "is_alive", "iter_run_dirs",
     "load_config", "load_episodes", "load_evals", "load_runs", "load_steps", "package_versions",
     "plan", "read_json", "run_id_of", "schema_mismatch", "scheduler_job_id",
+    "rows_sha256",
     "write_parquet",
 ]
 

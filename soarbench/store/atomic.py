@@ -54,6 +54,22 @@ def write_parquet(table: pa.Table, path: str | Path) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
+def rows_sha256(table: pa.Table, schema: pa.Schema) -> str | None:
+    """SHA-256 of a table's rows in ``schema`` (column names and values as JSON, floats by their
+    shortest exact repr): the same rows give the same digest whatever the Parquet bytes, which
+    another pyarrow version may encode otherwise. None when the table does not fit the schema."""
+    import hashlib
+
+    try:
+        table = table.select(schema.names).cast(schema)
+    except (KeyError, ValueError, pa.ArrowException):
+        return None
+    h = hashlib.sha256()
+    for name, column in zip(table.column_names, table.columns, strict=True):
+        h.update(json.dumps([name, column.to_pylist()], default=str).encode())
+    return h.hexdigest()
+
+
 def read_parquet(path: str | Path, columns: list[str] | None = None) -> pa.Table:
     """A whole Parquet file, its page CRCs verified where it has them."""
     return pq.read_table(path, columns=columns, page_checksum_verification=True)

@@ -46,7 +46,14 @@ from typing import Any
 
 from soarbench.config import SB3_KINDS
 from soarbench.store.arrays import array_problems
-from soarbench.store.atomic import TMP_SUFFIX, checksum_ok, read_json, read_parquet, zip_crcs
+from soarbench.store.atomic import (
+    TMP_SUFFIX,
+    checksum_ok,
+    read_json,
+    read_parquet,
+    rows_sha256,
+    zip_crcs,
+)
 from soarbench.store.folders import iter_run_dirs
 from soarbench.store.identity import RUN_ID_DIGITS
 from soarbench.store.liveness import is_alive
@@ -59,7 +66,9 @@ from soarbench.store.schemas import (
     CHECKPOINT_TMP,
     COMPLETED,
     EPISODE_COLUMNS,
+    EPISODE_SCHEMA,
     EPISODES_FILE,
+    EVAL_SCHEMA,
     EVALS_FILE,
     META_FILE,
     PROGRESS_FILE,
@@ -280,6 +289,25 @@ def _sha_differs(f: Path, want: Any, where: str, problems: list[str]) -> bool:
     return True
 
 
+def _checkpoint_table_differs(f: Path, progress: dict[str, Any], key: str, schema,
+                              problems: list[str]) -> None:
+    """A table the checkpoint marked done: its bytes as progress.json records them, or else
+    (a resume under another pyarrow version rewrote it truncated, with other bytes) its rows
+    as the checkpoint's ``<key>_rows_sha256`` records them; a problem appended if neither."""
+    want = progress.get(f"{key}_sha256")
+    if not isinstance(want, str) or sha256_of(f) == want:
+        return
+    rows = progress.get(f"{key}_rows_sha256")
+    if isinstance(rows, str):
+        try:
+            if rows_sha256(read_parquet(f), schema) == rows:
+                return
+        except Exception:  # noqa: BLE001 -- unreadable: the bytes' verdict stands
+            pass
+    problems.append(f"{f}: garbled or replaced (its SHA-256 differs from the one {PROGRESS_FILE} "
+                    "records)")
+
+
 def _rows(f: Path, run_id: str, deep: bool, problems: list[str]) -> int | None:
     """Rows of a step file (its run_id column read, or deep: the whole file, page CRCs
     verified); None when unreadable or of another run, problems appended."""
@@ -312,7 +340,7 @@ def _check_logs(path: Path, rec: dict[str, Any], done: int, progress: dict[str, 
     if completed:
         _sha_differs(f, rec.get("episodes_sha256"), RECORD, problems)
     elif len(eps) == done:
-        _sha_differs(f, progress.get("episodes_sha256"), PROGRESS_FILE, problems)
+        _checkpoint_table_differs(f, progress, "episodes", EPISODE_SCHEMA, problems)
     lacking = [c for c in EPISODE_COLUMNS if c not in eps.columns]
     if lacking:
         problems.append(f"{f}: lacks column(s) {', '.join(lacking)}")
@@ -443,7 +471,7 @@ def _check_evals(path: Path, rec: dict[str, Any], progress: dict[str, Any],
         problems.append(f"{f}: unreadable Parquet ({type(exc).__name__})")
         return
     if last_step <= int(progress.get("steps_done") or 0):
-        _sha_differs(f, want, PROGRESS_FILE, problems)
+        _checkpoint_table_differs(f, progress, "evals", EVAL_SCHEMA, problems)
 
 
 def check_runs(runs_dir: str | Path, deep: bool = False) -> list[RunState]:

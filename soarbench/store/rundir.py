@@ -51,6 +51,7 @@ from soarbench.store.atomic import (
     atomic_write_checked_json,
     read_json,
     read_parquet,
+    rows_sha256,
     write_parquet,
 )
 from soarbench.store.check import CheckpointError, RunDamaged, way_out
@@ -104,6 +105,10 @@ class RunStore:
         self.steps_sha256: dict[int, str] = {}
         self.episodes_sha256: str | None = None
         self.evals_sha256: str | None = None
+        # the same tables' rows (atomic.rows_sha256), kept in the checkpoint beside the bytes':
+        # a resume under another pyarrow rewrites a truncated table with other bytes
+        self.episodes_rows_sha256: str | None = None
+        self.evals_rows_sha256: str | None = None
         self._commit_thread: threading.Thread | None = None  # a checkpoint committing behind
         self._commit_error: BaseException | None = None
 
@@ -183,6 +188,7 @@ class RunStore:
         new = pa.Table.from_pylist(rows, schema=EPISODE_SCHEMA)
         table = pa.concat_tables([self.read_episodes().cast(EPISODE_SCHEMA), new])
         self.episodes_sha256 = write_parquet(table, self.path / EPISODES_FILE)
+        self.episodes_rows_sha256 = rows_sha256(table, EPISODE_SCHEMA)
 
     def truncate(self, episodes_done: int) -> None:
         """Drop every log of an episode after ``episodes_done`` (a killed attempt's leftovers)."""
@@ -196,8 +202,9 @@ class RunStore:
         eps = self.read_episodes()
         if eps.num_rows and max(eps.column("episode").to_pylist()) > episodes_done:
             keep = np.asarray(eps.column("episode")) <= episodes_done
-            self.episodes_sha256 = write_parquet(eps.filter(pa.array(keep)),
-                                                 self.path / EPISODES_FILE)
+            kept = eps.filter(pa.array(keep))
+            self.episodes_sha256 = write_parquet(kept, self.path / EPISODES_FILE)
+            self.episodes_rows_sha256 = rows_sha256(kept, EPISODE_SCHEMA)
 
     def read_evals(self) -> pa.Table:
         """The evaluation table (empty for every run but a deep-RL one)."""
@@ -213,6 +220,7 @@ class RunStore:
         new = pa.Table.from_pylist(rows, schema=EVAL_SCHEMA)
         table = pa.concat_tables([self.read_evals().cast(EVAL_SCHEMA), new])
         self.evals_sha256 = write_parquet(table, self.path / EVALS_FILE)
+        self.evals_rows_sha256 = rows_sha256(table, EVAL_SCHEMA)
 
     def truncate_evals(self, steps_done: int | None) -> None:
         """Drop the evaluations after ``steps_done`` training steps (a killed attempt's) and
@@ -221,14 +229,16 @@ class RunStore:
         self.guard()
         if steps_done is None:
             (self.path / EVALS_FILE).unlink(missing_ok=True)
-            self.evals_sha256 = None
+            self.evals_sha256 = self.evals_rows_sha256 = None
             return
         t = self.read_evals()
         if not t.num_rows:
             return
         keep = (np.asarray(t.column("steps")) <= steps_done) & ~np.asarray(t.column("final"))
         if not keep.all():
-            self.evals_sha256 = write_parquet(t.filter(pa.array(keep)), self.path / EVALS_FILE)
+            kept = t.filter(pa.array(keep))
+            self.evals_sha256 = write_parquet(kept, self.path / EVALS_FILE)
+            self.evals_rows_sha256 = rows_sha256(kept, EVAL_SCHEMA)
 
     def wipe(self) -> None:
         """Remove every log and checkpoint (a recompute); the record and .hydra/ stay."""
@@ -238,6 +248,7 @@ class RunStore:
         for name in (STEPS_FILE, EPISODES_FILE, EVALS_FILE):
             (self.path / name).unlink(missing_ok=True)
         self.steps_sha256, self.episodes_sha256, self.evals_sha256 = {}, None, None
+        self.episodes_rows_sha256 = self.evals_rows_sha256 = None
 
     def compact(self) -> None:
         """Join the per-episode step files into steps.parquet (steps/ is removed by the caller
@@ -289,10 +300,10 @@ class RunStore:
         done = int(progress["episodes_done"])
         logs: dict[str, Any] = {"steps_sha256": {
             str(e): h for e, h in sorted(self.steps_sha256.items()) if e <= done}}
-        if self.episodes_sha256 is not None:
-            logs["episodes_sha256"] = self.episodes_sha256
-        if self.evals_sha256 is not None:
-            logs["evals_sha256"] = self.evals_sha256
+        for key in ("episodes_sha256", "evals_sha256", "episodes_rows_sha256",
+                    "evals_rows_sha256"):
+            if getattr(self, key) is not None:
+                logs[key] = getattr(self, key)
         # sizes and checksums of the other files: a check need not read the (large) arrays to
         # trust them, a file swapped in from another run is found, and so is a garbled log
         progress = {**progress, **logs, **manifest,
@@ -416,6 +427,8 @@ class RunStore:
         self.steps_sha256 = {int(e): h for e, h in (progress.get("steps_sha256") or {}).items()}
         self.episodes_sha256 = progress.get("episodes_sha256")
         self.evals_sha256 = progress.get("evals_sha256")
+        self.episodes_rows_sha256 = progress.get("episodes_rows_sha256")
+        self.evals_rows_sha256 = progress.get("evals_rows_sha256")
         return arrays, meta, progress
 
     def reset(self, identity: dict[str, Any]) -> None:
