@@ -191,6 +191,22 @@ def test_a_table_rewritten_with_the_same_rows_in_other_bytes_still_resumes(templ
                                   done.drop(columns=timing))
 
 
+def test_the_same_rows_with_an_extra_column_are_still_a_replaced_table(templates, tmp_path):
+    """The rows digest vouches only for a table of exactly the schema's columns: one with an
+    extra column (which a resume's append could not cast) is refused in the plan as before."""
+    run = tmp_path / "run"
+    shutil.copytree(templates["part", 0], run)
+    f = run / st.EPISODES_FILE
+    st.write_parquet(pa.Table.from_pandas(pd.read_parquet(f).assign(note="x"),
+                                          preserve_index=False), f)
+    found = st.check_run(run, deep=True)
+    assert any("episodes.parquet: garbled or replaced" in p for p in found.problems)
+    before = _snapshot(run)
+    with pytest.raises(st.RunDamaged, match="SHA-256"):
+        rn.run(_cfg(0, tmp_path), run)
+    assert _snapshot(run) == before
+
+
 def test_a_resume_under_another_pyarrow_killed_again_before_its_checkpoint_resumes(
         templates, tmp_path, monkeypatch):
     """The case itself: a kill left one episode row past the checkpoint; the resume truncates
@@ -205,9 +221,10 @@ def test_a_resume_under_another_pyarrow_killed_again_before_its_checkpoint_resum
     run = tmp_path / "run"
     shutil.copytree(templates["part", 0], run)
     f = run / st.EPISODES_FILE
-    eps = pd.read_parquet(f)
-    ahead = pd.concat([eps, eps.tail(1).assign(episode=3)], ignore_index=True)
-    st.write_parquet(pa.Table.from_pandas(ahead, preserve_index=False), f)  # the killed write
+    eps = pq.read_table(f)
+    last = eps.slice(eps.num_rows - 1).to_pylist()[0] | {"episode": 3}
+    ahead = pa.concat_tables([eps, pa.Table.from_pylist([last], schema=eps.schema)])
+    st.write_parquet(ahead, f)  # the write of a process killed before its checkpoint
     assert st.check_run(run, deep=True).problems == []
 
     def other_writer(table, path):

@@ -16,6 +16,7 @@ import pytest
 
 from soarbench import store as st
 from soarbench.config import RunConfig
+from soarbench.store.schemas import EPISODE_SCHEMA
 
 # Typed out from docs/design.md section 4, not imported: the contract, independently of the code.
 DESIGN_STEP_COLUMNS = (
@@ -474,11 +475,6 @@ def test_a_lock_that_reads_back_wrong_for_a_moment_is_still_ours_a_gone_one_is_n
 
 
 def test_rows_sha256_follows_the_rows_not_the_parquet_bytes(tmp_path):
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    from soarbench.store.schemas import EPISODE_SCHEMA
-
     rows = [{name: None for name in EPISODE_SCHEMA.names} for _ in range(3)]
     for i, r in enumerate(rows):
         r.update(run_id="abc", episode=i + 1, total_reward=0.1 * (i + 1))
@@ -492,3 +488,29 @@ def test_rows_sha256_follows_the_rows_not_the_parquet_bytes(tmp_path):
                                pa.array([0.1, 0.2, 0.3]))  # 0.1 * 3 is 0.30000000000000004
     assert st.rows_sha256(changed, EPISODE_SCHEMA) != digest  # one ulp of one value
     assert st.rows_sha256(table.drop_columns(["episode"]), EPISODE_SCHEMA) is None
+    extra = table.append_column("note", pa.array(["a", "b", "c"]))
+    assert st.rows_sha256(extra, EPISODE_SCHEMA) is None  # an extra column is no match
+    reordered = table.select(list(reversed(EPISODE_SCHEMA.names)))
+    assert st.rows_sha256(reordered, EPISODE_SCHEMA) is None
+
+
+def test_a_table_kept_at_resume_is_recorded_by_its_bytes_on_disk(tmp_path):
+    """A resume that finds nothing to drop keeps the table as it is; if another pyarrow wrote it
+    (other bytes, the same rows) the next checkpoint must record those bytes, not the earlier
+    checkpoint's digest of a file no longer there (a deep-RL run may checkpoint before it
+    appends again)."""
+    import hashlib
+
+    s = st.RunStore(tmp_path)
+    for k in (1, 2):
+        s.append_episode(_episode_row(k))
+    s.save_checkpoint({"x": np.zeros(2)}, {}, {"episodes_done": 2})
+    f = tmp_path / st.EPISODES_FILE
+    pq.write_table(pq.read_table(f), f, compression="gzip")  # as another pyarrow would
+    again = st.RunStore(tmp_path)
+    again.load_checkpoint()
+    again.truncate(2)  # nothing to drop
+    again.save_checkpoint({"x": np.zeros(2)}, {}, {"episodes_done": 2})
+    progress = st.read_json(tmp_path / "checkpoint" / "progress.json")
+    assert progress["episodes_sha256"] == hashlib.sha256(f.read_bytes()).hexdigest()
+    assert progress["episodes_rows_sha256"] == st.rows_sha256(pq.read_table(f), EPISODE_SCHEMA)

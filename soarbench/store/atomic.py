@@ -57,12 +57,11 @@ def write_parquet(table: pa.Table, path: str | Path) -> str:
 def rows_sha256(table: pa.Table, schema: pa.Schema) -> str | None:
     """SHA-256 of a table's rows in ``schema`` (column names and values as JSON, floats by their
     shortest exact repr): the same rows give the same digest whatever the Parquet bytes, which
-    another pyarrow version may encode otherwise. None when the table does not fit the schema."""
+    another pyarrow version may encode otherwise. None unless the table has exactly the schema's
+    columns, in its order and of its types (an extra or reordered column is no match)."""
     import hashlib
 
-    try:
-        table = table.select(schema.names).cast(schema)
-    except (KeyError, ValueError, pa.ArrowException):
+    if not table.schema.remove_metadata().equals(schema.remove_metadata()):
         return None
     h = hashlib.sha256()
     for name, column in zip(table.column_names, table.columns, strict=True):

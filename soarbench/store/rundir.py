@@ -205,6 +205,8 @@ class RunStore:
             kept = eps.filter(pa.array(keep))
             self.episodes_sha256 = write_parquet(kept, self.path / EPISODES_FILE)
             self.episodes_rows_sha256 = rows_sha256(kept, EPISODE_SCHEMA)
+        else:
+            self._bytes_as_on_disk("episodes_sha256", EPISODES_FILE)
 
     def read_evals(self) -> pa.Table:
         """The evaluation table (empty for every run but a deep-RL one)."""
@@ -232,13 +234,21 @@ class RunStore:
             self.evals_sha256 = self.evals_rows_sha256 = None
             return
         t = self.read_evals()
-        if not t.num_rows:
-            return
         keep = (np.asarray(t.column("steps")) <= steps_done) & ~np.asarray(t.column("final"))
         if not keep.all():
             kept = t.filter(pa.array(keep))
             self.evals_sha256 = write_parquet(kept, self.path / EVALS_FILE)
             self.evals_rows_sha256 = rows_sha256(kept, EVAL_SCHEMA)
+        else:
+            self._bytes_as_on_disk("evals_sha256", EVALS_FILE)
+
+    def _bytes_as_on_disk(self, key: str, name: str) -> None:
+        """A table a resume keeps as it is: its bytes' SHA-256 as they are now. The plan has
+        checked it, by its bytes or, written by another pyarrow version, by its rows; the next
+        checkpoint then records these bytes, not the ones of a file no longer there."""
+        f = self.path / name
+        if f.exists() and getattr(self, key) is not None:
+            setattr(self, key, hashlib.sha256(f.read_bytes()).hexdigest())
 
     def wipe(self) -> None:
         """Remove every log and checkpoint (a recompute); the record and .hydra/ stay."""
