@@ -9,6 +9,7 @@ the env is made.
 
 import hashlib
 import os
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -60,12 +61,11 @@ def _use_numba_cache_dir() -> None:
         return
     for old in cache.parent.glob("numba-*"):
         try:
-            if time.time() - old.stat().st_mtime > _STALE_CACHE_S:
-                for f in sorted(old.rglob("*"), reverse=True):
-                    f.rmdir() if f.is_dir() else f.unlink()
-                old.rmdir()
+            stale = time.time() - old.stat().st_mtime > _STALE_CACHE_S
         except OSError:
-            pass  # another process's, or not ours to remove
+            continue  # removed meanwhile by another process
+        if stale:
+            shutil.rmtree(old, ignore_errors=True)  # another process's, or not ours: left
 
 
 def _register_env() -> None:

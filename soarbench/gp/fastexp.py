@@ -16,8 +16,9 @@ split in two parts (``k ln2_hi`` exact for ``|k| < 2^11``), ``|r| <= ln2 / 2``; 
 ``exp(r) = 1 + 2 r / (2 - c(r)) ... `` with ``c(r) = r - r^2 R(r^2)``, R of degree 5 (fdlibm's
 Remez coefficients); the power 2^k is built from its bits. Every step is an IEEE-754 add,
 multiply or divide (numba emits no fused multiply-adds without fastmath), so the result does
-not depend on the CPU or the vector width; its error is below one ulp (tests/test_gp_fastexp.py:
-at most 0.89 ulp against the x87 80-bit exp on 2.1 million inputs; numpy's is 0.51).
+not depend on the CPU or the vector width; its error is below one ulp (tests/test_gp_fastexp.py
+asserts it against the x87 80-bit exp; measured maxima 0.86-0.88 ulp on 0.8-2.1 million random
+inputs, 0.90 on 10 million; numpy's 0.51).
 
 ### Domain
 Finite x in [-708, 709] (the result normal). Any other element (NaN, inf, beyond the range)

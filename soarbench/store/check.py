@@ -280,12 +280,15 @@ def _read_npz(npz: Path, problems: list[str]) -> None:
         problems.append(f"{npz}: unreadable ({type(exc).__name__})")
 
 
+def _replaced(f: Path, where: str) -> str:
+    return f"{f}: garbled or replaced (its SHA-256 differs from the one {where} records)"
+
+
 def _sha_differs(f: Path, want: Any, where: str, problems: list[str]) -> bool:
     """Whether ``f``'s SHA-256 is not the recorded ``want`` (None: nothing recorded)."""
     if not isinstance(want, str) or sha256_of(f) == want:
         return False
-    problems.append(f"{f}: garbled or replaced (its SHA-256 differs from the one {where} "
-                    "records)")
+    problems.append(_replaced(f, where))
     return True
 
 
@@ -304,8 +307,7 @@ def _checkpoint_table_differs(f: Path, progress: dict[str, Any], key: str, schem
                 return
         except Exception:  # noqa: BLE001 -- unreadable: the bytes' verdict stands
             pass
-    problems.append(f"{f}: garbled or replaced (its SHA-256 differs from the one {PROGRESS_FILE} "
-                    "records)")
+    problems.append(_replaced(f, PROGRESS_FILE))
 
 
 def _rows(f: Path, run_id: str, deep: bool, problems: list[str]) -> int | None:
