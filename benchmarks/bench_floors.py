@@ -91,12 +91,15 @@ def _timed(fn) -> float:
     return time.perf_counter() - t
 
 
-def paired(floor_fn, measured_fn, reps: int) -> tuple[float, float, float]:
-    """(floor, measured, ratio): medians over ``reps`` pairs of one floor and one measured
-    call each, the ratio taken pair by pair (robust to a load that changes during the run)."""
+def paired(floor_fn, measured_fn, reps: int) -> tuple[float, float, float, tuple[float, float]]:
+    """(floor, measured, ratio, (q25, q75)): medians over ``reps`` pairs of one floor and one
+    measured call each, the ratio taken pair by pair (robust to a load that changes during the
+    run), and the quartiles of the per-pair ratios (how far one run's ratio can be trusted: on
+    a shared virtual machine they spread by a tenth or more)."""
     pairs = [(_timed(floor_fn), measured_fn()) for _ in range(reps)]
     f, m = np.array(pairs).T
-    return float(np.median(f)), float(np.median(m)), float(np.median(m / f))
+    q25, q75 = np.percentile(m / f, [25, 75])
+    return float(np.median(f)), float(np.median(m)), float(np.median(m / f)), (q25, q75)
 
 
 def decisions(agent, starts):
@@ -141,22 +144,22 @@ def exact_rows(N: int, reps: int, rng) -> list[dict]:
     for name in ("egp_full", "igp_full"):
         _, other = _agent(name)
         other.gp, other.trace = agent.gp, agent.trace
-        f, m, r = paired(prods, decisions(other, starts), reps)
+        f, m, r, sp = paired(prods, decisions(other, starts), reps)
         rows.append({"what": f"{name} decision", "N": N, "floor": "own products (91 states)",
-                     "floor_s": f, "time_s": m, "ratio": r, "bound_s": bound})
+                     "floor_s": f, "time_s": m, "ratio": r, "spread": sp, "bound_s": bound})
     _, greedy = _agent("egp_greedy")
     greedy.gp, greedy.trace = agent.gp, agent.trace
     p10, p9 = products_fn(agent.gp, 10), products_fn(agent.gp, 9)
-    f, m, r = paired(lambda: (p10(), p9()), decisions(greedy, starts), reps)
+    f, m, r, sp = paired(lambda: (p10(), p9()), decisions(greedy, starts), reps)
     rows.append({"what": "egp_greedy decision", "N": N, "floor": "own products (10 + 9 states)",
-                 "floor_s": f, "time_s": m, "ratio": r, "bound_s": bound})
+                 "floor_s": f, "time_s": m, "ratio": r, "spread": sp, "bound_s": bound})
     src = np.random.default_rng(1).random(2 * N * N)  # K_y^-1 and B: 2 N^2 doubles
     dst = src.copy()  # touched: no page faults inside the timing
-    f, m, r = paired(lambda: np.copyto(dst, src), lambda: learning_time(agent, rng, 1),
+    f, m, r, sp = paired(lambda: np.copyto(dst, src), lambda: learning_time(agent, rng, 1),
                      max(3, reps // 2))
     rows.append({"what": "learning step (observe - decision), amortised", "N": N,
                  "floor": "copy K_y^-1 and B once", "floor_s": f, "time_s": m, "ratio": r,
-                 "bound_s": bound})
+                 "spread": sp, "bound_s": bound})
     return rows
 
 
@@ -179,9 +182,9 @@ def sparse_rows(budget: int, reps: int, rng) -> list[dict]:
     gflops = _dgemm_gflops(N, C, reps)
     bound = 4.0 * N * N * C / (gflops * 1e9)
     # three times the pairs: a decision is ~20 ms, and its ratio the one furthest from 1
-    f, m, r = paired(products_fn(gp, 91), decisions(agent, starts), 3 * reps)
+    f, m, r, sp = paired(products_fn(gp, 91), decisions(agent, starts), 3 * reps)
     rows = [{"what": "sparse_egp decision", "N": N, "floor": "own products (91 states)",
-             "floor_s": f, "time_s": m, "ratio": r, "bound_s": bound,
+             "floor_s": f, "time_s": m, "ratio": r, "spread": sp, "bound_s": bound,
              "parts": sparse_decision_parts(agent, starts, 3 * reps)}]
     src = np.random.default_rng(1).random(3 * N * N)  # K_y^-1, B and Q: 3 N^2 doubles
     dst = src.copy()
@@ -196,10 +199,10 @@ def sparse_rows(budget: int, reps: int, rng) -> list[dict]:
                 return time.perf_counter() - t0
         return float("nan")
 
-    f, m, r = paired(lambda: (np.copyto(dst, src), np.copyto(dst, src)), admission, 3 * reps)
+    f, m, r, sp = paired(lambda: (np.copyto(dst, src), np.copyto(dst, src)), admission, 3 * reps)
     rows.append({"what": "sparse_egp admission with deletion", "N": N,
                  "floor": "copy K_y^-1, B, Q twice", "floor_s": f, "time_s": m, "ratio": r,
-                 "bound_s": bound})
+                 "spread": sp, "bound_s": bound})
     return rows
 
 
@@ -343,14 +346,15 @@ def main(out_dir: pathlib.Path, quick: bool = False, sparse_only: bool = False,
         "matrix it must update once, timed as a copy of that many doubles). `bound` is the naive",
         "4 N^2 C flops (C = 819) at the dgemm rate of the (C, N) x (N, N) shape measured here.",
         "",
-        "| what | N | floor | floor (ms) | measured (ms) | measured / floor | bound 4N^2C (ms) | "
-        "measured / bound |",
-        "|---|---|---|---|---|---|---|---|",
+        "| what | N | floor | floor (ms) | measured (ms) | measured / floor | middle half of the "
+        "per-pair ratios | bound 4N^2C (ms) | measured / bound |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['what']} | {r['N']} | {r['floor']} | {1e3 * r['floor_s']:.1f} | "
             f"{1e3 * r['time_s']:.1f} | {r['ratio']:.2f} | "
+            f"{r['spread'][0]:.2f}-{r['spread'][1]:.2f} | "
             f"{1e3 * r['bound_s']:.1f} | {r['time_s'] / r['bound_s']:.2f} |")
     for r in (r for r in rows if "parts" in r):
         lines += [

@@ -39,6 +39,7 @@ are unchanged.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -68,7 +69,7 @@ class Workspace:
 
     def array(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
         """A C-contiguous array of ``shape`` carved from a buffer that only grows."""
-        size = int(np.prod(shape))
+        size = math.prod(shape)  # not np.prod: a decision asks for some 16 arrays
         buf = self._flat.get(name)
         if buf is None or buf.size < size:
             buf = np.empty(max(size, int(1.25 * (0 if buf is None else buf.size))))
@@ -117,9 +118,20 @@ def _same_classes(A: np.ndarray, first: np.ndarray, inv: np.ndarray) -> np.ndarr
     if A.shape[0] != inv.size:
         return None
     uq = A[first]
-    if not np.array_equal(uq[inv], A) or unique_rows(uq)[0].shape[0] != uq.shape[0]:
+    if not np.array_equal(uq[inv], A) or not _distinct(uq):
         return None
     return uq
+
+
+def _distinct(A: np.ndarray) -> bool:
+    """Whether the rows of A are pairwise distinct (no NaN allowed): neighbours in
+    lexicographic order differ somewhere (one sort, not ``unique_rows``' per-column ones)."""
+    if A.shape[0] < 2:
+        return True
+    if np.isnan(A).any():
+        return False
+    S = A[np.lexsort(A.T[::-1])]
+    return bool(np.any(S[1:] != S[:-1], axis=1).all())
 
 
 def batch_structure(Xs: np.ndarray, state_dims, group_dims, max_frac: float = 0.5,

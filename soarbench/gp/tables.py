@@ -49,6 +49,8 @@ _JIT: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy"}
 _TAYLOR_TERMS = 8  # degree 7: _fused's Horner is unrolled for exactly this many terms
 _NODES_PER_L = 50  # node spacing h = l / 50
 _SQRT_EXP_MAX = 1400.0  # beyond this t^2 exp(-t^2 / 2) may underflow: take exp(-t^2 / 4)
+_TWO52 = 4503599627370496.0  # 2^52: q + 2^52 holds a whole q in [0, 2^52) in its low bits
+_TWO52_BITS = 0x4330000000000000  # the bits of 2^52
 if _TAYLOR_TERMS != 8:  # _exponents' Horner is written out term by term for these 8
     raise ImportError("_exponents' Horner is unrolled for 8 Taylor terms; unroll it anew")
 
@@ -166,6 +168,8 @@ def _fused_rows(U, VT, ls, ordinary, periodic, period, shifts, tab_c0, tab_h, ta
     t2 = np.empty(n)
     w = np.zeros(n)
     qi = np.empty(n, dtype=np.int64)
+    q_float = np.empty(n)
+    q_bits = q_float.view(np.int64)
     x = np.empty(n)
     E = np.empty((nj, n))
     E_flat = E.reshape(-1)
@@ -185,12 +189,16 @@ def _fused_rows(U, VT, ls, ordinary, periodic, period, shifts, tab_c0, tab_h, ta
             inv_h = 1.0 / h
             base = tab_off[q_tab]
             q_max = float(tab_off[q_tab + 1] - base - 1)
-            # node (its first coefficient's flat index) and offset first, then Horner
+            # node (its first coefficient's flat index) and offset first, then Horner; the
+            # node number, a whole float in [0, 2^52), is read from the bits of qf + 2^52 (no
+            # float-to-integer conversion, which AVX2 lacks: this loop vectorises)
             for i in range(n):
                 c = 0.5 * (um + v[i])
                 qf = min(max(math.floor((c - c0) * inv_h + 0.5), 0.0), q_max)
-                qi[i] = (base + int(qf)) * _TAYLOR_TERMS
+                q_float[i] = qf + _TWO52
                 x[i] = c - (c0 + qf * h)
+            for i in range(n):
+                qi[i] = (base + (q_bits[i] - _TWO52_BITS)) * _TAYLOR_TERMS
             for i in range(n):  # degree 7 (_TAYLOR_TERMS = 8), highest term first
                 b = qi[i]
                 xi = x[i]
