@@ -239,6 +239,22 @@ def test_distinct_rows_keep_first_appearance_order():
         np.testing.assert_array_equal(uq[inv], A)
 
 
+def test_distinct_checks_every_pair_of_rows():
+    """_distinct (the kept classes' check) against all pairs compared; 0.0 and -0.0 are one
+    value (as the sorts of distinct_rows take them), a NaN refuses the kept classes."""
+    from soarbench.gp.factored import _distinct
+
+    rng = np.random.default_rng(13)
+    for _ in range(200):
+        A = rng.integers(0, 3, (int(rng.integers(1, 8)), int(rng.integers(1, 4)))).astype(float)
+        pairs = all(not np.array_equal(A[i], A[j])
+                    for i in range(len(A)) for j in range(i + 1, len(A)))
+        assert _distinct(A) == pairs
+    assert not _distinct(np.array([[1.0, 0.0], [2.0, 5.0], [1.0, -0.0]]))
+    assert _distinct(np.array([[1.0, 0.0], [1.0, 5e-324]]))
+    assert not _distinct(np.array([[1.0, np.nan], [2.0, 3.0]]))
+
+
 def test_batch_structure_reuses_the_last_classes_only_when_they_still_hold():
     """A kept structure (the look-ahead's tree, every decision) gives what the sorts give: for a
     new tree with the same classes, and after two states merge (a command saturated at its
