@@ -723,9 +723,38 @@ def verify(
             for f in s.leftovers:
                 typer.echo(f"LEFTOVER {f}: temporary file of a killed writer (--clean removes)")
                 n_problems += 1
+    n_problems += _check_copies(states)
     typer.echo(f"{len(states)} run(s) checked, {n_problems} problem(s)")
     if n_problems:
         raise typer.Exit(1)
+
+
+def _check_copies(states) -> int:
+    """verify's lines for a run COMPLETED in several whole folders (databases merged, a sweep
+    folder copied): COPY when every copy logged the same values in every non-timing column of
+    its step log, episode and evaluation tables (the readers and the report read it once), a
+    problem, DIFFER, when one does not. Returns the number of problems."""
+    from soarbench import store as st
+
+    by_id: dict[str, list] = {}
+    for s in states:
+        if not s.problems and s.status == st.COMPLETED and (s.record or {}).get("run_id"):
+            by_id.setdefault(s.record["run_id"], []).append(s.path)
+    n = 0
+    for run_id, paths in sorted(by_id.items()):
+        if len(paths) < 2:
+            continue
+        paths = sorted(paths, key=str)
+        differ = [(p, what) for p in paths[1:] if (what := st.differing_log(paths[0], p))]
+        where = ", ".join(map(str, paths))
+        if differ:
+            typer.echo(f"DIFFER run {run_id}: COMPLETED in {where}; the {differ[0][1]} of "
+                       f"{paths[0]} and {differ[0][0]} differ (the report refuses the run: keep "
+                       "one; soarbench compare shows where they differ)")
+            n += 1
+        else:
+            typer.echo(f"COPY run {run_id}: COMPLETED in {where} with equal logs (read once)")
+    return n
 
 
 class CI(StrEnum):
@@ -798,11 +827,13 @@ def sweep_table(
         _check_out_file(out)
     except UsageError as exc:
         _fail(str(exc))
+    from soarbench import store as st
+
     try:
         df = table_of(str(runs_dir), keys, first, last)
+    except st.DuplicateRunError as exc:  # a run in two folders whose logs differ
+        _fail(str(exc))
     except KeyError as exc:  # no such config column: or no run to have one
-        from soarbench import store as st
-
         if st.load_runs(str(runs_dir), status=st.COMPLETED).empty:
             _fail(f"no COMPLETED run under {runs_dir}")
         _fail(str(exc.args[0]))
@@ -1101,7 +1132,10 @@ def tune(
                 _fail(f"soarbench train {' '.join(argv[4:])} exited {code}; rerun tune to "
                       "resume (finished trials are kept)")
         ids = {h[:12] for hs in hashes for h in hs}
-        eps = st.load_episodes(runs_dir, status="COMPLETED")
+        try:
+            eps = st.load_episodes(runs_dir, status="COMPLETED")
+        except st.DuplicateRunError as exc:  # a run in two folders whose logs differ
+            _fail(str(exc))
         obj = trial_objectives(eps[eps["run_id"].isin(ids)], first, last)
         try:
             succ = np.array([[obj.loc[h[:12], "successes"] for h in hs] for hs in hashes])

@@ -54,9 +54,9 @@ def machine() -> str:
 
 def agent_times(runs_dir: str) -> str:
     """Markdown table: per agent, runs, total and median run wall time, final training-set size."""
-    from soarbench.store import load_episodes, load_runs
+    from soarbench.store import chosen_copies, load_episodes, load_runs
 
-    runs = load_runs(runs_dir)
+    runs = chosen_copies(load_runs(runs_dir))  # a run in two folders counted once
     if runs.empty:
         return "(no runs)"
     eps = load_episodes(runs_dir)

@@ -514,3 +514,76 @@ def test_a_completed_run_without_its_checkpoint_says_so_when_its_agent_is_asked_
     assert not st.check_run(run).broken
     with pytest.raises(FileNotFoundError, match="checkpoint/ is missing, though 3 episode"):
         build.load_agent(run)
+
+
+# ---------------------------------------------------------------------------------------------
+# A run in two folders (two databases merged, a sweep folder copied)
+
+
+def _first_action_flipped():
+    """make_agent whose agent turns its first action of each episode to another: the run of
+    the same config (one run id) with other logs, as other code would make it."""
+    real = build.make_agent
+
+    def make_agent(cfg, lookahead):
+        agent = real(cfg, lookahead)
+        begin = agent.begin_episode
+        agent.begin_episode = lambda obs, info: (begin(obs, info) + 1) % 9
+        return agent
+
+    return make_agent
+
+
+def test_a_run_in_two_folders_is_read_once_and_refused_when_its_copies_differ(
+        templates, tmp_path, monkeypatch):
+    single, merged = tmp_path / "single", tmp_path / "merged"
+    for seed in (0, 1):
+        shutil.copytree(templates["done", seed], single / "s" / str(seed))
+    shutil.copytree(single, merged)
+    shutil.copytree(templates["done", 0], merged / "t" / "0")  # seed 0's run, copied
+    run_id = st.read_json(templates["done", 0] / "run.json")["run_id"]
+
+    # the readers: each run once, the rows of the database without the copy
+    for load in (st.load_episodes, st.load_steps):
+        want, got = (load(d).sort_values(["run_id", "episode"], kind="stable")
+                     .reset_index(drop=True) for d in (single, merged))
+        pd.testing.assert_frame_equal(got, want, check_exact=True)
+    assert len(st.load_runs(merged)) == 3  # the records: one per folder
+    res = cli.invoke(app, ["verify", str(merged)])
+    assert res.exit_code == 0, res.output
+    assert [ln for ln in res.output.splitlines() if ln.startswith(("COPY", "DIFFER"))] == [
+        f"COPY run {run_id}: COMPLETED in {merged / 's' / '0'}, {merged / 't' / '0'} with "
+        "equal logs (read once)"]
+
+    # the report: counted once, every table as the report of the database without the copy
+    for d in (single, merged):
+        res = cli.invoke(app, ["report", str(d), "--out", str(tmp_path / f"report_{d.name}")])
+        assert res.exit_code == 0, res.output
+    assert f"run {run_id} (epsilon_greedy seed 0) is in 2 folders: counted once, from " \
+           f"{merged / 's' / '0'}; left out {merged / 't' / '0'} (equal logs)" in (
+               tmp_path / "report_merged" / "index.md").read_text()
+    tables = sorted(p.name for p in (tmp_path / "report_single").glob("*.csv"))
+    assert "table1_observations.csv" in tables
+    for name in tables:
+        assert (tmp_path / "report_merged" / name).read_bytes() == (
+            tmp_path / "report_single" / name).read_bytes(), name
+
+    # a copy made by other code (its first actions changed): the same run id, other logs
+    shutil.rmtree(merged / "t" / "0")
+    monkeypatch.setattr(build, "make_agent", _first_action_flipped())
+    assert rn.run(_cfg(0, tmp_path), merged / "t" / "0") == st.COMPLETED
+    monkeypatch.undo()
+    assert st.read_json(merged / "t" / "0" / "run.json")["run_id"] == run_id
+    assert st.check_run(merged / "t" / "0", deep=True).problems == []  # a whole run
+    res = cli.invoke(app, ["verify", str(merged)])
+    assert res.exit_code == 1
+    (line,) = [ln for ln in res.output.splitlines() if ln.startswith(("COPY", "DIFFER"))]
+    assert line.startswith(f"DIFFER run {run_id}: ") and "the step logs of" in line
+    out = tmp_path / "report_differ"
+    res = cli.invoke(app, ["report", str(merged), "--out", str(out)])
+    assert res.exit_code == 2 and not out.exists()
+    assert (f"run {run_id} (epsilon_greedy seed 0) is COMPLETED in two folders whose step "
+            "logs differ") in res.output
+    for load in (st.load_episodes, st.load_steps):
+        with pytest.raises(st.DuplicateRunError, match=f"run {run_id} .*differ"):
+            load(merged)

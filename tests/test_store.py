@@ -10,6 +10,7 @@ import sys
 import time
 
 import numpy as np
+import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
@@ -514,3 +515,22 @@ def test_a_table_kept_at_resume_is_recorded_by_its_bytes_on_disk(tmp_path):
     progress = st.read_json(tmp_path / "checkpoint" / "progress.json")
     assert progress["episodes_sha256"] == hashlib.sha256(f.read_bytes()).hexdigest()
     assert progress["episodes_rows_sha256"] == st.rows_sha256(pq.read_table(f), EPISODE_SCHEMA)
+
+
+def test_chosen_copies_reads_each_run_from_its_best_copy():
+    """One row per run id: a COMPLETED copy before any other, then the most episodes done,
+    then the first path; an avoided (damaged) copy only when every copy is."""
+    runs = pd.DataFrame({
+        "run_id": ["a", "a", "b", "b", "b", "c", "d", "d"],
+        "status": ["RUNNING", "COMPLETED", "INTERRUPTED", "RUNNING", "INTERRUPTED",
+                   "COMPLETED", "COMPLETED", "COMPLETED"],
+        "episodes_done": [40, 50, 3, 7, 7, 50, 50, 50],
+        "path": ["r/1", "r/2", "r/3", "r/4", "r/0", "r/5", "r/7", "r/6"],
+    })
+    got = st.chosen_copies(runs)
+    assert list(got["path"]) == ["r/2", "r/0", "r/5", "r/6"]  # the input's order kept
+    assert list(got.index) == [1, 4, 5, 7]
+    got = st.chosen_copies(runs, avoid=frozenset({"r/2", "r/6", "r/5"}))
+    assert list(got["path"]) == ["r/1", "r/0", "r/5", "r/7"]  # c has no other copy
+    unique = runs.drop_duplicates("run_id")
+    assert st.chosen_copies(unique) is unique  # nothing to choose: the frame itself

@@ -98,18 +98,20 @@ def read_parquet(path: Path, skip_bad: bool = False) -> pd.DataFrame | None:
         raise ReportError(f"corrupt or unreadable Parquet file {path}: {exc}") from exc
 
 
-def _read_episodes(runs_dir: Path, done: pd.DataFrame, skip_bad: bool
+def _read_episodes(runs_dir: Path, done: pd.DataFrame, skip_bad: bool, bulk: bool = True
                    ) -> tuple[pd.DataFrame, set[str]]:
     """Episode tables of the COMPLETED runs in ``done``; (rows, run_ids of unreadable runs).
 
-    One bulk read through the store; only when it fails is each run's file read on its own, to
-    name the bad one (or leave it out with ``skip_bad``).
+    One bulk read through the store (``bulk``: no run is in two folders, so the store reads the
+    runs of ``done``); only when it fails, or without ``bulk``, is each run's file read on its
+    own, to name the bad one (or leave it out with ``skip_bad``).
     """
-    try:
-        eps = store.load_episodes(str(runs_dir), status="COMPLETED")
-        return eps[eps["run_id"].isin(done["run_id"])], set()
-    except Exception:  # a corrupt file somewhere: find and name it below
-        pass
+    if bulk:
+        try:
+            eps = store.load_episodes(str(runs_dir), status="COMPLETED")
+            return eps[eps["run_id"].isin(done["run_id"])], set()
+        except Exception:  # a corrupt file somewhere: find and name it below
+            pass
     frames, bad = [], set()
     for r in done.itertuples():
         ep = read_parquet(Path(r.path) / store.EPISODES_FILE, skip_bad=skip_bad)
@@ -118,6 +120,50 @@ def _read_episodes(runs_dir: Path, done: pd.DataFrame, skip_bad: bool
         else:
             frames.append(ep.assign(run_id=r.run_id))
     return (pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()), bad
+
+
+def _one_copy_per_run(records: pd.DataFrame, damaged: dict[str, str], skip_bad: bool
+                      ) -> tuple[pd.DataFrame, list[str]]:
+    """One record per run id (``store.chosen_copies``, a damaged copy avoided) and a note for
+    each run found in several folders (two databases merged, a sweep folder copied).
+
+    The COMPLETED copies' logs are compared (``store.differing_log``: step logs, episode and
+    evaluation tables, every column but the timing ones): equal ones are one trial, counted
+    once; copies that differ raise, since which one is right is the user's call. A copy not
+    COMPLETED, or damaged, is named and left out.
+    """
+    ids = records["run_id"]
+    if not ids.duplicated().any():
+        return records, []
+    chosen = store.chosen_copies(records, avoid=frozenset(damaged))
+    notes = []
+    for run_id, copies in records[ids.duplicated(keep=False)].groupby("run_id", sort=True):
+        kept = chosen[chosen["run_id"] == run_id].iloc[0]
+        why = []
+        for c in copies[copies["path"] != kept["path"]].itertuples():
+            if c.path in damaged:
+                why.append(f"{c.path} (damaged: {damaged[c.path]})")
+            elif c.status != store.COMPLETED or kept["status"] != store.COMPLETED:
+                why.append(f"{c.path} ({c.status})")
+            else:
+                try:
+                    what = store.differing_log(kept["path"], c.path)
+                except Exception as exc:  # pyarrow raises several types for a torn file
+                    if not skip_bad:
+                        raise ReportError(f"run {run_id}: a copy's log is unreadable "
+                                          f"({kept['path']} or {c.path}): {exc}") from exc
+                    why.append(f"{c.path} (its log or the copy's unreadable)")
+                    continue
+                if what:
+                    raise ReportError(
+                        f"run {run_id} ({c.agent} seed {c.seed}) is COMPLETED in two folders "
+                        f"whose {what} differ ({kept['path']}, {c.path}): keep one "
+                        "(soarbench compare shows where they differ)")
+                why.append(f"{c.path} (equal logs)")
+        notes.append(f"run {run_id} ({kept['agent']} seed {kept['seed']}) is in "
+                     f"{len(copies)} folders: counted once, from {kept['path']}; left out "
+                     f"{', '.join(why)}")
+    return chosen, notes
 
 
 def load_config_dict(run_path: str | Path) -> dict:
@@ -175,9 +221,12 @@ def load_runset(runs_dir: str | Path, skip_bad: bool = False,
     # a damaged run without a readable record belongs to no group: named on its own
     notes += [f"skipped damaged run {path}: {why}" for path, why in damaged.items()
               if path not in known]
+    n_records = len(records)
+    records, copy_notes = _one_copy_per_run(records, damaged, skip_bad)
+    notes += copy_notes
     damaged_ids = {r.run_id: damaged[r.path] for r in records.itertuples() if r.path in damaged}
     all_episodes, bad = _read_episodes(runs_dir, records[records["status"] == "COMPLETED"],
-                                       skip_bad)
+                                       skip_bad, bulk=len(records) == n_records)
 
     groups: list[Group] = []
     budget_groups: list[Group] = []

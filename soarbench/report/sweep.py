@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import pandas as pd
 
-from soarbench.store import load_episodes, load_runs
+from soarbench.store import chosen_copies, load_episodes, load_runs
 
 
 def run_objectives(episodes: pd.DataFrame, first: int, last: int) -> pd.Series:
@@ -27,7 +27,7 @@ def run_objectives(episodes: pd.DataFrame, first: int, last: int) -> pd.Series:
 def sweep_table(runs_dir: str, keys: list[str], first: int = 41, last: int = 50) -> pd.DataFrame:
     """One row per setting of ``keys`` (dotted config names): objective overall and per agent,
     runs counted, successes and mean steps per episode over all episodes, best first."""
-    runs = load_runs(runs_dir, status="COMPLETED")
+    runs = chosen_copies(load_runs(runs_dir, status="COMPLETED"))  # a run in two folders: once
     missing = [k for k in keys if k not in runs.columns]
     if missing:
         raise KeyError(f"not config columns of these runs: {', '.join(missing)}")

@@ -64,7 +64,10 @@ from soarbench.store.liveness import (
 from soarbench.store.lock import LockLost, RunLock, locked_elsewhere
 from soarbench.store.plan import Action, Plan, plan, plan_run, schema_mismatch
 from soarbench.store.queries import (
+    DuplicateRunError,
     apply_filters,
+    chosen_copies,
+    differing_log,
     find_run,
     index_runs,
     iter_run_dirs,
@@ -73,6 +76,7 @@ from soarbench.store.queries import (
     load_evals,
     load_runs,
     load_steps,
+    same_values,
 )
 from soarbench.store.rundir import RunStore
 from soarbench.store.schemas import (
@@ -113,7 +117,8 @@ __all__ = [
     "git_commit", "git_commit_text", "group_hash", "index_runs", "is_alive", "iter_run_dirs",
     "load_config", "load_episodes", "load_evals", "load_runs", "load_steps", "package_versions",
     "plan", "read_json", "run_id_of", "schema_mismatch", "scheduler_job_id",
-    "rows_sha256",
+    "rows_sha256", "DuplicateRunError", "chosen_copies", "differing_log",
+    "same_values",
     "write_parquet",
 ]
 

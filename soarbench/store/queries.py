@@ -2,6 +2,14 @@
 
 ``load_runs`` gives one row per run record, ``load_episodes`` and ``load_steps`` the logs of the
 matching runs with the run's identity columns added, ``load_config`` a run's RunConfig.
+
+### A run in several folders
+Two databases merged, or a sweep folder copied, hold one run (one run id) in two folders. The
+log readers read each run once, from ``chosen_copies``: its COMPLETED copy (the first by path),
+else the copy with the most episodes done. A run is a pure function of its config, so its
+COMPLETED copies must hold the same values in every column of the table read but the timing
+ones: the readers check that and raise :class:`DuplicateRunError` when they do not (which copy
+is right is the user's call: ``soarbench compare`` shows where they differ).
 """
 
 from __future__ import annotations
@@ -26,7 +34,12 @@ from soarbench.store.schemas import (
     RECORD,
     RUN_COLUMNS,
     STEP_COLUMNS,
+    TIMING_COLUMNS,
 )
+
+
+class DuplicateRunError(ValueError):
+    """One run (one run id) is COMPLETED in several folders whose logs differ; one line."""
 
 
 def index_runs(runs_dir: str | Path = "runs") -> dict[str, tuple[Path, dict[str, Any]]]:
@@ -86,9 +99,10 @@ def run_row(path: Path, rec: dict[str, Any], now: float) -> dict[str, Any]:
 
 
 def load_runs(runs_dir: str | Path = "runs", **filters: Any) -> pd.DataFrame:
-    """One row per run.json under ``runs_dir``: the RUN_COLUMNS, then every config value as a
-    dotted column (``agent.alpha``, ``gp.noise_var``, ...). ``alive`` says whether a RUNNING
-    record's job still runs. Filters: see :func:`apply_filters`."""
+    """One row per run.json under ``runs_dir`` (a run in two folders has two): the RUN_COLUMNS,
+    then every config value as a dotted column (``agent.alpha``, ``gp.noise_var``, ...).
+    ``alive`` says whether a RUNNING record's job still runs. Filters: see
+    :func:`apply_filters`."""
     rows = []
     now = time.time()
     for d in iter_run_dirs(runs_dir):
@@ -108,20 +122,78 @@ def _split_filters(filters: dict[str, Any], table_cols: tuple[str, ...]
 _RUN_JOIN = ("agent", "seed", "experiment", "group_hash", "config_hash", "status")
 
 
+def chosen_copies(runs: pd.DataFrame, avoid: frozenset[str] = frozenset()) -> pd.DataFrame:
+    """One row of ``runs`` (load_runs rows) per run id: its COMPLETED copy, else the copy with
+    the most episodes done; ties by path. A copy whose path is in ``avoid`` (a damaged one) is
+    taken only when every copy is."""
+    if runs.empty or not runs["run_id"].duplicated().any():
+        return runs
+    done = runs["episodes_done"] if "episodes_done" in runs else pd.Series(0, index=runs.index)
+    key = pd.DataFrame({"avoid": runs["path"].isin(list(avoid)),
+                        "not_done": runs["status"] != "COMPLETED",
+                        "episodes": -pd.to_numeric(done, errors="coerce").fillna(0),
+                        "path": runs["path"]}, index=runs.index)
+    order = key.sort_values(["avoid", "not_done", "episodes", "path"], kind="stable").index
+    first = runs.loc[order].drop_duplicates("run_id", keep="first")
+    return runs.loc[runs.index.isin(first.index)]
+
+
+def same_values(a: pd.DataFrame, b: pd.DataFrame) -> bool:
+    """Whether two tables of one run hold the same values in every column but the timing ones
+    (NaN equal to NaN, as ``soarbench compare`` counts them)."""
+    a = a.drop(columns=[c for c in TIMING_COLUMNS if c in a.columns])
+    b = b.drop(columns=[c for c in TIMING_COLUMNS if c in b.columns])
+    return list(a.columns) == list(b.columns) and a.reset_index(drop=True).equals(
+        b.reset_index(drop=True))
+
+
+def differing_log(path_a: str | Path, path_b: str | Path) -> str:
+    """'' when two copies of one run hold the same values (``same_values``) in their step logs,
+    episode and evaluation tables, else the name of the first that differs ("step logs",
+    "episode tables", "evaluation tables")."""
+    a, b = RunStore(path_a), RunStore(path_b)
+    for what, read in (("step logs", RunStore.read_steps), ("episode tables",
+                       RunStore.read_episodes), ("evaluation tables", RunStore.read_evals)):
+        if not same_values(read(a).to_pandas(), read(b).to_pandas()):
+            return what
+    return ""
+
+
+def _check_copies(runs: pd.DataFrame, chosen: pd.DataFrame, first: dict[str, pd.DataFrame],
+                  read: Callable[[RunStore], pa.Table], what: str) -> None:
+    """Raise DuplicateRunError when a COMPLETED copy of a run holds other values than its
+    chosen copy (COMPLETED too: chosen_copies prefers it) in the table ``read``; ``first``: run
+    id -> the chosen copy's table."""
+    others = runs[~runs.index.isin(chosen.index) & (runs["status"] == "COMPLETED")]
+    for r in others.itertuples():
+        if not same_values(first[r.run_id], read(RunStore(r.path)).to_pandas()):
+            kept = chosen.loc[chosen["run_id"] == r.run_id, "path"].iloc[0]
+            raise DuplicateRunError(
+                f"run {r.run_id} ({r.agent} seed {r.seed}) is COMPLETED in two folders whose "
+                f"{what} differ ({kept}, {r.path}): keep one (soarbench compare shows where "
+                "they differ)")
+
+
 def _load_table(runs_dir: str | Path, filters: dict[str, Any], table_cols: tuple[str, ...],
                 read: Callable[[RunStore], pa.Table],
-                read_cols: list[str] | None = None) -> pd.DataFrame:
+                read_cols: list[str] | None = None, what: str = "logs") -> pd.DataFrame:
     own, run_filters = _split_filters(filters, table_cols)
     runs = load_runs(runs_dir, **run_filters)
-    frames = []
-    for _, r in runs.iterrows():
+    chosen = chosen_copies(runs)
+    copied = set(runs["run_id"][runs["run_id"].duplicated()]) if len(chosen) < len(runs) else set()
+    frames, first = [], {}
+    for _, r in chosen.iterrows():
         t = read(RunStore(r["path"]))
+        df = t.to_pandas()
+        if r["run_id"] in copied:
+            first[r["run_id"]] = df.copy()  # before the run columns are added
         if t.num_rows == 0:
             continue
-        df = t.to_pandas()
         for c in _RUN_JOIN:
             df[c] = r[c]
         frames.append(df)
+    if copied:
+        _check_copies(runs, chosen, first, read, what)
     if not frames:  # the columns a match would have had (those read, when only some are)
         return pd.DataFrame(columns=list(read_cols or table_cols) + list(_RUN_JOIN))
     out = pd.concat(frames, ignore_index=True)
@@ -129,17 +201,20 @@ def _load_table(runs_dir: str | Path, filters: dict[str, Any], table_cols: tuple
 
 
 def load_episodes(runs_dir: str | Path = "runs", **filters: Any) -> pd.DataFrame:
-    """The episode tables of the matching runs, with agent, seed, experiment, group_hash,
-    config_hash and status of the run added. Filters on episode columns (``episode=range(1, 11)``)
-    apply to rows, the others select runs as in :func:`load_runs`."""
-    return _load_table(runs_dir, filters, EPISODE_COLUMNS, lambda s: s.read_episodes())
+    """The episode tables of the matching runs, each run once (``chosen_copies``), with agent,
+    seed, experiment, group_hash, config_hash and status of the run added. Filters on episode
+    columns (``episode=range(1, 11)``) apply to rows, the others select runs as in
+    :func:`load_runs`."""
+    return _load_table(runs_dir, filters, EPISODE_COLUMNS, lambda s: s.read_episodes(),
+                       what="episode tables")
 
 
 def load_evals(runs_dir: str | Path = "runs", **filters: Any) -> pd.DataFrame:
     """The evaluation tables of the matching deep-RL runs (held-out starts, ``EVAL_SCHEMA``),
     with the run columns of :func:`load_episodes` added. Filters as in :func:`load_episodes`
     (``final=True``: the evaluations after the last training step)."""
-    return _load_table(runs_dir, filters, EVAL_COLUMNS, lambda s: s.read_evals())
+    return _load_table(runs_dir, filters, EVAL_COLUMNS, lambda s: s.read_evals(),
+                       what="evaluation tables")
 
 
 def load_steps(runs_dir: str | Path = "runs", columns: list[str] | None = None,
@@ -150,7 +225,8 @@ def load_steps(runs_dir: str | Path = "runs", columns: list[str] | None = None,
     if columns is not None:
         own = [k for k in filters if k in STEP_COLUMNS]
         cols = list(dict.fromkeys(["run_id", *columns, *own]))
-    return _load_table(runs_dir, filters, STEP_COLUMNS, lambda s: s.read_steps(cols), cols)
+    return _load_table(runs_dir, filters, STEP_COLUMNS, lambda s: s.read_steps(cols), cols,
+                       what="step logs")
 
 
 def load_config(run_path: str | Path) -> RunConfig:
