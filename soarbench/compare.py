@@ -39,9 +39,13 @@ VALUE_COLUMNS = ("q_value", "info_value", "omega")
 
 
 def _completed(runs_dir: str | Path) -> dict[str, tuple[Path, dict]]:
-    # whole runs only: a damaged one is named by the caller (store.check_runs), not read here
-    return {s.config_hash: (s.path, s.record) for s in st.check_runs(runs_dir)
-            if s.status == st.COMPLETED and s.config_hash and s.record}
+    # whole runs only: a damaged one is named by the caller (store.check_runs), not read here;
+    # a run in two folders is compared from the first (verify checks its copies agree)
+    out: dict[str, tuple[Path, dict]] = {}
+    for s in st.check_runs(runs_dir):
+        if s.status == st.COMPLETED and s.config_hash and s.record:
+            out.setdefault(s.config_hash, (s.path, s.record))
+    return out
 
 
 def relative_difference(x: np.ndarray, y: np.ndarray) -> np.ndarray:
