@@ -698,7 +698,8 @@ def verify(
 
     Reads every file whole: records, episode tables, step logs (rows against the episode table),
     checkpoints (run id, seed, episode, size and SHA-256 of the arrays); also lists leftover
-    temporary files of killed writers and RUNNING records whose job is dead. Exit 1 if any.
+    temporary files of killed writers, RUNNING records whose job is dead, and a run COMPLETED in
+    several folders (COPY: equal logs, no problem; DIFFER: a problem). Exit 1 if any.
     """
     from soarbench import store as st
 
