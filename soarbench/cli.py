@@ -750,8 +750,8 @@ def _check_copies(states) -> int:
         where = ", ".join(map(str, paths))
         if differ:
             typer.echo(f"DIFFER run {run_id}: COMPLETED in {where}; the {differ[0][1]} of "
-                       f"{paths[0]} and {differ[0][0]} differ (the report refuses the run: keep "
-                       "one; soarbench compare shows where they differ)")
+                       f"two differ (the report refuses the run: keep one; soarbench compare "
+                       f"{paths[0]} {differ[0][0]} shows where)")
             n += 1
         else:
             typer.echo(f"COPY run {run_id}: COMPLETED in {where} with equal logs (read once)")

@@ -540,14 +540,20 @@ def test_a_run_in_two_folders_is_read_once_and_refused_when_its_copies_differ(
     for seed in (0, 1):
         shutil.copytree(templates["done", seed], single / "s" / str(seed))
     shutil.copytree(single, merged)
-    shutil.copytree(templates["done", 0], merged / "t" / "0")  # seed 0's run, copied
+    # seed 0's run computed again in another folder: the same run id, other timings
+    assert rn.run(_cfg(0, tmp_path), merged / "t" / "0") == st.COMPLETED
     run_id = st.read_json(templates["done", 0] / "run.json")["run_id"]
+    assert st.read_json(merged / "t" / "0" / "run.json")["run_id"] == run_id
+    assert not pd.read_parquet(merged / "t" / "0" / "episodes.parquet")["wall_s"].equals(
+        pd.read_parquet(merged / "s" / "0" / "episodes.parquet")["wall_s"])
 
     # the readers: each run once, the rows of the database without the copy
+    def rows(load, d):
+        return (load(d).sort_values(["run_id", "episode"], kind="stable")
+                .reset_index(drop=True))
+
     for load in (st.load_episodes, st.load_steps):
-        want, got = (load(d).sort_values(["run_id", "episode"], kind="stable")
-                     .reset_index(drop=True) for d in (single, merged))
-        pd.testing.assert_frame_equal(got, want, check_exact=True)
+        pd.testing.assert_frame_equal(rows(load, merged), rows(load, single), check_exact=True)
     assert len(st.load_runs(merged)) == 3  # the records: one per folder
     res = cli.invoke(app, ["verify", str(merged)])
     assert res.exit_code == 0, res.output
@@ -555,7 +561,7 @@ def test_a_run_in_two_folders_is_read_once_and_refused_when_its_copies_differ(
         f"COPY run {run_id}: COMPLETED in {merged / 's' / '0'}, {merged / 't' / '0'} with "
         "equal logs (read once)"]
 
-    # the report: counted once, every table as the report of the database without the copy
+    # the report and the sweep table: counted once, as from the database without the copy
     for d in (single, merged):
         res = cli.invoke(app, ["report", str(d), "--out", str(tmp_path / f"report_{d.name}")])
         assert res.exit_code == 0, res.output
@@ -567,6 +573,31 @@ def test_a_run_in_two_folders_is_read_once_and_refused_when_its_copies_differ(
     for name in tables:
         assert (tmp_path / "report_merged" / name).read_bytes() == (
             tmp_path / "report_single" / name).read_bytes(), name
+    sweep = [cli.invoke(app, ["sweep-table", str(d), "--by", "agent.name", "--episodes", "1..3"])
+             for d in (single, merged)]
+    assert sweep[0].exit_code == 0 and sweep[1].output == sweep[0].output
+
+    # train plans from the best copy: an INTERRUPTED copy first by path, the run is skipped
+    shutil.copytree(templates["part", 0], merged / "a" / "0")
+    res = cli.invoke(app, ["train", *ARGS, "seed=0", f"runs_dir={merged}", "--dry-run"])
+    assert res.exit_code == 0 and "completed (skip)" in res.output, res.output
+    shutil.rmtree(merged / "a")
+
+    # a damaged copy first by path: the readers and the report (--skip-bad) take the whole one
+    shutil.copytree(templates["done", 0], merged / "a" / "0")
+    steps = merged / "a" / "0" / "steps.parquet"
+    steps.write_bytes(steps.read_bytes()[:-40])
+    pd.testing.assert_frame_equal(rows(st.load_steps, merged), rows(st.load_steps, single),
+                                  check_exact=True)
+    res = cli.invoke(app, ["report", str(merged), "--out", str(tmp_path / "report_damaged"),
+                           "--skip-bad"])
+    assert res.exit_code == 0, res.output
+    for name in tables:
+        assert (tmp_path / "report_damaged" / name).read_bytes() == (
+            tmp_path / "report_single" / name).read_bytes(), name
+    assert f"left out {merged / 'a' / '0'} (damaged: " in (
+        tmp_path / "report_damaged" / "index.md").read_text()
+    shutil.rmtree(merged / "a")
 
     # a copy made by other code (its first actions changed): the same run id, other logs
     shutil.rmtree(merged / "t" / "0")
@@ -578,7 +609,8 @@ def test_a_run_in_two_folders_is_read_once_and_refused_when_its_copies_differ(
     res = cli.invoke(app, ["verify", str(merged)])
     assert res.exit_code == 1
     (line,) = [ln for ln in res.output.splitlines() if ln.startswith(("COPY", "DIFFER"))]
-    assert line.startswith(f"DIFFER run {run_id}: ") and "the step logs of" in line
+    assert line.startswith(f"DIFFER run {run_id}: ") and "the step logs of two differ" in line
+    assert f"soarbench compare {merged / 's' / '0'} {merged / 't' / '0'}" in line
     out = tmp_path / "report_differ"
     res = cli.invoke(app, ["report", str(merged), "--out", str(out)])
     assert res.exit_code == 2 and not out.exists()
@@ -587,3 +619,5 @@ def test_a_run_in_two_folders_is_read_once_and_refused_when_its_copies_differ(
     for load in (st.load_episodes, st.load_steps):
         with pytest.raises(st.DuplicateRunError, match=f"run {run_id} .*differ"):
             load(merged)
+    res = cli.invoke(app, ["sweep-table", str(merged), "--by", "agent.name"])
+    assert res.exit_code == 2 and "COMPLETED in two folders" in res.output

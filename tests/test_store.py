@@ -534,3 +534,9 @@ def test_chosen_copies_reads_each_run_from_its_best_copy():
     assert list(got["path"]) == ["r/1", "r/0", "r/5", "r/7"]  # c has no other copy
     unique = runs.drop_duplicates("run_id")
     assert st.chosen_copies(unique) is unique  # nothing to choose: the frame itself
+    # records without a run id (an old or hand-made record) are nobody's copies: all kept
+    odd = pd.concat([runs, pd.DataFrame({"run_id": [None, None], "status": "COMPLETED",
+                                         "episodes_done": 50, "path": ["r/8", "r/9"]})],
+                    ignore_index=True)
+    assert list(st.copied(odd)) == [True] * 5 + [False] + [True] * 2 + [False] * 2
+    assert list(st.chosen_copies(odd)["path"]) == ["r/2", "r/0", "r/5", "r/6", "r/8", "r/9"]

@@ -132,12 +132,12 @@ def _one_copy_per_run(records: pd.DataFrame, damaged: dict[str, str], skip_bad: 
     once; copies that differ raise, since which one is right is the user's call. A copy not
     COMPLETED, or damaged, is named and left out.
     """
-    ids = records["run_id"]
-    if not ids.duplicated().any():
+    dup = store.copied(records)
+    if not dup.any():
         return records, []
     chosen = store.chosen_copies(records, avoid=frozenset(damaged))
     notes = []
-    for run_id, copies in records[ids.duplicated(keep=False)].groupby("run_id", sort=True):
+    for run_id, copies in records[dup].groupby("run_id", sort=True):
         kept = chosen[chosen["run_id"] == run_id].iloc[0]
         why = []
         for c in copies[copies["path"] != kept["path"]].itertuples():
@@ -157,8 +157,8 @@ def _one_copy_per_run(records: pd.DataFrame, damaged: dict[str, str], skip_bad: 
                 if what:
                     raise ReportError(
                         f"run {run_id} ({c.agent} seed {c.seed}) is COMPLETED in two folders "
-                        f"whose {what} differ ({kept['path']}, {c.path}): keep one "
-                        "(soarbench compare shows where they differ)")
+                        f"whose {what} differ: soarbench compare {kept['path']} {c.path} shows "
+                        "where; keep one")
                 why.append(f"{c.path} (equal logs)")
         notes.append(f"run {run_id} ({kept['agent']} seed {kept['seed']}) is in "
                      f"{len(copies)} folders: counted once, from {kept['path']}; left out "

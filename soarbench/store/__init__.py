@@ -67,6 +67,7 @@ from soarbench.store.queries import (
     DuplicateRunError,
     apply_filters,
     chosen_copies,
+    copied,
     differing_log,
     find_run,
     index_runs,
@@ -117,7 +118,7 @@ __all__ = [
     "git_commit", "git_commit_text", "group_hash", "index_runs", "is_alive", "iter_run_dirs",
     "load_config", "load_episodes", "load_evals", "load_runs", "load_steps", "package_versions",
     "plan", "read_json", "run_id_of", "schema_mismatch", "scheduler_job_id",
-    "rows_sha256", "DuplicateRunError", "chosen_copies", "differing_log",
+    "rows_sha256", "DuplicateRunError", "chosen_copies", "copied", "differing_log",
     "same_values",
     "write_parquet",
 ]

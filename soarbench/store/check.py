@@ -499,10 +499,28 @@ def remove_leftovers(state: RunState) -> list[Path]:
 def locate_runs(runs_dir: str | Path) -> dict[str, Path]:
     """config_hash -> run folder under ``runs_dir``, from the record or, when that is
     unreadable, from .hydra/config.yaml (a damaged run is still found by its hash)."""
-    out: dict[str, Path] = {}
+    found: dict[str, list[tuple[Path, dict[str, Any] | None]]] = {}
     for d in iter_run_dirs(runs_dir):
         rec = read_json(d / RECORD)
         h = (rec or {}).get("config_hash") or _hash_from_hydra(d)
         if h:
-            out.setdefault(h, d)
-    return out
+            found.setdefault(h, []).append((d, rec))
+    return {h: copies[0][0] if len(copies) == 1 else _best_copy(copies)
+            for h, copies in found.items()}
+
+
+def _best_copy(copies: list[tuple[Path, dict[str, Any] | None]]) -> Path:
+    """The folder to plan from when one run is in several (databases merged): a whole one
+    before a damaged one, then COMPLETED, then one whose job runs, then the most episodes done,
+    ties by path (the readers' order, ``queries.chosen_copies``), so train skips a run that is
+    COMPLETED somewhere instead of resuming or refusing another copy of it."""
+    now = time.time()
+
+    def key(copy):
+        d, rec = copy
+        state = check_run(d, now=now)
+        rec = rec or {}
+        return (state.broken, rec.get("status") != COMPLETED, not state.alive,
+                -int(rec.get("episodes_done") or 0), str(d))
+
+    return min(copies, key=key)[0]

@@ -122,20 +122,33 @@ def _split_filters(filters: dict[str, Any], table_cols: tuple[str, ...]
 _RUN_JOIN = ("agent", "seed", "experiment", "group_hash", "config_hash", "status")
 
 
-def chosen_copies(runs: pd.DataFrame, avoid: frozenset[str] = frozenset()) -> pd.DataFrame:
-    """One row of ``runs`` (load_runs rows) per run id: its COMPLETED copy, else the copy with
-    the most episodes done; ties by path. A copy whose path is in ``avoid`` (a damaged one) is
-    taken only when every copy is."""
-    if runs.empty or not runs["run_id"].duplicated().any():
-        return runs
+def copied(runs: pd.DataFrame) -> pd.Series:
+    """(len(runs),) bool: the rows whose run id another row has too (a record without a run id
+    is nobody's copy)."""
+    ids = runs["run_id"] if "run_id" in runs else pd.Series(None, index=runs.index)
+    return ids.notna() & ids.duplicated(keep=False)
+
+
+def _preference(runs: pd.DataFrame, avoid: frozenset[str]) -> pd.Index:
+    """The index of ``runs`` in the order copies are preferred (``chosen_copies``)."""
     done = runs["episodes_done"] if "episodes_done" in runs else pd.Series(0, index=runs.index)
     key = pd.DataFrame({"avoid": runs["path"].isin(list(avoid)),
                         "not_done": runs["status"] != "COMPLETED",
                         "episodes": -pd.to_numeric(done, errors="coerce").fillna(0),
                         "path": runs["path"]}, index=runs.index)
-    order = key.sort_values(["avoid", "not_done", "episodes", "path"], kind="stable").index
-    first = runs.loc[order].drop_duplicates("run_id", keep="first")
-    return runs.loc[runs.index.isin(first.index)]
+    return key.sort_values(["avoid", "not_done", "episodes", "path"], kind="stable").index
+
+
+def chosen_copies(runs: pd.DataFrame, avoid: frozenset[str] = frozenset()) -> pd.DataFrame:
+    """One row of ``runs`` (load_runs rows) per run id: its COMPLETED copy, else the copy with
+    the most episodes done; ties by path. A copy whose path is in ``avoid`` (a damaged one) is
+    taken only when every copy is. Rows without a run id are kept as they are."""
+    if runs.empty or not copied(runs).any():
+        return runs
+    dup = copied(runs)
+    order = _preference(runs[dup], avoid)
+    first = runs.loc[order].drop_duplicates("run_id", keep="first").index
+    return runs.loc[~dup | runs.index.isin(first)]
 
 
 def same_values(a: pd.DataFrame, b: pd.DataFrame) -> bool:
@@ -159,19 +172,41 @@ def differing_log(path_a: str | Path, path_b: str | Path) -> str:
     return ""
 
 
-def _check_copies(runs: pd.DataFrame, chosen: pd.DataFrame, first: dict[str, pd.DataFrame],
-                  read: Callable[[RunStore], pa.Table], what: str) -> None:
-    """Raise DuplicateRunError when a COMPLETED copy of a run holds other values than its
-    chosen copy (COMPLETED too: chosen_copies prefers it) in the table ``read``; ``first``: run
-    id -> the chosen copy's table."""
-    others = runs[~runs.index.isin(chosen.index) & (runs["status"] == "COMPLETED")]
-    for r in others.itertuples():
-        if not same_values(first[r.run_id], read(RunStore(r.path)).to_pandas()):
-            kept = chosen.loc[chosen["run_id"] == r.run_id, "path"].iloc[0]
+_UNREADABLE = (OSError, pa.ArrowException)  # a torn or missing log file
+
+
+def _read_copies(copies: pd.DataFrame, read: Callable[[RunStore], pa.Table], what: str
+                 ) -> tuple[pd.Series, pa.Table]:
+    """(the row read, its table) of one run in several folders: the first copy in the order
+    of ``chosen_copies`` that reads; every other COMPLETED copy that reads must hold the same
+    values (else DuplicateRunError); one that does not read is passed over (verify names it)."""
+    rows = [copies.loc[i] for i in _preference(copies, frozenset())]
+    got, error = None, None
+    for r in rows:
+        try:
+            got = (r, read(RunStore(r["path"])))
+            break
+        except _UNREADABLE as exc:
+            error = error or exc
+    if got is None:
+        raise error  # type: ignore[misc]  # no copy reads: the first one's error
+    kept, table = got
+    if kept["status"] != "COMPLETED":
+        return kept, table
+    mine = table.to_pandas()
+    for r in rows:
+        if r["path"] == kept["path"] or r["status"] != "COMPLETED":
+            continue
+        try:
+            theirs = read(RunStore(r["path"])).to_pandas()
+        except _UNREADABLE:
+            continue
+        if not same_values(mine, theirs):
             raise DuplicateRunError(
-                f"run {r.run_id} ({r.agent} seed {r.seed}) is COMPLETED in two folders whose "
-                f"{what} differ ({kept}, {r.path}): keep one (soarbench compare shows where "
-                "they differ)")
+                f"run {r['run_id']} ({r['agent']} seed {r['seed']}) is COMPLETED in two folders "
+                f"whose {what} differ: soarbench compare {kept['path']} {r['path']} shows "
+                "where; keep one")
+    return kept, table
 
 
 def _load_table(runs_dir: str | Path, filters: dict[str, Any], table_cols: tuple[str, ...],
@@ -179,21 +214,20 @@ def _load_table(runs_dir: str | Path, filters: dict[str, Any], table_cols: tuple
                 read_cols: list[str] | None = None, what: str = "logs") -> pd.DataFrame:
     own, run_filters = _split_filters(filters, table_cols)
     runs = load_runs(runs_dir, **run_filters)
-    chosen = chosen_copies(runs)
-    copied = set(runs["run_id"][runs["run_id"].duplicated()]) if len(chosen) < len(runs) else set()
-    frames, first = [], {}
-    for _, r in chosen.iterrows():
-        t = read(RunStore(r["path"]))
-        df = t.to_pandas()
-        if r["run_id"] in copied:
-            first[r["run_id"]] = df.copy()  # before the run columns are added
+    dup = copied(runs) if not runs.empty else pd.Series(False, index=runs.index)
+    groups = dict(list(runs[dup].groupby("run_id"))) if dup.any() else {}
+    frames = []
+    for _, r in chosen_copies(runs).iterrows():
+        if r["run_id"] in groups:  # a run in several folders: read once, copies checked
+            r, t = _read_copies(groups[r["run_id"]], read, what)
+        else:
+            t = read(RunStore(r["path"]))
         if t.num_rows == 0:
             continue
+        df = t.to_pandas()
         for c in _RUN_JOIN:
             df[c] = r[c]
         frames.append(df)
-    if copied:
-        _check_copies(runs, chosen, first, read, what)
     if not frames:  # the columns a match would have had (those read, when only some are)
         return pd.DataFrame(columns=list(read_cols or table_cols) + list(_RUN_JOIN))
     out = pd.concat(frames, ignore_index=True)
