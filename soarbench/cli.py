@@ -569,6 +569,7 @@ def train(
             raise UsageError(f"--force-run {', '.join(unknown)}: not a run of this command "
                              f"(its run ids: {', '.join(sorted(by_id)[:10])}"
                              + (", ..." if len(by_id) > 10 else "") + ")")
+        _refuse_forcing_copies(force_run or (), runs_dir)
     except UsageError as exc:
         _fail(str(exc))
     user_keys = {o.split("=")[0].lstrip("+~") for o in overrides}
@@ -608,6 +609,24 @@ def train(
     if code in (130, EXIT_SIGTERM):
         typer.echo("interrupted" + (" (SIGTERM)" if code == EXIT_SIGTERM else ""), err=True)
         raise typer.Exit(code)
+
+
+def _refuse_forcing_copies(run_ids, runs_dir: Path) -> None:
+    """--force-run of a run held in several folders (databases merged) is refused: which copy
+    to discard is the user's call, and the others would still hold the old logs."""
+    if not run_ids:
+        return
+    from soarbench import store as st
+
+    runs = st.load_runs(str(runs_dir))
+    if runs.empty:
+        return
+    for rid in run_ids:
+        paths = sorted(runs.loc[runs["run_id"] == rid, "path"])
+        if len(paths) > 1:
+            raise UsageError(f"--force-run {rid}: the run is in {len(paths)} folders "
+                             f"({', '.join(paths)}); remove the copies not to recompute, then "
+                             "force the one left")
 
 
 def _reset_run(job: Job, path: Path) -> None:

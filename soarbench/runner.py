@@ -349,8 +349,11 @@ def job(cfg: DictConfig) -> str:
     run_dir = out_dir
     h = st.config_hash(c)
     own = st.read_json(out_dir / st.RECORD) or {}
-    # found by its hash anywhere under runs_dir, a damaged record too (by its .hydra config)
-    existing = out_dir if own.get("config_hash") == h else st.locate_runs(c.runs_dir).get(h)
+    # found by its hash anywhere under runs_dir, a damaged record too (by its .hydra config);
+    # a run in several folders: the one the command's plan named (locate_runs' best copy)
+    existing = st.locate_runs(c.runs_dir).get(h)
+    if existing is None and own.get("config_hash") == h:
+        existing = out_dir  # a sweep folder outside runs_dir (hydra.sweep.dir)
     if existing is not None and existing.resolve() != out_dir.resolve():
         run_dir = existing
         _discard_fresh_dir(out_dir)

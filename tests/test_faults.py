@@ -25,7 +25,7 @@ from typer.testing import CliRunner
 from soarbench import build
 from soarbench import runner as rn
 from soarbench import store as st
-from soarbench.cli import app, expand_jobs
+from soarbench.cli import app, expand_jobs, sweep_name
 
 # In `make test` (about a minute), not in the 30-second fast tier.
 pytestmark = pytest.mark.slow
@@ -577,11 +577,29 @@ def test_a_run_in_two_folders_is_read_once_and_refused_when_its_copies_differ(
              for d in (single, merged)]
     assert sweep[0].exit_code == 0 and sweep[1].output == sweep[0].output
 
-    # train plans from the best copy: an INTERRUPTED copy first by path, the run is skipped
-    shutil.copytree(templates["part", 0], merged / "a" / "0")
-    res = cli.invoke(app, ["train", *ARGS, "seed=0", f"runs_dir={merged}", "--dry-run"])
-    assert res.exit_code == 0 and "completed (skip)" in res.output, res.output
-    shutil.rmtree(merged / "a")
+    # train plans and runs from the best copy: an INTERRUPTED copy first by path, or in the
+    # command's own sweep folder, is left as it is and the run skipped
+    (job,), _, _ = expand_jobs([*ARGS, "seed=0", f"runs_dir={merged}"])
+    for spare in (merged / "a" / "0", merged / sweep_name([job]) / str(job.num)):
+        shutil.copytree(templates["part", 0], spare)
+        res = cli.invoke(app, ["train", *ARGS, "seed=0", f"runs_dir={merged}", "--dry-run"])
+        assert res.exit_code == 0 and "completed (skip)" in res.output, res.output
+        before = _snapshot(spare)
+        res = cli.invoke(app, ["train", *ARGS, "seed=0", f"runs_dir={merged}",
+                               "hydra/launcher=basic"])
+        assert res.exit_code == 0, res.output
+        after = _snapshot(spare)
+        assert {k: v for k, v in after.items() if not k.startswith(".hydra")
+                and not k.endswith(".log")} == {k: v for k, v in before.items()
+                                                if not k.startswith(".hydra")
+                                                and not k.endswith(".log")}
+        assert st.read_json(spare / "run.json")["status"] == st.INTERRUPTED
+        # --force-run of a run in several folders: refused, nothing changed
+        res = cli.invoke(app, ["train", *ARGS, "seed=0", f"runs_dir={merged}",
+                               "--force-run", run_id])
+        assert res.exit_code == 2 and "the run is in 3 folders" in res.output, res.output
+        assert _snapshot(spare) == after
+        shutil.rmtree(spare)
 
     # a damaged copy first by path: the readers and the report (--skip-bad) take the whole one
     shutil.copytree(templates["done", 0], merged / "a" / "0")
@@ -597,6 +615,19 @@ def test_a_run_in_two_folders_is_read_once_and_refused_when_its_copies_differ(
             tmp_path / "report_single" / name).read_bytes(), name
     assert f"left out {merged / 'a' / '0'} (damaged: " in (
         tmp_path / "report_damaged" / "index.md").read_text()
+    shutil.rmtree(merged / "a")
+    # a copy only the deep check finds damaged (a garbled data page), first by path: the
+    # report (--skip-bad) counts the run from the whole copy
+    shutil.copytree(templates["done", 0], merged / "a" / "0")
+    raw = bytearray(steps.read_bytes())
+    raw[len(raw) // 2:len(raw) // 2 + 8] = b"\xff" * 8
+    steps.write_bytes(bytes(raw))
+    res = cli.invoke(app, ["report", str(merged), "--out", str(tmp_path / "report_garbled"),
+                           "--skip-bad"])
+    assert res.exit_code == 0, res.output
+    for name in tables:
+        assert (tmp_path / "report_garbled" / name).read_bytes() == (
+            tmp_path / "report_single" / name).read_bytes(), name
     shutil.rmtree(merged / "a")
 
     # a copy made by other code (its first actions changed): the same run id, other logs

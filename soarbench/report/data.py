@@ -152,7 +152,14 @@ def _one_copy_per_run(records: pd.DataFrame, damaged: dict[str, str], skip_bad: 
                     if not skip_bad:
                         raise ReportError(f"run {run_id}: a copy's log is unreadable "
                                           f"({kept['path']} or {c.path}): {exc}") from exc
-                    why.append(f"{c.path} (its log or the copy's unreadable)")
+                    if not _logs_read(kept["path"]) and _logs_read(c.path):
+                        # the copy chosen is the torn one: the run is counted from this one
+                        why.append(f"{kept['path']} (unreadable log)")
+                        chosen = pd.concat([chosen[chosen["path"] != kept["path"]],
+                                            records.loc[[c.Index]]])
+                        kept = records.loc[c.Index]
+                    else:
+                        why.append(f"{c.path} (unreadable log)")
                     continue
                 if what:
                     raise ReportError(
@@ -164,6 +171,17 @@ def _one_copy_per_run(records: pd.DataFrame, damaged: dict[str, str], skip_bad: 
                      f"{len(copies)} folders: counted once, from {kept['path']}; left out "
                      f"{', '.join(why)}")
     return chosen, notes
+
+
+def _logs_read(path: str) -> bool:
+    """Whether a run's step log, episode and evaluation tables read whole."""
+    run = store.RunStore(path)
+    try:
+        for read in (run.read_steps, run.read_episodes, run.read_evals):
+            read().to_pandas()
+    except Exception:  # pyarrow raises several types for a torn file
+        return False
+    return True
 
 
 def load_config_dict(run_path: str | Path) -> dict:

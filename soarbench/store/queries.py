@@ -25,6 +25,7 @@ import pyarrow as pa
 
 from soarbench.config import RUNTIME_KEYS, RunConfig, as_run_config
 from soarbench.store.atomic import read_json
+from soarbench.store.check import check_run
 from soarbench.store.folders import iter_run_dirs
 from soarbench.store.liveness import is_alive
 from soarbench.store.rundir import RunStore
@@ -179,7 +180,8 @@ def _read_copies(copies: pd.DataFrame, read: Callable[[RunStore], pa.Table], wha
                  ) -> tuple[pd.Series, pa.Table]:
     """(the row read, its table) of one run in several folders: the first copy in the order
     of ``chosen_copies`` that reads; every other COMPLETED copy that reads must hold the same
-    values (else DuplicateRunError); one that does not read is passed over (verify names it)."""
+    values (else DuplicateRunError, unless the deep check finds it damaged: passed over); one
+    that does not read is passed over (verify names it)."""
     rows = [copies.loc[i] for i in _preference(copies, frozenset())]
     got, error = None, None
     for r in rows:
@@ -202,6 +204,13 @@ def _read_copies(copies: pd.DataFrame, read: Callable[[RunStore], pa.Table], wha
         except _UNREADABLE:
             continue
         if not same_values(mine, theirs):
+            if check_run(r["path"], deep=True).broken:  # a damaged spare: verify names it
+                continue
+            if check_run(kept["path"], deep=True).broken:
+                raise DuplicateRunError(
+                    f"run {r['run_id']}: its copy read, {kept['path']}, is damaged (soarbench "
+                    f"verify names the file) and differs from the copy in {r['path']}; "
+                    "remove the damaged one")
             raise DuplicateRunError(
                 f"run {r['run_id']} ({r['agent']} seed {r['seed']}) is COMPLETED in two folders "
                 f"whose {what} differ: soarbench compare {kept['path']} {r['path']} shows "
