@@ -448,6 +448,14 @@ def _print_states(states: list, title: str) -> None:
     for s in states:
         if s.broken:
             typer.echo(f"BROKEN {s.run_id or '?'}: {s.reason()}")
+    folders: dict[str, list[str]] = {}
+    for s in states:
+        if s.run_id:
+            folders.setdefault(s.run_id, []).append(str(s.path))
+    for run_id, paths in sorted(folders.items()):
+        if len(paths) > 1:
+            typer.echo(f"COPIES {run_id}: in {len(paths)} folders ({', '.join(paths)}); read "
+                       "once (soarbench verify compares them)")
 
 
 def _check_writable(path: Path, what: str) -> None:

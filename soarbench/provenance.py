@@ -54,12 +54,15 @@ def machine() -> str:
 
 def agent_times(runs_dir: str) -> str:
     """Markdown table: per agent, runs, total and median run wall time, final training-set size."""
-    from soarbench.store import chosen_copies, load_episodes, load_runs
+    from soarbench.store import DuplicateRunError, chosen_copies, load_episodes, load_runs
 
     runs = chosen_copies(load_runs(runs_dir))  # a run in two folders counted once
     if runs.empty:
         return "(no runs)"
-    eps = load_episodes(runs_dir)
+    try:
+        eps = load_episodes(runs_dir)
+    except DuplicateRunError as exc:  # a run in two folders whose logs differ
+        return f"(not read: {exc})"
     last = eps.loc[eps.groupby("run_id")["episode"].idxmax()].set_index("run_id")
     runs = runs.join(last[["n_obs", "bv_size"]], on="run_id")
     lines = ["| agent | runs | completed | total wall (min) | median run (min) | "

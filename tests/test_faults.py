@@ -555,6 +555,11 @@ def test_a_run_in_two_folders_is_read_once_and_refused_when_its_copies_differ(
     for load in (st.load_episodes, st.load_steps):
         pd.testing.assert_frame_equal(rows(load, merged), rows(load, single), check_exact=True)
     assert len(st.load_runs(merged)) == 3  # the records: one per folder
+    res = cli.invoke(app, ["runs", str(merged)])
+    assert res.exit_code == 0 and [ln for ln in res.output.splitlines()
+                                   if ln.startswith("COPIES")] == [
+        f"COPIES {run_id}: in 2 folders ({merged / 's' / '0'}, {merged / 't' / '0'}); read once "
+        "(soarbench verify compares them)"]
     res = cli.invoke(app, ["verify", str(merged)])
     assert res.exit_code == 0, res.output
     assert [ln for ln in res.output.splitlines() if ln.startswith(("COPY", "DIFFER"))] == [
@@ -652,3 +657,6 @@ def test_a_run_in_two_folders_is_read_once_and_refused_when_its_copies_differ(
             load(merged)
     res = cli.invoke(app, ["sweep-table", str(merged), "--by", "agent.name"])
     assert res.exit_code == 2 and "COMPLETED in two folders" in res.output
+    from soarbench.provenance import agent_times
+
+    assert agent_times(str(merged)).startswith(f"(not read: run {run_id} ")
