@@ -534,6 +534,14 @@ def _first_action_flipped():
     return make_agent
 
 
+def _same_tables(report: Path, want: Path) -> None:
+    """Every table (CSV) of the report ``want`` is in ``report`` byte for byte."""
+    names = sorted(p.name for p in want.glob("*.csv"))
+    assert "table1_observations.csv" in names
+    for name in names:
+        assert (report / name).read_bytes() == (want / name).read_bytes(), name
+
+
 def test_a_run_in_two_folders_is_read_once_and_refused_when_its_copies_differ(
         templates, tmp_path, monkeypatch):
     single, merged = tmp_path / "single", tmp_path / "merged"
@@ -573,11 +581,7 @@ def test_a_run_in_two_folders_is_read_once_and_refused_when_its_copies_differ(
     assert f"run {run_id} (epsilon_greedy seed 0) is in 2 folders: counted once, from " \
            f"{merged / 's' / '0'}; left out {merged / 't' / '0'} (equal logs)" in (
                tmp_path / "report_merged" / "index.md").read_text()
-    tables = sorted(p.name for p in (tmp_path / "report_single").glob("*.csv"))
-    assert "table1_observations.csv" in tables
-    for name in tables:
-        assert (tmp_path / "report_merged" / name).read_bytes() == (
-            tmp_path / "report_single" / name).read_bytes(), name
+    _same_tables(tmp_path / "report_merged", tmp_path / "report_single")
     sweep = [cli.invoke(app, ["sweep-table", str(d), "--by", "agent.name", "--episodes", "1..3"])
              for d in (single, merged)]
     assert sweep[0].exit_code == 0 and sweep[1].output == sweep[0].output
@@ -615,9 +619,7 @@ def test_a_run_in_two_folders_is_read_once_and_refused_when_its_copies_differ(
     res = cli.invoke(app, ["report", str(merged), "--out", str(tmp_path / "report_damaged"),
                            "--skip-bad"])
     assert res.exit_code == 0, res.output
-    for name in tables:
-        assert (tmp_path / "report_damaged" / name).read_bytes() == (
-            tmp_path / "report_single" / name).read_bytes(), name
+    _same_tables(tmp_path / "report_damaged", tmp_path / "report_single")
     assert f"left out {merged / 'a' / '0'} (damaged: " in (
         tmp_path / "report_damaged" / "index.md").read_text()
     shutil.rmtree(merged / "a")
@@ -630,9 +632,7 @@ def test_a_run_in_two_folders_is_read_once_and_refused_when_its_copies_differ(
     res = cli.invoke(app, ["report", str(merged), "--out", str(tmp_path / "report_garbled"),
                            "--skip-bad"])
     assert res.exit_code == 0, res.output
-    for name in tables:
-        assert (tmp_path / "report_garbled" / name).read_bytes() == (
-            tmp_path / "report_single" / name).read_bytes(), name
+    _same_tables(tmp_path / "report_garbled", tmp_path / "report_single")
     shutil.rmtree(merged / "a")
 
     # a copy made by other code (its first actions changed): the same run id, other logs
