@@ -509,18 +509,29 @@ def locate_runs(runs_dir: str | Path) -> dict[str, Path]:
             for h, copies in found.items()}
 
 
+def copy_rank(record: Any, path: str | Path, broken: bool = False, alive: bool = False) -> tuple:
+    """Sort key of the copies of one run (one run id in several folders, databases merged),
+    the preferred first: a whole one before a damaged one, COMPLETED before any other, one whose
+    job runs before a dead one, the most episodes done, then the path. ``record``: run.json as
+    a dict or a load_runs row (anything with ``get``). train (``locate_runs``) and the readers
+    (``queries.chosen_copies``, which pass ``alive=False``: no liveness check) share it."""
+    rec = record if record is not None else {}
+    try:
+        done = int(rec.get("episodes_done") or 0)
+    except (TypeError, ValueError):  # NaN in a load_runs row without the field
+        done = 0
+    return (bool(broken), rec.get("status") != COMPLETED, not alive, -done, str(path))
+
+
 def _best_copy(copies: list[tuple[Path, dict[str, Any] | None]]) -> Path:
-    """The folder to plan from when one run is in several (databases merged): a whole one
-    before a damaged one, then COMPLETED, then one whose job runs, then the most episodes done,
-    ties by path (the readers' order, ``queries.chosen_copies``), so train skips a run that is
-    COMPLETED somewhere instead of resuming or refusing another copy of it."""
+    """The folder to plan from when one run is in several (``copy_rank``, the quick check
+    deciding damage and liveness), so train skips a run that is COMPLETED somewhere instead of
+    resuming or refusing another copy of it."""
     now = time.time()
 
     def key(copy):
         d, rec = copy
         state = check_run(d, now=now)
-        rec = rec or {}
-        return (state.broken, rec.get("status") != COMPLETED, not state.alive,
-                -int(rec.get("episodes_done") or 0), str(d))
+        return copy_rank(rec, d, broken=state.broken, alive=state.alive)
 
     return min(copies, key=key)[0]

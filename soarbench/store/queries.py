@@ -25,7 +25,7 @@ import pyarrow as pa
 
 from soarbench.config import RUNTIME_KEYS, RunConfig, as_run_config
 from soarbench.store.atomic import read_json
-from soarbench.store.check import check_run
+from soarbench.store.check import check_run, copy_rank
 from soarbench.store.folders import iter_run_dirs
 from soarbench.store.liveness import is_alive
 from soarbench.store.rundir import RunStore
@@ -131,13 +131,9 @@ def copied(runs: pd.DataFrame) -> pd.Series:
 
 
 def _preference(runs: pd.DataFrame, avoid: frozenset[str]) -> pd.Index:
-    """The index of ``runs`` in the order copies are preferred (``chosen_copies``)."""
-    done = runs["episodes_done"] if "episodes_done" in runs else pd.Series(0, index=runs.index)
-    key = pd.DataFrame({"avoid": runs["path"].isin(list(avoid)),
-                        "not_done": runs["status"] != "COMPLETED",
-                        "episodes": -pd.to_numeric(done, errors="coerce").fillna(0),
-                        "path": runs["path"]}, index=runs.index)
-    return key.sort_values(["avoid", "not_done", "episodes", "path"], kind="stable").index
+    """The index of ``runs`` in the order copies are preferred (``check.copy_rank``)."""
+    return pd.Index(sorted(runs.index, key=lambda i: copy_rank(
+        runs.loc[i], runs.at[i, "path"], broken=runs.at[i, "path"] in avoid)))
 
 
 def chosen_copies(runs: pd.DataFrame, avoid: frozenset[str] = frozenset()) -> pd.DataFrame:
