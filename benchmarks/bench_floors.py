@@ -11,7 +11,8 @@ numbers to read on a loaded machine; absolute times move with the load).
 Rows, at N = 3000 and 5000 training points (quick: 500 and 1000):
 - ``egp_full`` / ``igp_full`` decision (``agent._decide`` on a GP of N points, nothing left to
   fold): floor = its own BLAS-3 products, the GEMMs ``k_S(91 tree states, X_c) M[I_c, :]`` for
-  M = K_y^-1 and B over the 9 command groups (factored.py), timed alone on the same GP.
+  M = K_y^-1 and B over the 9 command groups (of B only the columns of groups c' <= c, about
+  half: factored.py), timed alone on the same GP.
 - ``egp_greedy`` decision: floor = its products, of 10 states (levels 0 and 1) and of 9 states.
 - learning step (``observe`` minus the decision inside it), the mean over whole fold cycles of
   the GP's buffer (the fold every 32 adds included): floor = reading and writing K_y^-1 and B
@@ -67,7 +68,8 @@ def _starts(env, k: int):
 
 def products_fn(gp, n_states: int):
     """The decision's BLAS-3 products for ``n_states`` distinct states as a function: the GEMMs
-    of factored._Batch on the GP's own grouped (folded) K_y^-1 and B, nothing else."""
+    of factored._Batch on the GP's own grouped (folded) K_y^-1 and B (of B the columns of the
+    groups up to the row group only: factored.py, "Symmetry"), nothing else."""
     gp = getattr(gp, "gp", gp)  # the exact GP inside a sparse one
     gp._ensure_information()
     _, bounds, _, Ki, B, _ = gp._slot_view()  # the folded K_y^-1 and B, as a decision uses
@@ -78,8 +80,8 @@ def products_fn(gp, n_states: int):
     def run():
         for c in range(len(bounds) - 1):
             a, b = bounds[c], bounds[c + 1]
-            for mi, M in enumerate((Ki, B)):
-                np.matmul(KS[:, a:b], M[a:b], out=P[mi, :, c, :])
+            np.matmul(KS[:, a:b], Ki[a:b], out=P[0, :, c, :])
+            np.matmul(KS[:, a:b], B[a:b, :b], out=P[1, :, c, :b])  # B: groups c' <= c only
 
     run()
     return run

@@ -17,11 +17,21 @@ grouped (contiguous slices I_c, the GP's slot order)::
     G[c', s, t, s', M, c] = sum_{i in I_c'} T_t[s, i] P[s', M, c, i]        (T_0 = K_S, T_1 = W_S)
     k(x_j) M k(x_l)^T = sum_{c', c} kappa[a_j, c'] kappa[a_l, c] G[c', s_j, 0, s_l, M, c]
 
-(omega[a_j, c'] in place of kappa for the W form). The products cost 2 N^2 u_S flops per M:
-the floor of a decision. G is needed only for state pairs inside one set (9 states at the
-deepest level, 1 above), so it costs O(N u_set^2) per set, and no (C, N) block is ever formed.
-The prior blocks of a set, k(S, S) and W(S, S), come from the same factorisation over the
-distinct states.
+(omega[a_j, c'] in place of kappa for the W form). The products cost 2 N^2 u_S flops for
+K_y^-1 and about half that for B (below): the floor of a decision. G is needed only for state
+pairs inside one set (9 states at the deepest level, 1 above), so it costs O(N u_set^2) per set,
+and no (C, N) block is ever formed. The prior blocks of a set, k(S, S) and W(S, S), come from
+the same factorisation over the distinct states.
+
+### Symmetry
+B is symmetric and its form has the same table on both sides, so
+``G[c', s, 0, s', B, c] = G[c, s', 0, s, B, c']``: the B products are formed only for the
+columns of the groups c' <= c (``B[I_c, I_0 + ... + I_c]``, a contiguous prefix in the slot
+order), and the pair terms with c < c' are taken from their mirror entries. The K_y^-1
+products stay whole: the W form ``W K_y^-1 k^T`` has different tables on its two sides. The
+mirrored entries are the same sums in another order, so the values are not bit for bit those
+of the form with every block computed: the information values of an egp_full decision at
+N = 3000 differed by at most 3e-11 relative (information gains subtract near-equal terms).
 
 ### Buffer
 The GP's last m adds may sit in its low-rank buffer: K_y^-1 = pad(Ki_0) + Z U^T and
@@ -39,6 +49,7 @@ are unchanged.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -214,13 +225,15 @@ class _Batch:
         self.kap, self.omg = kw[:, 0], kw[:, 1]  # (q, g): sigma_f^2 and sigma_f^4 included
         n0 = int(bounds[-1])  # folded points; ext columns n0.. are the buffered ones
         P = ws.array("products", (2, u, g, n))
-        for c in range(g):  # the floor: 2 N^2 u flops per matrix, contiguous slices
+        for c in range(g):  # the floor: 2 N^2 u flops for K_y^-1, about half that for B
             a, b = bounds[c], bounds[c + 1]
-            for mi, M in enumerate((Ki, B)):
-                if b > a:
-                    np.matmul(self.T[:, 0, a:b], M[a:b], out=P[mi, :, c, :n0])
-                else:
-                    P[mi, :, c, :n0] = 0.0
+            if b > a:
+                np.matmul(self.T[:, 0, a:b], Ki[a:b], out=P[0, :, c, :n0])
+                # B's columns of the groups c' <= c only: its pair terms are symmetric
+                # (module docstring, "Symmetry"); P[1, :, c, b:n0] is never read
+                np.matmul(self.T[:, 0, a:b], B[a:b, :b], out=P[1, :, c, :b])
+            else:
+                P[:, :, c, :n0] = 0.0
         P[..., n0:] = 0.0
         self.P = P
         self.corr = None if buf is None else self._buffer_corrections(buf, n0)
@@ -275,6 +288,9 @@ class _Batch:
         # columns are (s', c): the products' row order is state-major
         Ga = Ga.reshape(n_sig, ut, 2, g, ut, g)
         Gb = Gb.reshape(n_sig, ut, g, ut, g)
+        # Gb[x, s, c', s', c] for c < c' read B products never formed: the mirror entries
+        # Gb[x, s', c, s, c'] (c' <= c, computed) in their place
+        np.copyto(Gb, Gb.transpose(0, 3, 4, 1, 2), where=_below_diagonal(g)[:, None, :])
         if self.corr is not None:  # the buffer's low-rank terms, contracted in O(m) each
             A, Bv, V = (X[flat] for X in self.corr)
             m = A.shape[-1]
@@ -285,6 +301,14 @@ class _Batch:
             gb = As @ Bs.transpose(0, 2, 1) + Bs @ As.transpose(0, 2, 1)
             Gb += gb.reshape(n_sig, ut, g, ut, g)
         return Ga, Gb
+
+
+@functools.lru_cache(maxsize=8)
+def _below_diagonal(g: int) -> np.ndarray:
+    """(g, g) mask of the group pairs (c', c) with c < c' (``pair_terms``' mirror)."""
+    mask = np.tril(np.ones((g, g), dtype=bool), -1)
+    mask.setflags(write=False)
+    return mask
 
 
 def single_terms(kernel: SquaredExponential, box_lo, box_hi, Xs, view, ws: Workspace):
