@@ -29,7 +29,7 @@ import numpy as np  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
 from benchmarks._common import dgemm_gflops as _dgemm_gflops  # noqa: E402
-from benchmarks._common import fill_exact_gp, run_from_command_line, training_set, write_report  # noqa: E402  # noqa: E402
+from benchmarks._common import fill_exact_gp, run_from_command_line, training_set, write_report  # noqa: E402
 from benchmarks._common import median_time as _median_time  # noqa: E402
 from soarbench.agents.rollout import full_tree, n_candidates  # noqa: E402
 from soarbench.build import make_agent  # noqa: E402

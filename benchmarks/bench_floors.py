@@ -47,7 +47,7 @@ import numpy as np  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
 from benchmarks._common import dgemm_gflops as _dgemm_gflops  # noqa: E402
-from benchmarks._common import fill_exact_gp, run_from_command_line, training_set, write_report  # noqa: E402  # noqa: E402
+from benchmarks._common import fill_exact_gp, run_from_command_line, training_set, write_report  # noqa: E402
 from soarbench import store as st  # noqa: E402
 from soarbench.agents.rollout import full_tree, n_candidates  # noqa: E402
 from soarbench.agents.sarsa import LOOKAHEAD_FOLD_EVERY  # noqa: E402
