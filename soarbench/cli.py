@@ -726,7 +726,8 @@ def verify(
     Reads every file whole: records, episode tables, step logs (rows against the episode table),
     checkpoints (run id, seed, episode, size and SHA-256 of the arrays); also lists leftover
     temporary files of killed writers, RUNNING records whose job is dead, and a run COMPLETED in
-    several folders (COPY: equal logs, no problem; DIFFER: a problem). Exit 1 if any.
+    several folders (COPY: equal logs, a copy not finished holding their start, no problem;
+    DIFFER: a problem). Exit 1 if any.
     """
     from soarbench import store as st
 
@@ -758,28 +759,36 @@ def verify(
 
 
 def _check_copies(states) -> int:
-    """verify's lines for a run COMPLETED in several whole folders (databases merged, a sweep
-    folder copied): COPY when every copy logged the same values in every non-timing column of
-    its step log, episode and evaluation tables (the readers and the report read it once), a
-    problem, DIFFER, when one does not. Returns the number of problems."""
+    """verify's lines for a run in several whole folders (databases merged, a sweep folder
+    copied) of which one is COMPLETED: COPY when every copy logged the same values in every
+    non-timing column of its step log, episode and evaluation tables (a copy not finished: the
+    start of the same logs; the readers and the report read the COMPLETED one), a problem,
+    DIFFER, when one does not. Returns the number of problems."""
     from soarbench import store as st
 
     by_id: dict[str, list] = {}
     for s in states:
-        if not s.problems and s.status == st.COMPLETED and (s.record or {}).get("run_id"):
-            by_id.setdefault(s.record["run_id"], []).append(s.path)
+        if not s.problems and (s.record or {}).get("run_id"):
+            by_id.setdefault(s.record["run_id"], []).append(s)
     n = 0
-    for run_id, paths in sorted(by_id.items()):
-        if len(paths) < 2:
+    for run_id, copies in sorted(by_id.items()):
+        done = sorted((c.path for c in copies if c.status == st.COMPLETED), key=str)
+        if len(copies) < 2 or not done:
             continue
-        paths = sorted(paths, key=str)
-        differ = [(p, what) for p in paths[1:] if (what := st.differing_log(paths[0], p))]
-        where = ", ".join(map(str, paths))
+        rest = sorted((c for c in copies if c.status != st.COMPLETED), key=lambda c: str(c.path))
+        differ = [(p, what) for p in done[1:] if (what := st.differing_log(done[0], p))]
+        differ += [(c.path, what) for c in rest
+                   if (what := st.differing_log(done[0], c.path, start=True))]
+        where = ", ".join(map(str, done))
+        also = "".join(f"; {c.status} in {c.path}" for c in rest)
         if differ:
-            typer.echo(f"DIFFER run {run_id}: COMPLETED in {where}; the {differ[0][1]} of "
+            typer.echo(f"DIFFER run {run_id}: COMPLETED in {where}{also}; the {differ[0][1]} of "
                        f"two differ (the report refuses the run: keep one; soarbench compare "
-                       f"{paths[0]} {differ[0][0]} shows where)")
+                       f"{done[0]} {differ[0][0]} shows where)")
             n += 1
+        elif rest:
+            typer.echo(f"COPY run {run_id}: COMPLETED in {where}{also}, the start of the same "
+                       "logs (read once, from the COMPLETED copy)")
         else:
             typer.echo(f"COPY run {run_id}: COMPLETED in {where} with equal logs (read once)")
     return n

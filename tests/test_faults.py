@@ -660,3 +660,62 @@ def test_a_run_in_two_folders_is_read_once_and_refused_when_its_copies_differ(
     from soarbench.provenance import agent_times
 
     assert agent_times(str(merged)).startswith(f"(not read: run {run_id} ")
+
+
+def test_a_copy_not_finished_must_hold_the_start_of_the_completed_copys_logs(
+        templates, tmp_path, monkeypatch):
+    single, merged = tmp_path / "single", tmp_path / "merged"
+    for seed in (0, 1):
+        shutil.copytree(templates["done", seed], single / "s" / str(seed))
+    shutil.copytree(single, merged)
+    run_id = st.read_json(templates["done", 0] / "run.json")["run_id"]
+    spare = merged / "p" / "0"
+
+    def rows(load, d):
+        return (load(d).sort_values(["run_id", "episode"], kind="stable")
+                .reset_index(drop=True))
+
+    # the same code, killed at the start of episode 3: its 2 episodes are the start of the
+    # COMPLETED copy's 3, so the run is read once, from the COMPLETED copy
+    shutil.copytree(templates["part", 0], spare)
+    for load in (st.load_episodes, st.load_steps):
+        pd.testing.assert_frame_equal(rows(load, merged), rows(load, single), check_exact=True)
+    res = cli.invoke(app, ["verify", str(merged)])
+    assert res.exit_code == 0, res.output
+    assert [ln for ln in res.output.splitlines() if ln.startswith(("COPY", "DIFFER"))] == [
+        f"COPY run {run_id}: COMPLETED in {merged / 's' / '0'}; INTERRUPTED in {spare}, the "
+        "start of the same logs (read once, from the COMPLETED copy)"]
+    res = cli.invoke(app, ["report", str(merged), "--out", str(tmp_path / "report_part")])
+    assert res.exit_code == 0, res.output
+    assert f"left out {spare} (INTERRUPTED: the start of the same logs)" in (
+        tmp_path / "report_part" / "index.md").read_text()
+    shutil.rmtree(spare)
+
+    # other code (its first actions changed), killed at the same point: a whole run whose
+    # 2 episodes are not the start of the COMPLETED copy's, so which is right is unknown
+    monkeypatch.setattr(build, "make_agent", _first_action_flipped())
+    monkeypatch.setattr(build, "make_agent", _interrupt_at_episode(3))
+    with pytest.raises(KeyboardInterrupt):
+        rn.run(_cfg(0, tmp_path), spare)
+    monkeypatch.undo()
+    assert st.read_json(spare / "run.json")["status"] == st.INTERRUPTED
+    assert st.read_json(spare / "run.json")["run_id"] == run_id
+    assert st.check_run(spare, deep=True).problems == []
+    assert len(pd.read_parquet(spare / "episodes.parquet")) == 2
+    res = cli.invoke(app, ["verify", str(merged)])
+    assert res.exit_code == 1
+    (line,) = [ln for ln in res.output.splitlines() if ln.startswith(("COPY", "DIFFER"))]
+    assert line.startswith(f"DIFFER run {run_id}: COMPLETED in {merged / 's' / '0'}; "
+                           f"INTERRUPTED in {spare}; the step logs of two differ"), line
+    want = (f"run {run_id} (epsilon_greedy seed 0) is COMPLETED in {merged / 's' / '0'} and "
+            f"INTERRUPTED in {spare}, whose step logs differ over the episodes both hold: "
+            f"soarbench compare {merged / 's' / '0'} {spare} shows where; keep one")
+    out = tmp_path / "report_differ"
+    res = cli.invoke(app, ["report", str(merged), "--out", str(out)])
+    assert res.exit_code == 2 and not out.exists()
+    assert want in res.output.replace("\n", " ") or want in res.output, res.output
+    with pytest.raises(st.DuplicateRunError) as err:
+        st.load_steps(merged)
+    assert str(err.value) == want
+    with pytest.raises(st.DuplicateRunError, match="whose episode tables differ over"):
+        st.load_episodes(merged)

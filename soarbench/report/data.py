@@ -127,10 +127,10 @@ def _one_copy_per_run(records: pd.DataFrame, damaged: dict[str, str], skip_bad: 
     """One record per run id (``store.chosen_copies``, a damaged copy avoided) and a note for
     each run found in several folders (two databases merged, a sweep folder copied).
 
-    The COMPLETED copies' logs are compared (``store.differing_log``: step logs, episode and
-    evaluation tables, every column but the timing ones): equal ones are one trial, counted
-    once; copies that differ raise, since which one is right is the user's call. A copy not
-    COMPLETED, or damaged, is named and left out.
+    The copies' logs are compared (``store.differing_log``: step logs, episode and evaluation
+    tables, every column but the timing ones; a copy not COMPLETED over the episodes it holds):
+    equal ones are one trial, counted once; copies that differ raise, since which one is right
+    is the user's call. A copy not COMPLETED, or damaged, is named and left out.
     """
     dup = store.copied(records)
     if not dup.any():
@@ -143,30 +143,31 @@ def _one_copy_per_run(records: pd.DataFrame, damaged: dict[str, str], skip_bad: 
         for c in copies[copies["path"] != kept["path"]].itertuples():
             if c.path in damaged:
                 why.append(f"{c.path} (damaged: {damaged[c.path]})")
-            elif c.status != store.COMPLETED or kept["status"] != store.COMPLETED:
-                why.append(f"{c.path} ({c.status})")
-            else:
-                try:
-                    what = store.differing_log(kept["path"], c.path)
-                except Exception as exc:  # pyarrow raises several types for a torn file
-                    if not skip_bad:
-                        raise ReportError(f"run {run_id}: a copy's log is unreadable "
-                                          f"({kept['path']} or {c.path}): {exc}") from exc
-                    if not _logs_read(kept["path"]) and _logs_read(c.path):
-                        # the copy chosen is the torn one: the run is counted from this one
-                        why.append(f"{kept['path']} (unreadable log)")
-                        chosen = pd.concat([chosen[chosen["path"] != kept["path"]],
-                                            records.loc[[c.Index]]])
-                        kept = records.loc[c.Index]
-                    else:
-                        why.append(f"{c.path} (unreadable log)")
+                continue
+            both_done = c.status == store.COMPLETED and kept["status"] == store.COMPLETED
+            try:  # a copy not finished must hold the start of the same logs
+                what = store.differing_log(kept["path"], c.path, start=not both_done)
+            except Exception as exc:  # pyarrow raises several types for a torn file
+                if not both_done and not _logs_read(c.path):  # as before: named, left out
+                    why.append(f"{c.path} ({c.status}, unreadable log)")
                     continue
-                if what:
-                    raise ReportError(
-                        f"run {run_id} ({c.agent} seed {c.seed}) is COMPLETED in two folders "
-                        f"whose {what} differ: soarbench compare {kept['path']} {c.path} shows "
-                        "where; keep one")
-                why.append(f"{c.path} (equal logs)")
+                if not skip_bad:
+                    raise ReportError(f"run {run_id}: a copy's log is unreadable "
+                                      f"({kept['path']} or {c.path}): {exc}") from exc
+                if not _logs_read(kept["path"]) and _logs_read(c.path) and both_done:
+                    # the copy chosen is the torn one: the run is counted from this one
+                    why.append(f"{kept['path']} (unreadable log)")
+                    chosen = pd.concat([chosen[chosen["path"] != kept["path"]],
+                                        records.loc[[c.Index]]])
+                    kept = records.loc[c.Index]
+                else:
+                    why.append(f"{c.path} (unreadable log)")
+                continue
+            if what:
+                raise ReportError(store.differ_message(records.loc[c.Index], kept,
+                                                       records.loc[c.Index], what))
+            why.append(f"{c.path} (equal logs)" if both_done
+                       else f"{c.path} ({c.status}: the start of the same logs)")
         notes.append(f"run {run_id} ({kept['agent']} seed {kept['seed']}) is in "
                      f"{len(copies)} folders: counted once, from {kept['path']}; left out "
                      f"{', '.join(why)}")

@@ -68,6 +68,7 @@ from soarbench.store.queries import (
     apply_filters,
     chosen_copies,
     copied,
+    differ_message,
     differing_log,
     find_run,
     index_runs,
@@ -77,6 +78,7 @@ from soarbench.store.queries import (
     load_evals,
     load_runs,
     load_steps,
+    same_start,
     same_values,
 )
 from soarbench.store.rundir import RunStore
@@ -118,8 +120,8 @@ __all__ = [
     "git_commit", "git_commit_text", "group_hash", "index_runs", "is_alive", "iter_run_dirs",
     "load_config", "load_episodes", "load_evals", "load_runs", "load_steps", "package_versions",
     "plan", "read_json", "run_id_of", "schema_mismatch", "scheduler_job_id",
-    "rows_sha256", "DuplicateRunError", "chosen_copies", "copied", "differing_log",
-    "same_values",
+    "rows_sha256", "DuplicateRunError", "chosen_copies", "copied", "differ_message",
+    "differing_log", "same_start", "same_values",
     "write_parquet",
 ]
 

@@ -8,7 +8,8 @@ Two databases merged, or a sweep folder copied, hold one run (one run id) in two
 log readers read each run once, from ``chosen_copies``: its COMPLETED copy (the first by path),
 else the copy with the most episodes done. A run is a pure function of its config, so its
 COMPLETED copies must hold the same values in every column of the table read but the timing
-ones: the readers check that and raise :class:`DuplicateRunError` when they do not (which copy
+ones, and a copy not finished (INTERRUPTED, FAILED, RUNNING) the values of the other's first
+rows: the readers check that and raise :class:`DuplicateRunError` when they do not (which copy
 is right is the user's call: ``soarbench compare`` shows where they differ).
 """
 
@@ -30,6 +31,7 @@ from soarbench.store.folders import iter_run_dirs
 from soarbench.store.liveness import is_alive
 from soarbench.store.rundir import RunStore
 from soarbench.store.schemas import (
+    COMPLETED,
     EPISODE_COLUMNS,
     EVAL_COLUMNS,
     RECORD,
@@ -40,7 +42,8 @@ from soarbench.store.schemas import (
 
 
 class DuplicateRunError(ValueError):
-    """One run (one run id) is COMPLETED in several folders whose logs differ; one line."""
+    """One run (one run id) is in several folders whose logs differ (COMPLETED ones over all
+    their rows, a copy not finished over the episodes it holds); one line."""
 
 
 def index_runs(runs_dir: str | Path = "runs") -> dict[str, tuple[Path, dict[str, Any]]]:
@@ -157,16 +160,39 @@ def same_values(a: pd.DataFrame, b: pd.DataFrame) -> bool:
         b.reset_index(drop=True))
 
 
-def differing_log(path_a: str | Path, path_b: str | Path) -> str:
-    """'' when two copies of one run hold the same values (``same_values``) in their step logs,
-    episode and evaluation tables, else the name of the first that differs ("step logs",
-    "episode tables", "evaluation tables")."""
+def same_start(a: pd.DataFrame, b: pd.DataFrame) -> bool:
+    """Whether the shorter of two tables of one run holds the values (``same_values``) of the
+    longer's first rows: a copy of a run that has not finished against another copy (its
+    logs hold whole episodes only, the start of the same logs when both are right)."""
+    n = min(len(a), len(b))
+    return same_values(a.iloc[:n], b.iloc[:n])
+
+
+def differing_log(path_a: str | Path, path_b: str | Path, start: bool = False) -> str:
+    """'' when two copies of one run hold the same values (``same_values``; with ``start``,
+    ``same_start``: one copy not finished) in their step logs, episode and evaluation tables,
+    else the name of the first that differs ("step logs", "episode tables", "evaluation
+    tables")."""
     a, b = RunStore(path_a), RunStore(path_b)
+    same = same_start if start else same_values
     for what, read in (("step logs", RunStore.read_steps), ("episode tables",
                        RunStore.read_episodes), ("evaluation tables", RunStore.read_evals)):
-        if not same_values(read(a).to_pandas(), read(b).to_pandas()):
+        if not same(read(a).to_pandas(), read(b).to_pandas()):
             return what
     return ""
+
+
+def differ_message(run: Any, kept: Any, other: Any, what: str) -> str:
+    """The one line of a reader, the report or verify that refuses a run whose copies
+    ``kept`` and ``other`` (load_runs rows: path, status) hold different logs."""
+    head = f"run {run['run_id']} ({run['agent']} seed {run['seed']})"
+    if kept["status"] == COMPLETED and other["status"] == COMPLETED:
+        where = f"is COMPLETED in two folders whose {what} differ"
+    else:  # a copy not finished: its logs are not the start of the other's
+        where = (f"is {kept['status']} in {kept['path']} and {other['status']} in "
+                 f"{other['path']}, whose {what} differ over the episodes both hold")
+    return (f"{head} {where}: soarbench compare {kept['path']} {other['path']} shows where; "
+            "keep one")
 
 
 _UNREADABLE = (OSError, pa.ArrowException)  # a torn or missing log file
@@ -175,9 +201,10 @@ _UNREADABLE = (OSError, pa.ArrowException)  # a torn or missing log file
 def _read_copies(copies: pd.DataFrame, read: Callable[[RunStore], pa.Table], what: str
                  ) -> tuple[pd.Series, pa.Table]:
     """(the row read, its table) of one run in several folders: the first copy in the order
-    of ``chosen_copies`` that reads; every other COMPLETED copy that reads must hold the same
-    values (else DuplicateRunError, unless the deep check finds it damaged: passed over); one
-    that does not read is passed over (verify names it)."""
+    of ``chosen_copies`` that reads; every other copy that reads must hold the same values,
+    over the rows both hold when either is not COMPLETED (else DuplicateRunError, unless the
+    deep check finds it damaged: passed over); one that does not read is passed over (verify
+    names it)."""
     rows = [copies.loc[i] for i in _preference(copies, frozenset())]
     got, error = None, None
     for r in rows:
@@ -189,17 +216,17 @@ def _read_copies(copies: pd.DataFrame, read: Callable[[RunStore], pa.Table], wha
     if got is None:
         raise error  # type: ignore[misc]  # no copy reads: the first one's error
     kept, table = got
-    if kept["status"] != "COMPLETED":
-        return kept, table
     mine = table.to_pandas()
     for r in rows:
-        if r["path"] == kept["path"] or r["status"] != "COMPLETED":
+        if r["path"] == kept["path"]:
             continue
         try:
             theirs = read(RunStore(r["path"])).to_pandas()
         except _UNREADABLE:
             continue
-        if not same_values(mine, theirs):
+        both_done = kept["status"] == COMPLETED and r["status"] == COMPLETED
+        # a copy not finished must hold the start of the same logs
+        if not (same_values if both_done else same_start)(mine, theirs):
             if check_run(r["path"], deep=True).broken:  # a damaged spare: verify names it
                 continue
             if check_run(kept["path"], deep=True).broken:
@@ -207,10 +234,7 @@ def _read_copies(copies: pd.DataFrame, read: Callable[[RunStore], pa.Table], wha
                     f"run {r['run_id']}: its copy read, {kept['path']}, is damaged (soarbench "
                     f"verify names the file) and differs from the copy in {r['path']}; "
                     "remove the damaged one")
-            raise DuplicateRunError(
-                f"run {r['run_id']} ({r['agent']} seed {r['seed']}) is COMPLETED in two folders "
-                f"whose {what} differ: soarbench compare {kept['path']} {r['path']} shows "
-                "where; keep one")
+            raise DuplicateRunError(differ_message(r, kept, r, what))
     return kept, table
 
 
