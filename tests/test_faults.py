@@ -719,3 +719,11 @@ def test_a_copy_not_finished_must_hold_the_start_of_the_completed_copys_logs(
     assert str(err.value) == want
     with pytest.raises(st.DuplicateRunError, match="whose episode tables differ over"):
         st.load_episodes(merged)
+
+    # no COMPLETED copy: copies not finished are not held to each other (nothing says which
+    # is right, and none is counted by the report); the one with the most episodes is read
+    shutil.rmtree(merged / "s" / "0")
+    shutil.copytree(templates["part", 0], merged / "q" / "0")
+    assert len(st.load_episodes(merged, seed=0)) == 2
+    res = cli.invoke(app, ["verify", str(merged)])
+    assert res.exit_code == 0 and "DIFFER" not in res.output, res.output

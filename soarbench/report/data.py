@@ -144,17 +144,22 @@ def _one_copy_per_run(records: pd.DataFrame, damaged: dict[str, str], skip_bad: 
             if c.path in damaged:
                 why.append(f"{c.path} (damaged: {damaged[c.path]})")
                 continue
-            both_done = c.status == store.COMPLETED and kept["status"] == store.COMPLETED
+            if kept["status"] != store.COMPLETED:  # no COMPLETED copy: nothing to hold to
+                why.append(f"{c.path} ({c.status})")
+                continue
+            both_done = c.status == store.COMPLETED
             try:  # a copy not finished must hold the start of the same logs
                 what = store.differing_log(kept["path"], c.path, start=not both_done)
             except Exception as exc:  # pyarrow raises several types for a torn file
-                if not both_done and not _logs_read(c.path):  # as before: named, left out
-                    why.append(f"{c.path} ({c.status}, unreadable log)")
+                if not both_done:  # left out, as before this check (a torn kept copy
+                    # stops the report where its logs are read)
+                    torn = "" if _logs_read(c.path) else ", unreadable log"
+                    why.append(f"{c.path} ({c.status}{torn})")
                     continue
                 if not skip_bad:
                     raise ReportError(f"run {run_id}: a copy's log is unreadable "
                                       f"({kept['path']} or {c.path}): {exc}") from exc
-                if not _logs_read(kept["path"]) and _logs_read(c.path) and both_done:
+                if not _logs_read(kept["path"]) and _logs_read(c.path):
                     # the copy chosen is the torn one: the run is counted from this one
                     why.append(f"{kept['path']} (unreadable log)")
                     chosen = pd.concat([chosen[chosen["path"] != kept["path"]],

@@ -8,8 +8,8 @@ Two databases merged, or a sweep folder copied, hold one run (one run id) in two
 log readers read each run once, from ``chosen_copies``: its COMPLETED copy (the first by path),
 else the copy with the most episodes done. A run is a pure function of its config, so its
 COMPLETED copies must hold the same values in every column of the table read but the timing
-ones, and a copy not finished (INTERRUPTED, FAILED, RUNNING) the values of the other's first
-rows: the readers check that and raise :class:`DuplicateRunError` when they do not (which copy
+ones, and a copy not finished (INTERRUPTED, FAILED, RUNNING) the values of a COMPLETED copy's
+first rows: the readers check that and raise :class:`DuplicateRunError` when they do not (which copy
 is right is the user's call: ``soarbench compare`` shows where they differ).
 """
 
@@ -201,10 +201,10 @@ _UNREADABLE = (OSError, pa.ArrowException)  # a torn or missing log file
 def _read_copies(copies: pd.DataFrame, read: Callable[[RunStore], pa.Table], what: str
                  ) -> tuple[pd.Series, pa.Table]:
     """(the row read, its table) of one run in several folders: the first copy in the order
-    of ``chosen_copies`` that reads; every other copy that reads must hold the same values,
-    over the rows both hold when either is not COMPLETED (else DuplicateRunError, unless the
-    deep check finds it damaged: passed over); one that does not read is passed over (verify
-    names it)."""
+    of ``chosen_copies`` that reads; when that one is COMPLETED, every other copy that reads
+    must hold the same values, a copy not finished over the rows it holds (else
+    DuplicateRunError, unless the deep check finds it damaged: passed over); one that does not
+    read is passed over (verify names it). Copies none of which is COMPLETED are not compared."""
     rows = [copies.loc[i] for i in _preference(copies, frozenset())]
     got, error = None, None
     for r in rows:
@@ -216,6 +216,8 @@ def _read_copies(copies: pd.DataFrame, read: Callable[[RunStore], pa.Table], wha
     if got is None:
         raise error  # type: ignore[misc]  # no copy reads: the first one's error
     kept, table = got
+    if kept["status"] != COMPLETED:  # no COMPLETED copy that reads: nothing to hold to
+        return kept, table
     mine = table.to_pandas()
     for r in rows:
         if r["path"] == kept["path"]:
@@ -224,9 +226,8 @@ def _read_copies(copies: pd.DataFrame, read: Callable[[RunStore], pa.Table], wha
             theirs = read(RunStore(r["path"])).to_pandas()
         except _UNREADABLE:
             continue
-        both_done = kept["status"] == COMPLETED and r["status"] == COMPLETED
         # a copy not finished must hold the start of the same logs
-        if not (same_values if both_done else same_start)(mine, theirs):
+        if not (same_values if r["status"] == COMPLETED else same_start)(mine, theirs):
             if check_run(r["path"], deep=True).broken:  # a damaged spare: verify names it
                 continue
             if check_run(kept["path"], deep=True).broken:
