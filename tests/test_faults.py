@@ -689,6 +689,15 @@ def test_a_copy_not_finished_must_hold_the_start_of_the_completed_copys_logs(
     assert res.exit_code == 0, res.output
     assert f"left out {spare} (INTERRUPTED: the start of the same logs)" in (
         tmp_path / "report_part" / "index.md").read_text()
+    # its episode table torn: left out and named, the run read from the COMPLETED copy
+    table = spare / "episodes.parquet"
+    table.write_bytes(table.read_bytes()[:-40])
+    pd.testing.assert_frame_equal(rows(st.load_episodes, merged), rows(st.load_episodes, single),
+                                  check_exact=True)
+    res = cli.invoke(app, ["report", str(merged), "--out", str(tmp_path / "report_torn")])
+    assert res.exit_code == 0, res.output
+    assert f"left out {spare} (INTERRUPTED, unreadable log)" in (
+        tmp_path / "report_torn" / "index.md").read_text()
     shutil.rmtree(spare)
 
     # other code (its first actions changed), killed at the same point: a whole run whose
