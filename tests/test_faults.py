@@ -542,12 +542,24 @@ def _same_tables(report: Path, want: Path) -> None:
         assert (report / name).read_bytes() == (want / name).read_bytes(), name
 
 
-def test_a_run_in_two_folders_is_read_once_and_refused_when_its_copies_differ(
-        templates, tmp_path, monkeypatch):
+def _two_databases(templates, tmp_path) -> tuple[Path, Path]:
+    """(single, merged): the COMPLETED runs of seeds 0 and 1 in one database, and a copy of it
+    to which a test adds other copies of seed 0's run."""
     single, merged = tmp_path / "single", tmp_path / "merged"
     for seed in (0, 1):
         shutil.copytree(templates["done", seed], single / "s" / str(seed))
     shutil.copytree(single, merged)
+    return single, merged
+
+
+def _rows(load, d):
+    """A reader's rows of the database ``d`` in a fixed order."""
+    return load(d).sort_values(["run_id", "episode"], kind="stable").reset_index(drop=True)
+
+
+def test_a_run_in_two_folders_is_read_once_and_refused_when_its_copies_differ(
+        templates, tmp_path, monkeypatch):
+    single, merged = _two_databases(templates, tmp_path)
     # seed 0's run computed again in another folder: the same run id, other timings
     assert rn.run(_cfg(0, tmp_path), merged / "t" / "0") == st.COMPLETED
     run_id = st.read_json(templates["done", 0] / "run.json")["run_id"]
@@ -556,12 +568,8 @@ def test_a_run_in_two_folders_is_read_once_and_refused_when_its_copies_differ(
         pd.read_parquet(merged / "s" / "0" / "episodes.parquet")["wall_s"])
 
     # the readers: each run once, the rows of the database without the copy
-    def rows(load, d):
-        return (load(d).sort_values(["run_id", "episode"], kind="stable")
-                .reset_index(drop=True))
-
     for load in (st.load_episodes, st.load_steps):
-        pd.testing.assert_frame_equal(rows(load, merged), rows(load, single), check_exact=True)
+        pd.testing.assert_frame_equal(_rows(load, merged), _rows(load, single), check_exact=True)
     assert len(st.load_runs(merged)) == 3  # the records: one per folder
     res = cli.invoke(app, ["runs", str(merged)])
     assert res.exit_code == 0 and [ln for ln in res.output.splitlines()
@@ -614,7 +622,7 @@ def test_a_run_in_two_folders_is_read_once_and_refused_when_its_copies_differ(
     shutil.copytree(templates["done", 0], merged / "a" / "0")
     steps = merged / "a" / "0" / "steps.parquet"
     steps.write_bytes(steps.read_bytes()[:-40])
-    pd.testing.assert_frame_equal(rows(st.load_steps, merged), rows(st.load_steps, single),
+    pd.testing.assert_frame_equal(_rows(st.load_steps, merged), _rows(st.load_steps, single),
                                   check_exact=True)
     res = cli.invoke(app, ["report", str(merged), "--out", str(tmp_path / "report_damaged"),
                            "--skip-bad"])
@@ -664,22 +672,15 @@ def test_a_run_in_two_folders_is_read_once_and_refused_when_its_copies_differ(
 
 def test_a_copy_not_finished_must_hold_the_start_of_the_completed_copys_logs(
         templates, tmp_path, monkeypatch):
-    single, merged = tmp_path / "single", tmp_path / "merged"
-    for seed in (0, 1):
-        shutil.copytree(templates["done", seed], single / "s" / str(seed))
-    shutil.copytree(single, merged)
+    single, merged = _two_databases(templates, tmp_path)
     run_id = st.read_json(templates["done", 0] / "run.json")["run_id"]
     spare = merged / "p" / "0"
-
-    def rows(load, d):
-        return (load(d).sort_values(["run_id", "episode"], kind="stable")
-                .reset_index(drop=True))
 
     # the same code, killed at the start of episode 3: its 2 episodes are the start of the
     # COMPLETED copy's 3, so the run is read once, from the COMPLETED copy
     shutil.copytree(templates["part", 0], spare)
     for load in (st.load_episodes, st.load_steps):
-        pd.testing.assert_frame_equal(rows(load, merged), rows(load, single), check_exact=True)
+        pd.testing.assert_frame_equal(_rows(load, merged), _rows(load, single), check_exact=True)
     res = cli.invoke(app, ["verify", str(merged)])
     assert res.exit_code == 0, res.output
     assert [ln for ln in res.output.splitlines() if ln.startswith(("COPY", "DIFFER"))] == [
@@ -692,8 +693,8 @@ def test_a_copy_not_finished_must_hold_the_start_of_the_completed_copys_logs(
     # its episode table torn: left out and named, the run read from the COMPLETED copy
     table = spare / "episodes.parquet"
     table.write_bytes(table.read_bytes()[:-40])
-    pd.testing.assert_frame_equal(rows(st.load_episodes, merged), rows(st.load_episodes, single),
-                                  check_exact=True)
+    pd.testing.assert_frame_equal(_rows(st.load_episodes, merged),
+                                  _rows(st.load_episodes, single), check_exact=True)
     res = cli.invoke(app, ["report", str(merged), "--out", str(tmp_path / "report_torn")])
     assert res.exit_code == 0, res.output
     assert f"left out {spare} (INTERRUPTED, unreadable log)" in (

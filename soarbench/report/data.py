@@ -147,11 +147,11 @@ def _one_copy_per_run(records: pd.DataFrame, damaged: dict[str, str], skip_bad: 
             if kept["status"] != store.COMPLETED:  # no COMPLETED copy: nothing to hold to
                 why.append(f"{c.path} ({c.status})")
                 continue
-            both_done = c.status == store.COMPLETED
+            finished = c.status == store.COMPLETED  # kept is COMPLETED here
             try:  # a copy not finished must hold the start of the same logs
-                what = store.differing_log(kept["path"], c.path, start=not both_done)
+                what = store.differing_log(kept["path"], c.path, start=not finished)
             except Exception as exc:  # pyarrow raises several types for a torn file
-                if not both_done:  # left out, as before this check (a torn kept copy
+                if not finished:  # left out, as before this check (a torn kept copy
                     # stops the report where its logs are read)
                     torn = "" if _logs_read(c.path) else ", unreadable log"
                     why.append(f"{c.path} ({c.status}{torn})")
@@ -169,9 +169,8 @@ def _one_copy_per_run(records: pd.DataFrame, damaged: dict[str, str], skip_bad: 
                     why.append(f"{c.path} (unreadable log)")
                 continue
             if what:
-                raise ReportError(store.differ_message(records.loc[c.Index], kept,
-                                                       records.loc[c.Index], what))
-            why.append(f"{c.path} (equal logs)" if both_done
+                raise ReportError(store.differ_message(kept, records.loc[c.Index], what))
+            why.append(f"{c.path} (equal logs)" if finished
                        else f"{c.path} ({c.status}: the start of the same logs)")
         notes.append(f"run {run_id} ({kept['agent']} seed {kept['seed']}) is in "
                      f"{len(copies)} folders: counted once, from {kept['path']}; left out "

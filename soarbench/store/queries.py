@@ -182,10 +182,10 @@ def differing_log(path_a: str | Path, path_b: str | Path, start: bool = False) -
     return ""
 
 
-def differ_message(run: Any, kept: Any, other: Any, what: str) -> str:
-    """The one line of a reader, the report or verify that refuses a run whose copies
-    ``kept`` and ``other`` (load_runs rows: path, status) hold different logs."""
-    head = f"run {run['run_id']} ({run['agent']} seed {run['seed']})"
+def differ_message(kept: Any, other: Any, what: str) -> str:
+    """The one line of a reader or the report that refuses a run whose copies ``kept`` and
+    ``other`` (load_runs rows of one run id) hold different ``what`` ("step logs", ...)."""
+    head = f"run {other['run_id']} ({other['agent']} seed {other['seed']})"
     if kept["status"] == COMPLETED and other["status"] == COMPLETED:
         where = f"is COMPLETED in two folders whose {what} differ"
     else:  # a copy not finished: its logs are not the start of the other's
@@ -235,7 +235,7 @@ def _read_copies(copies: pd.DataFrame, read: Callable[[RunStore], pa.Table], wha
                     f"run {r['run_id']}: its copy read, {kept['path']}, is damaged (soarbench "
                     f"verify names the file) and differs from the copy in {r['path']}; "
                     "remove the damaged one")
-            raise DuplicateRunError(differ_message(r, kept, r, what))
+            raise DuplicateRunError(differ_message(kept, r, what))
     return kept, table
 
 
