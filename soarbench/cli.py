@@ -343,8 +343,13 @@ def _null_parent(compose, overrides: list[str]) -> str | None:
 
 
 def sweep_name(jobs: list[Job]) -> str:
-    """A stable folder name for a job list: experiment, agent(s) and a hash of the config hashes."""
-    digest = hashlib.sha256("".join(sorted(j.config_hash for j in jobs)).encode()).hexdigest()
+    """A stable folder name for a job list: experiment, agent(s) and a hash of the config hashes
+    in job order. Hydra numbers the jobs in that order, so one folder's ``<job num>`` is always
+    the same run: the same jobs listed in another order go to another folder, never into a
+    folder of another run. (The "ordered" prefix keeps these names apart from those of the
+    earlier rule, which hashed the sorted list.)"""
+    digest = hashlib.sha256(("ordered:" + ",".join(j.config_hash for j in jobs)).encode()
+                            ).hexdigest()
     agents = sorted({j.cfg.agent.name for j in jobs})
     exps = sorted({j.cfg.experiment.name for j in jobs})
     agent = agents[0] if len(agents) == 1 else f"{len(agents)}agents"
@@ -578,6 +583,7 @@ def train(
                              f"(its run ids: {', '.join(sorted(by_id)[:10])}"
                              + (", ..." if len(by_id) > 10 else "") + ")")
         _refuse_forcing_copies(force_run or (), runs_dir)
+        _refuse_foreign_job_folders(jobs, sweep_dir)
     except UsageError as exc:
         _fail(str(exc))
     user_keys = {o.split("=")[0].lstrip("+~") for o in overrides}
@@ -617,6 +623,30 @@ def train(
     if code in (130, EXIT_SIGTERM):
         typer.echo("interrupted" + (" (SIGTERM)" if code == EXIT_SIGTERM else ""), err=True)
         raise typer.Exit(code)
+
+
+def _refuse_foreign_job_folders(jobs: list[Job], sweep_dir: Path) -> None:
+    """Bad input when a job's folder ``sweep_dir/<num>`` holds another run (a hydra.sweep.dir
+    given again for other jobs): Hydra writes the job's .hydra/ there before any check of the
+    runner, which would give that run another run's config."""
+    from soarbench import store as st
+
+    clashes = []
+    for j in jobs:
+        own = sweep_dir / str(j.num)
+        state = st.check_run(own) if (own / st.RECORD).exists() or any(
+            (own / n).exists() for n in (st.EPISODES_FILE, st.STEPS_FILE, st.STEPS_DIR,
+                                         st.CHECKPOINT)) else None
+        if state is not None and state.config_hash not in (None, j.config_hash):
+            rec = state.record or {}
+            clashes.append(f"job {j.num} ({j.cfg.agent.name} seed {j.cfg.seed}) would run in "
+                           f"{own}, which holds run {state.run_id} ({rec.get('agent', '?')} seed "
+                           f"{rec.get('seed', '?')})")
+    if clashes:
+        more = f" (+{len(clashes) - 1} more job(s))" if len(clashes) > 1 else ""
+        raise UsageError(f"hydra.sweep.dir={sweep_dir}: {clashes[0]}{more}; Hydra would "
+                         "overwrite that run's .hydra/: give another hydra.sweep.dir, or leave "
+                         "it out")
 
 
 def _refuse_forcing_copies(run_ids, runs_dir: Path) -> None:
@@ -727,31 +757,44 @@ def verify(
     checkpoints (run id, seed, episode, size and SHA-256 of the arrays); also lists leftover
     temporary files of killed writers, RUNNING records whose job is dead, and a run COMPLETED in
     several folders (COPY: equal logs, a copy not finished holding their start, no problem;
-    DIFFER: a problem). Exit 1 if any.
+    DIFFER: a problem; CHANGED: a copy changed while it was compared). A run whose job is
+    writing it is listed as LIVE and not checked. --clean removes leftovers under each run's
+    lock (a run a train holds is left alone). Exit 1 if any problem.
     """
     from soarbench import store as st
 
     if not runs_dir.is_dir():
         _fail(f"{runs_dir} is not a folder; give the folder of the run database")
     states = st.check_runs(runs_dir, deep=True)
+    done_in: dict[str, Path] = {}  # run id -> a folder where it is COMPLETED and whole
+    for s in states:
+        if s.status == st.COMPLETED and s.run_id:
+            done_in.setdefault(s.run_id, s.path)
     n_problems = 0
     for s in states:
         for p in s.problems:
             typer.echo(f"BROKEN {p}")
             n_problems += 1
+        if s.alive:
+            typer.echo(f"LIVE {s.path}: its job is writing it; not checked (run verify once it "
+                       "ends)")
         if s.dead_running:
             why = st.schema_mismatch(s.path, s.record or {})
             then = f"the next train refuses it: {why}" if why else "the next train resumes it"
+            if s.run_id in done_in:  # train plans from the COMPLETED copy and skips the run
+                then = (f"the run is COMPLETED in {done_in[s.run_id]}, so train skips it: "
+                        "remove this copy")
             typer.echo(f"DEAD {s.path / st.RECORD}: RUNNING, but its job is dead (not complete; "
                        f"{then})")
             n_problems += 1
-        if clean:
-            for f in st.remove_leftovers(s):
-                typer.echo(f"removed {f}")
-        else:
-            for f in s.leftovers:
-                typer.echo(f"LEFTOVER {f}: temporary file of a killed writer (--clean removes)")
-                n_problems += 1
+        removed = st.clean_leftovers(s.path) if clean and s.leftovers else []
+        for f in removed:
+            typer.echo(f"removed {f}")
+        for f in (f for f in s.leftovers if f not in removed and f.exists()):
+            kept = (" (kept: a train holds its run, or the run is damaged and this may hold its "
+                    "only whole step log)") if clean else ""
+            typer.echo(f"LEFTOVER {f}: temporary file of a killed writer (--clean removes){kept}")
+            n_problems += 1
     n_problems += _check_copies(states)
     typer.echo(f"{len(states)} run(s) checked, {n_problems} problem(s)")
     if n_problems:
@@ -767,8 +810,8 @@ def _check_copies(states) -> int:
     from soarbench import store as st
 
     by_id: dict[str, list] = {}
-    for s in states:
-        if not s.problems and (s.record or {}).get("run_id"):
+    for s in states:  # a copy its job is writing is not compared: its files are changing
+        if not s.problems and not s.alive and (s.record or {}).get("run_id"):
             by_id.setdefault(s.record["run_id"], []).append(s)
     n = 0
     for run_id, copies in sorted(by_id.items()):
@@ -776,9 +819,16 @@ def _check_copies(states) -> int:
         if len(copies) < 2 or not done:
             continue
         rest = sorted((c for c in copies if c.status != st.COMPLETED), key=lambda c: str(c.path))
-        differ = [(p, what) for p in done[1:] if (what := st.differing_log(done[0], p))]
-        differ += [(c.path, what) for c in rest
-                   if (what := st.differing_log(done[0], c.path, start=True))]
+        try:
+            differ = [(p, what) for p in done[1:] if (what := st.differing_log(done[0], p))]
+            differ += [(c.path, what) for c in rest
+                       if (what := st.differing_log(done[0], c.path, start=True))]
+        except st.UNREADABLE as exc:  # checked whole a moment ago: a writer changed it since
+            typer.echo(f"CHANGED run {run_id}: a copy changed while verify compared its "
+                       f"copies ({type(exc).__name__}: {exc}); is a train writing it? run verify "
+                       "again once it ends")
+            n += 1
+            continue
         where = ", ".join(map(str, done))
         also = "".join(f"; {c.status} in {c.path}" for c in rest)
         if differ:

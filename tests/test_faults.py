@@ -14,7 +14,9 @@ Each case copies one, damages one file and checks:
 from __future__ import annotations
 
 import json
+import os
 import shutil
+import time
 from pathlib import Path
 
 import pandas as pd
@@ -170,6 +172,31 @@ def test_a_log_rewritten_as_valid_parquet_with_one_value_changed_is_found(templa
     assert _snapshot(run) == before
 
 
+def test_an_episode_table_ahead_of_its_checkpoint_must_start_with_the_checkpoints_rows(
+        templates, tmp_path):
+    """A kill after the episode table's rewrite, before the checkpoint, leaves one row more than
+    the checkpoint marks done: the resume keeps the first rows, so they are checked against the
+    checkpoint's rows hash; an edited row among them is refused, never laundered by the resume
+    (which would record the edited table's hash as its own)."""
+    run = tmp_path / "run"
+    shutil.copytree(templates["part", 0], run)
+    f = run / "episodes.parquet"
+    df = pd.read_parquet(f)
+    ahead = pd.concat([df, df.iloc[[-1]].assign(episode=len(df) + 1)], ignore_index=True)
+    schema = st.EPISODE_SCHEMA  # as the runner writes it
+    st.write_parquet(pa.Table.from_pandas(ahead, schema=schema, preserve_index=False), f)
+    assert st.check_run(run, deep=True).problems == []  # a kill's leftover row alone: whole
+    ahead.loc[0, "total_reward"] += 1000.0  # and episode 1 edited
+    st.write_parquet(pa.Table.from_pandas(ahead, schema=schema, preserve_index=False), f)
+    found = st.check_run(run, deep=True)
+    assert found.problems == [f"{f}: garbled or replaced (the SHA-256 of its first 2 rows "
+                              "differs from the one progress.json records)"], found.problems
+    before = _snapshot(run)
+    with pytest.raises(st.RunDamaged, match="SHA-256 of its first 2 rows"):
+        rn.run(_cfg(0, tmp_path), run)
+    assert _snapshot(run) == before
+
+
 def test_a_table_rewritten_with_the_same_rows_in_other_bytes_still_resumes(templates, tmp_path):
     """A resume under another pyarrow version rewrites a truncated episode table with bytes
     other than the checkpoint recorded; a second kill before the next checkpoint must not make
@@ -312,6 +339,13 @@ def test_leftover_temporary_files_are_listed_and_cleaned_alone(templates, tmp_pa
     res = cli.invoke(app, ["verify", str(runs)])
     assert [ln.split()[1].rstrip(":") for ln in res.output.splitlines()
             if "steps" in ln and ln.startswith("LEFTOVER")] == [str(runs / "a" / "steps")]
+    lock = st.RunLock(runs / "a")  # a train took the run after verify's check: left alone
+    assert lock.acquire()
+    with lock:
+        res = cli.invoke(app, ["verify", str(runs), "--clean"])
+    assert res.exit_code == 1 and "removed" not in res.output
+    assert sum(ln.startswith("LEFTOVER") and "(kept: a train holds its run" in ln
+               for ln in res.output.splitlines()) == 3, res.output
     res = cli.invoke(app, ["verify", str(runs), "--clean"])
     assert res.exit_code == 0, res.output  # what it found it removed: no problem is left
     assert sum(ln.startswith("removed") for ln in res.output.splitlines()) == 3
@@ -322,6 +356,31 @@ def test_leftover_temporary_files_are_listed_and_cleaned_alone(templates, tmp_pa
         f.write_bytes(b"half")
     assert rn.run(_cfg(0, tmp_path), runs / "a") == st.COMPLETED
     assert {p for p in (runs / "a").rglob("*")} == keep
+
+
+def test_a_step_file_gone_before_the_end_fails_the_run_never_completes_it(templates,
+                                                                              tmp_path):
+    """The end of a run joins its step files: one gone meanwhile (another process, a hand)
+    must not give a COMPLETED run with steps missing; the run is recorded FAILED, saying so."""
+    run = tmp_path / "run"
+    shutil.copytree(templates["part", 0], run)
+    real = st.RunStore.compact
+
+    def compact(self):
+        self.episode_file(2).unlink()
+        real(self)
+
+    mp = pytest.MonkeyPatch()
+    mp.setattr(st.RunStore, "compact", compact)
+    try:
+        with pytest.raises(st.RunDamaged, match=r"the step files of episode\(s\) \[2\] are "
+                                                "missing; the run cannot be compacted"):
+            rn.run(_cfg(0, tmp_path), run)
+    finally:
+        mp.undo()
+    rec = st.read_json(run / "run.json")
+    assert rec["status"] == st.FAILED and "[2] are missing" in rec["error"]
+    assert not (run / "steps.parquet").exists()
 
 
 def test_verify_names_every_damaged_run_and_dead_records(templates, tmp_path):
@@ -471,12 +530,71 @@ def test_a_failing_report_leaves_the_old_one_untouched(trained, tmp_path, monkey
     assert [p.name for p in tmp_path.iterdir()] == ["report"]  # no half-built folder left
 
 
+def test_a_run_whose_record_is_deleted_is_named_never_left_out(trained, tmp_path):
+    """A run folder holding logs and a checkpoint but no run.json is a damaged run, not no run:
+    verify, runs and the report name it; train refuses it (nothing changed); --force-run
+    recomputes it."""
+    runs, by_seed = _copy(trained, tmp_path)
+    rid = st.read_json(by_seed[1] / "run.json")["run_id"]
+    (by_seed[1] / "run.json").unlink()
+    why = f"{by_seed[1] / 'run.json'}: missing, but the folder holds episodes.parquet"
+    res = cli.invoke(app, ["verify", str(runs)])
+    assert res.exit_code == 1 and f"BROKEN {why}" in res.output, res.output
+    assert "2 run(s) checked, 1 problem(s)" in res.output
+    res = cli.invoke(app, ["runs", str(runs)])
+    assert f"BROKEN {rid}: {why}" in res.output, res.output
+    out = tmp_path / "report"
+    res = cli.invoke(app, ["report", str(runs), "--out", str(out)])
+    assert res.exit_code == 2 and why in res.output and not out.exists()
+    before = _snapshot(runs)
+    res = cli.invoke(app, [*TRAIN, f"runs_dir={runs}"])
+    assert res.exit_code == 2 and why in res.output and f"--force-run {rid}" in res.output
+    assert _snapshot(runs) == before
+    res = cli.invoke(app, [*TRAIN, f"runs_dir={runs}", "--force-run", rid])
+    assert res.exit_code == 0, res.output
+    assert st.read_json(by_seed[1] / "run.json")["status"] == st.COMPLETED
+
+
+def test_no_job_writes_into_the_folder_of_another_run(tmp_path):
+    """Hydra writes a job's .hydra/ into <sweep dir>/<job num> before the runner runs: the same
+    jobs in another order go to another sweep folder, a hydra.sweep.dir given again for other
+    jobs is refused before launch, and verify finds a .hydra config that is not the run's."""
+    runs = tmp_path / "runs"
+    quick = ["experiment=quick", "hydra/launcher=basic", f"runs_dir={runs}"]
+    for order in ("random,expert", "expert,random"):
+        res = cli.invoke(app, ["train", f"agent={order}", *quick, "--force"])
+        assert res.exit_code == 0, res.output
+    res = cli.invoke(app, ["verify", str(runs)])
+    assert res.exit_code == 0 and "2 run(s) checked, 0 problem(s)" in res.output, res.output
+    for _, r in st.load_runs(runs).iterrows():  # each folder's Hydra config is its own run's
+        assert st.load_config(r["path"]).agent.name == r["agent"]
+    sweep = runs / "mine"
+    res = cli.invoke(app, ["train", "agent=random", "seed=5", *quick, f"hydra.sweep.dir={sweep}"])
+    assert res.exit_code == 0, res.output
+    before = _snapshot(runs)
+    res = cli.invoke(app, ["train", "agent=expert", "seed=5", *quick, f"hydra.sweep.dir={sweep}"])
+    assert res.exit_code == 2
+    rid = st.read_json(sweep / "0" / "run.json")["run_id"]
+    assert res.output.strip().splitlines() == [
+        f"error: hydra.sweep.dir={sweep}: job 0 (expert seed 5) would run in {sweep / '0'}, "
+        f"which holds run {rid} (random seed 5); Hydra would overwrite that run's .hydra/: give "
+        "another hydra.sweep.dir, or leave it out"]
+    assert _snapshot(runs) == before
+    expert = next(Path(p) for p in st.load_runs(runs, agent="expert")["path"])
+    shutil.copy(expert / ".hydra" / "config.yaml", sweep / "0" / ".hydra" / "config.yaml")
+    res = cli.invoke(app, ["verify", str(runs)])
+    assert res.exit_code == 1
+    (line,) = [ln for ln in res.output.splitlines() if ln.startswith("BROKEN")]
+    assert line.startswith(f"BROKEN {sweep / '0' / '.hydra' / 'config.yaml'}: the config of run ")
+    assert line.endswith(f"not of this run {rid} (its record's config is the run's)")
+
+
 def test_compare_names_damaged_and_one_sided_runs_without_a_traceback(trained, tmp_path):
     runs, by_seed = _copy(trained, tmp_path)
     steps = by_seed[0] / "steps.parquet"
     steps.write_bytes(steps.read_bytes()[:200])
     res = cli.invoke(app, ["compare", str(trained), str(runs)])
-    assert res.exit_code == 1 and res.exception is None or isinstance(res.exception, SystemExit)
+    assert res.exit_code == 1 and isinstance(res.exception, SystemExit | None), res.exception
     assert f"damaged in {runs}: {steps}: unreadable Parquet" in res.output
     rid = st.read_json(by_seed[0] / "run.json")["run_id"]
     assert f"only in {trained}: run {rid}" in res.output
@@ -737,3 +855,46 @@ def test_a_copy_not_finished_must_hold_the_start_of_the_completed_copys_logs(
     assert len(st.load_episodes(merged, seed=0)) == 2
     res = cli.invoke(app, ["verify", str(merged)])
     assert res.exit_code == 0 and "DIFFER" not in res.output, res.output
+
+
+def test_verify_leaves_a_live_copy_alone_and_says_what_train_does_with_a_dead_one(
+        templates, tmp_path, monkeypatch):
+    """A copy of a run beside its COMPLETED copy: a dead RUNNING one is a problem that train
+    does not resume (it skips the run); a live one is not checked or compared (its writer is
+    between files); a copy whose file goes while verify compares it (a resume truncating it)
+    is one CHANGED line, no traceback."""
+    _, merged = _two_databases(templates, tmp_path)
+    run_id = st.read_json(templates["done", 0] / "run.json")["run_id"]
+    spare = merged / "p" / "0"
+    shutil.copytree(templates["part", 0], spare)
+    rec = st.read_json(spare / "run.json")
+    rec.update(status=st.RUNNING, pid=2**22 + 1, heartbeat_unix=time.time())  # no such pid
+    st.atomic_write_checked_json(spare / "run.json", rec)
+    res = cli.invoke(app, ["verify", str(merged)])
+    assert res.exit_code == 1
+    (dead,) = [ln for ln in res.output.splitlines() if ln.startswith("DEAD")]
+    assert dead.endswith(f"the run is COMPLETED in {merged / 's' / '0'}, so train skips it: "
+                         "remove this copy)"), dead
+    # the same copy while a train writes it (a fresh heartbeat of a live process on this host)
+    rec.update(pid=os.getppid(), heartbeat_unix=time.time())
+    st.atomic_write_checked_json(spare / "run.json", rec)
+    res = cli.invoke(app, ["verify", str(merged)])
+    assert res.exit_code == 0, res.output
+    assert f"LIVE {spare}: its job is writing it; not checked" in res.output
+    assert not [ln for ln in res.output.splitlines() if ln.startswith(("COPY", "DIFFER"))]
+    # dead again, and a step file listed but gone by the time it is read
+    rec.update(status=st.INTERRUPTED, pid=2**22 + 1)
+    st.atomic_write_checked_json(spare / "run.json", rec)
+    real = st.RunStore.step_files
+
+    def step_files(self):
+        files = real(self)
+        return files + [self.episode_file(len(files) + 1)] if self.path == spare else files
+
+    monkeypatch.setattr(st.RunStore, "step_files", step_files)
+    res = cli.invoke(app, ["verify", str(merged)])
+    assert res.exit_code == 1 and isinstance(res.exception, SystemExit | None), res.exception
+    (line,) = [ln for ln in res.output.splitlines() if ln.startswith(("COPY", "DIFFER",
+                                                                      "CHANGED"))]
+    assert line.startswith(f"CHANGED run {run_id}: a copy changed while verify compared its "
+                           "copies (FileNotFoundError"), line

@@ -238,6 +238,32 @@ def test_liveness_rules():
     assert not st.is_alive(base | {"status": st.FAILED, "pid": os.getppid()}, now)
 
 
+@pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="zombies are read from /proc")
+def test_a_zombie_job_is_dead():
+    """A job killed under ``timeout`` stays a zombie until its parent reaps it: its pid answers
+    signal 0, yet the job has ended, and its run must be resumable at once."""
+    now = time.time()
+    base = {"status": st.RUNNING, "heartbeat_unix": now, "host": socket.gethostname()}
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    try:
+        deadline = time.time() + 30
+        while time.time() < deadline:  # exited, not reaped (no wait yet): a zombie
+            with open(f"/proc/{child.pid}/stat") as f:
+                if f.read().rpartition(")")[2].split()[0] == "Z":
+                    break
+            time.sleep(0.01)
+        os.kill(child.pid, 0)  # the pid is still there...
+        assert not st.is_alive(base | {"pid": child.pid}, now)  # ...but the job is dead
+    finally:
+        child.wait()
+    sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        assert st.is_alive(base | {"pid": sleeper.pid}, now)  # a live child is alive
+    finally:
+        sleeper.kill()
+        sleeper.wait()
+
+
 def test_a_requeued_scheduler_job_sees_its_own_earlier_attempt_as_dead(monkeypatch):
     rec = {"status": st.RUNNING, "heartbeat_unix": time.time(), "host": "node7", "pid": 1,
            "scheduler_job_id": "123_4"}

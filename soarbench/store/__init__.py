@@ -40,6 +40,7 @@ from soarbench.store.check import (
     RunState,
     check_run,
     check_runs,
+    clean_leftovers,
     locate_runs,
     remove_leftovers,
     way_out,
@@ -64,6 +65,7 @@ from soarbench.store.liveness import (
 from soarbench.store.lock import LockLost, RunLock, locked_elsewhere
 from soarbench.store.plan import Action, Plan, plan, plan_run, schema_mismatch
 from soarbench.store.queries import (
+    UNREADABLE,
     DuplicateRunError,
     apply_filters,
     chosen_copies,
@@ -110,7 +112,7 @@ __all__ = [
     "BROKEN", "LOCK_FILE", "LockLost", "RunDamaged", "RunLock", "RunState", "check_run",
     "check_runs",
     "locate_runs", "seed_hashes", "locked_elsewhere", "atomic_write_checked_json", "checksum_ok",
-    "plan_run", "remove_leftovers", "way_out",
+    "plan_run", "clean_leftovers", "remove_leftovers", "way_out",
     "CHECKPOINT", "COMPLETED", "EPISODES_FILE", "EVALS_FILE", "EPISODE_COLUMNS", "EPISODE_SCHEMA",
     "EVAL_COLUMNS", "EVAL_SCHEMA", "FAILED",
     "HEARTBEAT_S", "INTERRUPTED", "RECORD", "RUNNING", "RUN_COLUMNS", "SCHEMA_VERSION",
@@ -120,7 +122,7 @@ __all__ = [
     "git_commit", "git_commit_text", "group_hash", "index_runs", "is_alive", "iter_run_dirs",
     "load_config", "load_episodes", "load_evals", "load_runs", "load_steps", "package_versions",
     "plan", "read_json", "run_id_of", "schema_mismatch", "scheduler_job_id",
-    "rows_sha256", "DuplicateRunError", "chosen_copies", "copied", "differ_message",
+    "rows_sha256", "UNREADABLE", "DuplicateRunError", "chosen_copies", "copied", "differ_message",
     "differing_log", "same_start", "same_values",
     "write_parquet",
 ]

@@ -27,6 +27,8 @@ What a whole run holds, with k the episodes done:
   run's agent kind; ``agent.npz`` and each large array's ``.npy`` of the recorded size. The
   record is written after the checkpoint, so an unfinished run's record may say k - 1: the
   checkpoint's k is what counts.
+- ``.hydra/config.yaml`` (read in the deep check), where present: the config whose hash the
+  record holds (``load_config`` reads it).
 - the SHA-256 of the logs, where recorded (runs written before they were are checked without):
   ``progress.json`` those of the step files 1..k and of the episode table as of episode k,
   a COMPLETED ``run.json`` those of ``steps.parquet`` and ``episodes.parquet``.
@@ -57,7 +59,7 @@ from soarbench.store.atomic import (
 from soarbench.store.folders import iter_run_dirs
 from soarbench.store.identity import RUN_ID_DIGITS
 from soarbench.store.liveness import is_alive
-from soarbench.store.lock import locked_elsewhere
+from soarbench.store.lock import RunLock, locked_elsewhere
 from soarbench.store.schemas import (
     ARRAYS_FILE,
     CHECKPOINT,
@@ -310,6 +312,17 @@ def _checkpoint_table_differs(f: Path, progress: dict[str, Any], key: str, schem
     problems.append(_replaced(f, PROGRESS_FILE))
 
 
+def _first_rows_differ(f: Path, first: Any, progress: dict[str, Any], key: str, schema,
+                       problems: list[str]) -> None:
+    """A table a kill left ahead of its checkpoint (rows written, checkpoint not): its first
+    rows, ``first`` (a pa.Table), must be those the checkpoint's ``<key>_rows_sha256`` records,
+    where it records them (the bytes' SHA-256 is of the shorter table and cannot tell)."""
+    want = progress.get(f"{key}_rows_sha256")
+    if isinstance(want, str) and rows_sha256(first, schema) != want:
+        problems.append(f"{f}: garbled or replaced (the SHA-256 of its first {first.num_rows} "
+                        f"rows differs from the one {PROGRESS_FILE} records)")
+
+
 def _rows(f: Path, run_id: str, deep: bool, problems: list[str]) -> int | None:
     """Rows of a step file (its run_id column read, or deep: the whole file, page CRCs
     verified); None when unreadable or of another run, problems appended."""
@@ -334,7 +347,8 @@ def _check_logs(path: Path, rec: dict[str, Any], done: int, progress: dict[str, 
             problems.append(f"{f}: missing ({done} episode(s) done)")
         return
     try:
-        eps = read_parquet(f).to_pandas()
+        table = read_parquet(f)
+        eps = table.to_pandas()
     except Exception as exc:  # noqa: BLE001
         problems.append(f"{f}: unreadable Parquet ({type(exc).__name__})")
         return
@@ -343,6 +357,9 @@ def _check_logs(path: Path, rec: dict[str, Any], done: int, progress: dict[str, 
         _sha_differs(f, rec.get("episodes_sha256"), RECORD, problems)
     elif len(eps) == done:
         _checkpoint_table_differs(f, progress, "episodes", EPISODE_SCHEMA, problems)
+    elif len(eps) > done and done:  # its first rows must be the checkpoint's (the resume keeps
+        _first_rows_differ(f, table.slice(0, done), progress, "episodes", EPISODE_SCHEMA,
+                           problems)  # them, drops the rest)
     lacking = [c for c in EPISODE_COLUMNS if c not in eps.columns]
     if lacking:
         problems.append(f"{f}: lacks column(s) {', '.join(lacking)}")
@@ -444,6 +461,12 @@ def check_run(path: str | Path, deep: bool = False, now: float | None = None,
                                   f"checkpoint after episode {k}, the record says {recorded}")
         done = k or 0
     state.episodes_done = done
+    if deep:  # load_config reads .hydra/config.yaml: it must be this run's
+        h = _hash_from_hydra(path)
+        if h is not None and h != rec["config_hash"]:
+            state.problems.append(
+                f"{path / '.hydra' / 'config.yaml'}: the config of run {h[:RUN_ID_DIGITS]}, not "
+                f"of this run {rec['run_id']} (its record's config is the run's)")
     _check_logs(path, rec, done, progress, deep, state.problems)
     _check_evals(path, rec, progress, state.problems)
     return state
@@ -494,6 +517,22 @@ def remove_leftovers(state: RunState) -> list[Path]:
         else:
             p.unlink(missing_ok=True)
     return gone
+
+
+def clean_leftovers(path: str | Path) -> list[Path]:
+    """``soarbench verify --clean`` of one run folder: its leftovers judged afresh under the
+    run's lock and removed (a train that started since verify's check holds the lock, or takes
+    it after: the two never interleave); the paths removed, none when the lock is held."""
+    lock = RunLock(path)
+    try:
+        if not lock.acquire():
+            return []
+    except OSError:  # a folder this process cannot write: nothing can be removed either
+        return []
+    try:
+        return remove_leftovers(check_run(path))
+    finally:
+        lock.release()
 
 
 def locate_runs(runs_dir: str | Path) -> dict[str, Path]:

@@ -1,4 +1,4 @@
-"""Where the runs are: every folder under a root that holds a run record."""
+"""Where the runs are: every folder under a root that holds a run record, or a run's logs."""
 
 from __future__ import annotations
 
@@ -6,17 +6,21 @@ import os
 from collections.abc import Iterator
 from pathlib import Path
 
-from soarbench.store.schemas import CHECKPOINT, RECORD, STEPS_DIR
+from soarbench.store.schemas import CHECKPOINT, EPISODES_FILE, RECORD, STEPS_DIR, STEPS_FILE
 
 _SKIP_DIRS = {STEPS_DIR, CHECKPOINT, ".hydra", ".submitit"}
 
 
 def iter_run_dirs(runs_dir: str | Path = "runs") -> Iterator[Path]:
-    """Every folder under ``runs_dir`` holding a run.json (sorted; log folders not entered)."""
+    """Every folder under ``runs_dir`` holding a run.json, or a run's logs or checkpoint without
+    one (a damaged run: the checked loader names it, so it is never silently left out); sorted,
+    log folders not entered."""
     root = Path(runs_dir)
     if not root.is_dir():
         return
     for dirpath, dirnames, filenames in os.walk(root):
+        logs = (RECORD in filenames or EPISODES_FILE in filenames or STEPS_FILE in filenames
+                or STEPS_DIR in dirnames or CHECKPOINT in dirnames)
         dirnames[:] = sorted(d for d in dirnames if d not in _SKIP_DIRS and not d.startswith("."))
-        if RECORD in filenames:
+        if logs:
             yield Path(dirpath)

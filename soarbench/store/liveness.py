@@ -12,6 +12,7 @@ import socket
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 HEARTBEAT_S = 5.0  # how often a running job refreshes its heartbeat
@@ -25,14 +26,27 @@ def pid_alive(pid: int) -> bool:
 
 
 def pid_exists(pid: int) -> bool:
-    """Whether a process ``pid`` exists on this host (signal 0; another user's counts)."""
+    """Whether a process ``pid`` runs on this host (signal 0; another user's counts). A zombie
+    (exited, not yet reaped by its parent: a job killed under ``timeout`` stays one for a
+    moment) has ended: its state in ``/proc/<pid>/stat`` is Z (or X)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except PermissionError:
-        return True
-    return True
+        pass
+    return _proc_state(pid) not in ("Z", "X")
+
+
+def _proc_state(pid: int) -> str | None:
+    """The one-letter state of ``pid`` from /proc (None where there is no /proc, e.g. macOS)."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_bytes().decode(errors="replace")
+    except OSError:
+        return None
+    # "pid (comm) S ...": comm may hold spaces and parentheses, so split after the last ')'
+    rest = stat.rpartition(")")[2].split()
+    return rest[0] if rest else None
 
 
 def scheduler_job_id() -> str | None:

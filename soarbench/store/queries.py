@@ -195,7 +195,7 @@ def differ_message(kept: Any, other: Any, what: str) -> str:
             "keep one")
 
 
-_UNREADABLE = (OSError, pa.ArrowException)  # a torn or missing log file
+UNREADABLE = (OSError, pa.ArrowException)  # a torn or missing log file
 
 
 def _read_copies(copies: pd.DataFrame, read: Callable[[RunStore], pa.Table], what: str
@@ -211,7 +211,7 @@ def _read_copies(copies: pd.DataFrame, read: Callable[[RunStore], pa.Table], wha
         try:
             got = (r, read(RunStore(r["path"])))
             break
-        except _UNREADABLE as exc:
+        except UNREADABLE as exc:
             error = error or exc
     if got is None:
         raise error  # type: ignore[misc]  # no copy reads: the first one's error
@@ -224,7 +224,7 @@ def _read_copies(copies: pd.DataFrame, read: Callable[[RunStore], pa.Table], wha
             continue
         try:
             theirs = read(RunStore(r["path"])).to_pandas()
-        except _UNREADABLE:
+        except UNREADABLE:
             continue
         # a copy not finished must hold the start of the same logs
         if not (same_values if r["status"] == COMPLETED else same_start)(mine, theirs):

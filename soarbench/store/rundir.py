@@ -266,7 +266,17 @@ class RunStore:
         next (``finish``) keeps the SHA-256 of steps.parquet and of the episode table."""
         self.wait_checkpoint()
         self.guard()
-        tables = [read_parquet(f).cast(STEP_SCHEMA) for f in self.step_files()]
+        files = self.step_files()
+        # every finished episode's steps, once: a file gone meanwhile (removed by hand or by
+        # another process) must fail the run, not leave a COMPLETED one with steps missing
+        have, n = [episode_of(f) for f in files], self.read_episodes().num_rows
+        if have != list(range(1, n + 1)):
+            missing = sorted(set(range(1, n + 1)) - set(have))
+            raise RunDamaged(f"{self.path / STEPS_DIR}: the step files of episode(s) "
+                             f"{missing or sorted(set(have) - set(range(1, n + 1)))} are "
+                             f"{'missing' if missing else 'not in the episode table'}; the run "
+                             "cannot be compacted: " + way_out(self.record.get("run_id")))
+        tables = [read_parquet(f).cast(STEP_SCHEMA) for f in files]
         table = pa.concat_tables(tables) if tables else STEP_SCHEMA.empty_table()
         shas = {"steps_sha256": write_parquet(table, self.path / STEPS_FILE)}
         for key, name in (("episodes_sha256", EPISODES_FILE), ("evals_sha256", EVALS_FILE)):
