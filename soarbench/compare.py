@@ -12,7 +12,9 @@ and the two values, or the differing row counts), ``max_value_rel`` (the largest
 difference of the value columns, when the row counts agree), ``only_in_one``, ``commit_a``,
 ``commit_b``. Columns present in only one log (a newer step-log schema adds some) are not
 compared and are listed in ``only_in_one``. A deep-RL run's evaluation table
-(``evals.parquet``) is compared too.
+(``evals.parquet``) is compared too. A run COMPLETED in several folders of one database is
+compared from its first copy when its copies hold the same logs, and is a difference when they
+do not (which copy is right is unknown, as ``soarbench verify``'s DIFFER says).
 
 ### Tolerance
 With ``rtol = 0`` (the default) every column must be equal. With ``rtol > 0`` the value columns
@@ -38,14 +40,27 @@ RESULT_COLUMNS = ("run_id", "agent", "seed", "steps", "equal", "first_difference
 VALUE_COLUMNS = ("q_value", "info_value", "omega")
 
 
-def _completed(runs_dir: str | Path) -> dict[str, tuple[Path, dict]]:
+def _completed(runs_dir: str | Path) -> dict[str, list[tuple[Path, dict]]]:
     # whole runs only: a damaged one is named by the caller (store.check_runs), not read here;
-    # a run in two folders is compared from the first (verify checks its copies agree)
-    out: dict[str, tuple[Path, dict]] = {}
+    # a run COMPLETED in several folders of one database: every copy (_copies_differ)
+    out: dict[str, list[tuple[Path, dict]]] = {}
     for s in st.check_runs(runs_dir):
         if s.status == st.COMPLETED and s.config_hash and s.record:
-            out.setdefault(s.config_hash, (s.path, s.record))
+            out.setdefault(s.config_hash, []).append((s.path, s.record))
     return out
+
+
+def _copies_differ(copies: list[tuple[Path, dict]]) -> str:
+    """'' when the COMPLETED copies of one run in one database hold the same logs (the run is
+    then compared from the first), else which differ: the comparison would depend on which
+    copy was read, so it is not made (``soarbench verify`` says DIFFER too)."""
+    first = copies[0][0]
+    for path, _ in copies[1:]:
+        what = st.differing_log(first, path)
+        if what:
+            return (f"COMPLETED in {len(copies)} folders of one database whose {what} differ "
+                    f"({first}, {path}): keep one (soarbench verify lists them)")
+    return ""
 
 
 def relative_difference(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -124,11 +139,16 @@ def compare_run_dirs(a: str | Path, b: str | Path, rtol: float = 0.0) -> pd.Data
     runs_a, runs_b = _completed(a), _completed(b)
     rows = []
     for h in sorted(set(runs_a) & set(runs_b)):
-        (path_a, ra), (path_b, rb) = runs_a[h], runs_b[h]
+        (path_a, ra), (path_b, rb) = runs_a[h][0], runs_b[h][0]
         ids = {"run_id": ra.get("run_id"), "agent": ra.get("agent"), "seed": ra.get("seed"),
                "commit_a": (ra.get("git_commit") or "")[:10],
                "commit_b": (rb.get("git_commit") or "")[:10]}
         try:
+            copies = _copies_differ(runs_a[h]) or _copies_differ(runs_b[h])
+            if copies:
+                rows.append({**ids, "steps": 0, "equal": False, "max_value_rel": "",
+                             "only_in_one": "", "first_difference": copies})
+                continue
             (sa, ea, va), (sb, eb, vb) = _logs(path_a), _logs(path_b)
         except (OSError, pa.ArrowException) as exc:  # a log the quick check could not see is bad
             rows.append({**ids, "steps": 0, "equal": False, "max_value_rel": "", "only_in_one": "",

@@ -1,5 +1,7 @@
 """soarbench compare: runs of two databases matched by config hash, logs compared by column."""
 
+import shutil
+
 import numpy as np
 import pandas as pd
 import pyarrow as pa
@@ -59,6 +61,20 @@ def test_two_databases_of_the_same_configs_compare_equal_until_a_value_changes(t
     assert not df.equal.iloc[0] and df.first_difference.iloc[0].startswith("steps: reward at row 3")
     res = CliRunner().invoke(app, ["compare", str(a), str(b)])
     assert res.exit_code == 1 and "0 of 1 shared run(s) equal" in res.output
+    # b holds the run twice, the changed copy and an unchanged one: whichever folder name sorts
+    # first, the comparison is not made from one copy; it says the copies differ
+    for name in ("zz", "aa"):
+        shutil.copytree(a / "run1", b / name)
+        df = compare_run_dirs(a, b)
+        first, second = sorted([b / name, f.parent])
+        assert not df.equal.iloc[0]
+        assert df.first_difference.iloc[0] == (
+            f"COMPLETED in 2 folders of one database whose step logs differ ({first}, "
+            f"{second}): keep one (soarbench verify lists them)")
+        shutil.rmtree(b / name)
+    shutil.copytree(b / "run1", b / "zz")  # an equal copy: compared once, as before
+    assert not compare_run_dirs(a, b).equal.iloc[0]
+    assert compare_run_dirs(b, b).equal.all()
 
 
 def test_compare_without_shared_runs_is_one_line_exit_2(tmp_path):

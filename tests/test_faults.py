@@ -285,11 +285,12 @@ def test_a_checkpoint_of_another_seed_is_refused_before_any_change(templates, tm
 
 
 def _strip_checksums(run: Path) -> None:
-    """Rewrite the record and progress.json as a soarbench without checksums wrote them."""
+    """Rewrite the record and progress.json as a soarbench without checksums wrote them (and
+    without checkpoint_s, which came after them)."""
     for f in (run / "run.json", run / "checkpoint" / "progress.json"):
         data = json.loads(f.read_text())
         for key in ("record_sha256", "arrays_bytes", "arrays_sha256", "arrays_crc32",
-                    "meta_sha256",
+                    "meta_sha256", "checkpoint_s",
                     "steps_sha256", "episodes_sha256"):
             data.pop(key, None)
         f.write_text(json.dumps(data))
@@ -307,6 +308,33 @@ def test_files_written_before_checksums_are_accepted_and_resume_exactly(template
         a, b = (pd.read_parquet(d / table).drop(columns=list(st.TIMING_COLUMNS), errors="ignore")
                 for d in (templates["done", 0], run))
         pd.testing.assert_frame_equal(a, b, check_exact=True)
+
+
+@pytest.mark.parametrize("state", ["done", "part"])
+def test_a_current_record_without_its_checksum_or_with_a_bad_config_is_edited(templates,
+                                                                              tmp_path, state):
+    """Only a record of a soarbench older than the checksum may lack one; a record edited and
+    its checksum dropped (or a config that is not a mapping) is damaged: one line from verify,
+    runs and train, no traceback, nothing changed."""
+    runs = tmp_path / "runs"
+    run = runs / "a"
+    shutil.copytree(templates[state, 0], run)
+    rec = json.loads((run / "run.json").read_text())
+    for edit, why in ((lambda r: r.update(agent="expert"), "edited (its checksum, record_sha256, "
+                       "is gone)"), (lambda r: r.update(config="x"), "config is not a mapping")):
+        bad = dict(rec)
+        edit(bad)
+        bad.pop("record_sha256")
+        (run / "run.json").write_text(json.dumps(bad))
+        assert f"{run / 'run.json'}: {why}" in st.check_run(run, deep=True).problems
+        res = cli.invoke(app, ["verify", str(runs)])
+        assert res.exit_code == 1 and f"BROKEN {run / 'run.json'}: {why}" in res.output
+        res = cli.invoke(app, ["runs", str(runs)])
+        assert res.exit_code == 0 and f"{run / 'run.json'}: {why}" in res.output
+        before = _snapshot(run)
+        with pytest.raises(st.RunDamaged, match="is gone|not a mapping"):
+            rn.run(_cfg(0, tmp_path), run)
+        assert _snapshot(run) == before
 
 
 def test_old_files_with_a_torn_checkpoint_are_refused_at_resume(templates, tmp_path):

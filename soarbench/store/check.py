@@ -49,6 +49,7 @@ from typing import Any
 from soarbench.config import SB3_KINDS
 from soarbench.store.arrays import array_problems
 from soarbench.store.atomic import (
+    SELF_SHA256,
     TMP_SUFFIX,
     checksum_ok,
     read_json,
@@ -187,6 +188,15 @@ def _hash_from_hydra(run_dir: Path) -> str | None:
         return None
 
 
+def agent_kind(rec: dict[str, Any]) -> str | None:
+    """The agent kind in a record's config (None when the record holds none, or not as a
+    mapping: an edited record must not raise here)."""
+    cfg = rec.get("config")
+    agent = cfg.get("agent") if isinstance(cfg, dict) else None
+    kind = agent.get("kind") if isinstance(agent, dict) else None
+    return kind if isinstance(kind, str) else None
+
+
 def _int(value: Any) -> int | None:
     return value if isinstance(value, int) and not isinstance(value, bool) else None
 
@@ -202,6 +212,14 @@ def _check_record(path: Path, rec: dict[str, Any] | None, problems: list[str]) -
         return False
     if not checksum_ok(rec):
         problems.append(f"{f}: garbled or edited (its content differs from its checksum)")
+    elif SELF_SHA256 not in rec and "checkpoint_s" in rec:
+        # checkpoint_s came after the checksum: a record holding it was written with one
+        problems.append(f"{f}: edited (its checksum, {SELF_SHA256}, is gone)")
+    for k in ("run_id", "config_hash"):
+        if not isinstance(rec[k], str):
+            problems.append(f"{f}: {k}={rec[k]!r} is not a text")
+    if "config" in rec and not isinstance(rec["config"], dict):
+        problems.append(f"{f}: config is not a mapping")
     if rec["status"] not in STATUSES:
         problems.append(f"{f}: unknown status {rec['status']!r}")
     for k in ("episodes_done", "episodes_total", "seed"):
@@ -235,7 +253,7 @@ def _check_checkpoint(path: Path, rec: dict[str, Any], deep: bool, problems: lis
         problems.append(f"{d / PROGRESS_FILE}: checkpoint of seed {progress['seed']}, the run "
                         f"is seed {rec['seed']}")
     meta = read_json(d / META_FILE)
-    kind = ((rec.get("config") or {}).get("agent") or {}).get("kind")
+    kind = agent_kind(rec)
     if meta is None:
         problems.append(f"{d / META_FILE}: unreadable")
     elif "meta_sha256" in progress and sha256_of(d / META_FILE) != progress["meta_sha256"]:
@@ -375,7 +393,7 @@ def _check_logs(path: Path, rec: dict[str, Any], done: int, progress: dict[str, 
     # resume): one for an agent checkpointed after every episode, any number for a deep-RL run
     # (a step budget, checkpointed every agent.sb3.checkpoint_every steps)
     beyond = episodes[len(expected):]
-    kind = ((rec.get("config") or {}).get("agent") or {}).get("kind")
+    kind = agent_kind(rec)
     extra_ok = len(beyond) <= (len(episodes) if kind in SB3_KINDS else 1)
     ok = episodes == expected or (
         not completed and episodes[:len(expected)] == expected and extra_ok

@@ -96,7 +96,8 @@ def run_row(path: Path, rec: dict[str, Any], now: float) -> dict[str, Any]:
     row = {c: rec.get(c) for c in RUN_COLUMNS}
     row["path"] = str(path)
     row["alive"] = is_alive(rec, now)
-    for k, v in _flatten(rec.get("config") or {}).items():
+    cfg = rec.get("config")
+    for k, v in _flatten(cfg if isinstance(cfg, dict) else {}).items():
         if k not in row and k not in RUNTIME_KEYS:
             row[k] = v
     return row
