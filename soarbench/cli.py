@@ -619,6 +619,8 @@ def train(
         code = _launch([*hydra_ov, *keep, *extra])
     except KeyboardInterrupt:
         code = 130
+    if code != 0:
+        _record_dead_jobs(jobs, runs_dir, sweep_dir)
     _summary(jobs, runs_dir, sweep_dir, code)
     if code in (130, EXIT_SIGTERM):
         typer.echo("interrupted" + (" (SIGTERM)" if code == EXIT_SIGTERM else ""), err=True)
@@ -681,6 +683,45 @@ def _reset_run(job: Job, path: Path) -> None:
             "episodes_total": job.cfg.experiment.episodes})
     finally:
         lock.release()
+
+
+def _record_dead_jobs(jobs: list[Job], runs_dir: Path, sweep_dir: Path,
+                      wait_s: float = 10.0) -> None:
+    """After a launch that did not end cleanly: the records of this command's runs left RUNNING
+    by a worker that is gone are marked INTERRUPTED, each under its run's lock (joblib stops its
+    workers outright when the launcher alone is interrupted, or when one worker dies, and they
+    cannot record it). A worker still ending is waited for, up to ``wait_s``; a run another
+    live process holds is left alone."""
+    import time
+
+    from soarbench import store as st
+
+    deadline = time.time() + wait_s
+    while True:
+        states = [s for s in _job_states(jobs, runs_dir, sweep_dir)
+                  if s is not None and (s.record or {}).get("status") == st.RUNNING]
+        if not any(s.alive for s in states) or time.time() > deadline:
+            break
+        time.sleep(0.2)
+    for s in states:
+        if not s.dead_running or s.broken:
+            continue
+        lock = st.RunLock(s.path)
+        try:
+            if not lock.acquire():
+                continue
+        except OSError:
+            continue
+        try:
+            if st.check_run(s.path).dead_running:  # judged again under the lock
+                st.RunStore(s.path, guard=lock.ensure_held).finish(
+                    st.INTERRUPTED, error="its worker was stopped with the launcher (or died) "
+                                          "before it could record its end; the next train "
+                                          "resumes it")
+        except (OSError, st.LockLost):
+            pass  # left RUNNING: verify says DEAD and the next train resumes it all the same
+        finally:
+            lock.release()
 
 
 def _summary(jobs: list[Job], runs_dir: Path, sweep_dir: Path, code: int | None) -> None:

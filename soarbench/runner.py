@@ -351,7 +351,7 @@ def job(cfg: DictConfig) -> str:
     own = st.read_json(out_dir / st.RECORD) or {}
     # found by its hash anywhere under runs_dir, a damaged record too (by its .hydra config);
     # a run in several folders: the one the command's plan named (locate_runs' best copy)
-    existing = st.locate_runs(c.runs_dir).get(h)
+    existing = st.locate_runs(c.runs_dir, only=h).get(h)
     if existing is None and own.get("config_hash") == h:
         existing = out_dir  # a sweep folder outside runs_dir (hydra.sweep.dir)
     if existing is not None and existing.resolve() != out_dir.resolve():

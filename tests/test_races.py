@@ -182,6 +182,35 @@ def test_sigterm_to_a_sweeps_process_group_ends_every_worker_and_prints_the_summ
     assert proc.returncode == rn.EXIT_SIGTERM, (out[-2000:], err[-2000:])
     assert "results" in out and "2 of 2 run(s) did not complete" in err
     assert "Traceback" not in out + err
-    for s in st.check_runs(runs):
+    for s in st.check_runs(runs):  # a worker killed outright too: its record marked after
         assert s.problems == [] and not s.alive
-        assert s.status in (st.INTERRUPTED, st.RUNNING)  # RUNNING: a worker killed outright
+        assert s.status == st.INTERRUPTED
+
+
+def test_sigint_to_the_launcher_alone_leaves_no_record_running(tmp_path):
+    """joblib stops its workers outright when the launcher alone gets SIGINT (a kill -INT of
+    its pid; Ctrl-C in a terminal signals the whole group): they cannot record their end, so the
+    command marks their records INTERRUPTED before its summary. None looks RUNNING, none is
+    damaged, and the next train resumes them."""
+    runs = tmp_path / "runs"
+    long = ["agent=epsilon_greedy", "seed=0..3", "experiment=quick", "experiment.episodes=50",
+            "experiment.max_steps=200", "hydra.launcher.n_jobs=2", f"runs_dir={runs}"]
+    proc = subprocess.Popen([sys.executable, "-m", "soarbench.cli", "train", *long],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None:
+        recs = [st.read_json(f) or {} for f in runs.glob("*/*/run.json")]
+        if len(recs) == 2 and all(r.get("episodes_done", 0) >= 1 for r in recs):
+            break
+        time.sleep(0.2)
+    assert proc.poll() is None, "the sweep ended before it was signalled"
+    os.kill(proc.pid, signal.SIGINT)  # the launcher alone, not its group
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, (out[-2000:], err[-2000:])
+    states = st.check_runs(runs)
+    assert states, "no run was started"
+    for s in states:
+        assert s.problems == [] and not s.alive
+        assert s.status in (st.INTERRUPTED, st.COMPLETED), (s.path, s.status)
+    assert any(s.status == st.INTERRUPTED for s in states)

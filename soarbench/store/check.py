@@ -553,14 +553,16 @@ def clean_leftovers(path: str | Path) -> list[Path]:
         lock.release()
 
 
-def locate_runs(runs_dir: str | Path) -> dict[str, Path]:
+def locate_runs(runs_dir: str | Path, only: str | None = None) -> dict[str, Path]:
     """config_hash -> run folder under ``runs_dir``, from the record or, when that is
-    unreadable, from .hydra/config.yaml (a damaged run is still found by its hash)."""
+    unreadable, from .hydra/config.yaml (a damaged run is still found by its hash). ``only``:
+    that config hash alone (a job looking up its own run: the copies of the other runs are
+    not checked)."""
     found: dict[str, list[tuple[Path, dict[str, Any] | None]]] = {}
     for d in iter_run_dirs(runs_dir):
         rec = read_json(d / RECORD)
         h = (rec or {}).get("config_hash") or _hash_from_hydra(d)
-        if h:
+        if isinstance(h, str) and (only is None or h == only):
             found.setdefault(h, []).append((d, rec))
     return {h: copies[0][0] if len(copies) == 1 else _best_copy(copies)
             for h, copies in found.items()}
