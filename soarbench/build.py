@@ -41,6 +41,7 @@ def check(cfg: Any) -> RunConfig:
     Raises :class:`soarbench.config.ConfigError` (one line: the key, its value, what is allowed).
     """
     c = validate(cfg)
+    _check_physics(c)
     a = c.agent
     if a.kind == "gp_sarsa" and a.rollout != "none":
         from soarbench.agents.rollout import MAX_DEPTH, rollout_depth
@@ -75,6 +76,35 @@ def check(cfg: Any) -> RunConfig:
 SB3_EXTRA = "pip install -e '.[rl]' (or: make install-rl)"
 # keyword arguments of the SB3 constructor that the deep-RL runner sets itself (sb3_runner.train)
 SB3_RUNNER_KWARGS = ("policy", "env", "seed", "device", "verbose")
+
+
+_PHYSICS_OK: set[str] = set()  # the (thermal, airframe, env) nodes _check_physics passed
+
+
+def _check_physics(c: RunConfig) -> None:
+    """One step of each action from a start state (seed 0, episode 1): thermal, airframe and env
+    values each within its own range can still give no finite flight together (a drag
+    coefficient of 100, a 1e5 m/s core); that is bad input, found here in one line, not a run
+    recorded FAILED at its first step. Passed nodes are kept, so a sweep over seeds or agents
+    checks its physics once."""
+    from soarbench.physics.glider import N_ACTIONS
+
+    key = repr((c.thermal, c.airframe, c.env, c.experiment.max_steps))
+    if key in _PHYSICS_OK:
+        return
+    env = make_env(c)
+    for action in range(N_ACTIONS):
+        env.reset(seed=0)
+        try:
+            obs, *_ = env.step(action)
+        except FloatingPointError:
+            obs = np.array([np.nan])
+        if not np.all(np.isfinite(obs)):
+            raise ConfigError(
+                f"the thermal, airframe and env values give no finite flight (the glider's state "
+                f"is not finite after one step of action {action} from a start state): one of "
+                "them is out of any physical range; check the values set on the command line")
+    _PHYSICS_OK.add(key)
 
 
 def sb3_algorithm(kind: str):

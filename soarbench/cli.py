@@ -173,6 +173,9 @@ def explain(exc: BaseException) -> str:
             dashed = re.fullmatch(r"([\w.]+)=(\d+)-(\d+)", m.group(1))
             if dashed:  # seed=0-9 for seed=0..9
                 hint = f" (a range of integers is {dashed[1]}={dashed[2]}..{dashed[3]})"
+            elif ".." in m.group(1):  # seed=0..1,5 or seed=a..b
+                hint = (" (a range is key=a..b alone, a and b integers; else list the values, "
+                        "key=v1,v2,..., or give range(a,b))")
             return f"bad value in '{m.group(1)}': {why}{hint}"
         return first
     return first
@@ -221,6 +224,13 @@ def expand_jobs(overrides: list[str]) -> tuple[list[Job], list[str], list[str]]:
         raise UsageError(explain(exc)) from exc
     hydra_ov = [str(o.input_line) for o in parsed if o.is_hydra_override()]
     task = [o for o in parsed if not o.is_hydra_override()]
+    given: dict[str, str] = {}
+    for o in parsed:  # Hydra would keep the last silently (seed=0..1 seed=2: seed 2 alone)
+        key = o.get_key_element().lstrip("+~")
+        if key in given:
+            raise UsageError(f"{key} is given twice ({given[key]} and {o.input_line}); give it "
+                             "once (key=a,b sweeps it)")
+        given[key] = str(o.input_line)
     globbed = [str(o.input_line) for o in task if o.value_type == ValueType.GLOB_CHOICE_SWEEP]
     if globbed:
         raise UsageError(f"{globbed[0]}: glob() sweeps are not supported here; list the values "
@@ -255,13 +265,13 @@ def expand_jobs(overrides: list[str]) -> tuple[list[Job], list[str], list[str]]:
             for (num, ov, seed), h in zip(members, hashes, strict=True):
                 jobs.append(Job(num, list(ov), dataclasses.replace(base, seed=seed), h))
     jobs.sort(key=lambda j: j.num)
-    _check_read(jobs)
     seen: dict[str, int] = {}
-    for j in jobs:
+    for j in jobs:  # before _check_read: jobs of equal overrides are a repeated value
         if j.config_hash in seen:
             raise UsageError(f"jobs {seen[j.config_hash]} and {j.num} have the same config "
                              f"({' '.join(j.overrides)}): drop the repeated sweep value")
         seen[j.config_hash] = j.num
+    _check_read(jobs)
     if not jobs:
         raise UsageError("the overrides give no job (an empty sweep, e.g. range(3,0)); "
                          "write a..b with a <= b or list the values")
@@ -570,6 +580,13 @@ def train(
     args = list(ctx.args)
     if any(a.split("=")[0] in _PASSTHROUGH_FLAGS for a in args):
         raise typer.Exit(_launch(args))  # Hydra's own inspection flags (--cfg job, --info)
+    for a in args:
+        if a.startswith("-"):
+            _fail(f"no such option {a}; train's options are --force, --force-run RUN_ID, "
+                  "--dry-run and -m, and Hydra's --cfg, --info, --resolve, --package; the rest "
+                  "are overrides key=value")
+        if not a.strip():
+            _fail("an empty argument; give overrides as key=value")
     try:
         overrides = expand_ranges(args)
         jobs, hydra_ov, task_ov = expand_jobs(overrides)
@@ -599,6 +616,11 @@ def train(
     plans = [st.plan_run(s, force, force_run=j.run_id in (force_run or ()))
              for j, s in zip(jobs, states, strict=True)]
     refused = [p.reason for p in plans if p.action is st.Action.REFUSE]
+    for s, p in zip(states, plans, strict=True):  # a run to compute in a folder it cannot write
+        if p.computes and s is not None and (f := st.unwritable(s.path)) is not None:
+            refused.append(f"{f}: not writable (read-only or immutable), and {s.run_id}'s "
+                           f"{p} writes there: make it writable (chmod u+w, chattr -i), or "
+                           "move the run away")
     if refused:  # one line per damaged run; nothing launched, nothing changed
         for reason in refused:
             typer.echo(f"error: {reason}", err=True)
@@ -738,12 +760,14 @@ def _summary(jobs: list[Job], runs_dir: Path, sweep_dir: Path, code: int | None)
     def left_alone(job: Job) -> bool:
         return st.locked_elsewhere(sweep_dir / str(job.num))
 
-    bad = sum(1 for j, s in zip(jobs, states, strict=True)
-              if (s is None and not left_alone(j)) or (s is not None and (
-                  s.broken or (s.status != st.COMPLETED and not s.alive))))
+    unstarted = sum(1 for j, s in zip(jobs, states, strict=True)
+                    if s is None and not left_alone(j))
+    bad = unstarted + sum(1 for s in states if s is not None and (
+        s.broken or (s.status != st.COMPLETED and not s.alive)))
     if bad or code not in (0, None):
-        typer.echo(f"{max(bad, 1)} of {len(jobs)} run(s) did not complete; see run.json 'error'",
-                   err=True)
+        why = ("; see each run's run.json 'error'" if bad > unstarted else "") + (
+            f"; {unstarted} not started" if unstarted else "")
+        typer.echo(f"{max(bad, 1)} of {len(jobs)} run(s) did not complete{why}", err=True)
         if code not in (130, 143):
             raise typer.Exit(1)
 
@@ -1214,6 +1238,10 @@ def tune(
     try:
         coords = [parse_coordinate(c) for c in coord]
         jobs, _, _ = expand_jobs([*current, f"seed={a}"])
+        if len(jobs) > 1:
+            raise UsageError(f"{' '.join(current)}: sweeps a value ({len(jobs)} jobs); tune "
+                             "searches from one config (one agent, one value per key): the "
+                             "values to try go in --coord")
     except UsageError as exc:
         _fail(str(exc))
     n_episodes = jobs[0].cfg.experiment.episodes
@@ -1298,10 +1326,14 @@ def tune(
 
 
 @app.command()
-def bench() -> None:
-    """Run the benchmarks (benchmarks/run_all.py of a source checkout)."""
+def bench(
+    out_dir: Annotated[Path, typer.Argument(
+        help="Folder of the tables (make bench writes docs/bench).")] = Path("bench_results"),
+    quick: Annotated[bool, typer.Option("--quick", help="Small sizes, for a smoke test.")] = False,
+) -> None:
+    """Run the benchmarks (benchmarks/run_all.py of a source checkout) into OUT_DIR."""
+    import importlib
     import importlib.util
-    import runpy
 
     sys.path.insert(0, str(Path.cwd()))
     try:
@@ -1312,7 +1344,12 @@ def bench() -> None:
         typer.echo("benchmarks are not importable from here: run `make bench` in a source "
                    "checkout of soarbench", err=True)
         raise typer.Exit(1)
-    runpy.run_module("benchmarks.run_all", run_name="__main__")
+    try:
+        _check_writable(out_dir, "OUT_DIR")
+    except UsageError as exc:
+        _fail(str(exc))
+    importlib.import_module("benchmarks.run_all").main(
+        [str(out_dir), *(["--quick"] if quick else [])])
 
 
 if __name__ == "__main__":

@@ -284,6 +284,16 @@ def _one_error_line(res) -> str:
     (["agent=random", "seed=range(3,0)"], ["no job", "range(3,0)"]),
     (["agent=random", "hydra.sweep.subdir=../../escape"], ["hydra.sweep.subdir", "job number"]),
     (["agent=glob(egp*)"], ["glob() sweeps are not supported", "key=a,b"]),
+    (["agent=random", "seed=5,5"], ["jobs 0 and 1 have the same config", "seed=5",
+                                    "drop the repeated sweep value"]),
+    # each value within its own range, together no finite flight: found before any run
+    (["agent=random", "airframe.cd0=100"], ["no finite flight", "out of any physical range"]),
+    (["agent=random", "thermal.w_core_mps=1e5"], ["no finite flight"]),
+    # a key given twice: Hydra keeps the last silently (the sweep seed=0..1 would be dropped)
+    (["seed=0..1", "seed=2"], ["seed is given twice (seed=0,1 and seed=2)", "give it once"]),
+    (["agent=random", "agent=expert"], ["agent is given twice"]),
+    (["--bogus"], ["no such option --bogus", "--force-run", "key=value"]),
+    (["seed=0..1,5"], ["seed=0..1", "key=a..b alone", "key=v1,v2"]),
 ])
 def test_more_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, words):
     res = runner.invoke(app, ["train", "experiment=quick", f"runs_dir={tmp_path / 'runs'}",
@@ -439,3 +449,24 @@ def test_sweep_table_of_a_folder_without_runs_says_so(tmp_path):
         runner.invoke(app, ["sweep-table", str(tmp_path)]))
     assert "an empty key" in _one_error_line(
         runner.invoke(app, ["sweep-table", str(tmp_path), "--by", "agent.alpha,"]))
+
+
+def test_bench_writes_where_it_is_told(tmp_path, monkeypatch):
+    """`soarbench bench [OUT_DIR] [--quick]` hands run_all its own arguments (it once read the
+    command's argv, and wrote into ./bench)."""
+    import benchmarks.run_all as run_all
+
+    calls = []
+    monkeypatch.setattr(run_all, "main", lambda argv=None: calls.append(argv))
+    assert runner.invoke(app, ["bench", str(tmp_path / "b"), "--quick"]).exit_code == 0
+    assert runner.invoke(app, ["bench"]).exit_code == 0
+    assert calls == [[str(tmp_path / "b"), "--quick"], ["bench_results"]]
+
+
+def test_tune_from_a_sweep_is_one_line(tmp_path):
+    res = runner.invoke(app, ["tune", "agent=epsilon_greedy,random", "experiment=quick",
+                              f"runs_dir={tmp_path / 'runs'}", "--coord", "agent.alpha=0.5,0.8",
+                              "--seeds", "1000..1001", "--episodes", "1..2", "--dry-run"])
+    line = _one_error_line(res)
+    assert "sweeps a value (2 jobs); tune searches from one config" in line, line
+    assert list(tmp_path.iterdir()) == []

@@ -617,6 +617,28 @@ def test_no_job_writes_into_the_folder_of_another_run(tmp_path):
     assert line.endswith(f"not of this run {rid} (its record's config is the run's)")
 
 
+def test_a_run_to_compute_in_a_folder_it_cannot_write_is_refused_in_the_plan(trained, tmp_path,
+                                                                               monkeypatch):
+    """A read-only or immutable file of a run that the command would resume or recompute (root
+    is refused an immutable one too, which os.access reports): one line before launch, not a
+    traceback half-way through the run."""
+    runs, by_seed = _copy(trained, tmp_path)
+    locked = by_seed[0] / "run.json"
+    real = os.access
+    monkeypatch.setattr(os, "access", lambda p, mode, **kw: (
+        False if Path(p) == locked and mode == os.W_OK else real(p, mode, **kw)))
+    before = _snapshot(runs)
+    res = cli.invoke(app, [*TRAIN, f"runs_dir={runs}", "--force"])
+    assert res.exit_code == 2
+    rid = st.read_json(locked)["run_id"]
+    assert res.output.strip().splitlines() == [
+        f"error: {locked}: not writable (read-only or immutable), and {rid}'s recompute "
+        "(--force) writes there: make it writable (chmod u+w, chattr -i), or move the run away"]
+    assert _snapshot(runs) == before
+    res = cli.invoke(app, [*TRAIN, f"runs_dir={runs}"])  # skipping it writes nothing: no refusal
+    assert res.exit_code == 0 and "nothing to do" in res.output
+
+
 def test_compare_names_damaged_and_one_sided_runs_without_a_traceback(trained, tmp_path):
     runs, by_seed = _copy(trained, tmp_path)
     steps = by_seed[0] / "steps.parquet"

@@ -43,6 +43,7 @@ from soarbench.store.check import (
     clean_leftovers,
     locate_runs,
     remove_leftovers,
+    unwritable,
     way_out,
 )
 from soarbench.store.identity import (
@@ -112,7 +113,7 @@ __all__ = [
     "BROKEN", "LOCK_FILE", "LockLost", "RunDamaged", "RunLock", "RunState", "check_run",
     "check_runs",
     "locate_runs", "seed_hashes", "locked_elsewhere", "atomic_write_checked_json", "checksum_ok",
-    "plan_run", "clean_leftovers", "remove_leftovers", "way_out",
+    "plan_run", "clean_leftovers", "remove_leftovers", "unwritable", "way_out",
     "CHECKPOINT", "COMPLETED", "EPISODES_FILE", "EVALS_FILE", "EPISODE_COLUMNS", "EPISODE_SCHEMA",
     "EVAL_COLUMNS", "EVAL_SCHEMA", "FAILED",
     "HEARTBEAT_S", "INTERRUPTED", "RECORD", "RUNNING", "RUN_COLUMNS", "SCHEMA_VERSION",

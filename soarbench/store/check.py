@@ -40,6 +40,7 @@ not judged: its writer is between files.
 from __future__ import annotations
 
 import hashlib
+import os
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -515,6 +516,22 @@ def _check_evals(path: Path, rec: dict[str, Any], progress: dict[str, Any],
         return
     if last_step <= int(progress.get("steps_done") or 0):
         _checkpoint_table_differs(f, progress, "evals", EVAL_SCHEMA, problems)
+
+
+def unwritable(run_dir: str | Path) -> Path | None:
+    """The first of a run folder and the files and folders in it (two levels: the checkpoint's
+    and the step files) that this process may not write (``os.access``: read-only, or immutable,
+    which root is refused too), or None. A resume rewrites or replaces every one of them, so
+    ``train`` refuses such a run in its plan instead of failing half-way."""
+    root = Path(run_dir)
+    todo = [root]
+    while todo:
+        p = todo.pop(0)
+        if not os.access(p, os.W_OK):
+            return p
+        if p.is_dir() and (p == root or p.parent == root):
+            todo += sorted(p.iterdir())
+    return None
 
 
 def check_runs(runs_dir: str | Path, deep: bool = False) -> list[RunState]:
