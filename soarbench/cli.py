@@ -145,8 +145,10 @@ def explain(exc: BaseException) -> str:
     if isinstance(exc, MissingConfigException) and exc.missing_cfg_file:
         group, _, name = exc.missing_cfg_file.rpartition("/")
         if exc.options:
+            hint = (" (ray needs its extra: pip install -e '.[ray]')"
+                    if (group, name) == ("hydra/launcher", "ray") else "")
             return (f"unknown {group or 'config'} '{name}'; choose one of: "
-                    + ", ".join(sorted(exc.options)))
+                    + ", ".join(sorted(exc.options)) + hint)
         return first
     if isinstance(exc, OverrideParseException):
         return f"cannot parse override: {first}"
@@ -680,6 +682,8 @@ def _refuse_forcing_copies(run_ids, runs_dir: Path) -> None:
         return
     from soarbench import store as st
 
+    if not runs_dir.is_dir():  # a new database: no copies
+        return
     runs = st.load_runs(str(runs_dir))
     if runs.empty:
         return
@@ -819,7 +823,8 @@ def verify(
     """Check every run under RUNS_DIR, like a file-system check: one line per problem.
 
     Reads every file whole: records, episode tables, step logs (rows against the episode table),
-    checkpoints (run id, seed, episode, size and SHA-256 of the arrays); also lists leftover
+    checkpoints (run id, seed, episode; each array read whole: the small ones checked by their
+    zip CRC-32s, the large .npy ones by size, dtype, shape and XXH3-128); also lists leftover
     temporary files of killed writers, RUNNING records whose job is dead, and a run COMPLETED in
     several folders (COPY: equal logs, a copy not finished holding their start, no problem;
     DIFFER: a problem; CHANGED: a copy changed while it was compared). A run whose job is
@@ -831,6 +836,8 @@ def verify(
     if not runs_dir.is_dir():
         _fail(f"{runs_dir} is not a folder; give the folder of the run database")
     states = st.check_runs(runs_dir, deep=True)
+    if not states:  # a mistyped path would otherwise pass as a database without problems
+        _fail(f"no run under {runs_dir}: give the folder of the run database")
     done_in: dict[str, Path] = {}  # run id -> a folder where it is COMPLETED and whole
     for s in states:
         if s.status == st.COMPLETED and s.run_id:
@@ -1085,12 +1092,21 @@ def fit_hypers(
         _check_out_file(out)
     except UsageError as exc:
         _fail(str(exc))
+    seen: dict[str, Path] = {}
     for run_path in run_paths:
         if not (run_path / st.RECORD).exists():
             _fail(f"{run_path} is not a run folder (no {st.RECORD})")
         state = st.check_run(run_path)
         if state.broken:
             _fail(f"{run_path} is damaged: {state.reason()}")
+        rid = str(state.run_id)
+        if rid in seen:  # pooled twice, its points would count twice in the summed NLML
+            _fail(f"{run_path}: run {rid} is given twice ({seen[rid]}); give each run once")
+        seen[rid] = run_path
+        if state.status != st.COMPLETED:  # its checkpoint: the set after its last episode
+            typer.echo(f"note: {run_path} is {state.status} ({state.episodes_done} episode(s) "
+                       "done): its training set is the one after its last finished episode",
+                       err=True)
         try:
             agent = load_agent(run_path)
         except (FileNotFoundError, st.CheckpointError) as exc:

@@ -294,6 +294,7 @@ def _one_error_line(res) -> str:
     (["agent=random", "agent=expert"], ["agent is given twice"]),
     (["--bogus"], ["no such option --bogus", "--force-run", "key=value"]),
     (["seed=0..1,5"], ["seed=0..1", "key=a..b alone", "key=v1,v2"]),
+    (["hydra/launcher=ray"], ["unknown hydra/launcher 'ray'", "pip install -e '.[ray]'"]),
 ])
 def test_more_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, args, words):
     res = runner.invoke(app, ["train", "experiment=quick", f"runs_dir={tmp_path / 'runs'}",
@@ -470,3 +471,9 @@ def test_tune_from_a_sweep_is_one_line(tmp_path):
     line = _one_error_line(res)
     assert "sweeps a value (2 jobs); tune searches from one config" in line, line
     assert list(tmp_path.iterdir()) == []
+
+
+def test_verify_of_a_folder_without_runs_is_one_line(tmp_path):
+    """An empty or mistyped database path is not a database without problems."""
+    line = _one_error_line(runner.invoke(app, ["verify", str(tmp_path)]))
+    assert line == f"error: no run under {tmp_path}: give the folder of the run database"

@@ -17,6 +17,7 @@ import pytest
 from matplotlib.container import ErrorbarContainer
 from scipy import stats as sst
 
+from soarbench import store as st
 from soarbench.report import ReportError, build_report, figures
 from tests.test_report_data import write_run, write_runs
 
@@ -413,3 +414,8 @@ def test_bad_arguments(runs, tmp_path):
         build_report(runs, tmp_path, ci="normal")
     with pytest.raises(ReportError, match="figure7_run 'nope' is not a COMPLETED run"):
         build_report(runs, tmp_path / "o", figure7_run="nope")
+    random_id = st.load_runs(runs, agent="random")["run_id"].iloc[0]
+    with pytest.raises(ReportError, match="a run of random, a reference policy: it has no value "
+                                          "function for Figure 7"):
+        build_report(runs, tmp_path / "o", figure7_run=random_id)
+    assert not (tmp_path / "o").exists()

@@ -335,7 +335,14 @@ def test_reading_api_filters_runs_episodes_and_steps(tmp_path):
     assert "action" not in none.columns
     with pytest.raises(KeyError, match="unknown filter"):
         st.load_runs(tmp_path, nonsense=1)
-    assert st.load_runs(tmp_path / "none").empty
+    # a mistyped path is not an empty database, nor a misspelt column an Arrow schema dump
+    with pytest.raises(FileNotFoundError, match="none does not exist: give the folder"):
+        st.load_runs(tmp_path / "none")
+    (tmp_path / "file").write_text("")
+    with pytest.raises(NotADirectoryError, match="is a file, not the folder"):
+        st.load_episodes(tmp_path / "file")
+    with pytest.raises(KeyError, match="unknown step column\\(s\\) 'rewrd'; columns: run_id"):
+        st.load_steps(tmp_path, columns=["rewrd"])
 
 
 def test_an_incompatible_checkpoint_is_one_clear_error():

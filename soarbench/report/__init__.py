@@ -82,6 +82,11 @@ def _pick_run(runset: RunSet, figure7_run: str | None):
             for r in g.runs.itertuples():
                 if str(figure7_run) == str(r.run_id) or \
                         Path(str(figure7_run)).resolve() == Path(r.path).resolve():
+                    if g.reference:  # asked for by name: not silently left without Figure 7
+                        raise ReportError(
+                            f"figure7_run {figure7_run!r} is a run of {g.agent}, a reference "
+                            "policy: it has no value function for Figure 7; give a learner's "
+                            "run (e.g. egp_full)")
                     return g, r
         raise ReportError(
             f"figure7_run {figure7_run!r} is not a COMPLETED run in {runset.runs_dir}")

@@ -108,6 +108,11 @@ def load_runs(runs_dir: str | Path = "runs", **filters: Any) -> pd.DataFrame:
     then every config value as a dotted column (``agent.alpha``, ``gp.noise_var``, ...).
     ``alive`` says whether a RUNNING record's job still runs. Filters: see
     :func:`apply_filters`."""
+    root = Path(runs_dir)
+    if not root.is_dir():  # a mistyped path is not an empty database
+        if root.exists():
+            raise NotADirectoryError(f"{runs_dir} is a file, not the folder of a run database")
+        raise FileNotFoundError(f"{runs_dir} does not exist: give the folder of a run database")
     rows = []
     now = time.time()
     for d in iter_run_dirs(runs_dir):
@@ -288,6 +293,10 @@ def load_steps(runs_dir: str | Path = "runs", columns: list[str] | None = None,
     of :func:`load_episodes` added. Filters as in :func:`load_episodes`."""
     cols = None
     if columns is not None:
+        unknown = [c for c in columns if c not in STEP_COLUMNS]
+        if unknown:
+            raise KeyError(f"unknown step column(s) {', '.join(map(repr, unknown))}; columns: "
+                           f"{', '.join(STEP_COLUMNS)}")
         own = [k for k in filters if k in STEP_COLUMNS]
         cols = list(dict.fromkeys(["run_id", *columns, *own]))
     return _load_table(runs_dir, filters, STEP_COLUMNS, lambda s: s.read_steps(cols), cols,
