@@ -18,8 +18,9 @@ from soarbench.store.identity import git_commit_text
 
 
 def run_commits(runs_dir: str) -> str:
-    """The commits of the code the runs imported (their records' ``git_commit``), comma-joined,
-    each with ``+dirty`` when its runs' work tree differed from it (the records' ``git_dirty``).
+    """The commits of the code the runs imported (their records' ``git_commit``, and each earlier
+    attempt's in ``code_history``), comma-joined, each with ``+dirty`` when its runs' work tree
+    differed from it (``git_dirty``).
 
     These, not HEAD when the note is written, are what produced the logs: a docs commit made while
     a long protocol ran must not be named as its code.
@@ -31,9 +32,16 @@ def run_commits(runs_dir: str) -> str:
     runs = load_runs(runs_dir)
     if not len(runs) or "git_commit" not in runs:
         return "unknown"
+    from soarbench.store import RECORD, read_json
+
     dirty = runs["git_dirty"] if "git_dirty" in runs else pd.Series(False, index=runs.index)
+    pairs = set(zip(runs["git_commit"], dirty, strict=True))
+    for path in runs["path"]:  # a run resumed under other code: each attempt's code
+        for h in (read_json(Path(path) / RECORD) or {}).get("code_history") or []:
+            if isinstance(h, dict):
+                pairs.add((h.get("git_commit"), h.get("git_dirty")))
     commits = sorted({str(c) + ("+dirty" if pd.notna(d) and bool(d) else "")
-                      for c, d in zip(runs["git_commit"], dirty, strict=True) if c})
+                      for c, d in pairs if c})
     return ", ".join(f"`{c}`" for c in commits) or "unknown"
 
 

@@ -284,7 +284,16 @@ def _run_locked(c: RunConfig, run_dir: Path, lock: st.RunLock, overrides: list[s
         store.wipe()
     (run_dir / st.STEPS_FILE).unlink(missing_ok=True)  # rebuilt from steps/ at the end
     store.truncate(done)
-    store.start(c, h, g, overrides, done)
+    rec = store.start(c, h, g, overrides, done)
+    history = rec.get("code_history") or []
+    if done and len(history) > 1 and history[-1]["from_episode"] == done + 1:
+        before, now = history[-2], history[-1]
+        log.warning("%s: resumed under other code than episodes %d..%d (commit %s%s, now %s%s, "
+                    "or other package versions): its record keeps both (code_history); "
+                    "soarbench compare against a fresh run tells whether they agree", label,
+                    before["from_episode"], done, str(before["git_commit"])[:10],
+                    "+dirty" if before["git_dirty"] else "", str(now["git_commit"])[:10],
+                    "+dirty" if now["git_dirty"] else "")
     if done and c.agent.kind not in SB3_KINDS:  # a deep-RL run counts steps (sb3_runner says)
         log.info("%s: resuming after episode %d of %d", label, done, c.experiment.episodes)
 

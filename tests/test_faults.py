@@ -948,3 +948,34 @@ def test_verify_leaves_a_live_copy_alone_and_says_what_train_does_with_a_dead_on
                                                                       "CHANGED"))]
     assert line.startswith(f"CHANGED run {run_id}: a copy changed while verify compared its "
                            "copies (FileNotFoundError"), line
+
+
+def test_a_resume_under_other_code_keeps_the_code_of_every_attempt(templates, tmp_path,
+                                                                   monkeypatch, caplog):
+    """git_commit and versions describe the last attempt; code_history keeps the code of each
+    attempt that added episodes, so a run whose episodes came from two versions says so (and
+    the provenance note names both commits)."""
+    from soarbench import provenance
+    from soarbench.store import rundir
+
+    runs = tmp_path / "runs"
+    run = runs / "s" / "0"
+    shutil.copytree(templates["part", 0], run)
+    first = st.read_json(run / "run.json")
+    monkeypatch.setattr(rundir, "git_commit", lambda: ("f" * 40, True))
+    with caplog.at_level("WARNING", logger="soarbench.runner"):
+        assert rn.run(_cfg(0, tmp_path), run) == st.COMPLETED
+    rec = st.read_json(run / "run.json")
+    assert rec["git_commit"] == "f" * 40 and rec["git_dirty"] is True
+    assert [(h["from_episode"], h["git_commit"], h["git_dirty"]) for h in rec["code_history"]] \
+        == [(1, first["git_commit"], first["git_dirty"]), (3, "f" * 40, True)]
+    assert any("resumed under other code than episodes 1..2" in r.getMessage()
+               for r in caplog.records), caplog.text
+    named = provenance.run_commits(str(runs))
+    assert f"`{'f' * 40}+dirty`" in named and str(first["git_commit"]) in named
+    # a resume under the same code adds no entry
+    monkeypatch.undo()
+    run2 = runs / "s" / "1"
+    shutil.copytree(templates["part", 0], run2)
+    assert rn.run(_cfg(0, tmp_path), run2) == st.COMPLETED
+    assert len(st.read_json(run2 / "run.json")["code_history"]) == 1

@@ -135,6 +135,20 @@ class RunStore:
         rec = self.record
         for key in _LOG_SHA_KEYS:  # a COMPLETED run's, until it ends again
             rec.pop(key, None)
+        # git_commit and versions describe this attempt; the code of each attempt that added
+        # episodes is kept (a resume under other code: the run's episodes came from both)
+        code = {"from_episode": episodes_done + 1, "git_commit": commit, "git_dirty": dirty,
+                "versions": package_versions()}
+        history = [h for h in rec.get("code_history") or [] if isinstance(h, dict)
+                   and int(h.get("from_episode", 0)) <= episodes_done] if episodes_done else []
+        if episodes_done and not history and rec.get("git_commit") is not None:
+            # a run started before code_history was kept: its first attempts' code, as recorded
+            history = [{"from_episode": 1, "git_commit": rec.get("git_commit"),
+                        "git_dirty": rec.get("git_dirty"), "versions": rec.get("versions")}]
+        last = history[-1] if history else None
+        if last is None or any(last.get(k) != code[k] for k in ("git_commit", "git_dirty",
+                                                               "versions")):
+            history.append(code)
         return self.write_record(
             schema_version=SCHEMA_VERSION, run_id=run_id_of(cfg_hash), status=RUNNING,
             agent=cfg.agent.name, seed=cfg.seed, experiment=cfg.experiment.name,
@@ -143,7 +157,8 @@ class RunStore:
             started_at=now_text(), finished_at=None, attempts=int(rec.get("attempts", 0)) + 1,
             host=socket.gethostname(), pid=os.getpid(), scheduler_job_id=scheduler_job_id(),
             git_commit=commit, git_dirty=dirty,
-            versions=package_versions(), error=None, overrides=list(overrides),
+            versions=code["versions"], code_history=history, error=None,
+            overrides=list(overrides),
             config=config_dict(cfg), wall_s=float(rec.get("wall_s", 0.0)) if episodes_done else 0.0,
             # a run resumed from before checkpoint_s was recorded keeps None: its sum is unknown
             checkpoint_s=rec.get("checkpoint_s") if episodes_done else 0.0,
