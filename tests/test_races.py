@@ -195,9 +195,12 @@ def test_sigint_to_the_launcher_alone_leaves_no_record_running(tmp_path):
     runs = tmp_path / "runs"
     long = ["agent=epsilon_greedy", "seed=0..3", "experiment=quick", "experiment.episodes=50",
             "experiment.max_steps=200", "hydra.launcher.n_jobs=2", f"runs_dir={runs}"]
+    # SIGINT at its default: a job started in the background by a shell (nohup make test &)
+    # inherits it ignored, and Python then keeps it so
     proc = subprocess.Popen([sys.executable, "-m", "soarbench.cli", "train", *long],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 300
     while time.time() < deadline and proc.poll() is None:
         recs = [st.read_json(f) or {} for f in runs.glob("*/*/run.json")]

@@ -218,8 +218,9 @@ def test_compute_table_from_hand_set_wall_and_decision_times(tmp_path):
     for job, (wall_s, checkpoint_s) in enumerate(((60.0, 6.0), (180.0, 2.0), (90.0, 25.0))):
         path = write_run(tmp_path, "sweep_egp", job, "egp_full", job, n_episodes=4)
         rec = json.loads((path / "run.json").read_text())
-        (path / "run.json").write_text(json.dumps({**rec, "wall_s": wall_s,
-                                                   "checkpoint_s": checkpoint_s}))
+        # with its checksum, as the runner writes a record holding checkpoint_s
+        st.atomic_write_checked_json(path / "run.json", {**rec, "wall_s": wall_s,
+                                                          "checkpoint_s": checkpoint_s})
         steps = pd.read_parquet(path / "steps.parquet")
         steps["decision_ms"] = 2.0 * steps["n_obs"] + job  # known function of N
         steps.to_parquet(path / "steps.parquet", index=False)
