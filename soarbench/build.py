@@ -92,18 +92,24 @@ def _check_physics(c: RunConfig) -> None:
     key = repr((c.thermal, c.airframe, c.env, c.experiment.max_steps))
     if key in _PHYSICS_OK:
         return
-    env = make_env(c)
-    for action in range(N_ACTIONS):
-        env.reset(seed=0)
-        try:
+    bad = None
+    try:
+        env = make_env(c)
+        for action in range(N_ACTIONS):
+            env.reset(seed=0)
             obs, *_ = env.step(action)
-        except FloatingPointError:
-            obs = np.array([np.nan])
-        if not np.all(np.isfinite(obs)):
-            raise ConfigError(
-                f"the thermal, airframe and env values give no finite flight (the glider's state "
-                f"is not finite after one step of action {action} from a start state): one of "
-                "them is out of any physical range; check the values set on the command line")
+            if not np.all(np.isfinite(obs)):
+                bad = (f"the glider's state is not finite after one step of action {action} from "
+                       "a start state")
+                break
+    except (ArithmeticError, ValueError) as exc:  # NaN states, overflow of absurd magnitudes
+        bad = ("the glider's state is not finite after its first step"
+               if isinstance(exc, FloatingPointError) else
+               f"{type(exc).__name__} in the glider's first step: {str(exc).splitlines()[0]}")
+    if bad is not None:
+        raise ConfigError(
+            f"the thermal, airframe and env values give no finite flight ({bad}): one of them is "
+            "out of any physical range; check the values set on the command line")
     _PHYSICS_OK.add(key)
 
 

@@ -527,6 +527,15 @@ def _check_hydra_overrides(hydra_ov: list[str], runs_dir: Path) -> Path | None:
             if runs_dir != sweep_dir and runs_dir not in sweep_dir.parents:
                 raise UsageError(f"{o}: outside runs_dir={runs_dir}; the sweep folder must lie "
                                  "inside the run database (or leave hydra.sweep.dir out)")
+            from soarbench import store as st
+
+            inner = sweep_dir.relative_to(runs_dir).parts
+            hidden = [p for p in inner if p in (st.STEPS_DIR, st.CHECKPOINT, ".hydra",
+                                                ".submitit") or p.startswith(".")]
+            if hidden:
+                raise UsageError(f"{o}: a folder named {hidden[0]!r} holds a run's own files, "
+                                 "and the database does not look inside it; name the sweep "
+                                 "folder otherwise")
     return sweep_dir
 
 
@@ -716,38 +725,56 @@ def _record_dead_jobs(jobs: list[Job], runs_dir: Path, sweep_dir: Path,
     """After a launch that did not end cleanly: the records of this command's runs left RUNNING
     by a worker that is gone are marked INTERRUPTED, each under its run's lock (joblib stops its
     workers outright when the launcher alone is interrupted, or when one worker dies, and they
-    cannot record it). A worker still ending is waited for, up to ``wait_s``; a run another
-    live process holds is left alone."""
+    cannot record it). Only a record of this host whose process no longer exists is touched
+    (not the liveness rules, which count a record of this very SLURM job as dead: a concurrent
+    command in one allocation keeps its runs); this command's own workers still ending are
+    waited for, up to ``wait_s``. A second Ctrl-C skips it all."""
+    import socket
     import time
+
+    import psutil
 
     from soarbench import store as st
 
-    deadline = time.time() + wait_s
-    while True:
-        states = [s for s in _job_states(jobs, runs_dir, sweep_dir)
-                  if s is not None and (s.record or {}).get("status") == st.RUNNING]
-        if not any(s.alive for s in states) or time.time() > deadline:
-            break
-        time.sleep(0.2)
-    for s in states:
-        if not s.dead_running or s.broken:
-            continue
-        lock = st.RunLock(s.path)
-        try:
-            if not lock.acquire():
+    def ours_ending(rec: dict) -> bool:
+        return rec.get("pid") in children and st.pid_exists(rec["pid"])
+
+    def dead_here(rec: dict) -> bool:
+        pid = rec.get("pid")
+        return (rec.get("host") == socket.gethostname() and isinstance(pid, int)
+                and not st.pid_exists(pid))
+
+    try:
+        children = {c.pid for c in psutil.Process().children(recursive=True)}
+        deadline = time.time() + wait_s
+        while True:
+            running = [s for s in _job_states(jobs, runs_dir, sweep_dir) if s is not None
+                       and not s.broken and (s.record or {}).get("status") == st.RUNNING]
+            if not any(ours_ending(s.record) for s in running) or time.time() > deadline:
+                break
+            time.sleep(0.2)
+        for s in running:
+            if not dead_here(s.record):
                 continue
-        except OSError:
-            continue
-        try:
-            if st.check_run(s.path).dead_running:  # judged again under the lock
-                st.RunStore(s.path, guard=lock.ensure_held).finish(
-                    st.INTERRUPTED, error="its worker was stopped with the launcher (or died) "
-                                          "before it could record its end; the next train "
-                                          "resumes it")
-        except (OSError, st.LockLost):
-            pass  # left RUNNING: verify says DEAD and the next train resumes it all the same
-        finally:
-            lock.release()
+            lock = st.RunLock(s.path)
+            try:
+                if not lock.acquire():
+                    continue
+            except OSError:
+                continue
+            try:
+                rec = st.read_json(s.path / st.RECORD) or {}
+                if rec.get("status") == st.RUNNING and dead_here(rec):  # again, under the lock
+                    st.RunStore(s.path, guard=lock.ensure_held).finish(
+                        st.INTERRUPTED, error="its worker was stopped with the launcher (or "
+                                              "died) before it could record its end; the next "
+                                              "train resumes it")
+            except (OSError, st.LockLost):
+                pass  # left RUNNING: verify says DEAD and the next train resumes it all the same
+            finally:
+                lock.release()
+    except KeyboardInterrupt:
+        pass  # the records stay RUNNING (dead): listed so, resumed by the next train
 
 
 def _summary(jobs: list[Job], runs_dir: Path, sweep_dir: Path, code: int | None) -> None:
@@ -1170,9 +1197,15 @@ def parse_coordinate(spec: str) -> list[list[str]]:
 
 
 def _with(base: list[str], option: list[str]) -> list[str]:
-    """``base`` overrides with each key of ``option`` set to the option's value."""
-    keys = {ov.split("=", 1)[0] for ov in option}
-    return [ov for ov in base if ov.split("=", 1)[0] not in keys] + option
+    """``base`` overrides with each key of ``option`` set to the option's value (keys compared
+    without Hydra's +/~ prefixes; a key ``base`` adds with ``+`` keeps it in the option)."""
+    def key(ov: str) -> str:
+        return ov.split("=", 1)[0].lstrip("+~")
+
+    added = {key(ov): ov[:len(ov) - len(ov.lstrip("+"))] for ov in base if ov.startswith("+")}
+    keys = {key(ov) for ov in option}
+    option = [ov if ov.startswith(("+", "~")) else added.get(key(ov), "") + ov for ov in option]
+    return [ov for ov in base if key(ov) not in keys] + option
 
 
 def _without_unread(setting: list[str], option: list[str]) -> list[str]:

@@ -90,6 +90,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--command", required=True)
     ap.add_argument("--runs", required=True)
     a = ap.parse_args(argv)
+    if not Path(a.runs).is_dir():
+        ap.error(f"--runs {a.runs}: not a folder; give the run database the results came from")
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(
         "# Provenance of these results\n\n"

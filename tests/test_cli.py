@@ -289,6 +289,8 @@ def _one_error_line(res) -> str:
     # each value within its own range, together no finite flight: found before any run
     (["agent=random", "airframe.cd0=100"], ["no finite flight", "out of any physical range"]),
     (["agent=random", "thermal.w_core_mps=1e5"], ["no finite flight"]),
+    (["agent=random", "airframe.max_airspeed_mps=1e300", "env.start_airspeed_mps=1e299"],
+     ["no finite flight", "OverflowError"]),
     # a key given twice: Hydra keeps the last silently (the sweep seed=0..1 would be dropped)
     (["seed=0..1", "seed=2"], ["seed is given twice (seed=0,1 and seed=2)", "give it once"]),
     (["agent=random", "agent=expert"], ["agent is given twice"]),
@@ -477,3 +479,20 @@ def test_verify_of_a_folder_without_runs_is_one_line(tmp_path):
     """An empty or mistyped database path is not a database without problems."""
     line = _one_error_line(runner.invoke(app, ["verify", str(tmp_path)]))
     assert line == f"error: no run under {tmp_path}: give the folder of the run database"
+
+
+def test_a_sweep_folder_named_as_a_runs_own_folder_is_refused(tmp_path):
+    runs = tmp_path / "runs"
+    res = runner.invoke(app, ["train", "agent=random", "experiment=quick", f"runs_dir={runs}",
+                              f"hydra.sweep.dir={runs / 'a' / 'steps'}"])
+    line = _one_error_line(res)
+    assert "a folder named 'steps' holds a run's own files" in line, line
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_tune_keeps_the_plus_of_a_key_its_base_adds():
+    from soarbench.cli import _with
+
+    assert _with(["+k=1", "agent=x"], ["k=2"]) == ["agent=x", "+k=2"]
+    assert _with(["k=1", "agent=x"], ["k=2"]) == ["agent=x", "k=2"]
+    assert _with(["~k", "a=1"], ["+k=3"]) == ["a=1", "+k=3"]

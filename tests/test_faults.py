@@ -286,11 +286,11 @@ def test_a_checkpoint_of_another_seed_is_refused_before_any_change(templates, tm
 
 def _strip_checksums(run: Path) -> None:
     """Rewrite the record and progress.json as a soarbench without checksums wrote them (and
-    without checkpoint_s, which came after them)."""
+    without checkpoint_s and code_history, which came after them)."""
     for f in (run / "run.json", run / "checkpoint" / "progress.json"):
         data = json.loads(f.read_text())
         for key in ("record_sha256", "arrays_bytes", "arrays_sha256", "arrays_crc32",
-                    "meta_sha256", "checkpoint_s",
+                    "meta_sha256", "checkpoint_s", "code_history",
                     "steps_sha256", "episodes_sha256"):
             data.pop(key, None)
         f.write_text(json.dumps(data))
@@ -321,7 +321,9 @@ def test_a_current_record_without_its_checksum_or_with_a_bad_config_is_edited(te
     shutil.copytree(templates[state, 0], run)
     rec = json.loads((run / "run.json").read_text())
     for edit, why in ((lambda r: r.update(agent="expert"), "edited (its checksum, record_sha256, "
-                       "is gone)"), (lambda r: r.update(config="x"), "config is not a mapping")):
+                       "is gone)"), (lambda r: r.update(config="x"), "config is not a mapping"),
+                      (lambda r: r.update(code_history=5) or r.pop("checkpoint_s"),
+                       "code_history is not a list of attempts")):
         bad = dict(rec)
         edit(bad)
         bad.pop("record_sha256")
@@ -332,7 +334,7 @@ def test_a_current_record_without_its_checksum_or_with_a_bad_config_is_edited(te
         res = cli.invoke(app, ["runs", str(runs)])
         assert res.exit_code == 0 and f"{run / 'run.json'}: {why}" in res.output
         before = _snapshot(run)
-        with pytest.raises(st.RunDamaged, match="is gone|not a mapping"):
+        with pytest.raises(st.RunDamaged, match="is gone|not a mapping|not a list"):
             rn.run(_cfg(0, tmp_path), run)
         assert _snapshot(run) == before
 
@@ -615,6 +617,7 @@ def test_no_job_writes_into_the_folder_of_another_run(tmp_path):
     (line,) = [ln for ln in res.output.splitlines() if ln.startswith("BROKEN")]
     assert line.startswith(f"BROKEN {sweep / '0' / '.hydra' / 'config.yaml'}: the config of run ")
     assert line.endswith(f"not of this run {rid} (its record's config is the run's)")
+    assert st.load_config(sweep / "0").agent.name == "random"  # the record's, not that file's
 
 
 def test_a_run_to_compute_in_a_folder_it_cannot_write_is_refused_in_the_plan(trained, tmp_path,
@@ -624,9 +627,10 @@ def test_a_run_to_compute_in_a_folder_it_cannot_write_is_refused_in_the_plan(tra
     traceback half-way through the run."""
     runs, by_seed = _copy(trained, tmp_path)
     locked = by_seed[0] / "run.json"
+    denied = {locked}
     real = os.access
     monkeypatch.setattr(os, "access", lambda p, mode, **kw: (
-        False if Path(p) == locked and mode == os.W_OK else real(p, mode, **kw)))
+        False if Path(p) in denied and mode == os.W_OK else real(p, mode, **kw)))
     before = _snapshot(runs)
     res = cli.invoke(app, [*TRAIN, f"runs_dir={runs}", "--force"])
     assert res.exit_code == 2
@@ -637,6 +641,10 @@ def test_a_run_to_compute_in_a_folder_it_cannot_write_is_refused_in_the_plan(tra
     assert _snapshot(runs) == before
     res = cli.invoke(app, [*TRAIN, f"runs_dir={runs}"])  # skipping it writes nothing: no refusal
     assert res.exit_code == 0 and "nothing to do" in res.output
+    denied.clear()
+    denied.add(by_seed[0] / "train.log")  # Hydra's, in the job's own folder: not the run's
+    res = cli.invoke(app, [*TRAIN, f"runs_dir={runs}", "--force", "--dry-run"])
+    assert res.exit_code == 0, res.output
 
 
 def test_compare_names_damaged_and_one_sided_runs_without_a_traceback(trained, tmp_path):

@@ -14,6 +14,8 @@ def test_note_names_the_commit_of_the_run_records_and_each_agents_times(tmp_path
     rec = st.read_json(runs / "r0" / "run.json")
     rec["git_commit"] = "f" * 40  # as if run by another commit than this checkout's HEAD
     rec["git_dirty"] = False  # (this checkout may have uncommitted changes)
+    (first,) = rec["code_history"]  # one attempt: the same code
+    first.update(git_commit="f" * 40, git_dirty=False)
     st.atomic_write_json(runs / "r0" / "run.json", rec)
     out = tmp_path / "RUN.md"
     provenance.main(["--out", str(out), "--wall-s", "90", "--command", "make x",
@@ -25,6 +27,7 @@ def test_note_names_the_commit_of_the_run_records_and_each_agents_times(tmp_path
     assert row.split("|")[2:4] == [" 1 ", " 1 "]  # one run, completed
     # a run from a work tree that differed from its commit says so
     rec["git_dirty"] = True
+    first["git_dirty"] = True
     st.atomic_write_json(runs / "r0" / "run.json", rec)
     provenance.main(["--out", str(out), "--wall-s", "90", "--command", "make x",
                      "--runs", str(runs)])

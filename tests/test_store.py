@@ -236,6 +236,7 @@ def test_liveness_rules():
     assert not st.is_alive(base | {"pid": os.getppid()}, now + st.STALE_S + 1)  # stale
     assert st.is_alive(base | {"host": "elsewhere", "pid": 1}, now)  # trust a foreign heartbeat
     assert not st.is_alive(base | {"status": st.FAILED, "pid": os.getppid()}, now)
+    assert not st.is_alive(base | {"pid": "x"}, now)  # an edited record: no traceback, no job
 
 
 @pytest.mark.skipif(not os.path.isdir("/proc/self"), reason="zombies are read from /proc")

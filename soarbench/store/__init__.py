@@ -61,6 +61,7 @@ from soarbench.store.liveness import (
     STALE_S,
     Heartbeat,
     is_alive,
+    pid_exists,
     scheduler_job_id,
 )
 from soarbench.store.lock import LockLost, RunLock, locked_elsewhere
@@ -120,7 +121,8 @@ __all__ = [
     "STALE_S", "STATUSES", "STEPS_DIR", "STEPS_FILE", "STEP_COLUMNS", "STEP_SCHEMA",
     "TIMING_COLUMNS", "Action", "CheckpointError", "Heartbeat", "Plan", "RunStore", "apply_filters",
     "atomic_write_bytes", "atomic_write_json", "config_dict", "config_hash", "find_run",
-    "git_commit", "git_commit_text", "group_hash", "index_runs", "is_alive", "iter_run_dirs",
+    "git_commit", "git_commit_text", "group_hash", "pid_exists", "index_runs", "is_alive",
+    "iter_run_dirs",
     "load_config", "load_episodes", "load_evals", "load_runs", "load_steps", "package_versions",
     "plan", "read_json", "run_id_of", "schema_mismatch", "scheduler_job_id",
     "rows_sha256", "UNREADABLE", "DuplicateRunError", "chosen_copies", "copied", "differ_message",

@@ -213,9 +213,13 @@ def _check_record(path: Path, rec: dict[str, Any] | None, problems: list[str]) -
         return False
     if not checksum_ok(rec):
         problems.append(f"{f}: garbled or edited (its content differs from its checksum)")
-    elif SELF_SHA256 not in rec and "checkpoint_s" in rec:
-        # checkpoint_s came after the checksum: a record holding it was written with one
+    elif SELF_SHA256 not in rec and ("checkpoint_s" in rec or "code_history" in rec):
+        # these fields came after the checksum: a record holding one was written with one
         problems.append(f"{f}: edited (its checksum, {SELF_SHA256}, is gone)")
+    history = rec.get("code_history", [])
+    if not (isinstance(history, list) and all(
+            isinstance(h, dict) and _int(h.get("from_episode")) is not None for h in history)):
+        problems.append(f"{f}: code_history is not a list of attempts")
     for k in ("run_id", "config_hash"):
         if not isinstance(rec[k], str):
             problems.append(f"{f}: {k}={rec[k]!r} is not a text")
@@ -519,19 +523,18 @@ def _check_evals(path: Path, rec: dict[str, Any], progress: dict[str, Any],
 
 
 def unwritable(run_dir: str | Path) -> Path | None:
-    """The first of a run folder and the files and folders in it (two levels: the checkpoint's
-    and the step files) that this process may not write (``os.access``: read-only, or immutable,
-    which root is refused too), or None. A resume rewrites or replaces every one of them, so
-    ``train`` refuses such a run in its plan instead of failing half-way."""
+    """The first of the run folder and the files a resume or recompute rewrites, replaces or
+    removes that this process may not write (``os.access``: read-only, or immutable, which root
+    is refused too), or None: the record, the tables, the compacted step log, the step files'
+    folder and the checkpoint folders with their files (the spare's are written over in place).
+    ``train`` refuses such a run in its plan instead of failing half-way. (Hydra's .hydra/ and
+    the job's log are Hydra's, written in the job's own folder.)"""
     root = Path(run_dir)
-    todo = [root]
-    while todo:
-        p = todo.pop(0)
-        if not os.access(p, os.W_OK):
-            return p
-        if p.is_dir() and (p == root or p.parent == root):
-            todo += sorted(p.iterdir())
-    return None
+    todo = [root] + [root / n for n in (RECORD, EPISODES_FILE, EVALS_FILE, STEPS_FILE, STEPS_DIR)]
+    for name in (CHECKPOINT, CHECKPOINT_SPARE):
+        if (root / name).is_dir():
+            todo += [root / name, *sorted((root / name).iterdir())]
+    return next((p for p in todo if p.exists() and not os.access(p, os.W_OK)), None)
 
 
 def check_runs(runs_dir: str | Path, deep: bool = False) -> list[RunState]:

@@ -71,7 +71,11 @@ def holder_alive(holder: dict[str, Any], now: float | None = None) -> bool:
     if now - beat > STALE_S:
         return False
     if holder.get("host") == socket.gethostname() and holder.get("pid") is not None:
-        return pid_alive(int(holder["pid"]))
+        try:
+            pid = int(holder["pid"])
+        except (TypeError, ValueError):  # an edited record: no process of its
+            return False
+        return pid_alive(pid)
     return True
 
 

@@ -28,6 +28,7 @@ from soarbench.config import RUNTIME_KEYS, RunConfig, as_run_config
 from soarbench.store.atomic import read_json
 from soarbench.store.check import check_run, copy_rank
 from soarbench.store.folders import iter_run_dirs
+from soarbench.store.identity import config_hash
 from soarbench.store.liveness import is_alive
 from soarbench.store.rundir import RunStore
 from soarbench.store.schemas import (
@@ -304,14 +305,19 @@ def load_steps(runs_dir: str | Path = "runs", columns: list[str] | None = None,
 
 
 def load_config(run_path: str | Path) -> RunConfig:
-    """The RunConfig of a run, from its .hydra/config.yaml (or run.json when that is missing)."""
+    """The RunConfig of a run, from its .hydra/config.yaml when that is the run's (its hash the
+    record's, or the record unreadable), else from run.json's config (a .hydra/ that another
+    job's Hydra overwrote is never read as this run's)."""
     from omegaconf import OmegaConf
 
     run_path = Path(run_path)
     f = run_path / ".hydra" / "config.yaml"
-    if f.exists():
-        return as_run_config(OmegaConf.load(f))
     rec = read_json(run_path / RECORD)
+    if f.exists():
+        cfg = as_run_config(OmegaConf.load(f))
+        want = (rec or {}).get("config_hash")
+        if not (want and isinstance((rec or {}).get("config"), dict)) or config_hash(cfg) == want:
+            return cfg
     if not rec or "config" not in rec:
         raise FileNotFoundError(f"{run_path} holds no run config (.hydra/config.yaml, run.json)")
     return as_run_config(rec["config"])

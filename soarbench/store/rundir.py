@@ -139,8 +139,11 @@ class RunStore:
         # episodes is kept (a resume under other code: the run's episodes came from both)
         code = {"from_episode": episodes_done + 1, "git_commit": commit, "git_dirty": dirty,
                 "versions": package_versions()}
-        history = [h for h in rec.get("code_history") or [] if isinstance(h, dict)
-                   and int(h.get("from_episode", 0)) <= episodes_done] if episodes_done else []
+        kept = rec.get("code_history")  # checked by check_run; a list of dicts with ints
+        history = [h for h in kept if isinstance(h, dict)
+                   and isinstance(h.get("from_episode"), int)
+                   and h["from_episode"] <= episodes_done] if (
+            episodes_done and isinstance(kept, list)) else []
         if episodes_done and not history and rec.get("git_commit") is not None:
             # a run started before code_history was kept: its first attempts' code, as recorded
             history = [{"from_episode": 1, "git_commit": rec.get("git_commit"),
