@@ -160,3 +160,33 @@ def test_lookahead_level_sets_of_81_equal_volume_differences():
     joint = gp.joint_information_gain(Xs, ids, 20)
     for s in (0, 9, 18, 19):
         assert joint[s] == pytest.approx(volume_gain(gp.X, gp.y, Xs[ids == s]), rel=1e-8)
+
+
+def test_no_workspace_buffer_holds_uninitialised_memory(monkeypatch):
+    """Every array numpy hands out empty is filled with inf (as garbage memory may be): after a
+    look-ahead's gains every workspace buffer holds finite numbers only, and the gains are the
+    same. The B products a decision skips by symmetry are still read by the pair terms' GEMMs
+    (the entries they give are replaced by their mirrors), so the workspace must zero its
+    buffers: garbage there once warned "invalid value encountered in matmul"."""
+    rng = np.random.default_rng(3)
+    gp = grown(rng, n=150, flush_every=64, removals=())
+    Xs = lookahead_batch(rng, 11)
+    ids = np.concatenate([np.arange(9), 9 + np.repeat(np.arange(2), 45)])
+    want = gp.joint_information_gain(Xs, ids, 11)
+    fresh = ExactGP.from_state_dict(gp.state_dict())  # its own, new workspace
+    real = np.empty
+
+    def inf_empty(*args, **kwargs):
+        a = real(*args, **kwargs)
+        if a.dtype.kind == "f":
+            a.fill(np.inf)
+        return a
+
+    monkeypatch.setattr(np, "empty", inf_empty)
+    got = fresh.joint_information_gain(Xs, ids, 11)
+    monkeypatch.undo()
+    np.testing.assert_array_equal(got, want)
+    buffers = fresh._workspace._flat
+    assert "products" in buffers
+    for name, buf in buffers.items():
+        assert np.isfinite(buf).all(), name

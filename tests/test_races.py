@@ -156,13 +156,16 @@ def _group_alive(pgid: int) -> bool:
     return True
 
 
-def test_sigterm_to_a_sweeps_process_group_ends_every_worker_and_prints_the_summary(tmp_path):
-    runs = tmp_path / "runs"
-    long = ["agent=epsilon_greedy", "seed=0..1", "experiment=quick", "experiment.episodes=50",
+def _long_sweep(runs: Path, seeds: str) -> subprocess.Popen:
+    """A joblib sweep of long epsilon_greedy runs in its own session, returned once both
+    workers have finished an episode. SIGINT at its default: a job started in the background
+    by a shell (nohup make test &) inherits it ignored, and Python then keeps it so."""
+    long = ["agent=epsilon_greedy", f"seed={seeds}", "experiment=quick", "experiment.episodes=50",
             "experiment.max_steps=200", "hydra.launcher.n_jobs=2", f"runs_dir={runs}"]
     proc = subprocess.Popen([sys.executable, "-m", "soarbench.cli", "train", *long],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.time() + 300
     while time.time() < deadline and proc.poll() is None:
         # run folders sit at runs/<sweep>/<job>/; a recursive walk would step into the
@@ -172,6 +175,12 @@ def test_sigterm_to_a_sweeps_process_group_ends_every_worker_and_prints_the_summ
             break
         time.sleep(0.2)
     assert proc.poll() is None, "the sweep ended before it was signalled"
+    return proc
+
+
+def test_sigterm_to_a_sweeps_process_group_ends_every_worker_and_prints_the_summary(tmp_path):
+    runs = tmp_path / "runs"
+    proc = _long_sweep(runs, "0..1")
     t0 = time.time()
     os.killpg(proc.pid, signal.SIGTERM)
     out, err = proc.communicate(timeout=60)
@@ -193,21 +202,7 @@ def test_sigint_to_the_launcher_alone_leaves_no_record_running(tmp_path):
     command marks their records INTERRUPTED before its summary. None looks RUNNING, none is
     damaged, and the next train resumes them."""
     runs = tmp_path / "runs"
-    long = ["agent=epsilon_greedy", "seed=0..3", "experiment=quick", "experiment.episodes=50",
-            "experiment.max_steps=200", "hydra.launcher.n_jobs=2", f"runs_dir={runs}"]
-    # SIGINT at its default: a job started in the background by a shell (nohup make test &)
-    # inherits it ignored, and Python then keeps it so
-    proc = subprocess.Popen([sys.executable, "-m", "soarbench.cli", "train", *long],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    deadline = time.time() + 300
-    while time.time() < deadline and proc.poll() is None:
-        recs = [st.read_json(f) or {} for f in runs.glob("*/*/run.json")]
-        if len(recs) == 2 and all(r.get("episodes_done", 0) >= 1 for r in recs):
-            break
-        time.sleep(0.2)
-    assert proc.poll() is None, "the sweep ended before it was signalled"
+    proc = _long_sweep(runs, "0..3")
     os.kill(proc.pid, signal.SIGINT)  # the launcher alone, not its group
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, (out[-2000:], err[-2000:])

@@ -83,7 +83,11 @@ class Workspace:
         size = math.prod(shape)  # not np.prod: a decision asks for some 16 arrays
         buf = self._flat.get(name)
         if buf is None or buf.size < size:
-            buf = np.empty(max(size, int(1.25 * (0 if buf is None else buf.size))))
+            # zeros, not empty: the B products' columns a decision never writes (module
+            # docstring, "Symmetry") are still read by the pair terms' GEMMs (the entries they
+            # give are replaced by their mirrors), so they must hold finite numbers, never
+            # uninitialised memory (a NaN there warned; a denormal would slow the GEMM)
+            buf = np.zeros(max(size, int(1.25 * (0 if buf is None else buf.size))))
             self._flat[name] = buf
         return buf[:size].reshape(shape)
 
