@@ -669,13 +669,15 @@ def _refuse_foreign_job_folders(jobs: list[Job], sweep_dir: Path) -> None:
     clashes = []
     for j in jobs:
         own = sweep_dir / str(j.num)
-        state = st.check_run(own) if (own / st.RECORD).exists() or any(
-            (own / n).exists() for n in (st.EPISODES_FILE, st.STEPS_FILE, st.STEPS_DIR,
-                                         st.CHECKPOINT)) else None
-        if state is not None and state.config_hash not in (None, j.config_hash):
-            rec = state.record or {}
+        rec = st.read_json(own / st.RECORD) or {}  # its hash, cheaply (a re-run of a big sweep)
+        h, rid = rec.get("config_hash"), rec.get("run_id")
+        if not isinstance(h, str) and any((own / n).exists() for n in (
+                st.RECORD, st.EPISODES_FILE, st.STEPS_FILE, st.STEPS_DIR, st.CHECKPOINT)):
+            state = st.check_run(own)  # a damaged record: identified by its .hydra config
+            h, rid = state.config_hash, state.run_id
+        if isinstance(h, str) and h != j.config_hash:
             clashes.append(f"job {j.num} ({j.cfg.agent.name} seed {j.cfg.seed}) would run in "
-                           f"{own}, which holds run {state.run_id} ({rec.get('agent', '?')} seed "
+                           f"{own}, which holds run {rid} ({rec.get('agent', '?')} seed "
                            f"{rec.get('seed', '?')})")
     if clashes:
         more = f" (+{len(clashes) - 1} more job(s))" if len(clashes) > 1 else ""
