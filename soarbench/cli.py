@@ -671,8 +671,7 @@ def _refuse_foreign_job_folders(jobs: list[Job], sweep_dir: Path) -> None:
         own = sweep_dir / str(j.num)
         rec = st.read_json(own / st.RECORD) or {}  # its hash, cheaply (a re-run of a big sweep)
         h, rid = rec.get("config_hash"), rec.get("run_id")
-        if not isinstance(h, str) and any((own / n).exists() for n in (
-                st.RECORD, st.EPISODES_FILE, st.STEPS_FILE, st.STEPS_DIR, st.CHECKPOINT)):
+        if not isinstance(h, str) and any((own / n).exists() for n in (st.RECORD, *st.RUN_LOGS)):
             state = st.check_run(own)  # a damaged record: identified by its .hydra config
             h, rid = state.config_hash, state.run_id
         if isinstance(h, str) and h != j.config_hash:
@@ -727,47 +726,38 @@ def _record_dead_jobs(jobs: list[Job], runs_dir: Path, sweep_dir: Path,
     """After a launch that did not end cleanly: the records of this command's runs left RUNNING
     by a worker that is gone are marked INTERRUPTED, each under its run's lock (joblib stops its
     workers outright when the launcher alone is interrupted, or when one worker dies, and they
-    cannot record it). Only a record of this host whose process no longer exists is touched
-    (not the liveness rules, which count a record of this very SLURM job as dead: a concurrent
-    command in one allocation keeps its runs); this command's own workers still ending are
-    waited for, up to ``wait_s``. A second Ctrl-C skips it all."""
-    import socket
+    cannot record it). Only a record whose job certainly ended is touched
+    (``store.ended_on_this_host``, not the liveness rules, which count a record of this very
+    SLURM job as dead: a concurrent command in one allocation keeps its runs); this command's
+    own workers still ending are waited for, up to ``wait_s``. A second Ctrl-C skips it all."""
     import time
 
     import psutil
 
     from soarbench import store as st
 
-    def ours_ending(rec: dict) -> bool:
-        return rec.get("pid") in children and st.pid_exists(rec["pid"])
-
-    def dead_here(rec: dict) -> bool:
-        pid = rec.get("pid")
-        return (rec.get("host") == socket.gethostname() and isinstance(pid, int)
-                and not st.pid_exists(pid))
-
     try:
         children = {c.pid for c in psutil.Process().children(recursive=True)}
+        running = [s.path for s in _job_states(jobs, runs_dir, sweep_dir) if s is not None
+                   and not s.broken and (s.record or {}).get("status") == st.RUNNING]
         deadline = time.time() + wait_s
-        while True:
-            running = [s for s in _job_states(jobs, runs_dir, sweep_dir) if s is not None
-                       and not s.broken and (s.record or {}).get("status") == st.RUNNING]
-            if not any(ours_ending(s.record) for s in running) or time.time() > deadline:
+        while time.time() < deadline:  # only the records are read again, not the runs
+            pids = {(st.read_json(p / st.RECORD) or {}).get("pid") for p in running}
+            if not any(isinstance(pid, int) and pid in children and st.pid_exists(pid)
+                       for pid in pids):
                 break
             time.sleep(0.2)
-        for s in running:
-            if not dead_here(s.record):
-                continue
-            lock = st.RunLock(s.path)
+        for path in running:
+            lock = st.RunLock(path)
             try:
                 if not lock.acquire():
                     continue
             except OSError:
                 continue
             try:
-                rec = st.read_json(s.path / st.RECORD) or {}
-                if rec.get("status") == st.RUNNING and dead_here(rec):  # again, under the lock
-                    st.RunStore(s.path, guard=lock.ensure_held).finish(
+                rec = st.read_json(path / st.RECORD) or {}
+                if rec.get("status") == st.RUNNING and st.ended_on_this_host(rec):
+                    st.RunStore(path, guard=lock.ensure_held).finish(
                         st.INTERRUPTED, error="its worker was stopped with the launcher (or "
                                               "died) before it could record its end; the next "
                                               "train resumes it")

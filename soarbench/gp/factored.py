@@ -86,7 +86,8 @@ class Workspace:
             # zeros, not empty: the B products' columns a decision never writes (module
             # docstring, "Symmetry") are still read by the pair terms' GEMMs (the entries they
             # give are replaced by their mirrors), so they must hold finite numbers, never
-            # uninitialised memory (a NaN there warned; a denormal would slow the GEMM)
+            # uninitialised memory (garbage there gave an invalid-value warning in CI; a
+            # denormal could also slow the GEMM)
             buf = np.zeros(max(size, int(1.25 * (0 if buf is None else buf.size))))
             self._flat[name] = buf
         return buf[:size].reshape(shape)

@@ -77,6 +77,7 @@ from soarbench.store.schemas import (
     META_FILE,
     PROGRESS_FILE,
     RECORD,
+    RUN_LOGS,
     RUNNING,
     STATUSES,
     STEPS_DIR,
@@ -450,8 +451,7 @@ def check_run(path: str | Path, deep: bool = False, now: float | None = None,
     rec = read_json(path / RECORD)
     state = RunState(path, rec, leftovers=leftover_files(path, rec))
     if not (path / RECORD).exists():
-        logs = [n for n in (EPISODES_FILE, STEPS_FILE, STEPS_DIR, CHECKPOINT)
-                if (path / n).exists()]
+        logs = [n for n in RUN_LOGS if (path / n).exists()]
         if logs:  # a fresh folder (Hydra's .hydra/ only) is a new run; logs without one are not
             state.problems.append(f"{path / RECORD}: missing, but the folder holds "
                                   f"{', '.join(logs)}")
@@ -530,8 +530,8 @@ def unwritable(run_dir: str | Path) -> Path | None:
     ``train`` refuses such a run in its plan instead of failing half-way. (Hydra's .hydra/ and
     the job's log are Hydra's, written in the job's own folder.)"""
     root = Path(run_dir)
-    todo = [root] + [root / n for n in (RECORD, EPISODES_FILE, EVALS_FILE, STEPS_FILE, STEPS_DIR)]
-    for name in (CHECKPOINT, CHECKPOINT_SPARE):
+    todo = [root] + [root / n for n in (RECORD, *RUN_LOGS)]
+    for name in (CHECKPOINT, CHECKPOINT_SPARE):  # their files are written over in place
         if (root / name).is_dir():
             todo += [root / name, *sorted((root / name).iterdir())]
     return next((p for p in todo if p.exists() and not os.access(p, os.W_OK)), None)

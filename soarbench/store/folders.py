@@ -6,7 +6,7 @@ import os
 from collections.abc import Iterator
 from pathlib import Path
 
-from soarbench.store.schemas import CHECKPOINT, EPISODES_FILE, RECORD, STEPS_DIR, STEPS_FILE
+from soarbench.store.schemas import CHECKPOINT, RECORD, RUN_LOGS, STEPS_DIR
 
 _SKIP_DIRS = {STEPS_DIR, CHECKPOINT, ".hydra", ".submitit"}
 
@@ -19,8 +19,7 @@ def iter_run_dirs(runs_dir: str | Path = "runs") -> Iterator[Path]:
     if not root.is_dir():
         return
     for dirpath, dirnames, filenames in os.walk(root):
-        logs = (RECORD in filenames or EPISODES_FILE in filenames or STEPS_FILE in filenames
-                or STEPS_DIR in dirnames or CHECKPOINT in dirnames)
+        logs = RECORD in filenames or any(n in filenames or n in dirnames for n in RUN_LOGS)
         dirnames[:] = sorted(d for d in dirnames if d not in _SKIP_DIRS and not d.startswith("."))
         if logs:
             yield Path(dirpath)

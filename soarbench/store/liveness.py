@@ -79,6 +79,15 @@ def holder_alive(holder: dict[str, Any], now: float | None = None) -> bool:
     return True
 
 
+def ended_on_this_host(holder: dict[str, Any]) -> bool:
+    """Whether the job of a record or lock ran on this host and its process is gone: certain,
+    unlike ``holder_alive``'s rules (a stale heartbeat, a record of this very SLURM job), which
+    may count a job that still runs as dead."""
+    pid = holder.get("pid")
+    return (holder.get("host") == socket.gethostname() and isinstance(pid, int)
+            and not isinstance(pid, bool) and not pid_exists(pid))
+
+
 def is_alive(record: dict[str, Any], now: float | None = None) -> bool:
     """True when a RUNNING record's job still runs (see the module docstring)."""
     return record.get("status") == "RUNNING" and holder_alive(record, now)

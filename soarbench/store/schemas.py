@@ -23,6 +23,9 @@ CHECKPOINT = "checkpoint"
 CHECKPOINT_TMP, CHECKPOINT_OLD = ".checkpoint.tmp", ".checkpoint.old"
 CHECKPOINT_SPARE = ".checkpoint.spare"  # the checkpoint before last: the next one's files, reused
 ARRAYS_FILE, META_FILE, PROGRESS_FILE = "agent.npz", "agent.json", "progress.json"
+# what a run writes besides its record: a folder holding one of these is a run (a damaged one
+# when its record is gone), and a resume rewrites, replaces or removes each
+RUN_LOGS = (EPISODES_FILE, EVALS_FILE, STEPS_FILE, STEPS_DIR, CHECKPOINT)
 LOCK_FILE = "run.lock"  # held by the one process writing the run
 
 TIMING_COLUMNS = ("decision_ms", "wall_s")  # the only columns two runs of one config may differ in
