@@ -22,7 +22,8 @@ Rows, at N = 3000 and 5000 training points (quick: 500 and 1000):
   that deletes (add, fold, deletion, target move) against reading and writing K_y^-1, B and the
   noise-free inverse Q once for the admission and once for the deletion (6 BV^2 doubles copied);
   and the decision's parts timed alone (simulation, state tables, pair terms, the rest), each
-  against the products.
+  against the products, and the pair terms' flops at the products' flop rate (their least
+  time) added to the products, simulation and tables: the algorithm's own floor.
 Beside each: the naive bound 4 N^2 C flops (C = 819 candidates) at the dgemm rate of the
 (C, N) x (N, N) shape, measured here, and ``/ bound``.
 
@@ -250,7 +251,38 @@ def sparse_decision_parts(agent, starts, reps: int) -> list[dict]:
     # do with these kernels, the rest set to zero (a decision's lower bound without new ones)
     rows.append({"part": "products + simulation + tables + pair terms (the rest at zero)",
                  "s": named, "of_floor": named / floor, "of_decision": named / med["decision"]})
+    # the pair terms' flops at the products' own flop rate: the least time their GEMMs could
+    # take (they are smaller GEMMs than the products'), so the sum below is this algorithm's
+    # floor with every other part as timed and nothing else
+    pair_floor = med["its products (the floor)"] * pair_flops(fb, layout) / product_flops(fb)
+    least = named - med["pair terms (tables x products inside each set)"] + pair_floor
+    rows.append({"part": "pair terms at the products' flop rate", "s": pair_floor,
+                 "of_floor": pair_floor / floor, "of_decision": pair_floor / med["decision"]})
+    rows.append({"part": "products + simulation + tables + pair terms at that rate (the rest "
+                         "at zero)", "s": least, "of_floor": least / floor,
+                 "of_decision": least / med["decision"]})
     return rows
+
+
+def _group_sizes(fb) -> np.ndarray:
+    return np.diff(np.asarray(fb.bounds))
+
+
+def product_flops(fb) -> float:
+    """Flops of the decision's products (``products_fn``): per group c of n_c points, u n_c n
+    multiply-adds with K_y^-1 and u n_c b_c with B's first b_c columns."""
+    ends = np.asarray(fb.bounds)[1:]  # the folded points: the products' width n0 = ends[-1]
+    return float(sum(2.0 * fb.u * nc * (ends[-1] + b)
+                     for nc, b in zip(_group_sizes(fb), ends, strict=True)))
+
+
+def pair_flops(fb, layout) -> float:
+    """Flops of ``_Batch.pair_terms`` over the layout's state lists: per list of ut states
+    and group c, (2 ut) x n_c x (g ut) multiply-adds for the K_y^-1 terms and ut x n_c x
+    (g ut) for B's."""
+    n0 = float(_group_sizes(fb).sum())
+    return float(sum(2.0 * sigma.shape[0] * 3 * ut * fb.g * ut * n0
+                     for ut, sigma in layout.sigmas))
 
 
 def _peak_reset() -> bool:
@@ -367,9 +399,12 @@ def main(out_dir: pathlib.Path, quick: bool = False, sparse_only: bool = False,
             f"Each part timed alone on the same GP and tree (medians of {3 * reps} rounds, the "
             "decision in each round). The products, the",
             "simulation of the look-ahead tree, the state tables and the pair terms are work "
-            "every decision must do (the last",
-            "row: their sum, the decision's time if all the rest took none); `x floor` is a "
-            "part's time over the products'.",
+            "every decision must do (below the",
+            "rest: their sum, the decision's time if all the rest took none; then the pair "
+            "terms' flops at the products' own",
+            "flop rate, the least time their smaller GEMMs could take, and the sum with them: "
+            "this algorithm's floor with",
+            "the simulation and tables as timed); `x floor` is a part's time over the products'.",
             "",
             "| part | ms | x floor | share of the decision |",
             "|---|---|---|---|",
