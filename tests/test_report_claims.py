@@ -176,3 +176,51 @@ def test_interval_widths_of_unequal_trial_counts_are_rescaled():
     equal = _t_curves([0.9, 1.0], [10, 10])
     holds, why = claims.significantly_narrower(equal, "a", ["b"])
     assert holds == "yes" and "rescaled" not in why
+
+
+def _labelled(df):
+    """A table as the report builds it: each group's display label in ``algorithm``."""
+    return df.assign(algorithm=df["agent"])
+
+
+def _two_configs_of_egp_full(df):
+    """The table with egp_full's rows twice, labelled as two groups of one agent."""
+    egp = df["agent"] == "egp_full"
+    return pd.concat([df[~egp].assign(algorithm=df.loc[~egp, "agent"]),
+                      df[egp].assign(algorithm="egp_full [00ff00ff]"),
+                      df[egp].assign(algorithm="egp_full [abcd1234]")], ignore_index=True)
+
+
+def test_an_agent_under_two_configurations_is_not_applicable_not_a_crash():
+    # the report's tables when egp_full ran under two configs (two groups, labels with a hash):
+    # every claim naming egp_full is n/a (which config is the paper's is the user's call); the
+    # others are still checked, on the labels. Before: ValueError (a Series' truth value)
+    t1, t2, reward, energy = (_two_configs_of_egp_full(df) for df in (
+        _t1([3448, 2702, 2118, 1264, 2072]), _t2([256, 141, 78, 8, 82], [33, 77, 18, 58, 22]),
+        _curves([10, 0, 8, -3, 7], [2, 5, 3, 4, 6]), _curves([12, 3, 5, -5.5, 6], [1, 5, 3, 4, 4])))
+    out = claims.check_claims(t1, t2, reward, energy)
+    naming = [0, 1, 5, 6]  # the claims on egp_full (row 5: "either eGP agent")
+    assert list(out["holds"]) == ["n/a", "n/a", "yes", "yes", "yes", "n/a", "n/a"]
+    for i in naming:
+        assert "egp_full ran under 2 configurations (egp_full [00ff00ff], egp_full " \
+               "[abcd1234])" in out.loc[i, "evidence"]
+
+
+def test_undefined_numbers_are_not_applicable_not_no():
+    # single trials: every interval NaN; the widths cannot say which is larger
+    reward = _curves([10, 0, 8, -3, 7], [np.nan] * 5)
+    holds, why = claims.wider_interval(reward, "epsilon_greedy", ["egp_full", "egp_greedy"])
+    assert holds == "n/a" and "no interval for" in why
+    # a NaN final energy gain (a NaN in the logs): not the lowest, not "no"
+    energy = _curves([12, 3, 5, np.nan, 6], [1, 5, 3, 4, 4])
+    assert claims.lowest_final_energy(energy, "sparse_egp")[0] == "n/a"
+    assert claims.only_below_zero(energy, "sparse_egp")[0] == "n/a"
+    t2 = _t2([256, 141, 78, 8, np.nan], [33, 77, 18, 58, 22])
+    assert claims._argmax_claim(t2, "success", "egp_full", "successes")[0] == "n/a"
+
+
+def test_a_tie_is_named_as_a_tie_in_the_evidence():
+    t2 = _t2([0, 0, 0, 0, 0], [1, 0, 0, 0, 1])
+    holds, why = claims._argmax_claim(t2, "success", "egp_full", "successes")
+    assert holds == "no"
+    assert "most: tie of egp_full, igp_full, egp_greedy, sparse_egp, epsilon_greedy" in why

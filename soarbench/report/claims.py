@@ -13,6 +13,12 @@ Inputs (as built by :mod:`soarbench.report.tables`, Student-t curves: the paper'
 
 - ``trials`` (optional): :func:`per_trial` of the episode tables, for the paired headline rows.
 
+The report's tables carry an ``algorithm`` column (the group's display label); the claims are keyed
+by it, so one agent run under two configurations (two groups, labelled ``egp_full [hash]``) is
+never pooled, and a claim naming such an agent is "n/a" with the labels in its evidence. A claim
+whose numbers are undefined (NaN: a single trial's interval, a NaN in the logs) is "n/a" too,
+never "no".
+
 Interval widths are compared episode by episode (the width ``ci_hi - ci_lo`` across trials at each
 episode); "larger" means a larger mean width over the episodes, and "significantly smaller" a
 one-sided Wilcoxon signed-rank test on the paired per-episode widths at the 5 % level.
@@ -60,10 +66,13 @@ def _argmax_claim(df: pd.DataFrame, column: str, agent: str, what: str,
         rows = rows / learners["trials"].astype(float)
         counts = ", ".join(f"{a} {int(n)}" for a, n in learners["trials"].items())
         what, fmt = f"{what} per trial (trials: {counts})", ".2f"
-    best = rows.idxmax()
-    holds = rows[agent] == rows.max() and (rows == rows.max()).sum() == 1
     listing = ", ".join(f"{a} {v:{fmt}}" for a, v in rows.sort_values(ascending=False).items())
-    return ("yes" if holds else "no"), f"{what}: {listing} (most: {best})"
+    if rows.isna().any():
+        return "n/a", f"{what}: {listing} (undefined for {', '.join(rows.index[rows.isna()])})"
+    top = list(rows.index[rows == rows.max()])
+    holds = top == [agent]
+    most = top[0] if len(top) == 1 else "tie of " + ", ".join(top)
+    return ("yes" if holds else "no"), f"{what}: {listing} (most: {most})"
 
 
 def _final(curves: pd.DataFrame) -> pd.Series:
@@ -102,6 +111,8 @@ def lowest_final_energy(energy: pd.DataFrame, agent: str) -> tuple[str, str]:
     if agent not in final.index:
         return "n/a", f"no {agent} runs"
     listing = ", ".join(f"{a} {v:+.1f}" for a, v in final.sort_values().items())
+    if final.isna().any():
+        return "n/a", f"final episode, J/kg per step: {listing} (undefined)"
     return ("yes" if final.idxmin() == agent else "no"), f"final episode, J/kg per step: {listing}"
 
 
@@ -110,6 +121,9 @@ def only_below_zero(energy: pd.DataFrame, agent: str) -> tuple[str, str]:
     final = _final(_learners(energy))
     if agent not in final.index:
         return "n/a", f"no {agent} runs"
+    if final.isna().any():
+        return "n/a", ("final episode energy gain undefined for "
+                       + ", ".join(sorted(final.index[final.isna()])))
     below = sorted(final[final < 0].index)
     return ("yes" if below == [agent] else "no"), f"below zero: {', '.join(below) or 'none'}"
 
@@ -120,7 +134,11 @@ def wider_interval(curves: pd.DataFrame, agent: str, others: list[str]) -> tuple
     if agent not in present or not set(others) <= present:
         return "n/a", f"needs {agent} and {', '.join(others)}"
     n_ref, note = _trial_counts(curves, [agent, *others])
-    w = {a: float(np.nanmean(_widths(curves, a, n_ref))) for a in [agent, *others]}
+    widths = {a: _widths(curves, a, n_ref) for a in [agent, *others]}
+    w = {a: float(v.mean()) if v.notna().any() else np.nan for a, v in widths.items()}
+    if not all(np.isfinite(v) for v in w.values()):
+        none = ", ".join(a for a, v in w.items() if not np.isfinite(v))
+        return "n/a", f"no interval for {none} (a single trial?){note}"
     holds = all(w[agent] > w[o] for o in others)
     listing = ", ".join(f"{a} {v:.1f}" for a, v in w.items())
     return ("yes" if holds else "no"), f"mean 95 % interval width: {listing}{note}"
@@ -198,32 +216,63 @@ def check_claims(t1: pd.DataFrame, t2: pd.DataFrame, reward: pd.DataFrame,
 
     ``trials`` (:func:`per_trial`) adds the headline comparison paired by seed.
     """
-    rows = [
-        ("egp_full has the most successful episodes (Table 2)",
-         *_argmax_claim(t2, "success", "egp_full", "successes", totals=True)),
-        ("egp_full has the most observations (Table 1)",
-         *_argmax_claim(t1, "n_obs_mean", "egp_full", "mean observations per trial")),
-        ("igp_full has the most crashes (Table 2)",
-         *_argmax_claim(t2, "crash", "igp_full", "crashes", totals=True)),
+    several = _several_configs(t2)
+    t1, t2, reward, energy = (_by_label(df) for df in (t1, t2, reward, energy))
+    # (claim, the agents it names, its check)
+    checks = [
+        ("egp_full has the most successful episodes (Table 2)", ["egp_full"],
+         lambda: _argmax_claim(t2, "success", "egp_full", "successes", totals=True)),
+        ("egp_full has the most observations (Table 1)", ["egp_full"],
+         lambda: _argmax_claim(t1, "n_obs_mean", "egp_full", "mean observations per trial")),
+        ("igp_full has the most crashes (Table 2)", ["igp_full"],
+         lambda: _argmax_claim(t2, "crash", "igp_full", "crashes", totals=True)),
         ("sparse_egp has the lowest specific energy gain per step by the last episode (Fig. 5)",
-         *lowest_final_energy(energy, "sparse_egp")),
-        ("sparse_egp is the only agent below zero there (Fig. 5)",
-         *only_below_zero(energy, "sparse_egp")),
+         ["sparse_egp"], lambda: lowest_final_energy(energy, "sparse_egp")),
+        ("sparse_egp is the only agent below zero there (Fig. 5)", ["sparse_egp"],
+         lambda: only_below_zero(energy, "sparse_egp")),
         ("epsilon_greedy has a larger reward interval than either eGP agent (Fig. 4)",
-         *wider_interval(reward, "epsilon_greedy", ["egp_full", "egp_greedy"])),
+         ["epsilon_greedy", "egp_full", "egp_greedy"],
+         lambda: wider_interval(reward, "epsilon_greedy", ["egp_full", "egp_greedy"])),
         ("egp_full has significantly smaller energy-gain intervals than egp_greedy and "
-         "epsilon_greedy (Fig. 5)",
-         *significantly_narrower(energy, "egp_full", ["egp_greedy", "epsilon_greedy"])),
+         "epsilon_greedy (Fig. 5)", ["egp_full", "egp_greedy", "epsilon_greedy"],
+         lambda: significantly_narrower(energy, "egp_full", ["egp_greedy", "epsilon_greedy"])),
     ]
     if trials is not None:
-        rows += [
+        checks += [
             ("egp_full has more successes per trial than epsilon_greedy, paired by seed "
-             f"(paper: {PAPER_SUCCESS_DIFF:+.1f})",
-             *paired_claim(trials, "egp_full", "epsilon_greedy", "successes", "successes",
-                           paper=PAPER_SUCCESS_DIFF)),
+             f"(paper: {PAPER_SUCCESS_DIFF:+.1f})", ["egp_full", "epsilon_greedy"],
+             lambda: paired_claim(trials, "egp_full", "epsilon_greedy", "successes",
+                                  "successes", paper=PAPER_SUCCESS_DIFF)),
             (f"egp_full gains more energy per step than epsilon_greedy over a trial's last "
-             f"{LATE_EPISODES} episodes, paired by seed",
-             *paired_claim(trials, "egp_full", "epsilon_greedy", "energy_late",
-                           "J/kg per step")),
+             f"{LATE_EPISODES} episodes, paired by seed", ["egp_full", "epsilon_greedy"],
+             lambda: paired_claim(trials, "egp_full", "epsilon_greedy", "energy_late",
+                                  "J/kg per step")),
         ]
+    rows = []
+    for claim, named, check in checks:
+        ambiguous = [a for a in named if a in several]
+        if ambiguous:  # which configuration the paper's agent is, is the user's call
+            rows.append((claim, "n/a", "; ".join(
+                f"{a} ran under {len(several[a])} configurations ({', '.join(several[a])}): "
+                "the claims compare one configuration per agent" for a in ambiguous)))
+        else:
+            rows.append((claim, *check()))
     return pd.DataFrame(rows, columns=["claim", "holds", "evidence"])
+
+
+def _several_configs(t2: pd.DataFrame) -> dict[str, list[str]]:
+    """Learner agents with more than one group (configuration) in the tables: agent -> labels."""
+    if "algorithm" not in t2:
+        return {}
+    learners = _learners(t2)
+    counts = learners["agent"].value_counts()
+    return {str(a): sorted(learners.loc[learners["agent"] == a, "algorithm"].astype(str))
+            for a in counts.index[counts > 1]}
+
+
+def _by_label(df: pd.DataFrame) -> pd.DataFrame:
+    """The table keyed by its groups' labels (``algorithm``; a learner's label is its agent name
+    unless the agent has several groups), so that two groups of one agent are never pooled."""
+    if "algorithm" not in df:
+        return df
+    return df.assign(agent=df["algorithm"].astype(str))
