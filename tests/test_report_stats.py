@@ -96,3 +96,19 @@ def test_count_labels():
     labels = np.array([["success", "crash", ""], ["lateral", "success", "timeout"]])
     assert stats.count_labels(labels, ("success", "crash", "lateral", "timeout")) == {
         "success": 2, "crash": 1, "lateral": 1, "timeout": 1}
+
+
+def test_bootstrap_where_bca_is_undefined_falls_back_to_the_percentile_interval():
+    # ten trials, one climbs out: IQM 0 (two cut from each end of the sorted 0/1s). A resample
+    # with k ones has IQM max(k - 2, 0) / 6, k ~ Binomial(10, 0.1): P(k >= 3) = 7.0 % and
+    # P(k >= 4) = 1.3 %, so the 97.5 % point is 1/6 and the 2.5 % point 0 (exact). BCa is
+    # undefined here (the estimate at the distribution's edge: scipy gives NaN), which the
+    # tables showed as no interval at all, like a single trial
+    x = np.r_[1.0, np.zeros(9)][:, None]
+    point, lo, hi = stats.bootstrap_interval(x, "iqm")
+    assert (point[0], lo[0], hi[0]) == (0.0, 0.0, pytest.approx(1 / 6))
+    # columns where BCa is defined keep it, unchanged by the fallback of another column
+    y = np.column_stack([np.arange(10.0) ** 2, x[:, 0]])
+    p2, lo2, hi2 = stats.bootstrap_interval(y, "iqm")
+    p1, lo1, hi1 = stats.bootstrap_interval(y[:, :1], "iqm")
+    assert (lo2[0], hi2[0]) == (lo1[0], hi1[0]) and (lo2[1], hi2[1]) == (0.0, pytest.approx(1 / 6))

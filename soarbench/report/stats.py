@@ -28,6 +28,7 @@ CONFIDENCE = 0.95  # the paper's interval level (section 8.1)
 IQM_CUT = 0.25  # trimmed from each end for the interquartile mean
 BOOTSTRAP_RESAMPLES = 9999  # scipy's default; fixed seed below makes it deterministic
 BOOTSTRAP_SEED = 0
+BCA_FALLBACK = "percentile"  # where BCa is undefined for trials that differ (bootstrap_interval)
 
 
 def mean_t_interval(
@@ -76,7 +77,10 @@ def bootstrap_interval(
     ("BCa", "percentile", "basic"). Trials are resampled with replacement, independently per
     episode column, from ``np.random.default_rng(seed)``. Returns (point, lo, hi), each
     (n_episodes,). Columns whose trials are all equal get lo = hi = point (every resample
-    gives the same value; BCa would divide by zero). lo, hi are NaN when n_trials < 2.
+    gives the same value; BCa would divide by zero). Where BCa is undefined though the trials
+    differ (the point estimate at the edge of the bootstrap distribution, e.g. the IQM of ten
+    0/1 outcomes with one or two 1s: scipy returns NaN), that column gets the percentile interval
+    of the same resamples instead (``BCA_FALLBACK``). lo, hi are NaN when n_trials < 2.
     """
     x = np.asarray(x, dtype=float)
     fn: Any
@@ -113,6 +117,16 @@ def bootstrap_interval(
             )
         lo_f[~const] = res.confidence_interval.low
         hi_f[~const] = res.confidence_interval.high
+        undefined = ~const & (np.isnan(lo_f) | np.isnan(hi_f)) & np.isfinite(flat).all(axis=0)
+        if method == "BCa" and undefined.any():
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                alt = stats.bootstrap(
+                    (flat[:, undefined],), fn, n_resamples=n_resamples, vectorized=True, axis=0,
+                    confidence_level=confidence, method=BCA_FALLBACK,
+                    rng=np.random.default_rng(seed))
+            lo_f[undefined] = alt.confidence_interval.low
+            hi_f[undefined] = alt.confidence_interval.high
     return point, lo_f.reshape(point.shape), hi_f.reshape(point.shape)
 
 
