@@ -9,6 +9,8 @@ which gets them wrong.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
@@ -187,3 +189,19 @@ def test_a_zero_ncr_left_as_rounding_noise_neither_outranks_zero_nor_climbs_out(
     head = bl.headline_table(budget).set_index("algorithm")
     assert head.loc["learner_at_zero", "rank_ncr"] == head.loc["straight", "rank_ncr"] == 1.0
     assert bl.misleading_note(bl.headline_table(budget)) == ""  # it does not climb out, net
+
+
+def test_sample_efficiency_bins_hold_every_episode():
+    # a first episode that crashes after 20 steps (below the first bin's 30) and a trial of
+    # exactly 5,000 steps (where geomspace's last edge rounds to 4999.999...): both were dropped
+    e = pd.DataFrame({"run_id": ["a"] * 3 + ["b"] * 2, "episode": [1, 2, 3, 1, 2],
+                      "steps": [20, 2480, 2500, 100, 200],
+                      "termination": ["crash", "lateral", "success", "lateral", "success"],
+                      "mean_energy_gain_per_step": [1.0, 2.0, 3.0, 4.0, 5.0]})
+    runset = RunSet(Path("."), pd.DataFrame(), [_group("egp_full", "gp_sarsa", e, {})], [])
+    curves = bl.efficiency_curves(runset)
+    assert curves["n_episodes"].sum() == 5
+    assert curves["crash_rate"].max() == 1.0  # the 20-step crash has its own bin
+    assert (curves["success_rate"] * curves["n_episodes"]).sum() == 2.0
+    # pooled means over the bins equal the plain mean of the five episodes' gains
+    assert (curves["energy_gain_per_step"] * curves["n_episodes"]).sum() == pytest.approx(15.0)

@@ -54,7 +54,8 @@ from soarbench.report.tables import display_label, write_table  # noqa: E402
 NCR = "net climb-out rate"
 LAST_EPISODES = 10  # "end of learning" window of a GP trial (episodes 41-50 of 50)
 BINS_PER_DECADE = 6  # sample-efficiency figure: log-spaced bins of the cumulative env steps
-FIRST_BIN_STEPS = 30.0  # left edge of the first bin (about one short episode)
+FIRST_BIN_STEPS = 30.0  # left edge of the first bin (about one short episode), unless an
+# episode ends sooner (_bin_edges: every episode lies in a bin)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -245,10 +246,16 @@ def misleading_note(headline: pd.DataFrame) -> str:
 # the sample-efficiency figure
 
 
-def _bin_edges(max_steps: float) -> np.ndarray:
-    decades = max(np.log10(max(max_steps, FIRST_BIN_STEPS * 10) / FIRST_BIN_STEPS), 1.0)
+def _bin_edges(max_steps: float, min_steps: float = FIRST_BIN_STEPS) -> np.ndarray:
+    """Log-spaced edges from FIRST_BIN_STEPS (or the earliest episode end ``min_steps``, if
+    sooner) to just past ``max_steps``: every episode end lies in a bin [edge_i, edge_i+1)."""
+    lo = min(FIRST_BIN_STEPS, float(min_steps))
+    decades = max(np.log10(max(max_steps, lo * 10) / lo), 1.0)
     n = int(np.ceil(decades * BINS_PER_DECADE))
-    return np.geomspace(FIRST_BIN_STEPS, FIRST_BIN_STEPS * 10**decades, n + 1)
+    edges = np.geomspace(lo, lo * 10**decades, n + 1)
+    # geomspace's last edge can round below max_steps, and a bin holds its left edge only
+    edges[-1] = np.nextafter(max(edges[-1], max_steps), np.inf)
+    return edges
 
 
 def _binned(episodes: pd.DataFrame, edges: np.ndarray) -> pd.DataFrame:
@@ -271,7 +278,9 @@ def efficiency_curves(runset: RunSet) -> pd.DataFrame:
     steps; per deep-RL group also its evaluations; per reference one level over all episodes."""
     all_groups = runset.groups + runset.budget_groups
     max_steps = max(g.episodes.groupby("run_id")["steps"].sum().max() for g in all_groups)
-    edges = _bin_edges(float(max_steps))
+    min_steps = min(g.episodes.sort_values(["run_id", "episode"]).groupby("run_id")["steps"]
+                    .first().min() for g in all_groups)
+    edges = _bin_edges(float(max_steps), float(min_steps))
     frames = []
     for g in all_groups:
         base = {"algorithm": display_label(g), "role": "reference" if g.reference else "learner"}
