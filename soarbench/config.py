@@ -242,11 +242,32 @@ def as_run_config(cfg: Any) -> RunConfig:
         return cfg
     if isinstance(cfg, DictConfig):
         cfg = OmegaConf.to_container(cfg, resolve=True)
-    data = {k: v for k, v in dict(cfg).items() if k != "hydra"}
+    data = fill_neutral(RunConfig, {k: v for k, v in dict(cfg).items() if k != "hydra"})
     merged = OmegaConf.merge(OmegaConf.structured(RunConfig), data)
     run = OmegaConf.to_object(merged)
     assert isinstance(run, RunConfig)
     return run
+
+
+def fill_neutral(cls: type, data: dict[str, Any]) -> dict[str, Any]:
+    """``data`` (a config of schema ``cls`` as plain data) with every :func:`added_later` field
+    it lacks set to its neutral value, nested nodes included (a copy; ``data`` is unchanged).
+
+    A config written before a field existed computed what the neutral value computes, so that is
+    its value, not the field's ``default`` (which may differ: what a new run gets). Without this
+    an earlier run read back would show the new default and hash to another run id.
+    """
+    out = dict(data)
+    template = cls()
+    for f in fields(cls):
+        if f.name not in out:
+            if NEUTRAL in f.metadata:
+                out[f.name] = f.metadata[NEUTRAL]
+        else:
+            node = getattr(template, f.name)
+            if is_dataclass(node) and isinstance(out[f.name], dict):
+                out[f.name] = fill_neutral(type(node), out[f.name])
+    return out
 
 
 def hashed_dict(cfg: Any) -> dict[str, Any]:

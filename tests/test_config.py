@@ -24,6 +24,7 @@ from soarbench.config import (
     RunConfig,
     ThermalConfig,
     added_later,
+    fill_neutral,
     hashed_dict,
     register_configs,
     validate,
@@ -124,6 +125,30 @@ def test_a_field_added_later_leaves_the_hash_unchanged_while_neutral(compose_cfg
     grown.agent.prior_mean = -55.0
     assert hashed_dict(grown)["agent"]["prior_mean"] == -55.0
     assert st.config_hash(grown) != st.config_hash(old)
+
+
+@dataclasses.dataclass
+class _AgentV3(AgentConfig):
+    decay: float = added_later(neutral=1.0, default=0.5)  # new runs get another value
+
+
+@dataclasses.dataclass
+class _RunV3(RunConfig):
+    agent: _AgentV3 = dataclasses.field(default_factory=_AgentV3)
+
+
+def test_a_config_stored_before_a_field_existed_reads_it_as_neutral(compose_cfg):
+    """A run written before ``decay`` existed computed what decay=1.0 computes: read back, it
+    holds 1.0 (and keeps its hash), not the default 0.5 that a new run gets."""
+    from soarbench import store as st
+
+    old = validate(compose_cfg("agent=egp_full", "seed=3"))
+    stored = OmegaConf.to_container(OmegaConf.structured(old))
+    filled = fill_neutral(_RunV3, stored)
+    assert filled["agent"]["decay"] == 1.0 and "decay" not in stored["agent"]
+    grown = OmegaConf.to_object(OmegaConf.merge(OmegaConf.structured(_RunV3), filled))
+    assert st.config_hash(grown) == st.config_hash(old)
+    assert _RunV3().agent.decay == 0.5  # a new run still gets the new default
 
 
 def test_hashed_dict_leaves_out_the_runtime_keys_only(compose_cfg):
