@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from soarbench.config import SB3_KINDS, ConfigError, RunConfig, validate
+from soarbench.config import SB3_KINDS, ConfigError, RunConfig, agent_fields_read, validate
 from soarbench.store import CheckpointError
 
 # The agent's generator: SeedSequence(seed, spawn_key=(7,)). The spawn key keeps it apart from
@@ -43,6 +43,7 @@ def check(cfg: Any) -> RunConfig:
     c = validate(cfg)
     _check_physics(c)
     a = c.agent
+    agent_fields_read(a)  # refuses a kind it has no rule for, in one line
     if a.kind == "gp_sarsa" and a.rollout != "none":
         from soarbench.agents.rollout import MAX_DEPTH, rollout_depth
 
@@ -212,6 +213,8 @@ def make_agent(cfg: RunConfig, lookahead):
 
         assert a.action is not None  # check() has made sure
         return ConstantAgent(a.action, rng)
+    if a.kind != "gp_sarsa":  # never build a learner for a kind this function does not know
+        raise ValueError(f"agent.kind={a.kind!r} has no branch in soarbench.build.make_agent")
 
     from soarbench.agents.sarsa import GPSarsaAgent
     from soarbench.gp import ExactGP, SparseGP, SquaredExponential

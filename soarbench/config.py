@@ -142,7 +142,7 @@ class SB3Config:
 class AgentConfig:
     """A learner or reference policy (paper sections 2, 4-6; docs/design.md section 3)."""
 
-    name: str = MISSING  # config name: egp_full, igp_full, egp_greedy, sparse_egp, epsilon_greedy
+    name: str = MISSING  # config name of the preset, conf/agent/NAME.yaml (e.g. egp_full)
     kind: str = "gp_sarsa"  # "gp_sarsa" (Algorithm 1); "random", "expert", "constant" (references);
     # "ppo", "dqn" (deep-RL baselines, stable-baselines3: their settings are agent.sb3)
     selection: str = "energy"  # "energy" (w_e, eqs. 17-19), "time" (w_t, eq. 15) or "epsilon"
@@ -205,7 +205,10 @@ SCHEMA_NAME = "run_schema"  # name of the typed root schema in Hydra's ConfigSto
 RUNTIME_KEYS = ("runs_dir", "force", "blas_threads")  # say how to run, not what: never hashed
 
 SB3_KINDS = ("ppo", "dqn")  # deep-RL baselines: a step budget, their own loop (sb3_runner)
-AGENT_KINDS = ("gp_sarsa", "random", "expert", "constant", *SB3_KINDS)
+# reference policies (not learning): dashed, "(not learning)" and reference rows in the report
+REFERENCE_KINDS = ("random", "expert", "constant")
+AGENT_KINDS = ("gp_sarsa", *REFERENCE_KINDS, *SB3_KINDS)  # a new kind: a rule in agent_fields_read
+# and a branch in build.make_agent (both refuse a kind they do not know)
 SELECTIONS = ("energy", "time", "epsilon")
 ROLLOUTS = ("full", "greedy", "none")
 GP_KINDS = ("exact", "sparse")
@@ -345,6 +348,9 @@ def agent_fields_read(a: AgentConfig) -> frozenset[str]:
         return frozenset(common | {"action"})
     if a.kind in SB3_KINDS:
         return frozenset(common | {"sb3"})
+    if a.kind != "gp_sarsa":  # a kind added to AGENT_KINDS without its rule here
+        raise ConfigError(f"agent.kind={a.kind!r} has no rule in soarbench.config."
+                          "agent_fields_read: add the agent.* fields its agent reads")
     read = common | {"alpha", "gamma", "lam", "selection", "gp_kind"}
     if a.gp_kind == "sparse":
         read |= {"sparse_budget", "beta_tol", "sparse_score"}

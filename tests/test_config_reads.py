@@ -88,3 +88,19 @@ def test_a_field_the_table_calls_read_does_change_the_flight(preset, field, valu
     assert field in agent_fields_read(cfg.agent)
     other = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, **{field: value}))
     assert _flight(cfg, episodes=3) != _flight(other, episodes=3)
+
+
+def test_every_agent_kind_has_a_rule_and_an_unknown_one_is_refused():
+    """A kind added to config.AGENT_KINDS without its rule in agent_fields_read (or its branch in
+    build.make_agent) is refused in one line, not run as a GP learner's fields or a GP learner."""
+    from soarbench.config import AGENT_KINDS, ConfigError
+
+    for kind in AGENT_KINDS:
+        agent_fields_read(dataclasses.replace(AgentConfig(name=kind), kind=kind))
+    with pytest.raises(ConfigError, match="agent_fields_read"):
+        agent_fields_read(AgentConfig(name="circle", kind="circle"))
+    cfg = compose("agent=random", "experiment.max_steps=12")
+    odd = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, kind="circle"))
+    env = build.make_env(odd)
+    with pytest.raises(ValueError, match="make_agent"):
+        build.make_agent(odd, env.unwrapped.lookahead_model())

@@ -21,10 +21,8 @@ import numpy as np
 import pandas as pd
 
 from soarbench import store
-from soarbench.config import SB3_KINDS
+from soarbench.config import REFERENCE_KINDS, SB3_KINDS
 
-# reference policies: drawn dashed, "(not learning)", reference rows in every table
-REFERENCE_KINDS = ("random", "expert", "constant")
 EPISODE_COLUMNS = (
     "run_id", "episode", "steps", "total_reward", "mean_reward_per_step",
     "mean_energy_gain_per_step", "termination", "n_obs", "bv_size", "start_x_m", "start_y_m",
