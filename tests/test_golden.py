@@ -67,6 +67,9 @@ def test_first_difference_reports_the_earliest_departure_with_both_values():
     assert gt.first_difference(golden, golden.iloc[:2]) == (
         "3 rows in golden, 2 now (the first 2 rows agree)")
     assert gt.first_difference(golden, golden.drop(columns="x_m")).startswith("columns differ")
+    assert gt.first_difference(golden, golden.assign(n_new=7)) is None  # a column added after
+    assert gt.first_difference(golden, golden[["episode", "step", "x_m", "action", "q_value"]]
+                               ).startswith("columns differ")  # the stored order kept
     # run_id is left to the hash test
     assert gt.first_difference(golden.assign(run_id="a"), golden.assign(run_id="b")) is None
 

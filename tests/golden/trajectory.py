@@ -153,10 +153,14 @@ def _same(golden: np.ndarray, now: np.ndarray, rtol: float) -> np.ndarray:
 def first_difference(golden: pd.DataFrame, now: pd.DataFrame,
                      value_rtol: float = VALUE_RTOL) -> str | None:
     """None when ``now`` reproduces ``golden``, else where it first departs: the earliest row
-    at which any column differs, the first such column in table order, both values."""
+    at which any column differs, the first such column in table order, both values.
+
+    Every stored column must be in ``now``, in the stored order; a column that ``now`` adds after
+    them (a later log schema's) is not compared, so adding a log column needs no regeneration
+    (which would also refresh the value columns' last bits, hiding what the change did)."""
     cols_g = [c for c in golden.columns if c not in NOT_COMPARED]
     cols_n = [c for c in now.columns if c not in NOT_COMPARED]
-    if cols_g != cols_n:
+    if cols_n[:len(cols_g)] != cols_g:
         return f"columns differ: golden {cols_g}, now {cols_n}"
     n = min(len(golden), len(now))
     first: dict[str, int] = {}
