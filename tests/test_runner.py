@@ -326,7 +326,7 @@ def test_a_run_started_under_another_log_schema_is_not_resumed(tmp_path):
     rec.update(status=st.INTERRUPTED, schema_version="1")  # as if killed under schema 1
     st.atomic_write_checked_json(d / "run.json", rec)  # as a job writes it
     before = {p: p.read_bytes() for p in d.rglob("*") if p.is_file()}
-    with pytest.raises(st.CheckpointError, match="schema 1.*schema 2.*--force"):
+    with pytest.raises(st.CheckpointError, match=f"schema 1.*schema {st.SCHEMA_VERSION}.*--force"):
         rn.run(cfg, d)
     assert {p: p.read_bytes() for p in d.rglob("*") if p.is_file()} == before  # nothing written
     cfg.force = True
