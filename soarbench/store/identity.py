@@ -93,8 +93,11 @@ def git_commit_text() -> str:
 
 def package_versions() -> dict[str, str]:
     out = {"python": sys.version.split()[0]}
-    for name in ("soarbench", "numpy", "scipy", "pandas", "pyarrow", "hydra-core", "omegaconf",
-                 "gymnasium", "hydra-joblib-launcher", "hydra-submitit-launcher"):
+    # numba compiles the physics; torch and stable-baselines3 decide a deep-RL run's values
+    # (absent ones are left out)
+    for name in ("soarbench", "numpy", "scipy", "numba", "pandas", "pyarrow", "hydra-core",
+                 "omegaconf", "gymnasium", "hydra-joblib-launcher", "hydra-submitit-launcher",
+                 "torch", "stable-baselines3"):
         try:
             out[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
