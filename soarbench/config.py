@@ -193,7 +193,10 @@ class RunConfig:
     gp: GPConfig = field(default_factory=GPConfig)  # the value GP's hyperparameters (gp/)
     runs_dir: str = "runs"  # root of the run database
     force: bool = False  # recompute even a COMPLETED run (runtime flag: not in the config hash)
-    blas_threads: int = 1  # BLAS threads inside the job (runtime: not in the config hash)
+    # BLAS threads inside the job. Not a runtime key: OpenBLAS's threaded kernels sum in
+    # another order, so 2 threads change q_value and info_value from the first decisions on
+    # (docs/design.md section 6); hashed when it is not 1, so the runs made at 1 keep their ids
+    blas_threads: int = added_later(neutral=1)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -202,7 +205,7 @@ class RunConfig:
 
 CONF_DIR = str(Path(__file__).resolve().parent / "conf")  # YAML shipped as package data
 SCHEMA_NAME = "run_schema"  # name of the typed root schema in Hydra's ConfigStore
-RUNTIME_KEYS = ("runs_dir", "force", "blas_threads")  # say how to run, not what: never hashed
+RUNTIME_KEYS = ("runs_dir", "force")  # say how to run, not what: never hashed
 
 SB3_KINDS = ("ppo", "dqn")  # deep-RL baselines: a step budget, their own loop (sb3_runner)
 # reference policies (not learning): dashed, "(not learning)" and reference rows in the report
@@ -374,7 +377,7 @@ def reads_gp(a: AgentConfig) -> bool:
 def unread_override(cfg: RunConfig, override: str) -> str | None:
     """The line saying that run ``cfg`` does not read the key ``override`` sets
     (``agent.alpha=0.3`` with ``agent=random``, ``gp=round4`` with ``agent=expert``), or None
-    when it reads it (or the key is not an ``agent.*`` or ``gp`` one)."""
+    when it reads it (or the key is not an ``agent.*``, ``gp`` or ``blas_threads`` one)."""
     a = cfg.agent
     key = override.split("=", 1)[0].lstrip("+~")
     parts = key.split(".")
@@ -382,6 +385,8 @@ def unread_override(cfg: RunConfig, override: str) -> str | None:
         field_name = f"agent.{parts[1]}"
     elif parts[0] == "gp" and not reads_gp(a):
         field_name = "gp"
+    elif key == "blas_threads" and a.kind in ("random", "expert", "constant"):
+        field_name = "blas_threads"  # a reference policy does no BLAS work
     else:
         return None
     why = f"agent.kind={a.kind}"

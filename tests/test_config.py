@@ -158,6 +158,29 @@ def test_hashed_dict_leaves_out_the_runtime_keys_only(compose_cfg):
     assert set(d) == {f.name for f in dataclasses.fields(RunConfig)} - set(RUNTIME_KEYS)
 
 
+def test_blas_threads_is_part_of_the_run_identity_when_not_one(compose_cfg):
+    """OpenBLAS's threaded kernels sum in another order: at blas_threads=2 the egp_full demo's
+    info_value differs from the third step on (2.3e-12 relative) and epsilon_greedy's q_value
+    (5.6e-10), so a run at 2 threads is another computation and must not share a run id with
+    (nor resume) one at 1. At 1, the default, the hash is the one runs always had."""
+    from soarbench import store as st
+
+    one = validate(compose_cfg("agent=egp_full", "seed=3"))
+    same = validate(compose_cfg("agent=egp_full", "seed=3", "blas_threads=1"))
+    two = validate(compose_cfg("agent=egp_full", "seed=3", "blas_threads=2"))
+    assert "blas_threads" not in hashed_dict(one)
+    assert st.config_hash(same) == st.config_hash(one)
+    assert hashed_dict(two)["blas_threads"] == 2
+    assert st.config_hash(two) != st.config_hash(one)
+
+
+def test_blas_threads_on_a_reference_policy_is_refused_as_unread(compose_cfg):
+    from soarbench.config import unread_override
+
+    assert unread_override(validate(compose_cfg("agent=random")), "blas_threads=2")
+    assert unread_override(validate(compose_cfg("agent=egp_full")), "blas_threads=2") is None
+
+
 @pytest.mark.parametrize("override", ["nonsense=1", "agent.nonsense=1", "seed=abc",
                                       "agent.alpha=fast", "env.stall_guard=maybe"])
 def test_unknown_keys_and_wrong_types_fail_at_composition(compose_cfg, override):

@@ -290,7 +290,7 @@ def test_heartbeat_thread_refreshes_the_record(tmp_path):
 def test_hashes_ignore_runtime_keys_and_group_hash_ignores_seed():
     a = RunConfig(seed=1)
     a.agent.name = "x"
-    b = RunConfig(seed=1, runs_dir="/elsewhere", force=True, blas_threads=4)
+    b = RunConfig(seed=1, runs_dir="/elsewhere", force=True)
     b.agent.name = "x"
     c = RunConfig(seed=2)
     c.agent.name = "x"

@@ -1,11 +1,12 @@
 # Pinned config of the egp_full golden trajectory (tests/test_golden.py).
 # eGP-SARSA(lambda) with the full look-ahead, the paper's main learner.
 # Every schema field is listed (a test checks it), so the golden run does not follow the
-# package defaults when they change; the runtime keys (runs_dir, force, blas_threads) are
+# package defaults when they change; the runtime keys (runs_dir, force) are
 # set by the test. A field added to the schema later is added here with the value that
 # keeps the old behaviour. Changing a value changes the run: regenerate the golden files
 # (python -m tests.golden.regenerate) and say why in the commit.
 seed: 0
+blas_threads: 1  # hashed when not 1: more BLAS threads round differently
 agent:
   name: egp_full
   kind: gp_sarsa

@@ -2,11 +2,12 @@
 # The sparse GP with a budget of 30 points, so that the novelty test and the deletion of
 # points both act within the 3 episodes.
 # Every schema field is listed (a test checks it), so the golden run does not follow the
-# package defaults when they change; the runtime keys (runs_dir, force, blas_threads) are
+# package defaults when they change; the runtime keys (runs_dir, force) are
 # set by the test. A field added to the schema later is added here with the value that
 # keeps the old behaviour. Changing a value changes the run: regenerate the golden files
 # (python -m tests.golden.regenerate) and say why in the commit.
 seed: 0
+blas_threads: 1  # hashed when not 1: more BLAS threads round differently
 agent:
   name: sparse_egp
   kind: gp_sarsa
