@@ -74,8 +74,10 @@ def bootstrap_interval(
     """Point estimate and bootstrap interval over trials, per episode.
 
     x: (n_trials, n_episodes); statistic "iqm" or "mean"; method as scipy.stats.bootstrap
-    ("BCa", "percentile", "basic"). Trials are resampled with replacement, independently per
-    episode column, from ``np.random.default_rng(seed)``. Returns (point, lo, hi), each
+    ("BCa", "percentile", "basic"). Trials are resampled with replacement from
+    ``np.random.default_rng(seed)``, one draw of trial indices per resample shared by every
+    episode column (scipy's batching), so each column's interval is the one a call on that
+    column alone gives. Returns (point, lo, hi), each
     (n_episodes,). Columns whose trials are all equal get lo = hi = point (every resample
     gives the same value; BCa would divide by zero). Where BCa is undefined though the trials
     differ (the point estimate at the edge of the bootstrap distribution, e.g. the IQM of ten
