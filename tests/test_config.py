@@ -253,3 +253,19 @@ def test_agent_checks_of_build_name_the_key(compose_cfg, override, key):
         check(compose_cfg(agent, override))
     msg = str(e.value)
     assert msg.startswith(f"{key}=") and "\n" not in msg and "must" in msg
+
+
+def test_option_lists_of_the_config_are_the_ones_the_agents_accept():
+    from soarbench import config
+    """The schema's allowed values (checked before a run) and the agents' own checks (at build
+    time) are written in two layers that may not import each other: held equal here, so a value
+    added to one and not the other fails this test, not a run half-way through a sweep."""
+    from soarbench.agents import dense, sarsa
+    from soarbench.gp import sparse
+
+    for module in (sarsa, dense):
+        assert module.SELECTIONS == config.SELECTIONS
+        assert module.ROLLOUTS == config.ROLLOUTS
+        assert module.CLOCKS == config.TIME_CLOCKS
+        assert module.LEVEL_GAINS == config.LEVEL_GAINS
+    assert sparse.SCORES == config.SPARSE_SCORES

@@ -64,6 +64,7 @@ from soarbench.gp import SparseGP
 SELECTIONS = ("energy", "time", "epsilon")
 ROLLOUTS = ("full", "greedy", "none")
 CLOCKS = ("episode", "trial")
+LEVEL_GAINS = ("joint", "sum")  # these four are config.py's (tests/test_config.py)
 NAN = float("nan")
 LOOKAHEAD_FOLD_EVERY = 32  # adds between folds of a look-ahead learner's GP buffer (exact.py)
 
@@ -119,8 +120,8 @@ class GPSarsaAgent:
         ):
             if value not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
-        if level_gain not in ("joint", "sum"):
-            raise ValueError(f"level_gain must be 'joint' or 'sum', got {level_gain!r}")
+        if level_gain not in LEVEL_GAINS:
+            raise ValueError(f"level_gain must be one of {LEVEL_GAINS}, got {level_gain!r}")
         self.gp = gp
         self._gp_loader = gp_loader
         self.model = lookahead

@@ -40,6 +40,7 @@ from .kernel import SquaredExponential
 from .relayout import relayout
 
 _Q_FLOOR = 1e-10  # relative floor of Q's Schur complement
+SCORES = ("loo", "eq22")  # deletion scores (config.SPARSE_SCORES: tests/test_config.py)
 
 
 class SparseGP:
@@ -57,7 +58,7 @@ class SparseGP:
     def __init__(self, kernel: SquaredExponential, noise_var: float, box_lo, box_hi,
                  budget: int | None = 1000, beta_tol: float | None = None, score: str = "loo",
                  check_every: int = 0, capacity: int = 64, flush_every: int = 128):
-        if score not in ("loo", "eq22"):
+        if score not in SCORES:
             raise ValueError(f"score must be 'loo' or 'eq22', got {score!r}")
         if budget is not None and int(budget) < 1:
             raise ValueError(f"budget must be >= 1 or None, got {budget}")
