@@ -385,7 +385,7 @@ def unread_override(cfg: RunConfig, override: str) -> str | None:
         field_name = f"agent.{parts[1]}"
     elif parts[0] == "gp" and not reads_gp(a):
         field_name = "gp"
-    elif key == "blas_threads" and a.kind in ("random", "expert", "constant"):
+    elif key == "blas_threads" and a.kind in REFERENCE_KINDS:
         field_name = "blas_threads"  # a reference policy does no BLAS work
     else:
         return None
