@@ -256,10 +256,10 @@ def test_agent_checks_of_build_name_the_key(compose_cfg, override, key):
 
 
 def test_option_lists_of_the_config_are_the_ones_the_agents_accept():
-    from soarbench import config
     """The schema's allowed values (checked before a run) and the agents' own checks (at build
     time) are written in two layers that may not import each other: held equal here, so a value
     added to one and not the other fails this test, not a run half-way through a sweep."""
+    from soarbench import config
     from soarbench.agents import dense, sarsa
     from soarbench.gp import sparse
 
