@@ -23,7 +23,16 @@ from typing import Any
 
 import numpy as np
 
-from soarbench.config import SB3_KINDS, ConfigError, RunConfig, agent_fields_read, validate
+from soarbench.config import (
+    GP_INPUT_NAMES,
+    GP_PERIODIC_INPUT,
+    N_GP_INPUTS,
+    SB3_KINDS,
+    ConfigError,
+    RunConfig,
+    agent_fields_read,
+    validate,
+)
 from soarbench.store import CheckpointError
 
 # The agent's generator: SeedSequence(seed, spawn_key=(7,)). The spawn key keeps it apart from
@@ -54,6 +63,8 @@ def check(cfg: Any) -> RunConfig:
                 f"agent.gamma_thres={a.gamma_thres!r} is out of range: must not give a look-ahead "
                 f"deeper than {MAX_DEPTH} levels with agent.gamma_r={a.gamma_r} (raise it)"
             ) from None
+    if a.kind == "gp_sarsa":
+        _check_gp_box(c)
     if a.kind == "expert":
         _check_expert_constants(dict(a.params))
     if a.kind in SB3_KINDS:
@@ -112,6 +123,29 @@ def _check_physics(c: RunConfig) -> None:
             f"the thermal, airframe and env values give no finite flight ({bad}): one of them is "
             "out of any physical range; check the values set on the command line")
     _PHYSICS_OK.add(key)
+
+
+def _check_gp_box(c: RunConfig) -> None:
+    """Each non-periodic GP input's box against its length scale: the box-factor tables of eq. 11
+    (gp/tables.py) hold (box width) / (length scale / 50) nodes, so a box of 1e308 m or a length
+    scale of 1e-300 is bad input, refused here rather than failing (or filling the memory) at a
+    run's first decision."""
+    from soarbench.gp.tables import MAX_TABLE_NODES, box_factor_nodes
+
+    lo, hi = gp_box(c, make_env(c).unwrapped.lookahead_model())
+    for m, (name, l) in enumerate(zip(GP_INPUT_NAMES, c.gp.length_scales, strict=True)):
+        if m == GP_PERIODIC_INPUT:  # its images need no table
+            continue
+        nodes = box_factor_nodes(l, lo[m], hi[m])
+        if not nodes <= MAX_TABLE_NODES:
+            source = ("gp.box_lo/gp.box_hi" if c.gp.box_lo is not None
+                      else "the state box of env and airframe, docs/design.md section 2")
+            raise ConfigError(
+                f"the GP box of {name}, [{lo[m]:.6g}, {hi[m]:.6g}] ({source}), is out of range "
+                f"against gp.length_scales[{m}]={l!r}: it may be at most "
+                f"{(MAX_TABLE_NODES - 3 * 64) / 50:.0f} length scales wide (eq. 11's box-factor "
+                f"table would hold {nodes:.3g} nodes, at most {MAX_TABLE_NODES}); shrink the box "
+                f"or raise the length scale")
 
 
 def sb3_algorithm(kind: str):
@@ -220,12 +254,11 @@ def make_agent(cfg: RunConfig, lookahead):
     from soarbench.gp import ExactGP, SparseGP, SquaredExponential
 
     kernel = SquaredExponential(
-        list(g.length_scales), g.signal_var, periods=[None, 2.0 * np.pi, None, None, None],
+        list(g.length_scales), g.signal_var,
+        periods=[2.0 * np.pi if m == GP_PERIODIC_INPUT else None for m in range(N_GP_INPUTS)],
         periodic=g.periodic,
     )
-    lo, hi = lookahead.state_box()
-    if g.box_lo is not None:  # eq. 9's integration box, when the config sets one
-        lo, hi = np.asarray(g.box_lo, dtype=float), np.asarray(g.box_hi, dtype=float)
+    lo, hi = gp_box(cfg, lookahead)
     gp: ExactGP | SparseGP
     loader: Any
     if a.gp_kind == "exact":
@@ -244,6 +277,14 @@ def make_agent(cfg: RunConfig, lookahead):
         time_clock=a.time_clock, gamma_r=a.gamma_r, gamma_thres=a.gamma_thres,
         level_gain=a.level_gain, prior_mean=g.prior_mean, info_scale=a.info_scale, rng=rng,
     )
+
+
+def gp_box(cfg: RunConfig, lookahead) -> tuple[np.ndarray, np.ndarray]:
+    """(lo (5,), hi (5,)): eq. 9's integration box, ``gp.box_lo``/``gp.box_hi`` when the config
+    sets them, else the look-ahead model's state box."""
+    if cfg.gp.box_lo is not None and cfg.gp.box_hi is not None:
+        return np.asarray(cfg.gp.box_lo, dtype=float), np.asarray(cfg.gp.box_hi, dtype=float)
+    return lookahead.state_box()
 
 
 def make_env_and_agent(cfg: RunConfig):

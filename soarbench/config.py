@@ -220,8 +220,11 @@ LEVEL_GAINS = ("joint", "sum")
 SPARSE_SCORES = ("loo", "eq22")  # leave-one-out |alpha_i| / (K_y^-1)_ii; the paper's eq. 22
 PERIODIC_FORMS = ("images", "wrapped")
 THERMAL_KINDS = ("toroidal", "none")
-N_GP_INPUTS = 5  # [r_therm, psi_therm, V_a, roll_cmd, pitch_cmd]
+GP_INPUT_NAMES = ("r_therm", "psi_therm", "V_a", "roll_cmd", "pitch_cmd")  # the GP's inputs
+N_GP_INPUTS = len(GP_INPUT_NAMES)
+GP_PERIODIC_INPUT = 1  # psi_therm (rad), period 2 pi: the one periodic input
 MAX_STEPS_CAP = 1_000_000  # the step log preallocates one row per allowed step
+SIGNAL_VAR_MAX = 1e100  # sigma_f^2 (J/kg)^2: sigma_f^4 x a box's volume stays finite
 SEED_MAX = 2**63 - 1  # seeds are int64 in the logs and the report's tables
 
 
@@ -451,11 +454,18 @@ def validate(cfg: Any) -> RunConfig:
 
     g = c.gp
     _check(len(g.length_scales) == N_GP_INPUTS, "gp.length_scales", list(g.length_scales),
-           f"must hold {N_GP_INPUTS} values (r_therm, psi_therm, V_a, roll_cmd, pitch_cmd)")
+           f"must hold {N_GP_INPUTS} values ({', '.join(GP_INPUT_NAMES)})")
     _check(all(_finite(v) and v > 0 for v in g.length_scales), "gp.length_scales",
            list(g.length_scales), "every length scale must be a finite number > 0")
     _positive("gp.signal_var", g.signal_var)
     _positive("gp.noise_var", g.noise_var)
+    # float64 limits, not physics: sigma_f^4 enters W (eq. 11), and a noise lost in rounding
+    # leaves K_y singular at the first repeated input
+    _check(g.signal_var <= SIGNAL_VAR_MAX, "gp.signal_var", g.signal_var,
+           f"must be at most {SIGNAL_VAR_MAX:.0e} (its square enters eq. 11's W)")
+    _check(g.signal_var + g.noise_var > g.signal_var, "gp.noise_var", g.noise_var,
+           f"must not vanish beside gp.signal_var={g.signal_var!r} in float64 (at least about "
+           f"{math.ulp(g.signal_var) / 2:.3g}): K_y would be singular")
     _check(g.check_every >= 0, "gp.check_every", g.check_every, "must be an integer >= 0")
     _one_of("gp.periodic", g.periodic, PERIODIC_FORMS)
     _check(_finite(g.prior_mean), "gp.prior_mean", g.prior_mean, "must be a finite number")

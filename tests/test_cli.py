@@ -291,6 +291,15 @@ def _one_error_line(res) -> str:
     (["agent=random", "thermal.w_core_mps=1e5"], ["no finite flight"]),
     (["agent=random", "airframe.max_airspeed_mps=1e300", "env.start_airspeed_mps=1e299"],
      ["no finite flight", "OverflowError"]),
+    # float64's limits of the GP, found before any run (they failed at its first decision)
+    (["agent=egp_full", "gp.noise_var=1e-300"], ["gp.noise_var=1e-300 is out of range",
+                                                 "must not vanish beside gp.signal_var"]),
+    (["agent=sparse_egp", "env.box_m=1e308"], ["the GP box of r_therm", "1.41421e+308",
+                                               "at most 83882 length scales wide"]),
+    (["agent=egp_greedy", "gp.length_scales=[25,0.8,3,1e-6,0.8]"],
+     ["the GP box of roll_cmd, [-1, 1]", "gp.length_scales[3]=1e-06"]),
+    (["agent=egp_full", "gp.signal_var=1e101", "gp.noise_var=1e90"],
+     ["gp.signal_var=1e+101 is out of range", "at most 1e+100"]),
     # a key given twice: Hydra keeps the last silently (the sweep seed=0..1 would be dropped)
     (["seed=0..1", "seed=2"], ["seed is given twice (seed=0,1 and seed=2)", "give it once"]),
     (["agent=random", "agent=expert"], ["agent is given twice"]),

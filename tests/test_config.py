@@ -226,6 +226,32 @@ def test_every_group_option_passes_validation(compose_cfg):
             validate(compose_cfg(f"{group}={f.stem}"))
 
 
+def test_the_noise_floor_is_where_it_stops_changing_the_diagonal(compose_cfg):
+    """sigma_n^2 is refused exactly where sigma_f^2 + sigma_n^2 rounds to sigma_f^2 (by hand:
+    half an ulp of sigma_f^2 = 1 is 2^-53 and rounds to even, so 2^-53 vanishes, 2^-52 not)."""
+    validate(compose_cfg("gp.signal_var=1.0", f"gp.noise_var={2.0**-52!r}"))
+    with pytest.raises(ConfigError, match=r"^gp.noise_var=1.1102230246251565e-16 is out"):
+        validate(compose_cfg("gp.signal_var=1.0", f"gp.noise_var={2.0**-53!r}"))
+
+
+def test_the_gp_box_check_admits_the_widest_box_its_tables_hold(compose_cfg):
+    """At the defaults the box-factor tables hold a few thousand nodes; a box 83,000 length
+    scales wide passes (its table: 83,000 x 50 + 193 < 2^22 nodes), 84,000 is refused."""
+    from soarbench.build import check
+    from soarbench.gp.tables import MAX_TABLE_NODES, box_factor_nodes
+
+    assert box_factor_nodes(25.0, 0.0, 300.0) == 300.0 / 0.5 + 193
+    for width, ok in ((83_000, True), (84_000, False)):
+        box = ["gp.box_lo=[0,-3.2,8,-1,-1]", f"gp.box_hi=[{width * 25.0},3.2,30,1,1]"]
+        assert (box_factor_nodes(25.0, 0.0, width * 25.0) <= MAX_TABLE_NODES) is ok
+        if ok:
+            check(compose_cfg("agent=egp_full", "gp.length_scales=[25,0.8,3,0.8,0.8]", *box))
+        else:
+            with pytest.raises(ConfigError, match="^the GP box of r_therm"):
+                check(compose_cfg("agent=egp_full", "gp.length_scales=[25,0.8,3,0.8,0.8]",
+                                  *box))
+
+
 def test_launcher_presets_compose():
     register_configs()
     with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):

@@ -48,9 +48,13 @@ from .kernel import SquaredExponential, wrap
 _JIT: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy"}
 _TAYLOR_TERMS = 8  # degree 7: _fused's Horner is unrolled for exactly this many terms
 _NODES_PER_L = 50  # node spacing h = l / 50
+_BLOCK = 64  # a table's range is widened to whole blocks of this many nodes
 _SQRT_EXP_MAX = 1400.0  # beyond this t^2 exp(-t^2 / 2) may underflow: take exp(-t^2 / 4)
 _TWO52 = 4503599627370496.0  # 2^52: q + 2^52 holds a whole q in [0, 2^52) in its low bits
 _TWO52_BITS = 0x4330000000000000  # the bits of 2^52
+# a table holds (box width) / h nodes of 8 coefficients (64 B each): at most 2^22 (256 MB) per
+# dimension, a box about 84,000 length scales wide (build.check refuses wider ones up front)
+MAX_TABLE_NODES = 2**22
 if _TAYLOR_TERMS != 8:  # _exponents' Horner is written out term by term for these 8
     raise ImportError("_exponents' Horner is unrolled for 8 Taylor terms; unroll it anew")
 
@@ -59,10 +63,18 @@ def _node_range(l: float, lo: float, hi: float, c_min: float, c_max: float) -> t
     """The cache key of a table: (l, lo, hi, first node, last node), the range widened to
     the box and to whole blocks of nodes."""
     h = l / _NODES_PER_L
-    block = 64
-    q_lo = int(np.floor(min(c_min, lo) / h / block)) * block - block
-    q_hi = int(np.ceil(max(c_max, hi) / h / block)) * block + block
+    q_lo = int(np.floor(min(c_min, lo) / h / _BLOCK)) * _BLOCK - _BLOCK
+    q_hi = int(np.ceil(max(c_max, hi) / h / _BLOCK)) * _BLOCK + _BLOCK
     return float(l), float(lo), float(hi), q_lo, q_hi
+
+
+def box_factor_nodes(l: float, lo: float, hi: float) -> float:
+    """The number of nodes of the table over the box [lo, hi] at length scale l, as a float
+    (infinite where the box or 1 / l overflows): what ``box_factor_table`` allocates over the
+    box alone, to within a block."""
+    with np.errstate(over="ignore"):
+        width = (np.float64(hi) - np.float64(lo)) / (np.float64(l) / _NODES_PER_L)
+    return float(width) + 3 * _BLOCK + 1  # up to a block short each side, one more each side
 
 
 def box_factor_table(l: float, lo: float, hi: float, c_min: float, c_max: float):
