@@ -94,3 +94,34 @@ def test_bad_values_of_the_new_options_are_one_line(overrides, key):
     with pytest.raises(ConfigError) as e:
         cfg_of(*overrides)
     assert str(e.value).startswith(f"{key}=") and "\n" not in str(e.value)
+
+
+def test_figure7_fallback_adds_the_runs_prior_mean(tmp_path, monkeypatch):
+    """The report's Figure-7 values from the GP's raw arrays (when the agent cannot be restored)
+    equal the restored agent's own q_values, prior mean m0 = -55 included; a run.json without
+    the field (a run older than it) gives its neutral 0."""
+    import json
+
+    from soarbench import build, runner
+    from soarbench.report.value import load_q_values, stored_prior_mean
+
+    cfg = cfg_of("agent=epsilon_greedy", "gp.prior_mean=-55")
+    assert runner.run(cfg, tmp_path / "run") == "COMPLETED"
+    rel = np.array([[20.0, 0.3, 15.0], [80.0, -2.0, 22.0], [1e6, 0.0, 25.0]])
+    q_agent, why = load_q_values(tmp_path / "run")
+    assert why == "" and q_agent(rel)[2] == pytest.approx(np.full(9, -55.0), abs=1e-9)
+
+    def fail(run_path):
+        raise RuntimeError("checkpoint older than the agent code")
+
+    monkeypatch.setattr(build, "load_agent", fail)
+    q_raw, why = load_q_values(tmp_path / "run")
+    assert why == ""
+    np.testing.assert_allclose(q_raw(rel), q_agent(rel), rtol=1e-12, atol=1e-9)
+    assert not np.allclose(q_raw(rel)[:2], q_agent(rel)[:2] + 55.0)  # m0 is in both, once
+
+    record = tmp_path / "run" / "run.json"
+    data = json.loads(record.read_text())
+    del data["config"]["gp"]["prior_mean"]
+    record.write_text(json.dumps(data))
+    assert stored_prior_mean(tmp_path / "run") == 0.0

@@ -69,12 +69,14 @@ def value_grid(q_values, r_m: np.ndarray, psi_rad: np.ndarray, airspeed_mps: flo
     return np.asarray(q_values(rel)).max(axis=1).reshape(rr.shape)
 
 
-def gp_q_values(gp):
+def gp_q_values(gp, prior_mean: float = 0.0):
     """q_values of a GP over the 5-D input [r, psi, V_a, roll_cmd, pitch_cmd]: its posterior mean
-    at every (state, action), rows state-major (row 9 i + a is state i, action a)."""
+    at every (state, action) plus the prior mean m0 (the GP models y - m0: ``gp.prior_mean``),
+    (m, 9) for m states (column a is action a)."""
     def q(rel: np.ndarray) -> np.ndarray:
         X = np.hstack([np.repeat(rel, len(COMMANDS), axis=0), np.tile(COMMANDS, (len(rel), 1))])
-        return np.asarray(gp.predict(X)[0]).reshape(len(rel), len(COMMANDS))
+        mean = np.asarray(gp.predict(X)[0]).reshape(len(rel), len(COMMANDS))
+        return mean + prior_mean if prior_mean else mean
     return q
 
 

@@ -8,7 +8,8 @@ returns a function ``q_values(rel_states (m, 3)) -> (m, 9)``, trying in turn:
 1. ``soarbench.build.load_agent(run_path)``: the restored agent's own ``q_values``;
 2. ``soarbench.gp.ExactGP`` / ``SparseGP.from_state_dict`` (by the saved ``kind``) on the
    ``gp/`` arrays of the checkpoint (read and checked by the store), the GP's posterior mean
-   at each of the 9 actions.
+   at each of the 9 actions plus the run's ``gp.prior_mean`` (read from ``run.json`` as
+   stored, its neutral 0 when the run predates the field), as the agent's own ``q_values``.
 
 When neither works the figure is skipped, and the reason is returned in one line instead.
 """
@@ -37,6 +38,17 @@ def gp_from_arrays(arrays: dict[str, np.ndarray]):
     return cls.from_state_dict(gp_arrays)
 
 
+def stored_prior_mean(run_path: Path) -> float:
+    """``gp.prior_mean`` of the run's config as run.json stores it (no schema check: the
+    fallback serves runs the current code may not load), 0 (its neutral value) if absent."""
+    from soarbench.config import GPConfig, fill_neutral
+    from soarbench.store.atomic import read_json
+    from soarbench.store.schemas import RECORD
+
+    gp = ((read_json(run_path / RECORD) or {}).get("config") or {}).get("gp") or {}
+    return float(fill_neutral(GPConfig, gp).get("prior_mean", 0.0))
+
+
 def load_q_values(run_path: str | Path):
     """(q_values, "") or (None, reason): the trial's action values for Figure 7."""
     from soarbench.store import RunStore
@@ -58,7 +70,7 @@ def load_q_values(run_path: str | Path):
     try:
         loaded = RunStore(run_path).load_checkpoint()
         assert loaded is not None  # progress.json is there
-        return gp_q_values(gp_from_arrays(loaded[0])), ""
+        return gp_q_values(gp_from_arrays(loaded[0]), stored_prior_mean(run_path)), ""
     except Exception as exc:
         reasons.append(f"cannot rebuild the GP from {ckpt}: {exc}")
     return None, "; ".join(reasons)
