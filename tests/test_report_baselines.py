@@ -148,7 +148,7 @@ def test_budget_cuts_training_episodes_and_picks_the_evaluations(tmp_path):
         paths.append(str(d))
     runset = RunSet(tmp_path, pd.DataFrame(), [_group("egp_full", "gp_sarsa", gp, {})], [],
                     [_group("ppo", "ppo", rl, {"sb3": {"total_steps": 1000}}, paths)])
-    assert bl.gp_budget_steps(runset) == 600.0
+    assert bl.gp_budget_steps(runset) == (600.0, "")
     t = bl.budget_table(runset).set_index(["agent", "budget", "measured_on"])
     at_budget = t.loc[("ppo", "GP budget (600 steps)", "training episodes")]
     # p0: crash, lateral, success -> 0; p1: lateral, crash -> -1/2; mean -1/4
@@ -170,6 +170,30 @@ def test_budget_cuts_training_episodes_and_picks_the_evaluations(tmp_path):
     curves = bl.efficiency_curves(runset)
     assert set(curves.source) == {"training episodes", "held-out evaluation"}
     assert 0 not in set(curves[curves.source == "held-out evaluation"].steps)  # log axis
+
+
+def test_egp_full_under_two_configurations_gives_no_gp_budget_but_names_them():
+    """Two egp_full groups (a sweep beside the protocol: 600 and 1200 steps per trial): no
+    budget is taken (neither one, nor the pooled 900), the reason names both labels, and the
+    budget table keeps only the full-budget rows."""
+    def gp(steps):
+        return pd.DataFrame({"run_id": [f"g{steps}"] * 2, "episode": [1, 2],
+                             "steps": [steps // 2] * 2, "termination": ["lateral", "success"],
+                             "mean_energy_gain_per_step": 1.0})
+    a, b = _group("egp_full", "gp_sarsa", gp(600), {}), _group("egp_full", "gp_sarsa", gp(1200), {})
+    a.group_hash, b.group_hash = "aaaa1111ffff", "bbbb2222ffff"
+    a.label, b.label = "egp_full [aaaa1111]", "egp_full [bbbb2222]"
+    rl = pd.DataFrame({"run_id": ["p0"], "episode": [1], "steps": [300],
+                       "termination": ["crash"], "mean_energy_gain_per_step": 2.0})
+    runset = RunSet(Path("."), pd.DataFrame(), [a, b], [],
+                    [_group("ppo", "ppo", rl, {"sb3": {"total_steps": 300}})])
+    budget, why = bl.gp_budget_steps(runset)
+    assert budget is None and "egp_full [aaaa1111], egp_full [bbbb2222]" in why
+    single = RunSet(Path("."), pd.DataFrame(), [a], [], [])
+    assert bl.gp_budget_steps(single) == (600.0, "")
+    t = bl.budget_table(runset)
+    assert not t["budget"].str.startswith("GP budget").any()
+    assert set(t[t.agent == "ppo"]["budget"]) == {"full (300 steps)"}
 
 
 def test_a_zero_ncr_left_as_rounding_noise_neither_outranks_zero_nor_climbs_out():

@@ -24,7 +24,8 @@ they mislead (:func:`misleading_note`).
   the deterministic policy on held-out starts (``evals.parquet``) at the evaluation at or before
   the GP's budget and after the last step.
 - The GP's budget: the mean env steps of an egp_full trial (of the GP learners' trials when
-  there is no egp_full group).
+  there is no egp_full group; none, and no GP-budget rows, when egp_full ran under several
+  configurations).
 
 ### Outputs
 ``baselines_headline``, ``baselines_budget`` (.md/.csv/.tex), ``figure_sample_efficiency``
@@ -116,14 +117,22 @@ def group_evals(group: Group) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
 
 
-def gp_budget_steps(runset: RunSet) -> float | None:
-    """Mean env steps of an egp_full trial (else of all the GP learners' trials), or None."""
+def gp_budget_steps(runset: RunSet) -> tuple[float | None, str]:
+    """(mean env steps of an egp_full trial (else of all the GP learners' trials), ""), or
+    (None, why): no GP learner, or egp_full under several configurations (a tuning sweep beside
+    the protocol: whose budget is meant is the user's call, so none is taken; report the runs
+    dirs apart, as the claims do)."""
     learners = [g for g in runset.groups if not g.reference]
-    pool = [g for g in learners if g.agent == "egp_full"] or learners
+    egp = [g for g in learners if g.agent == "egp_full"]
+    if len(egp) > 1:
+        labels = ", ".join(g.label for g in egp)
+        return None, (f"no GP-budget rows: egp_full ran under {len(egp)} configurations "
+                      f"({labels}), so the GP's budget is not one number")
+    pool = egp or learners
     if not pool:
-        return None
+        return None, "no GP-budget rows: no GP learner in the runs"
     per_trial = pd.concat([g.episodes.groupby("run_id")["steps"].sum() for g in pool])
-    return float(per_trial.mean())
+    return float(per_trial.mean()), ""
 
 
 def _within_steps(episodes: pd.DataFrame, budget: float) -> pd.DataFrame:
@@ -164,7 +173,7 @@ def _row(g: Group, budget: str, measured_on: str, scores: pd.DataFrame, wall_s: 
 def budget_table(runset: RunSet) -> pd.DataFrame:
     """Each learner at the GP's budget and at its full budget, the references as they are, with
     the wall time of a trial and the core time of the group (each trial runs on one core)."""
-    budget = gp_budget_steps(runset)
+    budget, _ = gp_budget_steps(runset)
     rows = []
     for g in runset.groups:
         wall = g.runs["wall_s"].to_numpy(dtype=float)
@@ -366,12 +375,12 @@ def write_section(runset: RunSet, out: Path) -> tuple[list[Path], list[Section]]
     files += f
     sections.append(Section(f"Baselines: {NCR}", cap, table=head, files=tuple(f)))
 
-    gp_budget = gp_budget_steps(runset)
+    gp_budget, why = gp_budget_steps(runset)
     cap = ("Each learner at the GP's budget (the mean env steps of an egp_full trial) and at its "
            "full budget; training episodes and, for deep RL, the deterministic policy on "
            "held-out starts. Wall time per trial and core time of the group (one core per "
            "trial); at the GP's budget, the wall time of the training episodes within it. "
-           "Timings depend on the machine and its load.")
+           "Timings depend on the machine and its load." + (f" ({why}.)" if why else ""))
     f = write_table(budget, out, "baselines_budget", f"Budgets. {cap}", digits=2)
     files += f
     sections.append(Section("Baselines: at the GP's budget and at their own", cap, table=budget,

@@ -23,12 +23,11 @@ import pandas as pd
 from soarbench import store
 from soarbench.config import REFERENCE_KINDS, SB3_KINDS
 
-EPISODE_COLUMNS = (
-    "run_id", "episode", "steps", "total_reward", "mean_reward_per_step",
-    "mean_energy_gain_per_step", "termination", "n_obs", "bv_size", "start_x_m", "start_y_m",
-    "start_alt_m", "wall_s",
-)  # the columns the report uses (of the episode table, docs/design.md section 4)
-STEP_COLUMNS = ("episode", "step", "x_m", "y_m", "alt_m", "airspeed_mps", "termination")
+# the episode table's columns, the store's schema (docs/design.md section 4): the report reads
+# them all, and the store refuses a table that lacks one
+EPISODE_COLUMNS = store.EPISODE_COLUMNS
+STEP_COLUMNS = ("episode", "step", "x_m", "y_m", "alt_m", "airspeed_mps", "termination")  # figures'
+
 
 
 class ReportError(Exception):

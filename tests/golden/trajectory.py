@@ -31,12 +31,12 @@ import pyarrow as pa
 from omegaconf import OmegaConf
 
 from soarbench import store as st
+from soarbench.compare import VALUE_COLUMNS  # the same columns `soarbench compare --rtol` spares
 from soarbench.config import RUNTIME_KEYS, RunConfig
 
 GOLDEN_DIR = Path(__file__).resolve().parent
 CASES = ("egp_full", "sparse_egp")  # each has GOLDEN_DIR/<name>.yaml
 TABLES = ("steps", "episodes")
-VALUE_COLUMNS = ("q_value", "info_value", "omega")
 VALUE_RTOL = 1e-9
 # run_id is the config hash's prefix: a test of its own checks it, the trajectory test does not
 NOT_COMPARED = ("run_id",)
