@@ -748,7 +748,7 @@ def _record_dead_jobs(jobs: list[Job], runs_dir: Path, sweep_dir: Path,
                 break
             time.sleep(0.2)
         for path in running:
-            lock = st.RunLock(path)
+            lock = st.RunLock(path, brief=True)
             try:
                 if not lock.acquire():
                     continue

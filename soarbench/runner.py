@@ -54,6 +54,8 @@ from soarbench.steplog import DECISION_DEFAULTS, STATE_COLUMNS, StepLog  # noqa:
 log = logging.getLogger("soarbench.runner")
 
 EXIT_SIGTERM = 143  # 128 + SIGTERM, the shell's code for a process stopped by SIGTERM
+# a run's lock held briefly (verify --clean, a launch recording its dead jobs) is waited for
+BRIEF_LOCK_WAIT_S = 30.0
 
 
 class Interrupted(BaseException):
@@ -223,7 +225,7 @@ def run(cfg: Any, run_dir: str | Path, overrides: list[str] | tuple[str, ...] = 
     h = st.config_hash(c)
     label = f"{st.run_id_of(h)} {c.agent.name} seed={c.seed}"
     lock = st.RunLock(run_dir)
-    if not lock.acquire():
+    if not lock.acquire(wait_brief_s=BRIEF_LOCK_WAIT_S):
         holder = lock.holder() or {}
         log.warning("%s: running elsewhere (pid %s on %s holds %s); left alone", label,
                     holder.get("pid"), holder.get("host"), lock.file)

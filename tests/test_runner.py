@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import subprocess
@@ -292,6 +293,24 @@ def test_a_stale_running_record_is_resumed_a_live_one_left_alone(tmp_path):
     rec["heartbeat_unix"] -= st.STALE_S + 1
     st.atomic_write_checked_json(d / "run.json", rec)  # as a job writes it
     assert rn.run(cfg, d) == st.COMPLETED  # stale: dead, so resumed
+
+
+def test_a_run_whose_lock_verify_clean_holds_for_a_moment_is_run_not_skipped(tmp_path):
+    """verify --clean takes a run's lock to remove its leftovers (store.clean_leftovers): a train
+    that finds it held waits for it rather than leave the run alone as "running elsewhere" (it
+    had exited 0 with the run not done); a run's own live lock is still left alone."""
+    cfg = _cfg(tmp_path)
+    d = tmp_path / "r"
+    d.mkdir()
+    brief = st.RunLock(d, brief=True)  # as clean_leftovers holds it
+    assert brief.acquire()
+    build.check(cfg)  # warm: the run below reaches its lock well within the 2 s hold
+    threading.Timer(2.0, brief.release).start()
+    assert rn.run(cfg, d) == st.COMPLETED
+    other = st.RunLock(d)  # a train's lock
+    assert other.acquire()
+    assert rn.run(dataclasses.replace(cfg, force=True), d) == st.RUNNING
+    other.release()
 
 
 def test_checkpoint_time_is_kept_on_resume_and_unknown_for_runs_from_before_it(tmp_path):

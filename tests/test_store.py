@@ -431,6 +431,30 @@ def test_one_writer_per_run_and_the_liveness_rules_free_a_dead_holders_lock(tmp_
     assert not st.RunLock(tmp_path).acquire()
 
 
+def test_a_brief_holder_is_waited_for_a_runs_holder_is_not(tmp_path):
+    """A lock marked brief (verify --clean's) makes ``acquire(wait_brief_s)`` wait until it is
+    released; a run's lock (the same live process, not brief) is refused at once, as before."""
+    import threading
+
+    brief = st.RunLock(tmp_path, brief=True)
+    assert brief.acquire() and st.read_json(tmp_path / st.LOCK_FILE)["brief"] is True
+    assert not st.RunLock(tmp_path).acquire()  # no wait asked: refused, as before
+    threading.Timer(0.3, brief.release).start()
+    t0 = time.monotonic()
+    waiter = st.RunLock(tmp_path)
+    assert waiter.acquire(wait_brief_s=10.0) and 0.2 < time.monotonic() - t0 < 5.0
+    t0 = time.monotonic()
+    assert not st.RunLock(tmp_path).acquire(wait_brief_s=10.0)  # a run's lock: not waited for
+    assert time.monotonic() - t0 < 1.0
+    waiter.release()
+    stuck = st.RunLock(tmp_path, brief=True)
+    assert stuck.acquire()
+    t0 = time.monotonic()
+    assert not st.RunLock(tmp_path).acquire(wait_brief_s=0.4)  # a brief holder that stays
+    assert 0.4 <= time.monotonic() - t0 < 3.0
+    stuck.release()
+
+
 def test_a_takeover_guard_left_by_a_killed_takeover_blocks_no_later_attempt(tmp_path):
     """The takeover holds an flock on ``.run.lock.takeover``: while another holds it (a takeover
     this instant) the lock is left alone; the file a killed takeover leaves behind, with no

@@ -561,7 +561,7 @@ def clean_leftovers(path: str | Path) -> list[Path]:
     """``soarbench verify --clean`` of one run folder: its leftovers judged afresh under the
     run's lock and removed (a train that started since verify's check holds the lock, or takes
     it after: the two never interleave); the paths removed, none when the lock is held."""
-    lock = RunLock(path)
+    lock = RunLock(path, brief=True)  # a train waits for it rather than skip the run
     try:
         if not lock.acquire():
             return []

@@ -7,11 +7,14 @@ an earlier attempt of this SLURM job) is taken over; the takeover itself holds a
 ``flock`` on a second file, ``.run.lock.takeover``, so two processes finding one stale lock cannot
 both take it, and a takeover killed half-way blocks none after it (the kernel drops its flock; the
 empty file stays, part of the lock like run.lock). A process that finds a live lock leaves the
-run alone ("running elsewhere"). A holder that was only paused (SIGSTOP, a frozen node) and wakes
-after its lock was taken over finds out at its next write: the run's store calls ``ensure_held``
-before each one, and it stops with
-:class:`LockLost` instead of overwriting the new holder's files (one write already under way at
-the pause can still land: the check narrows the window to it, it does not fence the file system).
+run alone ("running elsewhere"), unless the lock is marked brief (``RunLock(path, brief=True)``:
+held for a moment's maintenance, such as ``verify --clean``'s removal of leftovers) and the
+process asked to wait for such holders (``acquire(wait_brief_s=...)``: a train does, so a verify
+run beside it never makes it skip a run). A holder that was only paused (SIGSTOP, a frozen
+node) and wakes after its lock was taken over finds out at its next write: the run's store calls
+``ensure_held`` before each one, and it stops with :class:`LockLost` instead of overwriting the
+new holder's files (one write already under way at the pause can still land: the check narrows
+the window to it, it does not fence the file system).
 """
 
 from __future__ import annotations
@@ -54,20 +57,31 @@ def locked_elsewhere(run_dir: str | Path, now: float | None = None) -> bool:
 class RunLock:
     """``acquire()`` -> bool; ``refresh()`` with the heartbeat; ``release()`` (or ``with``)."""
 
-    def __init__(self, run_dir: str | Path):
+    def __init__(self, run_dir: str | Path, brief: bool = False):
         self.file = Path(run_dir) / LOCK_FILE
         self.token = uuid.uuid4().hex
         self.held = False
+        self.brief = brief  # held for a moment's maintenance, not for a run (module docstring)
 
     def _content(self) -> dict[str, Any]:
         return {"host": socket.gethostname(), "pid": os.getpid(), "token": self.token,
-                "scheduler_job_id": scheduler_job_id(), "heartbeat_unix": time.time()}
+                "scheduler_job_id": scheduler_job_id(), "heartbeat_unix": time.time(),
+                "brief": self.brief}
 
     def holder(self) -> dict[str, Any] | None:
         return read_json(self.file)
 
-    def acquire(self) -> bool:
-        """Take the lock; False when a live process holds it."""
+    def acquire(self, wait_brief_s: float = 0.0) -> bool:
+        """Take the lock; False when a live process holds it (after waiting up to
+        ``wait_brief_s`` while the live holder is a brief one)."""
+        deadline = time.monotonic() + wait_brief_s
+        while not self._acquire():
+            if not (self.holder() or {}).get("brief") or time.monotonic() >= deadline:
+                return False
+            time.sleep(0.05)
+        return True
+
+    def _acquire(self) -> bool:
         try:
             fd = os.open(self.file, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
         except FileExistsError:
@@ -91,7 +105,7 @@ class RunLock:
                 if time.time() - self.file.stat().st_mtime < STALE_S:
                     return False
             except FileNotFoundError:
-                return self.acquire()
+                return self._acquire()
         elif lock_alive(seen):
             return False
         guard = self.file.with_name(f".{LOCK_FILE}.takeover")
