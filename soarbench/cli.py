@@ -1381,10 +1381,9 @@ def bench(
         found = importlib.util.find_spec("benchmarks.run_all") is not None
     except ModuleNotFoundError:
         found = False
-    if not found:
-        typer.echo("benchmarks are not importable from here: run `make bench` in a source "
-                   "checkout of soarbench", err=True)
-        raise typer.Exit(1)
+    if not found:  # bad input (exit 2, one line): the command was given where it cannot run
+        _fail("benchmarks are not importable from here: run soarbench bench from the root of "
+              "a source checkout of soarbench")
     try:
         _check_writable(out_dir, "OUT_DIR")
     except UsageError as exc:

@@ -475,6 +475,22 @@ def test_bench_writes_where_it_is_told(tmp_path, monkeypatch):
     assert calls == [[str(tmp_path / "b"), "--quick"], ["bench_results"]]
 
 
+def test_bench_outside_a_source_checkout_is_bad_input(tmp_path, monkeypatch):
+    """Run where benchmarks/ cannot be imported, `soarbench bench` is bad input like any other:
+    one error line and exit code 2 (README, exit codes), nothing written (it exited 1)."""
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "benchmarks.run_all" else real(name, *a))
+    monkeypatch.chdir(tmp_path)
+    res = runner.invoke(app, ["bench", str(tmp_path / "b")])
+    assert res.exit_code == 2, res.output
+    line = _one_error_line(res)
+    assert "benchmarks are not importable from here" in line, line
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_tune_from_a_sweep_is_one_line(tmp_path):
     res = runner.invoke(app, ["tune", "agent=epsilon_greedy,random", "experiment=quick",
                               f"runs_dir={tmp_path / 'runs'}", "--coord", "agent.alpha=0.5,0.8",
