@@ -21,6 +21,7 @@ from pathlib import Path
 
 import pandas as pd
 import pyarrow as pa
+import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
@@ -987,3 +988,22 @@ def test_a_resume_under_other_code_keeps_the_code_of_every_attempt(templates, tm
     shutil.copytree(templates["part", 0], run2)
     assert rn.run(_cfg(0, tmp_path), run2) == st.COMPLETED
     assert len(st.read_json(run2 / "run.json")["code_history"]) == 1
+
+
+@pytest.mark.parametrize("state, name", [("done", "steps.parquet"),
+                                         ("part", "steps/episode_0001.parquet")])
+def test_a_log_whose_run_id_column_is_renamed_is_named_by_verify_without_a_traceback(
+        templates, tmp_path, state, name):
+    """A byte flipped in a step file's footer can rename a column and still read whole: the
+    deep check names the file (no KeyError out of ``soarbench verify``), nothing changes."""
+    runs = tmp_path / "runs"
+    run = runs / "a"
+    shutil.copytree(templates[state, 0], run)
+    f = run / name
+    t = pq.read_table(f)
+    pq.write_table(t.rename_columns(["run_iD", *t.column_names[1:]]), f)
+    before = _snapshot(run)
+    assert any(str(f) in p and "run_id" in p for p in st.check_run(run, deep=True).problems)
+    res = cli.invoke(app, ["verify", str(runs)])
+    assert res.exit_code == 1 and f"BROKEN {f}: " in res.output, res.output
+    assert _snapshot(run) == before

@@ -355,6 +355,9 @@ def _rows(f: Path, run_id: str, deep: bool, problems: list[str]) -> int | None:
     except Exception as exc:  # noqa: BLE001 -- pyarrow raises several types for a torn file
         problems.append(f"{f}: unreadable Parquet ({type(exc).__name__})")
         return None
+    if "run_id" not in table.column_names:  # a garbled footer can rename a column, still read
+        problems.append(f"{f}: lacks column run_id")
+        return None
     others = set(table.column("run_id").unique().to_pylist()) - {run_id}
     if others:
         problems.append(f"{f}: holds rows of another run ({', '.join(map(str, others))})")
