@@ -1007,3 +1007,25 @@ def test_a_log_whose_run_id_column_is_renamed_is_named_by_verify_without_a_trace
     res = cli.invoke(app, ["verify", str(runs)])
     assert res.exit_code == 1 and f"BROKEN {f}: " in res.output, res.output
     assert _snapshot(run) == before
+
+
+@pytest.mark.parametrize("state", ["done", "part"])
+def test_a_record_whose_config_hash_is_not_its_configs_is_named_by_verify(templates, tmp_path,
+                                                                           state):
+    """run.json rewritten with its checksum redone but a config_hash (or run_id) that is not
+    its config's: the deep check names run.json even when .hydra/ is gone (copied without
+    hidden folders), one line from verify, nothing changed."""
+    runs = tmp_path / "runs"
+    run = runs / "a"
+    shutil.copytree(templates[state, 0], run)
+    shutil.rmtree(run / ".hydra", ignore_errors=True)
+    rec = {k: v for k, v in st.read_json(run / "run.json").items() if k != "record_sha256"}
+    for field, value, why in (("config_hash", "0" * 64, "is not the hash of its config"),
+                              ("run_id", "0" * 12, "is not its config_hash's")):
+        st.atomic_write_checked_json(run / "run.json", {**rec, field: value})
+        before = _snapshot(run)
+        problems = st.check_run(run, deep=True).problems
+        assert any(p.startswith(f"{run / 'run.json'}: ") and why in p for p in problems), problems
+        res = cli.invoke(app, ["verify", str(runs)])
+        assert res.exit_code == 1 and why in res.output, res.output
+        assert _snapshot(run) == before

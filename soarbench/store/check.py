@@ -487,6 +487,8 @@ def check_run(path: str | Path, deep: bool = False, now: float | None = None,
                                   f"checkpoint after episode {k}, the record says {recorded}")
         done = k or 0
     state.episodes_done = done
+    if deep:  # the record's identity is its config's (load_runs reads the config from it)
+        _check_identity(path, rec, state.problems)
     if deep:  # load_config reads .hydra/config.yaml: it must be this run's
         h = _hash_from_hydra(path)
         if h is not None and h != rec["config_hash"]:
@@ -496,6 +498,30 @@ def check_run(path: str | Path, deep: bool = False, now: float | None = None,
     _check_logs(path, rec, done, progress, deep, state.problems)
     _check_evals(path, rec, progress, state.problems)
     return state
+
+
+def _check_identity(path: Path, rec: dict[str, Any], problems: list[str]) -> None:
+    """The record's ``config_hash`` must be the hash of its ``config`` and its ``run_id`` that
+    hash's first digits (a record rewritten inconsistently, its checksum redone, is found)."""
+    f = path / RECORD
+    h = rec["config_hash"]
+    if isinstance(h, str) and isinstance(rec["run_id"], str) and (
+            rec["run_id"] != h[:RUN_ID_DIGITS]):
+        problems.append(f"{f}: run_id {rec['run_id']} is not its config_hash's {h[:RUN_ID_DIGITS]}")
+    cfg = rec.get("config")
+    if not isinstance(cfg, dict) or not isinstance(h, str):
+        return
+    try:
+        from soarbench.config import as_run_config
+        from soarbench.store.identity import config_hash
+
+        own = config_hash(as_run_config(cfg))
+    except Exception as exc:  # noqa: BLE001 -- an edited config may fail anywhere in the schema
+        problems.append(f"{f}: config is not a run config ({type(exc).__name__})")
+        return
+    if own != h:
+        problems.append(f"{f}: config_hash {h[:RUN_ID_DIGITS]}... is not the hash of its config "
+                        f"({own[:RUN_ID_DIGITS]}...)")
 
 
 def _check_evals(path: Path, rec: dict[str, Any], progress: dict[str, Any],
