@@ -1029,3 +1029,20 @@ def test_a_record_whose_config_hash_is_not_its_configs_is_named_by_verify(templa
         res = cli.invoke(app, ["verify", str(runs)])
         assert res.exit_code == 1 and why in res.output, res.output
         assert _snapshot(run) == before
+
+
+def test_a_step_log_torn_on_disk_stops_the_report_though_its_footer_reads(trained, tmp_path):
+    """A block of a COMPLETED run's steps.parquet zeroed (a crash, a bad copy): the footer and
+    the run_id column still read, so train skips the run, but verify and the report (which
+    reads every COMPLETED run's log) name it: exit 2, nothing written."""
+    runs, by_seed = _copy(trained, tmp_path)
+    steps = by_seed[1] / "steps.parquet"
+    data = steps.read_bytes()
+    mid = len(data) // 2
+    steps.write_bytes(data[:mid] + bytes(64) + data[mid + 64:])
+    assert not st.check_run(by_seed[1]).broken  # the quick check reads the footer only
+    out = tmp_path / "report"
+    res = cli.invoke(app, ["report", str(runs), "--out", str(out)])
+    assert res.exit_code == 2, res.output
+    assert f"{steps}: garbled or replaced" in res.output
+    assert not out.exists() and not list(tmp_path.glob(".report*"))

@@ -9,9 +9,10 @@ checks a COMPLETED run's ``steps.parquet`` against its recorded SHA-256; otherwi
 checkpoint's arrays (about 400 MB at N = 5000) have only their sizes, and ``agent.npz`` its zip
 directory's CRC-32s, compared with those ``progress.json`` records (which finds a swapped small
 file), and are read whole and checked on resume (the large ones' XXH3-128, see
-``store/arrays.py``), and a COMPLETED run's step log only has its footer read. The small files
-a resume builds on, the episode table and an unfinished run's step files, are always checked
-against their recorded SHA-256 (a Parquet page CRC does not cover the page header, so a garbled
+``store/arrays.py``), and a COMPLETED run's step log only has its footer read (with
+``logs=True``, the report's check, also its SHA-256). The small files a resume builds on,
+the episode table and an unfinished run's step files, are always checked against their
+recorded SHA-256 (a Parquet page CRC does not cover the page header, so a garbled
 header can still read back).
 
 What a whole run holds, with k the episodes done:
@@ -366,7 +367,7 @@ def _rows(f: Path, run_id: str, deep: bool, problems: list[str]) -> int | None:
 
 
 def _check_logs(path: Path, rec: dict[str, Any], done: int, progress: dict[str, Any], deep: bool,
-                problems: list[str]) -> None:
+                problems: list[str], hash_steps: bool = False) -> None:
     completed = rec["status"] == COMPLETED
     f = path / EPISODES_FILE
     if not f.exists():
@@ -420,7 +421,7 @@ def _check_logs(path: Path, rec: dict[str, Any], done: int, progress: dict[str, 
         want = sum(steps_of[e] for e in expected if e in steps_of)
         if rows is not None and rows != want:
             problems.append(f"{s}: {rows} rows, the episode table's steps add up to {want}")
-        elif rows is not None and deep:
+        elif rows is not None and (deep or hash_steps):
             _sha_differs(s, rec.get("steps_sha256"), RECORD, problems)
         return
     for e in expected:
@@ -443,12 +444,16 @@ def _span(episodes: list[int]) -> str:
 
 
 def check_run(path: str | Path, deep: bool = False, now: float | None = None,
-              resume: bool = False) -> RunState:
+              resume: bool = False, logs: bool = False) -> RunState:
     """Check the run folder ``path`` (see the module docstring); never writes.
 
     ``resume=True`` (``train``'s plan, before anything launches) also reads an unfinished run's
     checkpoint arrays whole, as ``deep`` does: the one a resume is about to build on, so a
     garbled array is refused in the plan, not found by the job after launch.
+
+    ``logs=True`` (``soarbench report``, which reads the logs of every COMPLETED run) also
+    checks a COMPLETED run's ``steps.parquet`` against its recorded SHA-256, as ``deep`` does,
+    without reading the checkpoint's arrays: a step log torn on disk is not counted.
     """
     path = Path(path)
     rec = read_json(path / RECORD)
@@ -495,7 +500,7 @@ def check_run(path: str | Path, deep: bool = False, now: float | None = None,
             state.problems.append(
                 f"{path / '.hydra' / 'config.yaml'}: the config of run {h[:RUN_ID_DIGITS]}, not "
                 f"of this run {rec['run_id']} (its record's config is the run's)")
-    _check_logs(path, rec, done, progress, deep, state.problems)
+    _check_logs(path, rec, done, progress, deep, state.problems, hash_steps=logs)
     _check_evals(path, rec, progress, state.problems)
     return state
 
@@ -566,10 +571,10 @@ def unwritable(run_dir: str | Path) -> Path | None:
     return next((p for p in todo if p.exists() and not os.access(p, os.W_OK)), None)
 
 
-def check_runs(runs_dir: str | Path, deep: bool = False) -> list[RunState]:
+def check_runs(runs_dir: str | Path, deep: bool = False, logs: bool = False) -> list[RunState]:
     """:func:`check_run` of every run folder under ``runs_dir`` (readable record or not)."""
     now = time.time()
-    return [check_run(d, deep, now) for d in iter_run_dirs(runs_dir)]
+    return [check_run(d, deep, now, logs=logs) for d in iter_run_dirs(runs_dir)]
 
 
 def remove_leftovers(state: RunState) -> list[Path]:
