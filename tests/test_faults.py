@@ -1046,3 +1046,22 @@ def test_a_step_log_torn_on_disk_stops_the_report_though_its_footer_reads(traine
     assert res.exit_code == 2, res.output
     assert f"{steps}: garbled or replaced" in res.output
     assert not out.exists() and not list(tmp_path.glob(".report*"))
+
+
+@pytest.mark.parametrize("stray", ["episode_0001 (copy).parquet", "episode_01.parquet"])
+def test_a_stray_file_among_the_step_files_is_named_and_the_resume_refused(templates, tmp_path,
+                                                                          stray):
+    """A file beside an unfinished run's step files (a file manager's copy of one) is named
+    by verify and refuses the resume in one line (no ValueError half-way), nothing changed."""
+    runs = tmp_path / "runs"
+    run = runs / "a"
+    shutil.copytree(templates["part", 0], run)
+    shutil.copy(run / "steps" / "episode_0001.parquet", run / "steps" / stray)
+    why = f"{run / 'steps' / stray}: not a step file this run wrote"
+    assert any(p.startswith(why) for p in st.check_run(run, deep=True).problems)
+    res = cli.invoke(app, ["verify", str(runs)])
+    assert res.exit_code == 1 and f"BROKEN {why}" in res.output, res.output
+    before = _snapshot(run)
+    with pytest.raises(st.RunDamaged, match="not a step file"):
+        rn.run(_cfg(0, tmp_path), run)
+    assert _snapshot(run) == before

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import shutil
 import time
 from dataclasses import dataclass, field
@@ -437,6 +438,18 @@ def _check_logs(path: Path, rec: dict[str, Any], done: int, progress: dict[str, 
                          problems)
 
 
+def _check_step_names(path: Path, problems: list[str]) -> None:
+    """Every file of an unfinished run's ``steps/`` that the store reads as a step file
+    (``episode_*.parquet``) is named as it names them (``episode_0007.parquet``): a copy made
+    beside one (``episode_0001 (copy).parquet``) is not read as an episode, nor crashes the
+    resume half-way."""
+    for f in sorted((path / STEPS_DIR).glob("episode_*.parquet")):
+        m = re.fullmatch(r"episode_(\d+)\.parquet", f.name)
+        if m is None or f.name != f"episode_{int(m[1]):04d}.parquet":
+            problems.append(f"{f}: not a step file this run wrote (episode_NNNN.parquet); "
+                            f"move it out of {path / STEPS_DIR}")
+
+
 def _span(episodes: list[int]) -> str:
     if not episodes:
         return "none"
@@ -501,6 +514,8 @@ def check_run(path: str | Path, deep: bool = False, now: float | None = None,
                 f"{path / '.hydra' / 'config.yaml'}: the config of run {h[:RUN_ID_DIGITS]}, not "
                 f"of this run {rec['run_id']} (its record's config is the run's)")
     _check_logs(path, rec, done, progress, deep, state.problems, hash_steps=logs)
+    if rec["status"] != COMPLETED:  # the step files a resume truncates and compacts
+        _check_step_names(path, state.problems)
     _check_evals(path, rec, progress, state.problems)
     return state
 
