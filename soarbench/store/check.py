@@ -472,11 +472,11 @@ def check_run(path: str | Path, deep: bool = False, now: float | None = None,
     rec = read_json(path / RECORD)
     state = RunState(path, rec, leftovers=leftover_files(path, rec))
     if not (path / RECORD).exists():
-        logs = [n for n in RUN_LOGS if (path / n).exists()]
-        if logs:  # a fresh folder (Hydra's .hydra/ only) is a new run; logs without one are not
+        found = [n for n in RUN_LOGS if (path / n).exists()]
+        if found:  # a fresh folder (Hydra's .hydra/ only) is a new run; logs without one are not
             state.problems.append(f"{path / RECORD}: missing, but the folder holds "
-                                  f"{', '.join(logs)}")
-        state.config_hash = _hash_from_hydra(path) if logs else None
+                                  f"{', '.join(found)}")
+        state.config_hash = _hash_from_hydra(path) if found else None
         return state
     state.config_hash = (rec or {}).get("config_hash") or _hash_from_hydra(path)
     if (rec is not None and is_alive(rec, now)) or locked_elsewhere(path, now):
