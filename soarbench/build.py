@@ -73,6 +73,7 @@ def check(cfg: Any) -> RunConfig:
             raise ConfigError(f"agent.kind={a.kind!r} cannot run here: {why}")
         assert a.sb3 is not None  # validate has made sure
         _check_sb3_hyperparams(a.kind, dict(a.sb3.hyperparams))
+        _check_sb3_values(c, a.kind, dict(a.sb3.hyperparams))
     if a.kind == "constant":
         from soarbench.physics.glider import N_ACTIONS
 
@@ -169,6 +170,34 @@ def _check_sb3_hyperparams(kind: str, hyperparams: dict[str, Any]) -> None:
                 f"agent.sb3.hyperparams.{key} is not a keyword argument of stable-baselines3's "
                 f"{algo.__name__} that a run may set; allowed: {', '.join(allowed)} (the runner "
                 f"sets {', '.join(SB3_RUNNER_KWARGS)})")
+
+
+def _check_sb3_values(c: RunConfig, kind: str, hyperparams: dict[str, Any]) -> None:
+    """The values of ``agent.sb3.hyperparams`` as SB3's constructor checks them (``batch_size``
+    > 1, ``n_steps`` > 1, a policy_kwargs it can read, ...): a throwaway model is built on the
+    run's env, so a value SB3 refuses fails here in one line, before any run is written (not as a
+    FAILED run with a traceback). Empty hyperparams are SB3's defaults: nothing to check. The
+    generators it draws from (torch's, for the policy's weights) are put back as they were."""
+    if not hyperparams:
+        return
+    import random
+
+    import torch
+
+    algo = sb3_algorithm(kind)
+    torch_state, np_state, py_state = torch.get_rng_state(), np.random.get_state(), \
+        random.getstate()
+    try:
+        algo("MlpPolicy", make_env(c), device="cpu", verbose=0, **hyperparams)
+    except Exception as exc:  # SB3 asserts, or raises ValueError / TypeError, as it goes
+        why = " ".join(str(exc).split()) or type(exc).__name__
+        given = ", ".join(f"{k}={v!r}" for k, v in hyperparams.items())
+        raise ConfigError(f"agent.sb3.hyperparams ({given}) are refused by stable-baselines3's "
+                          f"{algo.__name__}: {why}") from None
+    finally:
+        torch.set_rng_state(torch_state)
+        np.random.set_state(np_state)
+        random.setstate(py_state)
 
 
 def sb3_missing_reason() -> str | None:

@@ -97,6 +97,29 @@ def test_hyperparams_must_be_keywords_of_the_algorithm_that_a_run_may_set():
     assert ok.agent.sb3 is not None and ok.agent.sb3.hyperparams["n_steps"] == 512
 
 
+@needs_rl
+@pytest.mark.parametrize("kind, override, why", [
+    ("ppo", "+agent.sb3.hyperparams.n_steps=-4", r"n_steps \* n_envs. must be greater than 1"),
+    ("ppo", "+agent.sb3.hyperparams.batch_size=1", r"batch_size. must be greater than 1"),
+    ("dqn", "+agent.sb3.hyperparams.learning_rate=abc", r"learning rate schedule")])
+def test_a_hyperparameter_value_sb3_refuses_is_one_line_before_any_run(kind, override, why):
+    """A value the algorithm's constructor refuses fails the config check, not the run (which
+    wrote a FAILED record with a traceback), and the check leaves the generators as they were."""
+    import random
+
+    import torch
+
+    torch_before, np_before, py_before = (torch.get_rng_state().clone(), np.random.get_state(),
+                                          random.getstate())
+    with pytest.raises(ConfigError, match=rf"^agent\.sb3\.hyperparams \(.*\) are refused by "
+                                          rf"stable-baselines3's {kind.upper()}: .*{why}"):
+        build.check(compose_cfg(f"agent={kind}", override))
+    build.check(compose_cfg(*tiny(kind)))  # accepted values: a model is built and thrown away
+    assert torch.equal(torch.get_rng_state(), torch_before)
+    assert np.array_equal(np.random.get_state()[1], np_before[1])
+    assert random.getstate() == py_before
+
+
 def test_gp_agents_do_not_hash_the_sb3_node_and_ppo_dqn_differ():
     gp = hashed_dict(compose_cfg("agent=egp_full"))
     assert "sb3" not in gp["agent"]
