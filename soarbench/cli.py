@@ -443,6 +443,16 @@ def _state_text(state) -> str:
     return "RUNNING (dead)" if state.dead_running else status
 
 
+def _episodes_text(rec: dict) -> str:
+    """The runs table's progress cell: episodes done of the total; for a deep-RL run (a step
+    budget, whose record counts its episodes done as the total too) the steps done of its budget,
+    so a killed one never reads as whole ("15/15")."""
+    done = rec.get("episodes_done", "?")
+    if rec.get("steps_total") is not None:
+        return f"{done} ({rec.get('steps_done', '?')}/{rec['steps_total']} steps)"
+    return f"{done}/{rec.get('episodes_total', '?')}"
+
+
 def _print_states(states: list, title: str) -> None:
     """The runs table; below it one line per damaged run with the reason."""
     from rich.table import Table
@@ -459,8 +469,7 @@ def _print_states(states: list, title: str) -> None:
         except ValueError:
             pass
         t.add_row(str(s.run_id or "?"), str(rec.get("agent", "?")), str(rec.get("seed", "?")),
-                  _state_text(s), f"{rec.get('episodes_done', '?')}/"
-                  f"{rec.get('episodes_total', '?')}", _fmt_wall(rec.get("wall_s")), str(path))
+                  _state_text(s), _episodes_text(rec), _fmt_wall(rec.get("wall_s")), str(path))
     _console().print(t)
     for s in states:
         if s.broken:
