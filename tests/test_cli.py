@@ -516,7 +516,7 @@ def test_a_sweep_folder_named_as_a_runs_own_folder_is_refused(tmp_path):
 
 
 def test_tune_keeps_the_plus_of_a_key_its_base_adds():
-    from soarbench.cli import _with
+    from soarbench.cli.tune import _with
 
     assert _with(["+k=1", "agent=x"], ["k=2"]) == ["agent=x", "+k=2"]
     assert _with(["k=1", "agent=x"], ["k=2"]) == ["agent=x", "k=2"]

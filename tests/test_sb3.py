@@ -123,7 +123,7 @@ def test_a_hyperparameter_value_sb3_refuses_is_one_line_before_any_run(kind, ove
 def test_runs_shows_a_deep_rl_runs_steps_so_a_killed_one_never_reads_whole():
     """A deep-RL record counts its episodes done as the total: the runs table showed a run
     killed at step 512 of 3000 as "15/15"; it shows the steps of the budget."""
-    from soarbench.cli import _episodes_text
+    from soarbench.cli.console import episodes_text as _episodes_text
 
     killed = {"episodes_done": 15, "episodes_total": 15, "steps_done": 512, "steps_total": 3000}
     assert _episodes_text(killed) == "15 (512/3000 steps)"

@@ -1,0 +1,216 @@
+"""``soarbench tune``: the fair test's coordinate search (soarbench.report.tuning holds the
+rule)."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from soarbench.cli.app import UsageError, app, fail
+from soarbench.cli.console import check_out_file
+from soarbench.cli.jobs import composed_and_checked, expand_jobs, expand_ranges
+
+
+def parse_coordinate(spec: str) -> list[list[str]]:
+    """The options of one ``--coord``: ``key=a,b,c`` (one override each) or options of several
+    overrides separated by ``|`` (``agent.gamma_thres=0.3 | agent.level_gain=sum``)."""
+    if "|" in spec:
+        options = [opt.split() for opt in spec.split("|")]
+    else:
+        key, sep, values = spec.partition("=")
+        if not sep or not key.strip() or not values:
+            raise UsageError(f"--coord {spec!r}: write key=a,b,c or 'k=v | k=v k2=v2'")
+        options = [[f"{key.strip()}={v.strip()}"] for v in values.split(",")]
+    if not options or any(not o or any("=" not in ov for ov in o) for o in options):
+        raise UsageError(f"--coord {spec!r}: every option needs key=value overrides")
+    for o in options:
+        for ov in o:
+            key = ov.split("=", 1)[0].lstrip("+~")
+            if key in ("seed", "runs_dir", "force", "blas_threads") or key.startswith("hydra"):
+                raise UsageError(f"--coord {spec!r}: {key} is not a setting of the learner "
+                                 "(seeds come from --seeds; how to run is not tuned)")
+    seen = [tuple(sorted(o)) for o in options]
+    if len(set(seen)) < len(seen):
+        raise UsageError(f"--coord {spec!r}: an option is listed twice")
+    return options
+
+
+def _with(base: list[str], option: list[str]) -> list[str]:
+    """``base`` overrides with each key of ``option`` set to the option's value (keys compared
+    without Hydra's +/~ prefixes; a key ``base`` adds with ``+`` keeps it in the option)."""
+    def key(ov: str) -> str:
+        return ov.split("=", 1)[0].lstrip("+~")
+
+    added = {key(ov): ov[:len(ov) - len(ov.lstrip("+"))] for ov in base if ov.startswith("+")}
+    keys = {key(ov) for ov in option}
+    option = [ov if ov.startswith(("+", "~")) else added.get(key(ov), "") + ov for ov in option]
+    return [ov for ov in base if key(ov) not in keys] + option
+
+
+def _without_unread(setting: list[str], option: list[str]) -> list[str]:
+    """``setting`` without the overrides carried over from the current one that its own config
+    does not read (an option ``agent.rollout=none`` after ``agent.gamma_r=0.7``); the option's
+    own keys stay, so one it does not read is refused as on the command line."""
+    from hydra import compose, initialize_config_dir
+
+    from soarbench.config import CONF_DIR, register_configs, unread_override
+
+    register_configs()
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3", job_name="tune"):
+        cfg = composed_and_checked(compose, setting)
+    return [o for o in setting if o in option or unread_override(cfg, o) is None]
+
+
+def _trial_hashes(overrides: list[str], seeds: list[int]) -> list[str]:
+    """The config hash of each seed's trial of ``overrides`` (validated; UsageError if bad)."""
+    jobs, _, _ = expand_jobs([*overrides, f"seed={','.join(map(str, seeds))}"])
+    by_seed = {j.cfg.seed: j.config_hash for j in jobs}
+    if len(jobs) != len(seeds):
+        raise UsageError(f"{' '.join(overrides)}: sweeps a value; a tuning option is one config")
+    return [by_seed[s] for s in seeds]
+
+
+@app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options": True},
+             options_metavar="[OPTIONS] [OVERRIDES]...")
+def tune(
+    ctx: typer.Context,
+    coord: Annotated[list[str], typer.Option(
+        "--coord", help="One coordinate's options, searched in the order given (repeatable): "
+                        "key=a,b,c or 'k=v | k=v k2=v2'.")],
+    seeds: Annotated[str, typer.Option(help="Tuning seeds a..b (1000 and up).")] = "1000..1002",
+    episodes: Annotated[str, typer.Option(
+        help="Late-episode window a..b of the tie-breaking energy gain.")] = "41..50",
+    out: Annotated[Path | None, typer.Option(
+        help="Write the search's log here (Markdown; the same as JSON beside it).")] = None,
+    dry_run: Annotated[bool, typer.Option(
+        "--dry-run", help="Print each coordinate's trials, run nothing.")] = False,
+) -> None:
+    """Coordinate search on tuning seeds: OVERRIDES fix the starting config (one learner).
+
+    Each coordinate's options are tried from the current setting (itself one of them), every
+    option on every seed (trials found by config hash are not rerun), and the decision rule of
+    docs/tuning/fair_test_plan.md picks the coordinate's value before the next one: successes
+    per trial, kept unless beaten by more than one SE of the per-seed paired differences.
+    """
+    import subprocess
+
+    import numpy as np
+    import pandas as pd
+
+    from soarbench import store as st
+    from soarbench.report.tables import to_markdown
+    from soarbench.report.tuning import decide, trial_objectives
+
+    try:
+        a, b = (int(v) for v in seeds.split(".."))
+        first, last = (int(v) for v in episodes.split(".."))
+    except ValueError:
+        fail(f"--seeds {seeds!r} / --episodes {episodes!r}: write a..b with integers")
+    for flag, (lo, hi) in (("--seeds", (a, b)), ("--episodes", (first, last))):
+        if lo > hi:
+            fail(f"{flag} {lo}..{hi}: empty range; a..b needs a <= b")
+    try:
+        check_out_file(out)
+    except UsageError as exc:
+        fail(str(exc))
+    seed_list = list(range(a, b + 1))
+    if len(seed_list) < 2 or a < 1000:
+        fail(f"--seeds {seeds}: need at least 2 tuning seeds, all 1000 or above (the report's "
+              "seeds are below 1000)")
+    args = expand_ranges(list(ctx.args))
+    if any(ov.split("=", 1)[0].lstrip("+~") == "seed" for ov in args):
+        fail("tune takes its seeds from --seeds (tuning seeds 1000 and up); drop seed= from "
+              "the overrides")
+    hydra_ov = [ov for ov in args if ov.startswith("hydra")]
+    current = [ov for ov in args if not ov.startswith("hydra")]  # seed= refused above
+    try:
+        coords = [parse_coordinate(c) for c in coord]
+        jobs, _, _ = expand_jobs([*current, f"seed={a}"])
+        if len(jobs) > 1:
+            raise UsageError(f"{' '.join(current)}: sweeps a value ({len(jobs)} jobs); tune "
+                             "searches from one config (one agent, one value per key): the "
+                             "values to try go in --coord")
+    except UsageError as exc:
+        fail(str(exc))
+    n_episodes = jobs[0].cfg.experiment.episodes
+    if not 1 <= first <= last <= n_episodes:
+        fail(f"--episodes {episodes}: the window must lie in 1..{n_episodes}, the episodes of "
+              "each trial (experiment.episodes)")
+    runs_dir = Path(jobs[0].cfg.runs_dir).resolve()
+    log: list[dict[str, Any]] = []
+    lines = [f"# Coordinate search: {' '.join(current)}", "",
+             f"Seeds {seeds}; objective: successes per trial ({jobs[0].cfg.experiment.episodes} "
+             f"episodes), ties broken by the mean energy gain per step over episodes {episodes}; "
+             "an option replaces the current one only if it beats it by more than one SE of "
+             "the per-seed paired differences.", "",
+             "Command: `soarbench tune " + " ".join(
+                 [*args, *(f"--coord '{c}'" for c in coord), f"--seeds {seeds}",
+                  f"--episodes {episodes}"]) + "`", ""]
+    for number, options in enumerate(coords, 1):
+        settings, hashes = [current], []
+        try:
+            for opt in options:
+                settings.append(_without_unread(_with(current, opt), opt))
+            for s in settings:
+                hashes.append(_trial_hashes(s, seed_list))
+        except UsageError as exc:
+            fail(str(exc))
+        uniq = [i for i, h in enumerate(hashes) if h not in hashes[:i]]
+        settings, hashes = [settings[i] for i in uniq], [hashes[i] for i in uniq]
+        typer.echo(f"coordinate {number}: {len(settings)} setting(s) x {len(seed_list)} seeds "
+                   f"({' | '.join(' '.join(o) for o in options)})")
+        if dry_run:
+            continue
+        keys = {ov.split("=", 1)[0] for opt in options for ov in opt}
+        if len(keys) == 1 and all(len(opt) == 1 for opt in options):  # one sweep of one key
+            key = keys.pop()
+            values = ",".join(opt[0].split("=", 1)[1] for opt in options)
+            launches = [_with(current, [f"{key}={values}"]), current]  # current: if not swept
+        else:
+            launches = settings
+        for s in launches:  # trials already COMPLETED are skipped by train itself
+            argv = [sys.executable, "-m", "soarbench", "train", *hydra_ov, *s,
+                    f"seed={a}..{b}"]
+            code = subprocess.call(argv)
+            if code != 0:
+                fail(f"soarbench train {' '.join(argv[4:])} exited {code}; rerun tune to "
+                      "resume (finished trials are kept)")
+        ids = {h[:12] for hs in hashes for h in hs}
+        try:
+            eps = st.load_episodes(runs_dir, status="COMPLETED")
+        except st.DuplicateRunError as exc:  # a run in two folders whose logs differ
+            fail(str(exc))
+        obj = trial_objectives(eps[eps["run_id"].isin(ids)], first, last)
+        try:
+            succ = np.array([[obj.loc[h[:12], "successes"] for h in hs] for hs in hashes])
+            gain = np.array([[obj.loc[h[:12], "late_gain"] for h in hs] for hs in hashes])
+        except KeyError as exc:
+            fail(f"trial {exc.args[0]} has no COMPLETED run under {runs_dir}")
+        decision = decide(succ, gain, current=0)
+        rows = []
+        for i, s in enumerate(settings):
+            changed = [ov for ov in s if ov not in current] or ["(current)"]
+            rows.append({"setting": " ".join(changed),
+                         "successes per seed": " ".join(str(int(v)) for v in succ[i]),
+                         "mean successes": succ[i].mean(), "late gain": gain[i].mean(),
+                         "chosen": "yes" if i == decision.chosen else ""})
+        lines += [f"## Coordinate {number}", "", to_markdown(pd.DataFrame(rows), digits=2), "",
+                  f"Decision: {decision.reason}.", ""]
+        log.append({"coordinate": number, "settings": settings, "seeds": seed_list,
+                    "run_ids": [[h[:12] for h in hs] for hs in hashes],
+                    "successes": succ.tolist(), "late_gain": gain.tolist(),
+                    "chosen": decision.chosen, "reason": decision.reason})
+        current = settings[decision.chosen]
+        typer.echo(f"  -> {' '.join(current)} ({decision.reason})")
+    if dry_run:
+        raise typer.Exit(0)
+    lines += ["## Result", "", f"`{' '.join(current)}`", ""]
+    text = "\n".join(lines)
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        st.atomic_write_bytes(out, text.encode())
+        st.atomic_write_json(out.with_suffix(".json"), {"final": current, "coordinates": log})
+    typer.echo(text)
