@@ -455,6 +455,25 @@ def test_a_brief_holder_is_waited_for_a_runs_holder_is_not(tmp_path):
     stuck.release()
 
 
+def test_a_lock_released_between_the_failed_take_and_the_read_of_its_holder_is_taken(
+        tmp_path, monkeypatch):
+    """The race CI found: the brief holder releases just after a waiter's exclusive create
+    failed, so the waiter reads no holder at all; it tries again (it gave up, and the train left
+    the run alone as running elsewhere), within its wait."""
+    waiter = st.RunLock(tmp_path)
+    real, calls = waiter._acquire, []
+
+    def create() -> bool:  # the first create fails (the holder still had the file) ...
+        calls.append(1)
+        return len(calls) > 1 and real()
+
+    monkeypatch.setattr(waiter, "_acquire", create)
+    monkeypatch.setattr(waiter, "holder", lambda: None)  # ... and it is gone when read
+    assert waiter.acquire(wait_brief_s=5.0) and len(calls) == 2
+    assert st.read_json(tmp_path / st.LOCK_FILE)["token"] == waiter.token
+    waiter.release()
+
+
 def test_a_takeover_guard_left_by_a_killed_takeover_blocks_no_later_attempt(tmp_path):
     """The takeover holds an flock on ``.run.lock.takeover``: while another holds it (a takeover
     this instant) the lock is left alone; the file a killed takeover leaves behind, with no

@@ -76,7 +76,8 @@ class RunLock:
         ``wait_brief_s`` while the live holder is a brief one)."""
         deadline = time.monotonic() + wait_brief_s
         while not self._acquire():
-            if not (self.holder() or {}).get("brief") or time.monotonic() >= deadline:
+            holder = self.holder()  # None: released (or being written) since: try again
+            if (holder is not None and not holder.get("brief")) or time.monotonic() >= deadline:
                 return False
             time.sleep(0.05)
         return True
