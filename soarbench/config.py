@@ -83,7 +83,7 @@ class EnvConfig:
     box_m: float = 300.0  # side of the cubic flight box (x, y, altitude in [0, box_m])
     dt_s: float = 1.0  # one RL step (DERIVED from the paper's 5.50 J/kg per timestep)
     substep_s: float = 0.05  # RK4 substep inside a step (DECISION)
-    roll_rate_cmd_dps: float = 30.0  # roll-rate command magnitude (the platform maximum)
+    roll_rate_cmd_dps: float = 30.0  # roll-rate command magnitude (DECISION: the platform maximum)
     pitch_rate_cmd_dps: float = 2.5  # flight-path-rate command magnitude (DECISION: docs/tuning)
     bank_limit_deg: float = 45.0  # bank saturation (paper 7.2)
     gamma_limit_deg: float = 50.0  # flight-path-angle saturation (paper 7.2)
