@@ -28,7 +28,9 @@ the right), and airspeed. The full glider state (box frame, see
 
 ## Rewards
 
-``r = (e_after - e_before) + stall * r_stall + crash * r_crash`` (paper eqs. 24-26), with the
+``r = (e_after - e_before) + stall * r_stall + crash * r_crash`` (paper eqs. 24-26; eq. 26's
+``E_i / m`` is read as the specific energy gained in the step, as section 7.3's text defines the
+reward and section 8's -5.5 J/kg per step confirms, not the energy level), with the
 specific energy ``e = g h + V_a^2 / 2`` (J/kg), ``r_stall = -stall_penalty_frac * v_stall^2 / 2``
 (-11.38 J/kg) when ``V_a < v_stall`` at the end of the step (recoverable), and
 ``r_crash = -crash_penalty_mult * E_max / m`` (-7225.56 J/kg), ``E_max / m = g box + v_max^2 / 2``.
