@@ -145,7 +145,7 @@ class DenseGP:
         self.kernel, self.noise_var, self.rules = kernel, float(noise_var), rules
         self.X, self.y = X, y
         self.box_volume = float(np.prod([weights.sum() for _, weights in rules]))  # |box|
-        self.K_y = covariance(kernel, X, X) + self.noise_var * np.eye(len(X))  # eq. 6's K_XX
+        self.K_y = covariance(kernel, X, X) + self.noise_var * np.eye(len(X))  # eq. 6
         self.G = node_values(kernel, rules, X)
         self.W = box_integrals(kernel, rules, self.G, self.G)
         if len(X):

@@ -18,7 +18,7 @@ visited state-actions; their targets y are the Q estimates, moved by the TD erro
 
 ### Action selection
 - ``"energy"`` (eGP): J = Qhat + w_e Ihat (eqs. 13-14, 17-19).
-- ``"time"`` (iGP): J = Qhat + w_t Ihat (eq. 15-16), the clock counting steps within the episode
+- ``"time"`` (iGP): J = Qhat + w_t Ihat (eqs. 15-16), the clock counting steps within the episode
   (``time_clock="episode"``) or since the trial began (``"trial"``).
 - ``"epsilon"``: epsilon-greedy on Qbar; no information value.
 Ihat comes from the full (eq. 12, Fig. 1) or greedy (eq. 20) look-ahead, or is zero (``"none"``).

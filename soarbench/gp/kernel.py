@@ -13,7 +13,7 @@ distance must respect the wrap-around (section 3.1). Two forms are offered (``pe
   differs from the wrapped form by at most 4.5e-4 sigma_f^2.
 - ``"wrapped"`` (the paper read literally): ``exp(-w^2 / 2 l^2)``. Not positive definite: at
   l = 0.8 rad, 400 bearings around one circle already give a Gram eigenvalue of -3.6e-3
-  sigma_f^2, below sigma_n^2 = 9e-4 sigma_f^2 of the default noise, so K_y can be indefinite;
+  sigma_f^2, below sigma_n^2 = 9e-4 sigma_f^2 of gp=default's noise, so K_y can be indefinite;
   the GP's Schur-complement guard then keeps its inverse usable but no longer exact.
 
 ### Batched evaluation
