@@ -131,7 +131,7 @@ def _check_gp_box(c: RunConfig) -> None:
     (gp/tables.py) hold (box width) / (length scale / 50) nodes, so a box of 1e308 m or a length
     scale of 1e-300 is bad input, refused here rather than failing (or filling the memory) at a
     run's first decision."""
-    from soarbench.gp.tables import MAX_TABLE_NODES, box_factor_nodes
+    from soarbench.gp.tables import MAX_TABLE_NODES, box_factor_nodes, max_box_length_scales
 
     lo, hi = gp_box(c, make_env(c).unwrapped.lookahead_model())
     for m, (name, l) in enumerate(zip(GP_INPUT_NAMES, c.gp.length_scales, strict=True)):
@@ -144,7 +144,7 @@ def _check_gp_box(c: RunConfig) -> None:
             raise ConfigError(
                 f"the GP box of {name}, [{lo[m]:.6g}, {hi[m]:.6g}] ({source}), is out of range "
                 f"against gp.length_scales[{m}]={l!r}: it may be at most "
-                f"{(MAX_TABLE_NODES - 3 * 64) / 50:.0f} length scales wide (eq. 11's box-factor "
+                f"{max_box_length_scales():.0f} length scales wide (eq. 11's box-factor "
                 f"table would hold {nodes:.3g} nodes, at most {MAX_TABLE_NODES}); shrink the box "
                 f"or raise the length scale")
 

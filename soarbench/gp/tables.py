@@ -68,6 +68,12 @@ def _node_range(l: float, lo: float, hi: float, c_min: float, c_max: float) -> t
     return float(l), float(lo), float(hi), q_lo, q_hi
 
 
+def max_box_length_scales() -> float:
+    """The widest box, in length scales, whose table ``box_factor_nodes`` keeps within
+    ``MAX_TABLE_NODES`` (about 83,882)."""
+    return (MAX_TABLE_NODES - 3 * _BLOCK - 1) / _NODES_PER_L
+
+
 def box_factor_nodes(l: float, lo: float, hi: float) -> float:
     """The number of nodes of the table over the box [lo, hi] at length scale l, as a float
     (infinite where the box or 1 / l overflows): what ``box_factor_table`` allocates over the
