@@ -131,6 +131,28 @@ def test_runs_shows_a_deep_rl_runs_steps_so_a_killed_one_never_reads_whole():
     assert _episodes_text({}) == "?/?"
 
 
+@needs_rl
+def test_a_deep_rl_sweep_with_an_sb3_override_is_refused_before_launch(tmp_path):
+    """Every job of `agent=ppo,dqn agent.sb3.total_steps=300` composes, but Hydra composes the
+    sweep's base config with the default agent (no sb3 node) first and stopped at launch
+    ("Ambiguous value", exit 1, no run): refused in the plan, one line, exit 2, nothing
+    written; one agent per command still runs."""
+    from typer.testing import CliRunner
+
+    from soarbench.cli import app
+
+    res = CliRunner().invoke(app, ["train", "agent=ppo,dqn", "agent.sb3.total_steps=300",
+                                   f"runs_dir={tmp_path / 'r'}"])
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "do not apply to the config without the sweep agent=ppo,dqn" \
+        in lines[0], res.output
+    assert not (tmp_path / "r").exists()
+    ok = CliRunner().invoke(app, ["train", "agent=ppo", "seed=0,1", "agent.sb3.total_steps=300",
+                                  f"runs_dir={tmp_path / 'r'}", "--dry-run"])
+    assert ok.exit_code == 0 and "2 job(s)" in ok.output, ok.output
+
+
 def test_gp_agents_do_not_hash_the_sb3_node_and_ppo_dqn_differ():
     gp = hashed_dict(compose_cfg("agent=egp_full"))
     assert "sb3" not in gp["agent"]

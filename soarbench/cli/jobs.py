@@ -192,6 +192,7 @@ def expand_jobs(overrides: list[str]) -> tuple[list[Job], list[str], list[str]]:
             hashes = st.seed_hashes(base, [seed for _, _, seed in members])
             for (num, ov, seed), h in zip(members, hashes, strict=True):
                 jobs.append(Job(num, list(ov), dataclasses.replace(base, seed=seed), h))
+        _check_sweep_base(compose, hydra_ov, task)  # every job composes; Hydra's base too?
     jobs.sort(key=lambda j: j.num)
     seen: dict[str, int] = {}
     for j in jobs:  # before _check_read: jobs of equal overrides are a repeated value
@@ -208,6 +209,24 @@ def expand_jobs(overrides: list[str]) -> tuple[list[Job], list[str], list[str]]:
         raise UsageError("runs_dir cannot be swept: all jobs of one command share one database")
     _check_runs_dir(Path(dirs.pop()))
     return jobs, hydra_ov, [str(o.input_line) for o in task]
+
+
+def _check_sweep_base(compose, hydra_ov: list[str], task) -> None:
+    """Hydra composes a sweep's base config, its fixed overrides on the defaults of the swept
+    keys, before any job: where they apply only under a swept value (``agent=ppo,dqn
+    agent.sb3.total_steps=300``: the default agent has no sb3 node) it stops at launch with a
+    traceback, though every job composes. Found here, in one line."""
+    swept = [str(o.input_line) for o in task if o.is_sweep_override()]
+    if not swept:
+        return
+    fixed = [str(o.input_line) for o in task if not o.is_sweep_override()]
+    try:
+        compose("config", overrides=[*hydra_ov, *fixed])
+    except Exception:  # noqa: BLE001 -- any failure here is Hydra's at launch
+        raise UsageError(
+            f"{' '.join(fixed)} do not apply to the config without the sweep {' '.join(swept)}, "
+            "which Hydra composes first: launch one value of the sweep per command (e.g. "
+            "one agent per command, as make baselines does)") from None
 
 
 def composed_and_checked(compose, overrides: list[str]):
