@@ -340,6 +340,42 @@ def test_a_current_record_without_its_checksum_or_with_a_bad_config_is_edited(te
         assert _snapshot(run) == before
 
 
+@pytest.mark.parametrize("state", ["done", "part"])
+def test_a_run_written_by_a_newer_soarbench_is_named_and_neither_read_nor_changed(templates,
+                                                                                 tmp_path, state):
+    """A record whose log schema is newer than this code's (its checksum intact, as that
+    soarbench writes it): its logs may hold columns this code never wrote, so verify names it,
+    the report reads nothing and train leaves it as it is, one line each."""
+    from soarbench.store.atomic import atomic_write_checked_json
+    from soarbench.store.schemas import SCHEMA_VERSION
+
+    runs = tmp_path / "runs"
+    run = runs / "a"
+    shutil.copytree(templates[state, 0], run)
+    rec = json.loads((run / "run.json").read_text())
+    rec.pop("record_sha256")
+    newer = str(int(SCHEMA_VERSION) + 1)
+    atomic_write_checked_json(run / "run.json", {**rec, "schema_version": newer})
+    why = (f"{run / 'run.json'}: written by a newer soarbench (log schema {newer}; this one reads "
+           f"schemas up to {SCHEMA_VERSION}): read it with that version")
+    assert st.check_run(run).problems == [why]
+    before = _snapshot(run)
+    res = cli.invoke(app, ["verify", str(runs)])
+    assert res.exit_code == 1 and f"BROKEN {why}" in res.output
+    if state == "done":  # the report reads COMPLETED runs only
+        res = cli.invoke(app, ["report", str(runs), "--out", str(tmp_path / "report")])
+        assert res.exit_code != 0 and why in res.output and not (tmp_path / "report").exists()
+    with pytest.raises(st.RunDamaged, match=f"schema {newer}"):  # part: "cannot resume"
+        rn.run(_cfg(0, tmp_path), run)
+    assert _snapshot(run) == before
+    # the schema this code writes, and the record without the field (older soarbench), read
+    atomic_write_checked_json(run / "run.json", {**rec, "schema_version": SCHEMA_VERSION})
+    assert st.check_run(run).problems == []
+    rec.pop("schema_version")
+    atomic_write_checked_json(run / "run.json", rec)
+    assert st.check_run(run).problems == []
+
+
 def test_old_files_with_a_torn_checkpoint_are_refused_at_resume(templates, tmp_path):
     run = tmp_path / "run"
     shutil.copytree(templates["part", 0], run)

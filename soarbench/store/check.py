@@ -81,6 +81,7 @@ from soarbench.store.schemas import (
     RECORD,
     RUN_LOGS,
     RUNNING,
+    SCHEMA_VERSION,
     STATUSES,
     STEPS_DIR,
     STEPS_FILE,
@@ -230,6 +231,13 @@ def _check_record(path: Path, rec: dict[str, Any] | None, problems: list[str]) -
         problems.append(f"{f}: config is not a mapping")
     if rec["status"] not in STATUSES:
         problems.append(f"{f}: unknown status {rec['status']!r}")
+    version = rec.get("schema_version", SCHEMA_VERSION)  # older records lack it
+    if not (isinstance(version, str) and version.isdigit()):
+        problems.append(f"{f}: schema_version={version!r} is not a schema number")
+    elif int(version) > int(SCHEMA_VERSION):
+        # its logs may hold columns this code does not know or has never written: read nothing
+        problems.append(f"{f}: written by a newer soarbench (log schema {version}; this one "
+                        f"reads schemas up to {SCHEMA_VERSION}): read it with that version")
     for k in ("episodes_done", "episodes_total", "seed"):
         if _int(rec[k]) is None or rec[k] < 0:
             problems.append(f"{f}: {k}={rec[k]!r} is not a count")
