@@ -1,5 +1,8 @@
 """Point-mass glider with wind and wind gradient (Lawrance & Sukkarieh, ICRA 2011, eqs. 1-11).
 
+The paper (section 7.2) points to Lawrance's 2011 thesis for the equations; docs/physics.md
+section 3 says why these are taken from the ICRA paper of the same year instead.
+
 ## Description
 
 A coordinated-flight point mass (no sideslip) flying through a wind field ``W(R)`` with local
