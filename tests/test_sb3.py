@@ -132,25 +132,31 @@ def test_runs_shows_a_deep_rl_runs_steps_so_a_killed_one_never_reads_whole():
 
 
 @needs_rl
-def test_a_deep_rl_sweep_with_an_sb3_override_is_refused_before_launch(tmp_path):
+def test_a_deep_rl_sweep_with_an_sb3_override_runs_the_runs_of_one_agent_per_command(tmp_path):
     """Every job of `agent=ppo,dqn agent.sb3.total_steps=300` composes, but Hydra composes the
-    sweep's base config with the default agent (no sb3 node) first and stopped at launch
-    ("Ambiguous value", exit 1, no run): refused in the plan, one line, exit 2, nothing
-    written; one agent per command still runs."""
+    sweep's base config with the default agent (no sb3 node) first: it stopped at launch
+    ("Ambiguous value", exit 1, no run). The sweep now runs, and its runs are those of one agent
+    per command (which Hydra's base never stopped): the same run ids, each COMPLETED with the
+    overrides in its config."""
     from typer.testing import CliRunner
 
     from soarbench.cli import app
 
-    res = CliRunner().invoke(app, ["train", "agent=ppo,dqn", "agent.sb3.total_steps=300",
-                                   f"runs_dir={tmp_path / 'r'}"])
-    assert res.exit_code == 2, res.output
-    lines = [ln for ln in res.output.splitlines() if ln.strip()]
-    assert len(lines) == 1 and "do not apply to the config without the sweep agent=ppo,dqn" \
-        in lines[0], res.output
-    assert not (tmp_path / "r").exists()
-    ok = CliRunner().invoke(app, ["train", "agent=ppo", "seed=0,1", "agent.sb3.total_steps=300",
-                                  f"runs_dir={tmp_path / 'r'}", "--dry-run"])
-    assert ok.exit_code == 0 and "2 job(s)" in ok.output, ok.output
+    runs = tmp_path / "r"
+    tiny = ["agent.sb3.total_steps=300", "agent.sb3.eval_every=300", "agent.sb3.eval_starts=2",
+            "agent.sb3.final_eval_starts=2", "+agent.sb3.hyperparams.batch_size=32",
+            f"runs_dir={runs}"]
+    res = CliRunner().invoke(app, ["train", "agent=ppo,dqn", *tiny])
+    assert res.exit_code == 0, res.output
+    done = st.load_runs(str(runs)).set_index("run_id")
+    assert sorted(done["agent"]) == ["dqn", "ppo"] and set(done["status"]) == {st.COMPLETED}
+    for kind in ("ppo", "dqn"):
+        alone = CliRunner().invoke(app, ["train", f"agent={kind}", *tiny, "--dry-run"])
+        assert alone.exit_code == 0 and "completed (skip)" in alone.output, alone.output
+        rid = done.index[done["agent"] == kind][0]
+        assert rid in alone.output
+        sb3 = st.read_json(runs / done.loc[rid, "path"] / st.RECORD)["config"]["agent"]["sb3"]
+        assert sb3["total_steps"] == 300 and sb3["hyperparams"] == {"batch_size": 32}
 
 
 def test_gp_agents_do_not_hash_the_sb3_node_and_ppo_dqn_differ():

@@ -192,7 +192,7 @@ def expand_jobs(overrides: list[str]) -> tuple[list[Job], list[str], list[str]]:
             hashes = st.seed_hashes(base, [seed for _, _, seed in members])
             for (num, ov, seed), h in zip(members, hashes, strict=True):
                 jobs.append(Job(num, list(ov), dataclasses.replace(base, seed=seed), h))
-        _check_sweep_base(compose, hydra_ov, task)  # every job composes; Hydra's base too?
+        launch_ov = _launch_form(compose, hydra_ov, task)  # every job composes; the base?
     jobs.sort(key=lambda j: j.num)
     seen: dict[str, int] = {}
     for j in jobs:  # before _check_read: jobs of equal overrides are a repeated value
@@ -208,25 +208,45 @@ def expand_jobs(overrides: list[str]) -> tuple[list[Job], list[str], list[str]]:
     if len(dirs) > 1:
         raise UsageError("runs_dir cannot be swept: all jobs of one command share one database")
     _check_runs_dir(Path(dirs.pop()))
-    return jobs, hydra_ov, [str(o.input_line) for o in task]
+    return jobs, hydra_ov, launch_ov
 
 
-def _check_sweep_base(compose, hydra_ov: list[str], task) -> None:
-    """Hydra composes a sweep's base config, its fixed overrides on the defaults of the swept
-    keys, before any job: where they apply only under a swept value (``agent=ppo,dqn
-    agent.sb3.total_steps=300``: the default agent has no sb3 node) it stops at launch with a
-    traceback, though every job composes. Found here, in one line."""
-    swept = [str(o.input_line) for o in task if o.is_sweep_override()]
-    if not swept:
-        return
-    fixed = [str(o.input_line) for o in task if not o.is_sweep_override()]
-    try:
-        compose("config", overrides=[*hydra_ov, *fixed])
-    except Exception:  # noqa: BLE001 -- any failure here is Hydra's at launch
+def _launch_form(compose, hydra_ov: list[str], task) -> list[str]:
+    """The task overrides as they are handed to Hydra's launch.
+
+    Hydra composes a sweep's base config, its fixed overrides on the defaults of the swept keys,
+    before any job. A fixed override that applies only under a swept value (``agent=ppo,dqn
+    agent.sb3.total_steps=300``: the default agent has no sb3 node) stopped the launch there,
+    though every job composes (``expand_jobs`` composed each). Such an override is handed over as
+    a sweep of its one value, ``key=choice(value)``: Hydra leaves it out of the base and gives
+    it to every job, so the jobs, their order and their configs are those already composed."""
+    lines = [str(o.input_line) for o in task]
+    if not any(o.is_sweep_override() for o in task):
+        return lines
+
+    def composes(fixed: list[str]) -> bool:
+        try:
+            compose("config", overrides=[*hydra_ov, *fixed])
+            return True
+        except Exception:  # noqa: BLE001 -- any failure here is Hydra's at launch
+            return False
+
+    fixed = [i for i, o in enumerate(task) if not o.is_sweep_override()]
+    if composes([lines[i] for i in fixed]):
+        return lines
+    # the fixed overrides that fail on the base alone go as one-value sweeps (the others keep
+    # their form: a group choice such as experiment=quick must stay in the base)
+    alone = [i for i in fixed if not task[i].is_delete() and not composes([lines[i]])]
+    for i in alone:
+        key, _, value = lines[i].partition("=")
+        lines[i] = f"{key}=choice({value or repr('')})"
+    if not composes([lines[i] for i in fixed if i not in alone]):  # failing only together
+        swept = [str(o.input_line) for o in task if o.is_sweep_override()]
         raise UsageError(
-            f"{' '.join(fixed)} do not apply to the config without the sweep {' '.join(swept)}, "
-            "which Hydra composes first: launch one value of the sweep per command (e.g. "
-            "one agent per command, as make baselines does)") from None
+            f"{' '.join(lines[i] for i in fixed)} do not apply together to the config without "
+            f"the sweep {' '.join(swept)}, which Hydra composes first: launch one value of "
+            "the sweep per command")
+    return lines
 
 
 def composed_and_checked(compose, overrides: list[str]):
