@@ -542,6 +542,27 @@ def test_train_stops_at_a_damaged_run_and_force_run_recomputes_it_alone(trained,
     assert res.exit_code == 2 and "--force-run nope: not a run of this command" in res.output
 
 
+def test_force_run_waits_out_a_brief_lock_as_a_train_does(trained, tmp_path):
+    """verify --clean holds the run's lock for a moment (a brief lock): --force-run waits it
+    out, as the runner does, instead of refusing the run as "running elsewhere" (exit 2)."""
+    import threading
+
+    runs, by_seed = _copy(trained, tmp_path)
+    rec = st.read_json(by_seed[0] / "run.json")
+    brief = st.RunLock(by_seed[0], brief=True)  # as store.clean_leftovers holds it
+    assert brief.acquire()
+    timer = threading.Timer(1.0, brief.release)
+    timer.start()
+    try:
+        res = cli.invoke(app, [*TRAIN, f"runs_dir={runs}", "--force-run", rec["run_id"]])
+    finally:
+        timer.join()
+    assert res.exit_code == 0, res.output
+    assert "running elsewhere" not in res.output
+    assert st.read_json(by_seed[0] / "run.json")["status"] == st.COMPLETED
+    assert st.read_json(by_seed[0] / "run.json")["heartbeat_unix"] > rec["heartbeat_unix"]  # rerun
+
+
 def test_report_names_every_damaged_run_writes_nothing_and_skip_bad_lists_them(trained,
                                                                                   tmp_path):
     runs, by_seed = _copy(trained, tmp_path)

@@ -186,9 +186,12 @@ def _refuse_forcing_copies(run_ids, runs_dir: Path) -> None:
 def _reset_run(job: Job, path: Path) -> None:
     """--force-run: discard the run's logs and record (under its lock), keep its identity."""
     from soarbench import store as st
+    from soarbench.runner import BRIEF_LOCK_WAIT_S
 
     lock = st.RunLock(path)
-    if not lock.acquire():
+    # a brief holder (verify --clean, a launch recording its dead jobs) is waited out, as the
+    # runner does: it is no live run
+    if not lock.acquire(wait_brief_s=BRIEF_LOCK_WAIT_S):
         fail(f"{path}: running elsewhere; --force-run leaves a live run alone")
     try:
         st.RunStore(path).reset({
