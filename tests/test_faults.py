@@ -13,6 +13,7 @@ Each case copies one, damages one file and checks:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -374,6 +375,37 @@ def test_a_run_written_by_a_newer_soarbench_is_named_and_neither_read_nor_change
     rec.pop("schema_version")
     atomic_write_checked_json(run / "run.json", rec)
     assert st.check_run(run).problems == []
+
+
+@pytest.mark.parametrize("state", ["done", "part"])
+def test_force_does_not_recompute_a_run_of_a_newer_soarbench(templates, tmp_path, state):
+    """--force recomputes COMPLETED runs and runs of an older step-log schema, not a run whose
+    record names a newer schema: that version reads and resumes it. A COMPLETED one was
+    refused, an unfinished one was wiped and recomputed by this older code (the refusal
+    without --force even advised it); verify's DEAD line says train refuses it."""
+    from soarbench.store.atomic import atomic_write_checked_json
+    from soarbench.store.schemas import SCHEMA_VERSION
+
+    runs = tmp_path / "runs"
+    run = runs / "a"
+    shutil.copytree(templates[state, 0], run)
+    rec = json.loads((run / "run.json").read_text())
+    rec.pop("record_sha256")
+    newer = str(int(SCHEMA_VERSION) + 1)
+    atomic_write_checked_json(run / "run.json", {**rec, "schema_version": newer})
+    before = _snapshot(run)
+    for force in (False, True):
+        cfg = dataclasses.replace(_cfg(0, tmp_path), force=force)
+        with pytest.raises(st.RunDamaged, match="written by a newer soarbench") as exc:
+            rn.run(cfg, run)
+        assert "--force " not in str(exc.value) and "--force-run" in str(exc.value)
+        assert _snapshot(run) == before
+    if state == "part":  # a killed worker's record of that version
+        atomic_write_checked_json(run / "run.json", {**rec, "schema_version": newer,
+                                                     "status": st.RUNNING, "pid": 2**22 + 1})
+        res = cli.invoke(app, ["verify", str(runs)])
+        (dead,) = [ln for ln in res.output.splitlines() if ln.startswith("DEAD")]
+        assert "the next train refuses it" in dead and "--force" not in dead, dead
 
 
 def test_old_files_with_a_torn_checkpoint_are_refused_at_resume(templates, tmp_path):

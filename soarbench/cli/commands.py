@@ -88,7 +88,9 @@ def verify(
                        "ends)")
         if s.dead_running:
             why = st.schema_mismatch(s.path, s.record or {})
-            then = f"the next train refuses it: {why}" if why else "the next train resumes it"
+            then = (f"the next train refuses it: {why}" if why else
+                    "the next train refuses it: it is damaged (BROKEN above)" if s.broken else
+                    "the next train resumes it")
             if s.run_id in done_in:  # train plans from the COMPLETED copy and skips the run
                 then = (f"the run is COMPLETED in {done_in[s.run_id]}, so train skips it: "
                         "remove this copy")

@@ -70,6 +70,10 @@ def schema_mismatch(run_dir: str | Path | None, record: dict[str, Any]) -> str |
     if (record.get("status") == COMPLETED or not record.get("episodes_done")
             or written == SCHEMA_VERSION):
         return None
+    if not (written.isascii() and written.isdigit() and int(written) < int(SCHEMA_VERSION)):
+        # a newer schema (or no schema number): damage the checked loader names; a newer
+        # soarbench's run is read and resumed by that version, never recomputed by --force
+        return None
     return (f"{run_dir}: started with step-log schema {written}, this soarbench writes schema "
             f"{SCHEMA_VERSION}, so it cannot resume: rerun with --force or into another runs_dir")
 
