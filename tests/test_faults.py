@@ -408,6 +408,22 @@ def test_force_does_not_recompute_a_run_of_a_newer_soarbench(templates, tmp_path
         assert "the next train refuses it" in dead and "--force" not in dead, dead
 
 
+@pytest.mark.parametrize("version", ["\u00b2", "3\u00b9", "x"])
+def test_a_schema_version_that_is_no_ascii_number_is_named_not_a_traceback(templates,
+                                                                           tmp_path, version):
+    """str.isdigit() holds for '\u00b2' (superscript two), which int() cannot read: the check
+    raised ValueError out of check_run (verify's traceback) instead of naming run.json."""
+    from soarbench.store.atomic import atomic_write_checked_json
+
+    run = tmp_path / "runs" / "a"
+    shutil.copytree(templates["done", 0], run)
+    rec = json.loads((run / "run.json").read_text())
+    rec.pop("record_sha256")
+    atomic_write_checked_json(run / "run.json", {**rec, "schema_version": version})
+    assert st.check_run(run).problems == [
+        f"{run / 'run.json'}: schema_version={version!r} is not a schema number"]
+
+
 def test_old_files_with_a_torn_checkpoint_are_refused_at_resume(templates, tmp_path):
     run = tmp_path / "run"
     shutil.copytree(templates["part", 0], run)

@@ -232,7 +232,7 @@ def _check_record(path: Path, rec: dict[str, Any] | None, problems: list[str]) -
     if rec["status"] not in STATUSES:
         problems.append(f"{f}: unknown status {rec['status']!r}")
     version = rec.get("schema_version", SCHEMA_VERSION)  # older records lack it
-    if not (isinstance(version, str) and version.isdigit()):
+    if not (isinstance(version, str) and re.fullmatch(r"[0-9]+", version)):  # ASCII: int() reads it
         problems.append(f"{f}: schema_version={version!r} is not a schema number")
     elif int(version) > int(SCHEMA_VERSION):
         # its logs may hold columns this code does not know or has never written: read nothing
