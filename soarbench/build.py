@@ -44,6 +44,10 @@ AGENT_SEED_STREAM = 7
 # Checks that need the agents' code
 # ---------------------------------------------------------------------------------------------
 
+# the GP inputs' periods (None: not periodic): the bearing psi_therm wraps at 2 pi
+GP_PERIODS_RAD = tuple(2.0 * np.pi if m == GP_PERIODIC_INPUT else None for m in range(N_GP_INPUTS))
+
+
 def check(cfg: Any) -> RunConfig:
     """:func:`soarbench.config.validate`, then the checks only the agent code can make.
 
@@ -65,6 +69,7 @@ def check(cfg: Any) -> RunConfig:
             ) from None
     if a.kind == "gp_sarsa":
         _check_gp_box(c)
+        _check_gp_images(c)
     if a.kind == "expert":
         _check_expert_constants(dict(a.params))
     if a.kind in SB3_KINDS:
@@ -147,6 +152,27 @@ def _check_gp_box(c: RunConfig) -> None:
                 f"{max_box_length_scales():.0f} length scales wide (eq. 11's box-factor "
                 f"table would hold {nodes:.3g} nodes, at most {MAX_TABLE_NODES}); shrink the box "
                 f"or raise the length scale")
+
+
+def _check_gp_images(c: RunConfig) -> None:
+    """The periodic input's length scale against the images form's cap (gp/kernel.py,
+    ``MAX_IMAGES``): a length scale of 1e9 rad asked for 1.4e9 images per side and failed (or
+    filled the memory) when the agent was built."""
+    from soarbench.gp.kernel import MAX_IMAGES, image_count, max_images_length_scale
+
+    if c.gp.periodic != "images":
+        return
+    m = GP_PERIODIC_INPUT
+    period = GP_PERIODS_RAD[m]
+    assert period is not None  # the periodic input has a period
+    l = c.gp.length_scales[m]
+    images = image_count(l, period)
+    if not images <= MAX_IMAGES:
+        raise ConfigError(
+            f"gp.length_scales[{m}]={l!r} ({GP_INPUT_NAMES[m]}, period 2 pi) is out of range for "
+            f"gp.periodic='images': it needs {images:.3g} images per side, at most {MAX_IMAGES}; "
+            f"give at most {max_images_length_scale(period):.4g} rad (from 4 pi on, the kernel "
+            "is flat over the circle to float64's precision anyway) or gp.periodic=wrapped")
 
 
 def sb3_algorithm(kind: str):
@@ -284,7 +310,7 @@ def make_agent(cfg: RunConfig, lookahead):
 
     kernel = SquaredExponential(
         list(g.length_scales), g.signal_var,
-        periods=[2.0 * np.pi if m == GP_PERIODIC_INPUT else None for m in range(N_GP_INPUTS)],
+        periods=list(GP_PERIODS_RAD),
         periodic=g.periodic,
     )
     lo, hi = gp_box(cfg, lookahead)

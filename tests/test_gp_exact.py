@@ -283,3 +283,17 @@ def test_images_kernel_stays_positive_definite_on_a_thermal_circle():
     assert np.linalg.eigvalsh(images).min() > 0.99 * sn2
     assert gp.n_guard == 0
     assert max(gp.check().values()) < 1e-7
+
+
+def test_the_images_kernel_takes_at_most_512_images_per_side():
+    """J = ceil(8.84 l / P - 0.5) images per side (every dropped one below 1e-17 of the
+    nearest): l = 364.26 rad gives 8.84 * 364.26 / 2 pi - 0.5 = 511.99..., so J = 512, the
+    most; l = 364.30 gives 512.02..., J = 513, refused (a length scale of 1e9 asked for
+    1.4e9 images and filled the memory). The wrapped form has no images to cap."""
+    periods = [None, 2 * np.pi, None, None, None]
+    k = SquaredExponential([25.0, 364.26, 3.0, 0.8, 0.8], 1.0, periods)
+    shifts, _ = k._images[1]
+    assert shifts.size == 2 * 512 + 1
+    with pytest.raises(ValueError, match="needs 513 images on each side, at most 512"):
+        SquaredExponential([25.0, 364.30, 3.0, 0.8, 0.8], 1.0, periods)
+    SquaredExponential([25.0, 1e9, 3.0, 0.8, 0.8], 1.0, periods, "wrapped")

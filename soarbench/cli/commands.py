@@ -360,7 +360,9 @@ def fit_hypers(
     if len(kernel_forms) > 1:
         fail(f"the runs use different bearing kernels {sorted(kernel_forms)}: fit them apart")
     periodic = kernel_forms.pop()
-    hp, nlml = fit_pooled(sets, periods=[None, 2.0 * np.pi, None, None, None],
+    from soarbench.build import GP_PERIODS_RAD
+
+    hp, nlml = fit_pooled(sets, periods=list(GP_PERIODS_RAD),
                           n_starts=n_starts, seed=seed, periodic=periodic)
     first = st.read_json(run_paths[0] / st.RECORD) or {}
     label = name or f"fit-{first.get('run_id', run_paths[0].name)}"

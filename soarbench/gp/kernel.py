@@ -105,6 +105,28 @@ def product_of_tables(A: np.ndarray, table) -> np.ndarray:
     return out
 
 
+# images on each side of a periodic dimension's kernel: every decision's state tables evaluate
+# 2 J + 1 exponentials per pair, so J = 512 (a length scale of about 58 periods) costs some 300
+# times the protocol's J = 1; a longer length scale is refused (build.check) rather than filling
+# the memory at the first decision. Nothing is lost: from two periods on, the images kernel is
+# flat over the circle to float64's precision (its first Fourier term, exp(-2 pi^2 l^2 / P^2) of
+# the constant, is below 1e-34)
+MAX_IMAGES = 512
+
+
+def image_count(length_scale: float, period: float) -> float:
+    """J of the images form (images -J..J, every dropped one below 1e-17 of the nearest): at
+    least 1; a float, infinite where the ratio overflows, so a caller can compare it first."""
+    with np.errstate(over="ignore"):
+        ratio = np.float64(8.84) * np.float64(length_scale) / np.float64(period) - 0.5
+    return float(max(1.0, np.ceil(ratio)))
+
+
+def max_images_length_scale(period: float) -> float:
+    """The longest length scale whose images form needs at most ``MAX_IMAGES`` per side."""
+    return (MAX_IMAGES + 0.5) * period / 8.84
+
+
 class SquaredExponential:
     """Squared-exponential kernel, ARD length scales, optional periodic dimensions (eq. 8).
 
@@ -137,7 +159,13 @@ class SquaredExponential:
         self._images = {}
         for m, p in enumerate(self.periods):
             if p is not None and periodic == "images":
-                J = max(1, int(np.ceil(8.84 * self.length_scales[m] / p - 0.5)))
+                J = image_count(float(self.length_scales[m]), p)
+                if not J <= MAX_IMAGES:
+                    raise ValueError(f"length scale {self.length_scales[m]!r} on a dimension of "
+                                     f"period {p!r} needs {J:.3g} images on each side, at most "
+                                     f"{MAX_IMAGES} (a length scale of at most "
+                                     f"{max_images_length_scale(p):.6g})")
+                J = int(J)
                 shifts = p * np.arange(-J, J + 1)
                 norm = float(np.exp(-0.5 * (shifts / self.length_scales[m]) ** 2).sum())
                 self._images[m] = (shifts, norm)
