@@ -295,7 +295,7 @@ def _one_error_line(res) -> str:
     (["agent=egp_full", "gp.noise_var=1e-300"], ["gp.noise_var=1e-300 is out of range",
                                                  "must not vanish beside gp.signal_var"]),
     (["agent=sparse_egp", "env.box_m=1e308"], ["the GP box of r_therm", "1.41421e+308",
-                                               "at most 83882 length scales wide"]),
+                                               "at most 83881 length scales wide"]),
     (["agent=egp_greedy", "gp.length_scales=[25,0.8,3,1e-6,0.8]"],
      ["the GP box of roll_cmd, [-1, 1]", "gp.length_scales[3]=1e-06"]),
     # J = ceil(8.84 l / (2 pi) - 0.5) images per side: 1.407e9 at l = 1e9 (at most 512, so

@@ -7,6 +7,7 @@ import fnmatch
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 from hydra.errors import ConfigCompositionException
@@ -236,11 +237,21 @@ def test_the_noise_floor_is_where_it_stops_changing_the_diagonal(compose_cfg):
 
 def test_the_gp_box_check_admits_the_widest_box_its_tables_hold(compose_cfg):
     """At the defaults the box-factor tables hold a few thousand nodes; a box 83,000 length
-    scales wide passes (its table: 83,000 x 50 + 193 < 2^22 nodes), 84,000 is refused."""
+    scales wide passes (its table: 83,000 x 50 + 257 < 2^22 nodes), 84,000 is refused. The
+    count the check uses is never below the table's own length, whatever the box's ends."""
     from soarbench.build import check
-    from soarbench.gp.tables import MAX_TABLE_NODES, box_factor_nodes
+    from soarbench.gp.tables import MAX_TABLE_NODES, box_factor_nodes, box_factor_table
 
-    assert box_factor_nodes(25.0, 0.0, 300.0) == 300.0 / 0.5 + 193
+    rng = np.random.default_rng(3)
+    for l, lo, width in zip(rng.uniform(0.5, 30, 40), rng.uniform(-500, 500, 40),
+                            rng.uniform(1, 3000, 40), strict=True):
+        nodes = box_factor_table(l, lo, lo + width, lo, lo + width)[2].shape[0]
+        assert nodes <= box_factor_nodes(l, lo, lo + width) <= nodes + 2 * 64 + 1
+    # the worst case (each end just past a block's edge, h = 1): nodes from q = -64 to
+    # 4 * 64 + 64 = 320, 385 of them; the count was width + 193 = 321.002, now + 257
+    lo, hi = 64.0 - 1e-3, 192.0 + 1e-3
+    assert box_factor_table(50.0, lo, hi, lo, hi)[2].shape[0] == 385
+    assert box_factor_nodes(50.0, lo, hi) == pytest.approx(385.002)
     for width, ok in ((83_000, True), (84_000, False)):
         box = ["gp.box_lo=[0,-3.2,8,-1,-1]", f"gp.box_hi=[{width * 25.0},3.2,30,1,1]"]
         assert (box_factor_nodes(25.0, 0.0, width * 25.0) <= MAX_TABLE_NODES) is ok

@@ -53,7 +53,7 @@ _SQRT_EXP_MAX = 1400.0  # beyond this t^2 exp(-t^2 / 2) may underflow: take exp(
 _TWO52 = 4503599627370496.0  # 2^52: q + 2^52 holds a whole q in [0, 2^52) in its low bits
 _TWO52_BITS = 0x4330000000000000  # the bits of 2^52
 # a table holds (box width) / h nodes of 8 coefficients (64 B each): at most 2^22 (256 MB) per
-# dimension, a box about 84,000 length scales wide (build.check refuses wider ones up front)
+# dimension, a box about 83,881 length scales wide (build.check refuses wider ones up front)
 MAX_TABLE_NODES = 2**22
 if _TAYLOR_TERMS != 8:  # _exponents' Horner is written out term by term for these 8
     raise ImportError("_exponents' Horner is unrolled for 8 Taylor terms; unroll it anew")
@@ -70,17 +70,18 @@ def _node_range(l: float, lo: float, hi: float, c_min: float, c_max: float) -> t
 
 def max_box_length_scales() -> float:
     """The widest box, in length scales, whose table ``box_factor_nodes`` keeps within
-    ``MAX_TABLE_NODES`` (about 83,882)."""
-    return (MAX_TABLE_NODES - 3 * _BLOCK - 1) / _NODES_PER_L
+    ``MAX_TABLE_NODES`` (about 83,881)."""
+    return (MAX_TABLE_NODES - 4 * _BLOCK - 1) / _NODES_PER_L
 
 
 def box_factor_nodes(l: float, lo: float, hi: float) -> float:
-    """The number of nodes of the table over the box [lo, hi] at length scale l, as a float
-    (infinite where the box or 1 / l overflows): what ``box_factor_table`` allocates over the
-    box alone, to within a block."""
+    """At least the number of nodes of the table over the box [lo, hi] at length scale l, as a
+    float (infinite where the box or 1 / l overflows): what ``box_factor_table`` allocates over
+    the box alone, within two blocks."""
     with np.errstate(over="ignore"):
         width = (np.float64(hi) - np.float64(lo)) / (np.float64(l) / _NODES_PER_L)
-    return float(width) + 3 * _BLOCK + 1  # up to a block short each side, one more each side
+    # _node_range rounds each end out to a whole block (less than one block) and adds one
+    return float(width) + 4 * _BLOCK + 1
 
 
 def box_factor_table(l: float, lo: float, hi: float, c_min: float, c_max: float):
