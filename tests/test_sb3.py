@@ -146,7 +146,8 @@ def test_a_deep_rl_sweep_with_an_sb3_override_runs_the_runs_of_one_agent_per_com
     tiny = ["agent.sb3.total_steps=300", "agent.sb3.eval_every=300", "agent.sb3.eval_starts=2",
             "agent.sb3.final_eval_starts=2", "+agent.sb3.hyperparams.batch_size=32",
             f"runs_dir={runs}"]
-    res = CliRunner().invoke(app, ["train", "agent=ppo,dqn", *tiny])
+    # the basic launcher (in this process): Hydra composes the base config before any launcher
+    res = CliRunner().invoke(app, ["train", "agent=ppo,dqn", "hydra/launcher=basic", *tiny])
     assert res.exit_code == 0, res.output
     done = st.load_runs(str(runs)).set_index("run_id")
     assert sorted(done["agent"]) == ["dqn", "ppo"] and set(done["status"]) == {st.COMPLETED}
