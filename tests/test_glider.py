@@ -383,3 +383,31 @@ def test_wind_rate_and_energy_rate_in_the_thermal():
     actions = rng.integers(0, 9, 200)
     flipped = GliderModel(AF, PARAMS, wind=thermal, jacobian_transposed=True)
     assert not np.array_equal(model.step(states, actions), flipped.step(states, actions))
+
+
+class _UnflownField:
+    """A wind field as a newcomer might add one: its own kind number (99) and parameter vector,
+    but no branch for that kind in the compiled dispatch ``thermal.wind_at``."""
+
+    centre_m = np.array([150.0, 150.0, 150.0])
+
+    def jit_params(self):
+        return 99, np.array([3.0, 100.0])
+
+
+def test_a_wind_kind_the_compiled_dispatch_does_not_know_is_refused_not_flown_as_still_air():
+    """A kind with no branch in wind_at once fell through to still air: the glider sank in what
+    the field's own w_up called a 3 m/s core. It is refused when the model is made, one line."""
+    from soarbench.physics import thermal
+
+    with pytest.raises(ValueError) as e:
+        GliderModel(AF, PARAMS, wind=_UnflownField())
+    msg = str(e.value)
+    assert "\n" not in msg and msg.startswith("wind kind 99 has no branch in "
+                                              "soarbench.physics.thermal.wind_at")
+    with pytest.raises(ValueError):  # the compiled dispatch itself
+        thermal._wind_batch(99, np.array([3.0, 100.0]), np.zeros((1, 3)))
+    # the kinds it knows still fly: still air stays zero, the thermal lifts on its core
+    assert not thermal._wind_batch(thermal.WIND_NONE, np.zeros(0), np.zeros((1, 3)))[0].any()
+    core = np.array([[150.0, 150.0, 150.0]])
+    assert ToroidalThermal().wind(core)[0][0, 2] == pytest.approx(3.0)

@@ -70,7 +70,7 @@ from numba import njit
 
 from soarbench.config import AirframeConfig
 
-from .thermal import JIT, JIT_INLINE, WIND_NONE, wind_at
+from .thermal import JIT, JIT_INLINE, WIND_NONE, check_wind_kind, wind_at
 
 N_STATE = 7
 N_ACTIONS = 9
@@ -281,6 +281,7 @@ class GliderModel:
             self._wind_kind, self._wind_params = WIND_NONE, np.zeros(0)
         elif hasattr(wind, "jit_params"):
             self._wind_kind, self._wind_params = wind.jit_params()
+            check_wind_kind(self._wind_kind, self._wind_params)  # a kind wind_at flies
         else:
             raise TypeError(f"wind must be a field of soarbench.physics.thermal (with jit_params) "
                             f"or None, got {type(wind).__name__}")

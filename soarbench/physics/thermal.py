@@ -56,6 +56,8 @@ _AXIS_EPS_M = 1e-9
 _SINC_EPS = 1e-4
 
 # Wind kinds understood by the compiled glider model (glider.py), with their parameter vectors.
+# A new kind: its number here, its branch in wind_at, a class whose jit_params() returns both
+# (README, "Adding a thermal model or an airframe"); a kind wind_at lacks is refused, not still air.
 WIND_NONE = 0  # no parameters
 WIND_TOROIDAL = 1  # [w_core_mps, radius_m, k, centre_x_m, centre_y_m, centre_alt_m]
 
@@ -120,14 +122,19 @@ def toroidal_wind_at(px, py, pz, p, wind, jac) -> None:
 
 @njit(**JIT_INLINE)
 def wind_at(kind, p, px, py, pz, wind, jac) -> None:
-    """Wind and Jacobian of a field of ``kind`` (WIND_*) with parameters ``p``, in place."""
+    """Wind and Jacobian of a field of ``kind`` (WIND_*) with parameters ``p``, in place.
+
+    One branch per WIND_* kind; a kind without one raises (:func:`check_wind_kind` turns that
+    into one line naming the kind), never flies as still air."""
     if kind == WIND_TOROIDAL:
         toroidal_wind_at(px, py, pz, p, wind, jac)
-    else:  # element by element: slice assignments cost more than the rest of still air
+    elif kind == WIND_NONE:  # element by element: slice assignments cost more than the rest
         for a in range(3):
             wind[a] = 0.0
             for b in range(3):
                 jac[a, b] = 0.0
+    else:
+        raise ValueError("wind kind without a branch in soarbench.physics.thermal.wind_at")
 
 
 @njit(**JIT)
@@ -138,6 +145,16 @@ def _wind_batch(kind, p, pos):
     for i in range(n):
         wind_at(kind, p, pos[i, 0], pos[i, 1], pos[i, 2], wind[i], jac[i])
     return wind, jac
+
+
+def check_wind_kind(kind: int, params: np.ndarray) -> None:
+    """Raise ValueError (one line) unless the compiled :func:`wind_at` has a branch for ``kind``
+    (a field's ``jit_params()``): the field is evaluated once, at the box origin."""
+    try:
+        _wind_batch(int(kind), np.ascontiguousarray(params, dtype=np.float64), np.zeros((1, 3)))
+    except ValueError:
+        raise ValueError(f"wind kind {kind} has no branch in soarbench.physics.thermal.wind_at "
+                         "(the compiled dispatch the glider flies): add one") from None
 
 
 def _as_points(pos_m: np.ndarray) -> np.ndarray:
