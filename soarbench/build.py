@@ -6,7 +6,8 @@ that need the agents' own code (the look-ahead depth, the expert's constants, a 
 policy's action) live here too, so the
 CLI can run them on every job before anything is launched (:func:`check`).
 
-- :func:`make_env`: ``SoaringEnv`` from ``thermal``, ``airframe``, ``env`` and ``experiment``.
+- :func:`make_env`: ``SoaringEnv`` from ``thermal``, ``airframe``, ``env`` and ``experiment``;
+  :func:`make_thermal`: the wind field of ``thermal`` (one branch per ``thermal.kind``).
 - :func:`make_agent`: the learner or reference policy of ``agent`` (with ``gp``), planning on the
   env's no-wind look-ahead model; its generator derives from ``seed`` alone.
 - :func:`make_env_and_agent`: both, as a run uses them.
@@ -30,6 +31,7 @@ from soarbench.config import (
     SB3_KINDS,
     ConfigError,
     RunConfig,
+    ThermalConfig,
     agent_fields_read,
     validate,
 )
@@ -54,6 +56,7 @@ def check(cfg: Any) -> RunConfig:
     Raises :class:`soarbench.config.ConfigError` (one line: the key, its value, what is allowed).
     """
     c = validate(cfg)
+    _check_thermal(c)
     _check_physics(c)
     a = c.agent
     agent_fields_read(a)  # refuses a kind it has no rule for, in one line
@@ -94,6 +97,21 @@ def check(cfg: Any) -> RunConfig:
 SB3_EXTRA = "pip install -e '.[rl]' (or: make install-rl)"
 # keyword arguments of the SB3 constructor that the deep-RL runner sets itself (sb3_runner.train)
 SB3_RUNNER_KWARGS = ("policy", "env", "seed", "device", "verbose")
+
+
+def _check_thermal(c: RunConfig) -> None:
+    """The thermal kind builds a field (a branch in :func:`make_thermal`) that the compiled
+    glider model flies (a branch in ``physics.thermal.wind_at``): a kind registered in one place
+    and forgotten in another is refused in one line, not flown as still air."""
+    from soarbench.physics.thermal import check_wind_kind
+
+    field = make_thermal(c.thermal)
+    if hasattr(field, "jit_params"):
+        try:
+            check_wind_kind(*field.jit_params())
+        except ValueError as exc:
+            raise ConfigError(f"thermal.kind={c.thermal.kind!r} builds a "
+                              f"{type(field).__name__} whose {exc}") from None
 
 
 _PHYSICS_OK: set[str] = set()  # the (thermal, airframe, env) nodes _check_physics passed
@@ -258,21 +276,30 @@ def _check_expert_constants(params: dict[str, Any]) -> None:
 # Env and agent
 # ---------------------------------------------------------------------------------------------
 
+def make_thermal(t: ThermalConfig):
+    """The wind field of the ``thermal`` node: one branch per ``config.THERMAL_KINDS`` entry.
+
+    A kind with no branch here is refused in one line (:func:`check` runs this on every job
+    before anything is launched), never built as still air."""
+    from soarbench.physics.thermal import StillAir, ToroidalThermal
+
+    if t.kind == "toroidal":
+        return ToroidalThermal(t.w_core_mps, t.radius_m, t.k,
+                               centre_m=(t.centre_x_m, t.centre_y_m, t.centre_alt_m))
+    if t.kind == "none":
+        return StillAir()
+    raise ConfigError(f"thermal.kind={t.kind!r} has no branch in soarbench.build.make_thermal: "
+                      "add the wind field it builds (README, Adding a thermal model or an "
+                      "airframe)")
+
+
 def make_env(cfg: RunConfig):
     """``SoaringEnv`` of the config's thermal, airframe, env and experiment nodes."""
     from soarbench.env import EnvParams, SoaringEnv
     from soarbench.physics.glider import Airframe
-    from soarbench.physics.thermal import StillAir, ToroidalThermal
 
-    t = cfg.thermal
-    thermal: ToroidalThermal | StillAir
-    if t.kind == "toroidal":
-        thermal = ToroidalThermal(t.w_core_mps, t.radius_m, t.k,
-                                  centre_m=(t.centre_x_m, t.centre_y_m, t.centre_alt_m))
-    else:
-        thermal = StillAir()
-    return SoaringEnv(thermal, Airframe(**asdict(cfg.airframe)), EnvParams(**asdict(cfg.env)),
-                      max_steps=cfg.experiment.max_steps)
+    return SoaringEnv(make_thermal(cfg.thermal), Airframe(**asdict(cfg.airframe)),
+                      EnvParams(**asdict(cfg.env)), max_steps=cfg.experiment.max_steps)
 
 
 def agent_rng(seed: int) -> np.random.Generator:

@@ -526,3 +526,19 @@ def test_tune_keeps_the_plus_of_a_key_its_base_adds():
     assert _with(["+k=1", "agent=x"], ["k=2"]) == ["agent=x", "+k=2"]
     assert _with(["k=1", "agent=x"], ["k=2"]) == ["agent=x", "k=2"]
     assert _with(["~k", "a=1"], ["+k=3"]) == ["a=1", "+k=3"]
+
+
+def test_a_thermal_kind_registered_but_not_built_stops_train_before_any_run(tmp_path,
+                                                                          monkeypatch):
+    """A newcomer's kind in config.THERMAL_KINDS without its branch in build.make_thermal: one
+    line, exit 2, nothing written (it used to run, COMPLETED, in still air)."""
+    from soarbench import config
+
+    monkeypatch.setattr(config, "THERMAL_KINDS", (*config.THERMAL_KINDS, "ridge"))
+    runs = tmp_path / "runs"
+    res = runner.invoke(app, ["train", "agent=random", "thermal.kind=ridge", "experiment=quick",
+                              f"runs_dir={runs}"])
+    assert res.exit_code == 2, res.output
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: thermal.kind='ridge' has no branch")
+    assert not runs.exists()

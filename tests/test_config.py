@@ -306,3 +306,50 @@ def test_option_lists_of_the_config_are_the_ones_the_agents_accept():
         assert module.CLOCKS == config.TIME_CLOCKS
         assert module.LEVEL_GAINS == config.LEVEL_GAINS
     assert sparse.SCORES == config.SPARSE_SCORES
+
+
+def test_every_thermal_kind_has_its_wind_field_in_build():
+    """config.THERMAL_KINDS (what validate admits) and the branches of build.make_thermal (what a
+    run builds) are two lists in two layers; each kind must build a field the glider flies."""
+    from soarbench.build import make_thermal
+    from soarbench.config import THERMAL_KINDS
+    from soarbench.physics.thermal import check_wind_kind
+
+    built = {kind: make_thermal(ThermalConfig(kind=kind)) for kind in THERMAL_KINDS}
+    assert type(built["toroidal"]).__name__ == "ToroidalThermal"
+    assert type(built["none"]).__name__ == "StillAir"
+    for field in built.values():
+        check_wind_kind(*field.jit_params())
+
+
+def test_a_thermal_kind_without_a_build_branch_is_refused_in_one_line(compose_cfg, monkeypatch):
+    """A kind added to config.THERMAL_KINDS but not to build.make_thermal was built as still air
+    (every kind but toroidal was) and ran, COMPLETED, under the new kind's run id."""
+    from soarbench import config
+    from soarbench.build import check
+
+    monkeypatch.setattr(config, "THERMAL_KINDS", (*config.THERMAL_KINDS, "ridge"))
+    with pytest.raises(ConfigError) as e:
+        check(compose_cfg("agent=random", "thermal.kind=ridge"))
+    msg = str(e.value)
+    assert "\n" not in msg
+    assert msg.startswith("thermal.kind='ridge' has no branch in soarbench.build.make_thermal")
+
+
+def test_a_thermal_whose_field_the_glider_cannot_fly_is_refused_in_one_line(compose_cfg,
+                                                                            monkeypatch):
+    """The field's kind number needs a branch in the compiled physics.thermal.wind_at too."""
+    from soarbench import build
+
+    class Unflown:
+        centre_m = (150.0, 150.0, 150.0)
+
+        def jit_params(self):
+            return 99, [3.0, 100.0]
+
+    monkeypatch.setattr(build, "make_thermal", lambda t: Unflown())
+    with pytest.raises(ConfigError) as e:
+        build.check(compose_cfg("agent=random"))
+    msg = str(e.value)
+    assert "\n" not in msg and msg.startswith("thermal.kind='toroidal' builds a Unflown whose "
+                                              "wind kind 99 has no branch in")
