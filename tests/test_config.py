@@ -105,6 +105,15 @@ def test_group_yamls_hold_only_what_differs_from_the_schema(group, schema):
         assert not restated, f"{f.name} restates schema defaults: {restated}"
 
 
+@pytest.mark.parametrize("group", ["agent", "airframe", "experiment", "gp"])
+def test_every_preset_names_itself(group):
+    """A group's ``name`` labels its runs (load_runs(airframe__name=...), the run folder's
+    experiment and agent parts); a preset that leaves it out inherits the schema's (a new
+    conf/airframe/heavy.yaml without ``name: heavy`` would label every run of it ``sbxc``)."""
+    for f in sorted((Path(CONF_DIR) / group).glob("*.yaml")):
+        assert OmegaConf.load(f).get("name") == f.stem, f"{group}/{f.name}: name must be {f.stem}"
+
+
 # The schema-evolution rule, on a schema grown by one field the way a later version would grow it.
 @dataclasses.dataclass
 class _AgentV2(AgentConfig):
