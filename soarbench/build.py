@@ -283,11 +283,11 @@ def make_thermal(t: ThermalConfig):
     before anything is launched), never built as still air."""
     from soarbench.physics.thermal import StillAir, ToroidalThermal
 
+    centre_m = (t.centre_x_m, t.centre_y_m, t.centre_alt_m)
     if t.kind == "toroidal":
-        return ToroidalThermal(t.w_core_mps, t.radius_m, t.k,
-                               centre_m=(t.centre_x_m, t.centre_y_m, t.centre_alt_m))
-    if t.kind == "none":
-        return StillAir()
+        return ToroidalThermal(t.w_core_mps, t.radius_m, t.k, centre_m=centre_m)
+    if t.kind == "none":  # its centre anchors the relative state, as the expert's target
+        return StillAir(centre_m=centre_m)
     raise ConfigError(f"thermal.kind={t.kind!r} has no branch in soarbench.build.make_thermal: "
                       "add the wind field it builds (README, Adding a thermal model or an "
                       "airframe)")

@@ -331,6 +331,19 @@ def test_every_thermal_kind_has_its_wind_field_in_build():
         check_wind_kind(*field.jit_params())
 
 
+def test_still_air_is_anchored_at_the_configured_centre(compose_cfg):
+    """thermal=none's relative state is measured from thermal.centre_*, the point the expert
+    steers to (it was always the box middle, whatever the config said): the first observation's
+    r_therm is the start's distance to (100, 220) m, computed here from the start state."""
+    from soarbench.build import check, make_env
+
+    env = make_env(check(compose_cfg("agent=random", "thermal=none", "thermal.centre_x_m=100",
+                                     "thermal.centre_y_m=220")))
+    obs, info = env.reset(seed=3)
+    x_m, y_m = info["state"][0], info["state"][1]
+    assert obs[0] == pytest.approx(((100.0 - x_m) ** 2 + (220.0 - y_m) ** 2) ** 0.5, rel=1e-12)
+
+
 def test_a_thermal_kind_without_a_build_branch_is_refused_in_one_line(compose_cfg, monkeypatch):
     """A kind added to config.THERMAL_KINDS but not to build.make_thermal was built as still air
     (every kind but toroidal was) and ran, COMPLETED, under the new kind's run id."""

@@ -210,7 +210,7 @@ class StillAir:
         self.centre_m = np.asarray(centre_m, dtype=np.float64).reshape(3)
 
     def __repr__(self) -> str:
-        return "StillAir()"
+        return f"StillAir(centre_m={self.centre_m.tolist()})"
 
     def w_up(self, pos_m: np.ndarray) -> np.ndarray:
         """Zero updraft (n,)."""
