@@ -30,15 +30,11 @@ run's folder (by config hash under ``runs_dir``, else Hydra's job folder) and ca
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import shutil
-import signal
 import sys
-import threading
 import time
 import traceback
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +45,7 @@ from omegaconf import DictConfig
 from soarbench import build
 from soarbench import store as st
 from soarbench.config import CONF_DIR, SB3_KINDS, RunConfig, register_configs
+from soarbench.signals import Interrupted, raise_if_interrupted, sigterm_as_exception
 from soarbench.steplog import DECISION_DEFAULTS, STATE_COLUMNS, StepLog  # noqa: F401 (re-exported)
 
 log = logging.getLogger("soarbench.runner")
@@ -56,14 +53,6 @@ log = logging.getLogger("soarbench.runner")
 EXIT_SIGTERM = 143  # 128 + SIGTERM, the shell's code for a process stopped by SIGTERM
 # a run's lock held briefly (verify --clean, a launch recording its dead jobs) is waited for
 BRIEF_LOCK_WAIT_S = 30.0
-
-
-class Interrupted(BaseException):
-    """SIGTERM (a scheduler's stop) turned into an exception so the run records INTERRUPTED.
-
-    A BaseException, like KeyboardInterrupt: it passes Hydra's and the launchers' ``except
-    Exception`` (no traceback report, no next job of a sweep) up to the command line.
-    """
 
 
 # ---------------------------------------------------------------------------------------------
@@ -162,6 +151,7 @@ def run_episodes(cfg: RunConfig, run_id: str, env, agent, store: st.RunStore, fi
             next_action = agent.observe(reward, obs, info, terminated, truncated)
             steps.add(action, reward, info, decision, agent.n_obs)
             progress.step(steps.n)
+            raise_if_interrupted()  # a SIGTERM its handler raised inside a finaliser
             if terminated or truncated:
                 break
             action = next_action
@@ -189,23 +179,6 @@ def run_episodes(cfg: RunConfig, run_id: str, env, agent, store: st.RunStore, fi
                                              "next_episode": k + 1, "seed": cfg.seed},
                               record={"episodes_done": k, "wall_s": wall_s}, background=True)
         progress.episode(k, row)
-
-
-@contextlib.contextmanager
-def sigterm_as_exception() -> Iterator[None]:
-    """SIGTERM raises :class:`Interrupted` in the main thread while inside (else nothing)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def handler(signum: int, frame: Any) -> None:
-        raise Interrupted(f"signal {signum}")
-
-    old = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
 
 
 def run(cfg: Any, run_dir: str | Path, overrides: list[str] | tuple[str, ...] = (),

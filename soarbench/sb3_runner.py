@@ -50,6 +50,7 @@ from soarbench import build
 from soarbench import store as st
 from soarbench.config import RunConfig
 from soarbench.env import SoaringEnv
+from soarbench.signals import raise_if_interrupted
 from soarbench.steplog import DECISION_DEFAULTS, StepLog, episode_row
 
 log = logging.getLogger("soarbench.sb3")
@@ -353,6 +354,7 @@ def _callback(loop: _Loop):
                 loop.checkpoint()
 
         def _on_step(self) -> bool:
+            raise_if_interrupted()  # a SIGTERM its handler raised inside a finaliser
             steps = int(self.model.num_timesteps)
             loop.env.bv_size = replay_fill(self.model)
             if steps % loop.b.eval_every == 0 and steps < loop.b.total_steps:

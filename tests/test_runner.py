@@ -478,3 +478,64 @@ def test_ctrl_c_after_completed_is_written_leaves_the_run_completed(tmp_path, mo
     assert rn.run(cfg, run_dir) == st.COMPLETED  # a rerun skips it, nothing recomputed
     assert len(pd.read_parquet(run_dir / st.STEPS_FILE)) == sum(
         pd.read_parquet(run_dir / st.EPISODES_FILE).steps)
+
+
+class _SigtermInFinaliser:
+    """An object whose finaliser is where SIGTERM arrives (as in pyarrow's ParquetWriter when
+    the garbage collector ran it): Python runs the handler there and drops its exception."""
+
+    def __del__(self) -> None:
+        os.kill(os.getpid(), signal.SIGTERM)
+        for _ in range(100):  # bytecodes, between which the handler runs
+            pass
+
+
+def test_a_sigterm_dropped_inside_a_finaliser_is_raised_at_the_next_check(monkeypatch):
+    """It was printed ("Exception ignored in ... Traceback") and lost: the run went on. Now the
+    next check raises it and it is not reported as unraisable; other finalisers' errors still
+    reach the hook that was in place (here a recording one, standing in for Python's print)."""
+    from soarbench.signals import raise_if_interrupted
+
+    seen: list[BaseException] = []
+    monkeypatch.setattr(sys, "unraisablehook", lambda info: seen.append(info.exc_value))
+    before = signal.getsignal(signal.SIGTERM), sys.unraisablehook
+
+    class Broken:
+        def __del__(self) -> None:
+            raise ValueError("a finaliser's own error")
+
+    with rn.sigterm_as_exception():
+        obj = _SigtermInFinaliser()
+        del obj  # the Interrupted raised in its finaliser does not leave it
+        assert seen == []
+        broken = Broken()
+        del broken
+        assert [type(e) for e in seen] == [ValueError]
+        with pytest.raises(rn.Interrupted, match="signal 15"):
+            raise_if_interrupted()
+    raise_if_interrupted()  # outside: nothing pending
+    assert (signal.getsignal(signal.SIGTERM), sys.unraisablehook) == before
+
+
+def test_a_run_whose_sigterm_a_finaliser_dropped_ends_interrupted_after_that_step(tmp_path,
+                                                                                  monkeypatch):
+    """The SIGTERM arrives in a finaliser at step 3 of episode 2: the run stops at that step
+    and records INTERRUPTED with one episode done (it had run on to COMPLETED)."""
+    from soarbench.env import SoaringEnv
+
+    cfg = _cfg(tmp_path)
+    step = SoaringEnv.step
+
+    def stepped(self, action):
+        out = step(self, action)
+        if self.episode == 2 and self.steps == 3:
+            _SigtermInFinaliser()  # collected at once (no reference kept)
+        return out
+
+    monkeypatch.setattr(SoaringEnv, "step", stepped)
+    d = tmp_path / "r"
+    with pytest.raises(rn.Interrupted):
+        rn.run(cfg, d)
+    rec = st.read_json(d / "run.json")
+    assert rec["status"] == st.INTERRUPTED and rec["episodes_done"] == 1
+    assert "signal 15" in rec["error"]
