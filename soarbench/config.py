@@ -219,7 +219,13 @@ TIME_CLOCKS = ("episode", "trial")
 LEVEL_GAINS = ("joint", "sum")
 SPARSE_SCORES = ("loo", "eq22")  # leave-one-out |alpha_i| / (K_y^-1)_ii; the paper's eq. 22
 PERIODIC_FORMS = ("images", "wrapped")
-THERMAL_KINDS = ("toroidal", "none")
+# the thermal.* fields each kind reads besides its kind: an override of another would only give
+# the same run another run id (train refuses it, as an agent field the agent does not read)
+THERMAL_FIELDS_READ = {
+    "toroidal": ("w_core_mps", "radius_m", "k", "centre_x_m", "centre_y_m", "centre_alt_m"),
+    "none": ("centre_x_m", "centre_y_m", "centre_alt_m"),  # the centre anchors the relative state
+}
+THERMAL_KINDS = tuple(THERMAL_FIELDS_READ)
 GP_INPUT_NAMES = ("r_therm", "psi_therm", "V_a", "roll_cmd", "pitch_cmd")  # the GP's inputs
 N_GP_INPUTS = len(GP_INPUT_NAMES)
 GP_PERIODIC_INPUT = 1  # psi_therm (rad), period 2 pi: the one periodic input
@@ -379,11 +385,18 @@ def reads_gp(a: AgentConfig) -> bool:
 
 def unread_override(cfg: RunConfig, override: str) -> str | None:
     """The line saying that run ``cfg`` does not read the key ``override`` sets
-    (``agent.alpha=0.3`` with ``agent=random``, ``gp=round4`` with ``agent=expert``), or None
-    when it reads it (or the key is not an ``agent.*``, ``gp`` or ``blas_threads`` one)."""
+    (``agent.alpha=0.3`` with ``agent=random``, ``gp=round4`` with ``agent=expert``,
+    ``thermal.k=50`` with ``thermal=none``), or None when it reads it (or the key is not an
+    ``agent.*``, ``gp``, ``thermal.*`` or ``blas_threads`` one)."""
     a = cfg.agent
     key = override.split("=", 1)[0].lstrip("+~")
     parts = key.split(".")
+    t = cfg.thermal
+    if (parts[0] == "thermal" and len(parts) > 1 and parts[1] != "kind"
+            and parts[1] not in THERMAL_FIELDS_READ.get(t.kind, (parts[1],))):
+        return (f"{override}: no run of this command reads thermal.{parts[1]} (thermal.kind="
+                f"{t.kind} reads {', '.join(THERMAL_FIELDS_READ[t.kind]) or 'none'}); it would "
+                "only give the same run another run id: drop it")
     if parts[0] == "agent" and len(parts) > 1 and parts[1] not in agent_fields_read(a):
         field_name = f"agent.{parts[1]}"
     elif parts[0] == "gp" and not reads_gp(a):

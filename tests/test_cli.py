@@ -132,6 +132,23 @@ def test_an_override_the_agent_does_not_read_stops_the_command(tmp_path, args, k
     assert not runs.exists()
 
 
+def test_a_thermal_field_still_air_does_not_read_stops_the_command(tmp_path):
+    """thermal=none reads only its centre (the relative state's anchor): thermal.k=50 would give
+    the same run another run id; under the torus it is read, and the centre under both."""
+    runs = tmp_path / "r"
+    res = runner.invoke(app, ["train", "agent=random", "thermal=none", "thermal.k=50",
+                              f"runs_dir={runs}", "--dry-run"])
+    assert res.exit_code == 2, res.output
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(
+        "error: thermal.k=50: no run of this command reads thermal.k (thermal.kind=none reads "
+        "centre_x_m, centre_y_m, centre_alt_m)"), res.output
+    assert not runs.exists()
+    for args in (["thermal.k=50"], ["thermal=none", "thermal.centre_x_m=120"]):
+        ok = runner.invoke(app, ["train", "agent=random", *args, f"runs_dir={runs}", "--dry-run"])
+        assert ok.exit_code == 0 and "1 job(s)" in ok.output, ok.output
+
+
 @pytest.mark.parametrize("args", [
     ["agent=epsilon_greedy", "agent.epsilon=0.1"], ["agent=igp_full", "agent.tau_steps=30"],
     ["agent=sparse_egp", "agent.beta_tol=2.0"], ["agent=egp_full", "agent.level_gain=sum"],
@@ -152,7 +169,8 @@ def test_two_jobs_that_differ_in_keys_their_agent_does_not_read_stop_the_command
                               "seed=0..1", f"runs_dir={runs}", "--dry-run"])
     assert res.exit_code == 2, res.output
     line = res.output.strip()
-    assert "are one computation: agent=random does not read agent.alpha=" in line, line
+    assert ("are one computation: agent=random (thermal.kind=toroidal) does not read "
+            "agent.alpha=") in line, line
     assert len(line.splitlines()) == 1 and not runs.exists()
 
 

@@ -288,8 +288,8 @@ def _check_read(jobs: list[Job]) -> None:
         if twin is not j:
             dropped = " ".join(o for o in j.overrides if o not in kept)
             raise UsageError(f"jobs {twin.num} and {j.num} are one computation: agent="
-                             f"{j.cfg.agent.name} does not read {dropped}; sweep it in a command "
-                             "of the agents that read it")
+                             f"{j.cfg.agent.name} (thermal.kind={j.cfg.thermal.kind}) does not "
+                             f"read {dropped}; sweep it in a command of the runs that read it")
     for key, line in unread.items():
         if key not in read:
             raise UsageError(line)
