@@ -271,6 +271,23 @@ def test_trajectory_figures_draw_the_step_log(runs, report):
         assert ax2.get_title().startswith(f"episode {ep}: {len(s)} steps, ")
 
 
+def test_still_air_trajectories_draw_no_thermal_ring_only_the_anchor():
+    """thermal=none has no core and no ring (they were drawn at the schema's radius); its
+    centre, the relative state's anchor, is still marked; the torus keeps its ring."""
+    from soarbench.report.figures import trajectory_figures
+
+    steps = pd.DataFrame({"episode": [1, 1], "step": [1, 2], "x_m": [10.0, 12.0],
+                          "y_m": [20.0, 21.0], "alt_m": [100.0, 99.0],
+                          "termination": ["", "crash"]})
+    base = {"centre_x_m": 150.0, "centre_y_m": 150.0, "radius_m": 100.0}
+    for kind, ring in (("none", False), ("toroidal", True)):
+        f3, f2 = trajectory_figures(steps, [1], {**base, "kind": kind}, 300.0, "t")
+        gids = {ln.get_gid() for ln in f2.axes[0].lines} | {ln.get_gid() for ln in f3.axes[0].lines}
+        assert ("thermal:ring" in gids) is ring and ("thermal:core" in gids) is ring
+        assert ("thermal:anchor" in gids) is not ring
+        assert ("still air" in f3._suptitle.get_text()) is not ring
+
+
 @pytest.mark.slow  # the report fixture: build_report with 500 resamples
 def test_success_rate_per_episode_is_the_fraction_of_trials_climbing_out(runs, report):
     res, drawn = report

@@ -28,6 +28,8 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
+from soarbench.config import THERMAL_FIELDS_READ  # noqa: E402
+
 FIG7_AIRSPEEDS_MPS = (10.0, 20.0, 30.0, 36.6)  # paper Figure 7: 10 m/s steps up to V_max
 COMMANDS = np.array([(r, p) for r in (-1, 0, 1) for p in (-1, 0, 1)], float)  # action = 3 r + p
 
@@ -133,13 +135,17 @@ def trajectory_figures(steps: pd.DataFrame, episodes: list[int], thermal: dict, 
 
     steps: the trial's step log (episode, step, x_m, y_m, alt_m, termination); starts: its
     episode table (episode, start_x_m, start_y_m, start_alt_m) or None. thermal: dict with
-    centre_x_m, centre_y_m, radius_m (the config's thermal fields; the ring is radius R, where
-    the updraft falls to zero).
+    kind, centre_x_m, centre_y_m, radius_m (the config's thermal fields; the ring is radius R,
+    where the updraft falls to zero; a kind that reads no radius, still air, has no ring).
     """
     fig3 = plt.figure(figsize=(4.2 * len(episodes), 4.4))
     fig2, axes2 = plt.subplots(1, len(episodes), figsize=(3.8 * len(episodes), 4.0),
                                squeeze=False)
     ring_x, ring_y = _thermal_ring(thermal)
+    # still air (thermal=none) has no core and no ring: only its centre, the relative state's
+    # anchor, is marked
+    torus = "radius_m" in THERMAL_FIELDS_READ.get(str(thermal.get("kind", "toroidal")),
+                                                  ("radius_m",))
     for j, ep in enumerate(episodes):
         log = steps[steps["episode"] == ep].sort_values("step")
         end = str(log["termination"].iloc[-1]) if len(log) else ""
@@ -147,10 +153,10 @@ def trajectory_figures(steps: pd.DataFrame, episodes: list[int], thermal: dict, 
         s = flight_path(steps, ep, starts)
         ax = fig3.add_subplot(1, len(episodes), j + 1, projection="3d")
         ax.plot(s["x_m"], s["y_m"], s["alt_m"], color="C0", lw=1.2, gid=f"path:{ep}")
-        for h in np.linspace(0, box_m, 4):
+        for h in np.linspace(0, box_m, 4) if torus else ():
             ax.plot(ring_x, ring_y, np.full_like(ring_x, h), color="C3", lw=0.6, alpha=0.5)
         ax.plot([thermal["centre_x_m"]] * 2, [thermal["centre_y_m"]] * 2, [0, box_m], color="C3",
-                lw=1.0, ls=":", gid="thermal:core")
+                lw=1.0, ls=":", gid="thermal:core" if torus else "thermal:anchor")
         if len(s):
             ax.scatter([s["x_m"].iloc[0]], [s["y_m"].iloc[0]], [s["alt_m"].iloc[0]], color="k",
                        s=12)
@@ -159,15 +165,17 @@ def trajectory_figures(steps: pd.DataFrame, episodes: list[int], thermal: dict, 
         ax.set_title(head, fontsize=9)
         a2 = axes2[0, j]
         a2.plot(s["x_m"], s["y_m"], color="C0", lw=1.2, gid=f"path:{ep}")
-        a2.plot(ring_x, ring_y, color="C3", lw=0.8, gid="thermal:ring")
+        if torus:
+            a2.plot(ring_x, ring_y, color="C3", lw=0.8, gid="thermal:ring")
         a2.plot([thermal["centre_x_m"]], [thermal["centre_y_m"]], "C3+", ms=8)
         if len(s):
             a2.plot([s["x_m"].iloc[0]], [s["y_m"].iloc[0]], "ko", ms=3)
         a2.set(xlim=(0, box_m), ylim=(0, box_m), aspect="equal", xlabel="x east (m)",
                ylabel="y north (m)")
         a2.set_title(head, fontsize=9)
-    fig3.suptitle(f"{title}: flight paths (thermal core axis and radius R in red; start dot)",
-                  fontsize=10)
+    marks = ("thermal core axis and radius R in red" if torus else
+             "still air: the red axis is the centre the relative state is measured from")
+    fig3.suptitle(f"{title}: flight paths ({marks}; start dot)", fontsize=10)
     fig2.suptitle(f"{title}: top view", fontsize=10)
     fig2.tight_layout()
     return fig3, fig2
