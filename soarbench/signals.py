@@ -6,7 +6,8 @@ bytecodes, also inside a finaliser (``__del__``, say pyarrow's ``ParquetWriter``
 garbage collector); an exception raised there is not propagated, only printed ("Exception ignored
 in ...", with a traceback) and dropped, and the run would go on. So the handler also keeps the
 exception: :func:`raise_if_interrupted`, called after every step of the learning loops, raises it
-again, and the print of a dropped one is left out (``sys.unraisablehook``).
+again, as does the context when its body ends, and the print of a dropped one is left out
+(``sys.unraisablehook``).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from typing import Any
 __all__ = ["Interrupted", "raise_if_interrupted", "sigterm_as_exception"]
 
 _pending: list[Interrupted] = []  # raised by the handler, not seen to leave the context yet
+_depth = [0]  # contexts entered and not left (train's around Hydra's, the run's inside it)
 
 
 class Interrupted(BaseException):
@@ -32,14 +34,21 @@ class Interrupted(BaseException):
 
 
 def raise_if_interrupted() -> None:
-    """Raise the SIGTERM the handler raised where it was dropped (inside a finaliser), if any."""
+    """Raise the SIGTERM the handler raised where it was dropped (inside a finaliser), if any;
+    raised here, it is no longer pending."""
     if _pending:
-        raise _pending[0]
+        exc = _pending[0]
+        _pending.clear()
+        raise exc
 
 
 @contextlib.contextmanager
 def sigterm_as_exception() -> Iterator[None]:
-    """SIGTERM raises :class:`Interrupted` in the main thread while inside (else nothing)."""
+    """SIGTERM raises :class:`Interrupted` in the main thread while inside (else nothing).
+
+    One dropped inside a finaliser after the body's last check is raised when the body ends
+    (where an undropped one would already have been); what is pending is kept until the
+    outermost context is left, so a nested one cannot lose it."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -53,13 +62,18 @@ def sigterm_as_exception() -> Iterator[None]:
         if not isinstance(info.exc_value, Interrupted):
             old_hook(info)  # others are printed as before
 
-    _pending.clear()
+    if _depth[0] == 0:
+        _pending.clear()
+    _depth[0] += 1
     old_hook = sys.unraisablehook
     old = signal.signal(signal.SIGTERM, handler)
     sys.unraisablehook = unraisable
     try:
         yield
+        raise_if_interrupted()
     finally:
         signal.signal(signal.SIGTERM, old)
         sys.unraisablehook = old_hook
-        _pending.clear()
+        _depth[0] -= 1
+        if _depth[0] == 0:
+            _pending.clear()

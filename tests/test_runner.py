@@ -513,8 +513,20 @@ def test_a_sigterm_dropped_inside_a_finaliser_is_raised_at_the_next_check(monkey
         assert [type(e) for e in seen] == [ValueError]
         with pytest.raises(rn.Interrupted, match="signal 15"):
             raise_if_interrupted()
-    raise_if_interrupted()  # outside: nothing pending
+        raise_if_interrupted()  # raised once: no longer pending
     assert (signal.getsignal(signal.SIGTERM), sys.unraisablehook) == before
+    # dropped after the body's last check (the run's context nested in train's, as under
+    # Hydra's basic launcher): raised as the inner body ends, not lost on its way out
+    with pytest.raises(rn.Interrupted), rn.sigterm_as_exception():
+        with rn.sigterm_as_exception():
+            obj = _SigtermInFinaliser()
+            del obj
+        pytest.fail("the inner context ended without raising it")
+    with pytest.raises(rn.Interrupted), rn.sigterm_as_exception():
+        obj = _SigtermInFinaliser()
+        del obj
+    assert (signal.getsignal(signal.SIGTERM), sys.unraisablehook) == before
+    raise_if_interrupted()  # outside: nothing pending
 
 
 def test_a_run_whose_sigterm_a_finaliser_dropped_ends_interrupted_after_that_step(tmp_path,

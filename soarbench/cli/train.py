@@ -25,16 +25,15 @@ BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 def _launch(argv: list[str]) -> int:
     """Run the Hydra app with ``argv`` as its command line; its exit code."""
     from soarbench.runner import EXIT_SIGTERM, hydra_main
-    from soarbench.signals import Interrupted, raise_if_interrupted, sigterm_as_exception
+    from soarbench.signals import Interrupted, sigterm_as_exception
 
     old = sys.argv
     sys.argv = ["soarbench", *argv]
     try:
         # SIGTERM to this process (or its whole group) stops the launcher, whose workers get it
         # too, and comes back here so the summary is printed
-        with sigterm_as_exception():
+        with sigterm_as_exception():  # also raises one a finaliser dropped meanwhile
             hydra_main()
-            raise_if_interrupted()  # one dropped inside a finaliser while the launcher waited
         return 0
     except Interrupted:
         return EXIT_SIGTERM
