@@ -160,6 +160,41 @@ def test_a_deep_rl_sweep_with_an_sb3_override_runs_the_runs_of_one_agent_per_com
         assert sb3["total_steps"] == 300 and sb3["hyperparams"] == {"batch_size": 32}
 
 
+@needs_rl
+@pytest.mark.parametrize("value, handed", [
+    ("null", None),  # choice(null) does not parse: the launch stopped with Hydra's error
+    ("'1'", None),  # choice('1') gives its jobs 1, an int: other run ids than the plan's
+    ("'true'", None),  # True, a bool
+    ("'a b'", "choice('a b')"),  # a string either way: handed over
+])
+def test_a_one_value_sweep_is_handed_to_hydra_only_where_its_jobs_get_the_planned_value(
+        tmp_path, value, handed):
+    """The fixed overrides that fail on Hydra's base config go to the launch as key=choice(v);
+    where that changes the value the jobs get (or does not parse), the command is refused in one
+    line, as before the one-value sweeps, instead of launching other runs than those planned."""
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from soarbench.cli import UsageError, expand_jobs
+
+    ov = f"+agent.sb3.hyperparams.tensorboard_log={value}"
+    args = ["agent=ppo,dqn", "agent.sb3.total_steps=300", ov, f"runs_dir={tmp_path}"]
+    if handed is None:
+        with pytest.raises(UsageError, match=r"tensorboard_log=.*one value of the sweep per"):
+            expand_jobs(args)
+        return
+    jobs, hydra_ov, launch = expand_jobs(args)
+    assert f"+agent.sb3.hyperparams.tensorboard_log={handed}" in launch
+    parser = OverridesParser.create()
+    batches = BasicSweeper.split_arguments(parser.parse_overrides(launch), None)[0]
+    register_configs()
+    with initialize_config_dir(config_dir=CONF_DIR, version_base="1.3"):
+        launched = [build.check(compose("config", overrides=[*hydra_ov, *b])) for b in batches]
+    assert [c.agent.name for c in launched] == ["ppo", "dqn"]
+    assert [st.config_hash(c) for c in launched] == [j.config_hash for j in jobs]
+    assert {c.agent.sb3.hyperparams["tensorboard_log"] for c in launched} == {"a b"}
+
+
 def test_gp_agents_do_not_hash_the_sb3_node_and_ppo_dqn_differ():
     gp = hashed_dict(compose_cfg("agent=egp_full"))
     assert "sb3" not in gp["agent"]

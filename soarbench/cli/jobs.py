@@ -237,16 +237,41 @@ def _launch_form(compose, hydra_ov: list[str], task) -> list[str]:
     # the fixed overrides that fail on the base alone go as one-value sweeps (the others keep
     # their form: a group choice such as experiment=quick must stay in the base)
     alone = [i for i in fixed if not task[i].is_delete() and not composes([lines[i]])]
+    given = list(lines)
     for i in alone:
         key, _, value = lines[i].partition("=")
         lines[i] = f"{key}=choice({value or repr('')})"
+    swept = [str(o.input_line) for o in task if o.is_sweep_override()]
     if not composes([lines[i] for i in fixed if i not in alone]):  # failing only together
-        swept = [str(o.input_line) for o in task if o.is_sweep_override()]
         raise UsageError(
             f"{' '.join(lines[i] for i in fixed)} do not apply together to the config without "
             f"the sweep {' '.join(swept)}, which Hydra composes first: launch one value of "
             "the sweep per command")
+    # choice() cannot hold null, and its jobs get a quoted string unquoted (choice('1'): 1)
+    lost = [given[i] for i in alone if _job_values([lines[i]]) != _job_values([given[i]])]
+    if lost:
+        raise UsageError(
+            f"{' '.join(lost)}: does not apply to the config without the sweep "
+            f"{' '.join(swept)}, which Hydra composes first, and Hydra cannot give it to every "
+            "job as a one-value sweep (a null or a quoted string): launch one value of the "
+            "sweep per command")
     return lines
+
+
+def _job_values(lines: list[str]) -> list[list[tuple[str, str]]] | None:
+    """The (key, value) of every override of every job Hydra's sweeper makes of ``lines``, in
+    job order (None if they do not parse): ``key=choice('1')`` gives its jobs ``key=1``, an int,
+    where ``key='1'`` gives the string."""
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    parser = OverridesParser.create()
+    try:
+        batches = BasicSweeper.split_arguments(parser.parse_overrides(lines), None)[0]
+        return [[(o.get_key_element(), repr(o.value())) for o in parser.parse_overrides(job)]
+                for job in batches]
+    except Exception:  # noqa: BLE001 -- choice(null) does not parse
+        return None
 
 
 def composed_and_checked(compose, overrides: list[str]):
