@@ -189,7 +189,7 @@ def _check_gp_images(c: RunConfig) -> None:
         raise ConfigError(
             f"gp.length_scales[{m}]={l!r} ({GP_INPUT_NAMES[m]}, period 2 pi) is out of range for "
             f"gp.periodic='images': it needs {images:.3g} images per side, at most {MAX_IMAGES}; "
-            f"give at most {max_images_length_scale(period):.4g} rad (from 4 pi on, the kernel "
+            f"give at most {max_images_length_scale(period, 5):.5g} rad (from 4 pi on, the kernel "
             "is flat over the circle to float64's precision anyway) or gp.periodic=wrapped")
 
 

@@ -317,10 +317,11 @@ def _one_error_line(res) -> str:
     (["agent=egp_greedy", "gp.length_scales=[25,0.8,3,1e-6,0.8]"],
      ["the GP box of roll_cmd, [-1, 1]", "gp.length_scales[3]=1e-06"]),
     # J = ceil(8.84 l / (2 pi) - 0.5) images per side: 1.407e9 at l = 1e9 (at most 512, so
-    # l <= 512.5 * 2 pi / 8.84 = 364.27 rad); it failed when the agent was built
+    # l <= 512.5 * 2 pi / 8.84 = 364.2684 rad, shown rounded down: 364.3 needs 513); it
+    # failed when the agent was built
     (["agent=egp_full", "gp.length_scales=[25,1e9,3,0.8,0.8]"],
      ["gp.length_scales[1]=1000000000.0 (psi_therm", "1.41e+09 images per side, at most 512",
-      "at most 364.3 rad"]),
+      "at most 364.26 rad"]),
     (["agent=egp_full", "gp.signal_var=1e101", "gp.noise_var=1e90"],
      ["gp.signal_var=1e+101 is out of range", "at most 1e+100"]),
     # a key given twice: Hydra keeps the last silently (the sweep seed=0..1 would be dropped)

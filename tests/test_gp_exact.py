@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from soarbench.gp import ExactGP, SquaredExponential
+from soarbench.gp.kernel import image_count, max_images_length_scale
 from tests import _gp_oracle as ref
 
 LS = np.array([2.0, 0.7, 1.5])
@@ -297,3 +298,11 @@ def test_the_images_kernel_takes_at_most_512_images_per_side():
     with pytest.raises(ValueError, match="needs 513 images on each side, at most 512"):
         SquaredExponential([25.0, 364.30, 3.0, 0.8, 0.8], 1.0, periods)
     SquaredExponential([25.0, 1e9, 3.0, 0.8, 0.8], 1.0, periods, "wrapped")
+    # the longest length scale the messages name is one that is taken: rounded down (rounded
+    # to nearest, build.check showed 364.2684 as 364.3, which needs 8.84 * 364.3 / 2 pi - 0.5
+    # = 512.04 -> 513 images)
+    with pytest.raises(ValueError, match=r"at most 364\.268\)"):
+        SquaredExponential([25.0, 1e9, 3.0, 0.8, 0.8], 1.0, periods)
+    for digits, shown in ((5, 364.26), (6, 364.268)):
+        assert max_images_length_scale(2 * np.pi, digits) == shown
+        assert image_count(shown, 2 * np.pi) == 512.0

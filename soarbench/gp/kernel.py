@@ -122,9 +122,15 @@ def image_count(length_scale: float, period: float) -> float:
     return float(max(1.0, np.ceil(ratio)))
 
 
-def max_images_length_scale(period: float) -> float:
-    """The longest length scale whose images form needs at most ``MAX_IMAGES`` per side."""
-    return (MAX_IMAGES + 0.5) * period / 8.84
+def max_images_length_scale(period: float, digits: int | None = None) -> float:
+    """The longest length scale whose images form needs at most ``MAX_IMAGES`` per side;
+    with ``digits``, rounded down to that many significant digits (a value to print: rounded
+    to nearest, 364.2684 showed as 364.3, which needs 513 images)."""
+    lim = (MAX_IMAGES + 0.5) * period / 8.84
+    if digits is None:
+        return lim
+    scale = 10.0 ** (digits - 1 - int(np.floor(np.log10(lim))))
+    return float(np.floor(lim * scale) / scale)
 
 
 class SquaredExponential:
@@ -164,7 +170,7 @@ class SquaredExponential:
                     raise ValueError(f"length scale {self.length_scales[m]!r} on a dimension of "
                                      f"period {p!r} needs {J:.3g} images on each side, at most "
                                      f"{MAX_IMAGES} (a length scale of at most "
-                                     f"{max_images_length_scale(p):.6g})")
+                                     f"{max_images_length_scale(p, 6):.6g})")
                 J = int(J)
                 shifts = p * np.arange(-J, J + 1)
                 norm = float(np.exp(-0.5 * (shifts / self.length_scales[m]) ** 2).sum())
