@@ -34,12 +34,13 @@ class Interrupted(BaseException):
 
 
 def raise_if_interrupted() -> None:
-    """Raise the SIGTERM the handler raised where it was dropped (inside a finaliser), if any;
-    raised here, it is no longer pending."""
+    """Raise the SIGTERM the handler raised where it was dropped (inside a finaliser), if any:
+    once in the main thread (from here on it is an ordinary exception, and whoever catches it
+    has handled it); a worker thread's run stops too, and leaves it to the main thread."""
     if _pending:
-        exc = _pending[0]
-        _pending.clear()
-        raise exc
+        if threading.current_thread() is threading.main_thread():
+            raise _pending.pop(0)
+        raise _pending[0]
 
 
 @contextlib.contextmanager

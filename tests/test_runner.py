@@ -551,3 +551,69 @@ def test_a_run_whose_sigterm_a_finaliser_dropped_ends_interrupted_after_that_ste
     rec = st.read_json(d / "run.json")
     assert rec["status"] == st.INTERRUPTED and rec["episodes_done"] == 1
     assert "signal 15" in rec["error"]
+
+
+def test_nested_contexts_keep_a_sigterm_a_finaliser_dropped(monkeypatch):
+    """train's context runs Hydra's basic launcher, which runs each run's own context in the
+    same process. A SIGTERM dropped in a finaliser after a run's last check, or in the launcher
+    between two runs, was cleared by the run's context (on its exit, on the next one's entry):
+    the launcher went on to the next job and train ended 0, nothing printed either."""
+    from soarbench.signals import raise_if_interrupted
+
+    monkeypatch.setattr(sys, "unraisablehook", lambda info: None)
+    with rn.sigterm_as_exception():  # train's, around the launcher
+        with pytest.raises(rn.Interrupted, match="signal 15"), rn.sigterm_as_exception():
+            obj = _SigtermInFinaliser()  # a run's: after its last check
+            del obj
+        obj = _SigtermInFinaliser()  # the launcher's, before the next run
+        del obj
+        with pytest.raises(rn.Interrupted, match="signal 15"), rn.sigterm_as_exception():
+            raise_if_interrupted()  # the next run's first step
+        raise_if_interrupted()  # each was raised once
+    raise_if_interrupted()
+
+
+def test_a_sigterm_a_finaliser_dropped_after_the_last_step_interrupts_the_run(tmp_path,
+                                                                              monkeypatch):
+    """Dropped while the run compacts its logs (after the last step's check, inside the run's
+    context): the run recorded COMPLETED and train's check after Hydra found nothing (the run's
+    context had cleared it), so a sweep on the basic launcher went on. Now the run records
+    INTERRUPTED and the Interrupted reaches train."""
+    cfg = _cfg(tmp_path)
+    compact = st.RunStore.compact
+
+    def compacting(self):
+        _SigtermInFinaliser()  # collected at once
+        compact(self)
+
+    monkeypatch.setattr(st.RunStore, "compact", compacting)
+    monkeypatch.setattr(sys, "unraisablehook", lambda info: None)
+    d = tmp_path / "r"
+    with pytest.raises(rn.Interrupted), rn.sigterm_as_exception():  # train's context
+        rn.run(cfg, d)
+    assert st.read_json(d / "run.json")["status"] == st.INTERRUPTED
+
+
+def test_a_worker_threads_check_leaves_the_pending_sigterm_to_the_main_thread(monkeypatch):
+    """A run in a worker thread (a threading launcher) stops at its check, and the main
+    thread's context still raises the SIGTERM on its way out."""
+    import threading
+
+    from soarbench.signals import raise_if_interrupted
+
+    monkeypatch.setattr(sys, "unraisablehook", lambda info: None)
+    seen: list[BaseException] = []
+
+    def worker() -> None:
+        try:
+            raise_if_interrupted()
+        except rn.Interrupted as exc:
+            seen.append(exc)
+
+    with pytest.raises(rn.Interrupted), rn.sigterm_as_exception():
+        obj = _SigtermInFinaliser()
+        del obj
+        t = threading.Thread(target=worker)
+        t.start()
+        t.join()
+        assert len(seen) == 1
