@@ -341,6 +341,20 @@ def test_a_current_record_without_its_checksum_or_with_a_bad_config_is_edited(te
         assert _snapshot(run) == before
 
 
+def _with_schema_version(templates, tmp_path, state: str, version) -> tuple[Path, dict]:
+    """A copy of a template run at ``tmp_path/runs/a`` whose record names log schema
+    ``version``, its checksum redone (as the soarbench that wrote it would); the run folder and
+    the record without its checksum (``version`` not in it), to write other versions from."""
+    from soarbench.store.atomic import atomic_write_checked_json
+
+    run = tmp_path / "runs" / "a"
+    shutil.copytree(templates[state, 0], run)
+    rec = json.loads((run / "run.json").read_text())
+    rec.pop("record_sha256")
+    atomic_write_checked_json(run / "run.json", {**rec, "schema_version": version})
+    return run, rec
+
+
 @pytest.mark.parametrize("state", ["done", "part"])
 def test_a_run_written_by_a_newer_soarbench_is_named_and_neither_read_nor_changed(templates,
                                                                                  tmp_path, state):
@@ -351,12 +365,8 @@ def test_a_run_written_by_a_newer_soarbench_is_named_and_neither_read_nor_change
     from soarbench.store.schemas import SCHEMA_VERSION
 
     runs = tmp_path / "runs"
-    run = runs / "a"
-    shutil.copytree(templates[state, 0], run)
-    rec = json.loads((run / "run.json").read_text())
-    rec.pop("record_sha256")
     newer = str(int(SCHEMA_VERSION) + 1)
-    atomic_write_checked_json(run / "run.json", {**rec, "schema_version": newer})
+    run, rec = _with_schema_version(templates, tmp_path, state, newer)
     why = (f"{run / 'run.json'}: written by a newer soarbench (log schema {newer}; this one reads "
            f"schemas up to {SCHEMA_VERSION}): read it with that version")
     assert st.check_run(run).problems == [why]
@@ -387,12 +397,8 @@ def test_force_does_not_recompute_a_run_of_a_newer_soarbench(templates, tmp_path
     from soarbench.store.schemas import SCHEMA_VERSION
 
     runs = tmp_path / "runs"
-    run = runs / "a"
-    shutil.copytree(templates[state, 0], run)
-    rec = json.loads((run / "run.json").read_text())
-    rec.pop("record_sha256")
     newer = str(int(SCHEMA_VERSION) + 1)
-    atomic_write_checked_json(run / "run.json", {**rec, "schema_version": newer})
+    run, rec = _with_schema_version(templates, tmp_path, state, newer)
     before = _snapshot(run)
     for force in (False, True):
         cfg = dataclasses.replace(_cfg(0, tmp_path), force=force)
@@ -413,13 +419,7 @@ def test_a_schema_version_that_is_no_ascii_number_is_named_not_a_traceback(templ
                                                                            tmp_path, version):
     """str.isdigit() holds for '\u00b2' (superscript two), which int() cannot read: the check
     raised ValueError out of check_run (verify's traceback) instead of naming run.json."""
-    from soarbench.store.atomic import atomic_write_checked_json
-
-    run = tmp_path / "runs" / "a"
-    shutil.copytree(templates["done", 0], run)
-    rec = json.loads((run / "run.json").read_text())
-    rec.pop("record_sha256")
-    atomic_write_checked_json(run / "run.json", {**rec, "schema_version": version})
+    run, _ = _with_schema_version(templates, tmp_path, "done", version)
     assert st.check_run(run).problems == [
         f"{run / 'run.json'}: schema_version={version!r} is not a schema number"]
 
