@@ -151,7 +151,7 @@ def run_episodes(cfg: RunConfig, run_id: str, env, agent, store: st.RunStore, fi
             next_action = agent.observe(reward, obs, info, terminated, truncated)
             steps.add(action, reward, info, decision, agent.n_obs)
             progress.step(steps.n)
-            raise_if_interrupted()  # a SIGTERM its handler raised inside a finaliser
+            raise_if_interrupted()  # a SIGTERM or Ctrl-C its handler raised inside a finaliser
             if terminated or truncated:
                 break
             action = next_action

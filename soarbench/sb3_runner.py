@@ -354,7 +354,7 @@ def _callback(loop: _Loop):
                 loop.checkpoint()
 
         def _on_step(self) -> bool:
-            raise_if_interrupted()  # a SIGTERM its handler raised inside a finaliser
+            raise_if_interrupted()  # a SIGTERM or Ctrl-C its handler raised inside a finaliser
             steps = int(self.model.num_timesteps)
             loop.env.bv_size = replay_fill(self.model)
             if steps % loop.b.eval_every == 0 and steps < loop.b.total_steps:

@@ -1,13 +1,16 @@
-"""SIGTERM (a scheduler's stop, ``kill``, a launcher ending its workers) as an exception.
+"""SIGTERM (a scheduler's stop, ``kill``, a launcher ending its workers) as an exception, and
+neither it nor a Ctrl-C lost inside a finaliser.
 
-Inside :func:`sigterm_as_exception` the signal raises :class:`Interrupted` in the main thread,
-so the run records INTERRUPTED on its way out. Python runs a signal's handler between any two
-bytecodes, also inside a finaliser (``__del__``, say pyarrow's ``ParquetWriter`` collected by the
-garbage collector); an exception raised there is not propagated, only printed ("Exception ignored
-in ...", with a traceback) and dropped, and the run would go on. So the handler also keeps the
-exception: :func:`raise_if_interrupted`, called after every step of the learning loops, raises it
-again, as does the context when its body ends, and the print of a dropped one is left out
-(``sys.unraisablehook``).
+Inside :func:`sigterm_as_exception` SIGTERM raises :class:`Interrupted` in the main thread, so
+the run records INTERRUPTED on its way out; SIGINT (Ctrl-C) raises KeyboardInterrupt as Python's
+own handler does. Python runs a signal's handler between any two bytecodes, also inside a
+finaliser (``__del__``, say pyarrow's ``ParquetWriter`` collected by the garbage collector); an
+exception raised there is not propagated, only printed ("Exception ignored in ...", with a
+traceback) and dropped, and the run would go on. So both handlers also keep the exception:
+:func:`raise_if_interrupted`, called after every step of the learning loops, raises it again, as
+does the context when its body ends, and the print of a dropped one is left out
+(``sys.unraisablehook``). A SIGINT handler other than Python's default (a launcher's, or
+SIG_IGN) is left in place.
 """
 
 from __future__ import annotations
@@ -21,7 +24,8 @@ from typing import Any
 
 __all__ = ["Interrupted", "raise_if_interrupted", "sigterm_as_exception"]
 
-_pending: list[Interrupted] = []  # raised by the handler, not seen to leave the context yet
+# raised by a handler (Interrupted, KeyboardInterrupt), not yet seen to leave the context
+_pending: list[BaseException] = []
 _depth = [0]  # contexts entered and not left (train's around Hydra's, the run's inside it)
 
 
@@ -34,7 +38,7 @@ class Interrupted(BaseException):
 
 
 def raise_if_interrupted() -> None:
-    """Raise the SIGTERM the handler raised where it was dropped (inside a finaliser), if any:
+    """Raise the SIGTERM or Ctrl-C a handler raised where it was dropped (inside a finaliser):
     once in the main thread (from here on it is an ordinary exception, and whoever catches it
     has handled it); a worker thread's run stops too, and leaves it to the main thread."""
     if _pending:
@@ -45,7 +49,8 @@ def raise_if_interrupted() -> None:
 
 @contextlib.contextmanager
 def sigterm_as_exception() -> Iterator[None]:
-    """SIGTERM raises :class:`Interrupted` in the main thread while inside (else nothing).
+    """SIGTERM raises :class:`Interrupted` in the main thread while inside (else nothing), and
+    SIGINT KeyboardInterrupt (where Python's default handler was in place).
 
     One dropped inside a finaliser after the body's last check is raised when the body ends
     (where an undropped one would already have been); what is pending is kept until the
@@ -59,8 +64,13 @@ def sigterm_as_exception() -> Iterator[None]:
         _pending.append(exc)
         raise exc
 
+    def int_handler(signum: int, frame: Any) -> None:
+        exc = KeyboardInterrupt()
+        _pending.append(exc)
+        raise exc
+
     def unraisable(info: Any) -> None:  # a finaliser's dropped exception
-        if not isinstance(info.exc_value, Interrupted):
+        if not any(info.exc_value is exc for exc in _pending):
             old_hook(info)  # others are printed as before
 
     if _depth[0] == 0:
@@ -68,12 +78,17 @@ def sigterm_as_exception() -> Iterator[None]:
     _depth[0] += 1
     old_hook = sys.unraisablehook
     old = signal.signal(signal.SIGTERM, handler)
+    old_int = signal.getsignal(signal.SIGINT)
+    if old_int is signal.default_int_handler:
+        signal.signal(signal.SIGINT, int_handler)
     sys.unraisablehook = unraisable
     try:
         yield
         raise_if_interrupted()
     finally:
         signal.signal(signal.SIGTERM, old)
+        if old_int is signal.default_int_handler:
+            signal.signal(signal.SIGINT, old_int)
         sys.unraisablehook = old_hook
         _depth[0] -= 1
         if _depth[0] == 0:

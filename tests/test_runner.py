@@ -553,6 +553,82 @@ def test_a_run_whose_sigterm_a_finaliser_dropped_ends_interrupted_after_that_ste
     assert "signal 15" in rec["error"]
 
 
+class _SigintInFinaliser:
+    """A Ctrl-C (SIGINT) arriving in a finaliser: Python's own handler raises KeyboardInterrupt
+    there, and Python drops it as it drops any exception of a finaliser."""
+
+    def __del__(self) -> None:
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(100):
+            pass
+
+
+def test_a_ctrl_c_dropped_inside_a_finaliser_is_raised_at_the_next_check(monkeypatch):
+    """It was printed ("Exception ignored in ...") and lost, as a SIGTERM was: the run went
+    on. Now the next check raises it once, and it is not reported as unraisable."""
+    from soarbench.signals import raise_if_interrupted
+
+    seen: list[BaseException] = []
+    monkeypatch.setattr(sys, "unraisablehook", lambda info: seen.append(info.exc_value))
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    with rn.sigterm_as_exception():
+        obj = _SigintInFinaliser()
+        del obj
+        assert seen == []
+        with pytest.raises(KeyboardInterrupt):
+            raise_if_interrupted()
+        raise_if_interrupted()  # raised once
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    with pytest.raises(KeyboardInterrupt), rn.sigterm_as_exception():  # at the body's end
+        obj = _SigintInFinaliser()
+        del obj
+    raise_if_interrupted()  # outside: nothing pending
+
+
+def test_a_sigint_handler_other_than_pythons_default_is_left_in_place(monkeypatch):
+    """A launcher's own SIGINT handler (or SIG_IGN) is not replaced inside the context."""
+    calls: list[int] = []
+
+    def own(signum, frame) -> None:
+        calls.append(signum)
+
+    old = signal.signal(signal.SIGINT, own)
+    try:
+        with rn.sigterm_as_exception():
+            assert signal.getsignal(signal.SIGINT) is own
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(100):
+                pass
+        assert calls == [signal.SIGINT]
+        assert signal.getsignal(signal.SIGINT) is own
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def test_a_run_whose_ctrl_c_a_finaliser_dropped_ends_interrupted_after_that_step(tmp_path,
+                                                                                 monkeypatch):
+    """The Ctrl-C arrives in a finaliser at step 3 of episode 2: the run stops at that step
+    and records INTERRUPTED with one episode done (it ran on to COMPLETED before)."""
+    from soarbench.env import SoaringEnv
+
+    cfg = _cfg(tmp_path)
+    step = SoaringEnv.step
+
+    def stepped(self, action):
+        out = step(self, action)
+        if self.episode == 2 and self.steps == 3:
+            _SigintInFinaliser()  # collected at once
+        return out
+
+    monkeypatch.setattr(SoaringEnv, "step", stepped)
+    monkeypatch.setattr(sys, "unraisablehook", lambda info: None)
+    d = tmp_path / "r"
+    with pytest.raises(KeyboardInterrupt):
+        rn.run(cfg, d)
+    rec = st.read_json(d / "run.json")
+    assert rec["status"] == st.INTERRUPTED and rec["episodes_done"] == 1
+
+
 def test_nested_contexts_keep_a_sigterm_a_finaliser_dropped(monkeypatch):
     """train's context runs Hydra's basic launcher, which runs each run's own context in the
     same process. A SIGTERM dropped in a finaliser after a run's last check, or in the launcher
