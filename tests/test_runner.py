@@ -529,30 +529,6 @@ def test_a_sigterm_dropped_inside_a_finaliser_is_raised_at_the_next_check(monkey
     raise_if_interrupted()  # outside: nothing pending
 
 
-def test_a_run_whose_sigterm_a_finaliser_dropped_ends_interrupted_after_that_step(tmp_path,
-                                                                                  monkeypatch):
-    """The SIGTERM arrives in a finaliser at step 3 of episode 2: the run stops at that step
-    and records INTERRUPTED with one episode done (it had run on to COMPLETED)."""
-    from soarbench.env import SoaringEnv
-
-    cfg = _cfg(tmp_path)
-    step = SoaringEnv.step
-
-    def stepped(self, action):
-        out = step(self, action)
-        if self.episode == 2 and self.steps == 3:
-            _SigtermInFinaliser()  # collected at once (no reference kept)
-        return out
-
-    monkeypatch.setattr(SoaringEnv, "step", stepped)
-    d = tmp_path / "r"
-    with pytest.raises(rn.Interrupted):
-        rn.run(cfg, d)
-    rec = st.read_json(d / "run.json")
-    assert rec["status"] == st.INTERRUPTED and rec["episodes_done"] == 1
-    assert "signal 15" in rec["error"]
-
-
 class _SigintInFinaliser:
     """A Ctrl-C (SIGINT) arriving in a finaliser: Python's own handler raises KeyboardInterrupt
     there, and Python drops it as it drops any exception of a finaliser."""
@@ -605,28 +581,34 @@ def test_a_sigint_handler_other_than_pythons_default_is_left_in_place(monkeypatc
         signal.signal(signal.SIGINT, old)
 
 
-def test_a_run_whose_ctrl_c_a_finaliser_dropped_ends_interrupted_after_that_step(tmp_path,
-                                                                                 monkeypatch):
-    """The Ctrl-C arrives in a finaliser at step 3 of episode 2: the run stops at that step
-    and records INTERRUPTED with one episode done (it ran on to COMPLETED before)."""
+@pytest.mark.parametrize(("signal_name", "raised", "error"), [
+    ("SIGTERM", rn.Interrupted, "signal 15"), ("SIGINT", KeyboardInterrupt, None)],
+    ids=["sigterm", "ctrl_c"])
+def test_a_run_whose_signal_a_finaliser_dropped_ends_interrupted_after_that_step(
+        tmp_path, monkeypatch, signal_name, raised, error):
+    """The SIGTERM or Ctrl-C arrives in a finaliser at step 3 of episode 2: the run stops at
+    that step and records INTERRUPTED with one episode done (it had run on to COMPLETED)."""
     from soarbench.env import SoaringEnv
 
+    dropping = {"SIGTERM": _SigtermInFinaliser, "SIGINT": _SigintInFinaliser}[signal_name]
     cfg = _cfg(tmp_path)
     step = SoaringEnv.step
 
     def stepped(self, action):
         out = step(self, action)
         if self.episode == 2 and self.steps == 3:
-            _SigintInFinaliser()  # collected at once
+            dropping()  # collected at once (no reference kept)
         return out
 
     monkeypatch.setattr(SoaringEnv, "step", stepped)
     monkeypatch.setattr(sys, "unraisablehook", lambda info: None)
     d = tmp_path / "r"
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(raised):
         rn.run(cfg, d)
     rec = st.read_json(d / "run.json")
     assert rec["status"] == st.INTERRUPTED and rec["episodes_done"] == 1
+    if error is not None:
+        assert error in rec["error"]
 
 
 def test_nested_contexts_keep_a_sigterm_a_finaliser_dropped(monkeypatch):
