@@ -9,7 +9,8 @@ CLI can run them on every job before anything is launched (:func:`check`).
 - :func:`make_env`: ``SoaringEnv`` from ``thermal``, ``airframe``, ``env`` and ``experiment``;
   :func:`make_thermal`: the wind field of ``thermal`` (one branch per ``thermal.kind``).
 - :func:`make_agent`: the learner or reference policy of ``agent`` (with ``gp``), planning on the
-  env's no-wind look-ahead model; its generator derives from ``seed`` alone.
+  env's no-wind look-ahead model, by the builder of its kind in :data:`AGENT_BUILDERS`; its
+  generator derives from ``seed`` alone.
 - :func:`make_env_and_agent`: both, as a run uses them.
 - :func:`restore_agent` / :func:`load_agent`: an agent as it stood after a run's last finished
   episode, from the run's checkpoint.
@@ -18,6 +19,7 @@ CLI can run them on every job before anything is launched (:func:`check`).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -60,6 +62,8 @@ def check(cfg: Any) -> RunConfig:
     _check_physics(c)
     a = c.agent
     agent_fields_read(a)  # refuses a kind it has no rule for, in one line
+    if a.kind not in SB3_KINDS and a.kind not in AGENT_BUILDERS:  # else the run FAILS at start
+        raise ConfigError(_no_builder(a.kind))
     if a.kind == "gp_sarsa" and a.rollout != "none":
         from soarbench.agents.rollout import MAX_DEPTH, rollout_depth
 
@@ -307,34 +311,32 @@ def agent_rng(seed: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(AGENT_SEED_STREAM,)))
 
 
-def make_agent(cfg: RunConfig, lookahead):
-    """The configured agent, planning on ``lookahead`` (the env's ``lookahead_model()``)."""
-    a, g = cfg.agent, cfg.gp
-    if a.kind in SB3_KINDS:
-        raise ValueError(f"agent.kind={a.kind!r} is a deep-RL baseline: it trains in SB3's own "
-                         "loop (soarbench.sb3_runner), not as a step-by-step agent")
-    rng = agent_rng(cfg.seed)
-    if a.kind == "random":
-        from soarbench.agents.reference import RandomAgent
+def _make_random(cfg: RunConfig, lookahead, rng: np.random.Generator):
+    from soarbench.agents.reference import RandomAgent
 
-        return RandomAgent(rng)
-    if a.kind == "expert":
-        from soarbench.agents.reference import ExpertAgent
-        from soarbench.env import EnvParams
+    return RandomAgent(rng)
 
-        centre_xy_m = (cfg.thermal.centre_x_m, cfg.thermal.centre_y_m)
-        return ExpertAgent(centre_xy_m, EnvParams(**asdict(cfg.env)), dict(a.params), rng)
-    if a.kind == "constant":
-        from soarbench.agents.reference import ConstantAgent
 
-        assert a.action is not None  # check() has made sure
-        return ConstantAgent(a.action, rng)
-    if a.kind != "gp_sarsa":  # never build a learner for a kind this function does not know
-        raise ValueError(f"agent.kind={a.kind!r} has no branch in soarbench.build.make_agent")
+def _make_expert(cfg: RunConfig, lookahead, rng: np.random.Generator):
+    from soarbench.agents.reference import ExpertAgent
+    from soarbench.env import EnvParams
 
+    centre_xy_m = (cfg.thermal.centre_x_m, cfg.thermal.centre_y_m)
+    return ExpertAgent(centre_xy_m, EnvParams(**asdict(cfg.env)), dict(cfg.agent.params), rng)
+
+
+def _make_constant(cfg: RunConfig, lookahead, rng: np.random.Generator):
+    from soarbench.agents.reference import ConstantAgent
+
+    assert cfg.agent.action is not None  # check() has made sure
+    return ConstantAgent(cfg.agent.action, rng)
+
+
+def _make_gp_sarsa(cfg: RunConfig, lookahead, rng: np.random.Generator):
     from soarbench.agents.sarsa import GPSarsaAgent
     from soarbench.gp import ExactGP, SparseGP, SquaredExponential
 
+    a, g = cfg.agent, cfg.gp
     kernel = SquaredExponential(
         list(g.length_scales), g.signal_var,
         periods=list(GP_PERIODS_RAD),
@@ -359,6 +361,36 @@ def make_agent(cfg: RunConfig, lookahead):
         time_clock=a.time_clock, gamma_r=a.gamma_r, gamma_thres=a.gamma_thres,
         level_gain=a.level_gain, prior_mean=g.prior_mean, info_scale=a.info_scale, rng=rng,
     )
+
+
+# The one table of step-by-step agents: agent.kind -> builder(cfg, lookahead, rng) -> agent. Every
+# kind of config.AGENT_KINDS has an entry here but the deep-RL ones (SB3_KINDS: sb3_runner builds
+# them); check() refuses, before anything is launched, a kind with neither (tests/test_config.py
+# holds the two lists equal). A builder turns config values into plain constructor arguments.
+AGENT_BUILDERS: dict[str, Callable[[RunConfig, Any, np.random.Generator], Any]] = {
+    "gp_sarsa": _make_gp_sarsa,
+    "random": _make_random,
+    "expert": _make_expert,
+    "constant": _make_constant,
+}
+
+
+def _no_builder(kind: str) -> str:
+    return (f"agent.kind={kind!r} has no builder in soarbench.build.AGENT_BUILDERS (the table "
+            "make_agent reads): add the function that makes its agent (README, Adding an agent)")
+
+
+def make_agent(cfg: RunConfig, lookahead):
+    """The configured agent, planning on ``lookahead`` (the env's ``lookahead_model()``): the
+    builder of its ``agent.kind`` in :data:`AGENT_BUILDERS`, with the agent's own generator."""
+    a = cfg.agent
+    if a.kind in SB3_KINDS:
+        raise ValueError(f"agent.kind={a.kind!r} is a deep-RL baseline: it trains in SB3's own "
+                         "loop (soarbench.sb3_runner), not as a step-by-step agent")
+    builder = AGENT_BUILDERS.get(a.kind)
+    if builder is None:  # never build a learner for a kind this table does not know
+        raise ValueError(_no_builder(a.kind))
+    return builder(cfg, lookahead, agent_rng(cfg.seed))
 
 
 def gp_box(cfg: RunConfig, lookahead) -> tuple[np.ndarray, np.ndarray]:

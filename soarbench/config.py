@@ -211,7 +211,7 @@ SB3_KINDS = ("ppo", "dqn")  # deep-RL baselines: a step budget, their own loop (
 # reference policies (not learning): dashed, "(not learning)" and reference rows in the report
 REFERENCE_KINDS = ("random", "expert", "constant")
 AGENT_KINDS = ("gp_sarsa", *REFERENCE_KINDS, *SB3_KINDS)  # a new kind: a rule in agent_fields_read
-# and a branch in build.make_agent (both refuse a kind they do not know)
+# and a builder in build.AGENT_BUILDERS (build.check refuses a kind missing from either)
 SELECTIONS = ("energy", "time", "epsilon")
 ROLLOUTS = ("full", "greedy", "none")
 GP_KINDS = ("exact", "sparse")

@@ -91,16 +91,50 @@ def test_a_field_the_table_calls_read_does_change_the_flight(preset, field, valu
 
 
 def test_every_agent_kind_has_a_rule_and_an_unknown_one_is_refused():
-    """A kind added to config.AGENT_KINDS without its rule in agent_fields_read (or its branch in
-    build.make_agent) is refused in one line, not run as a GP learner's fields or a GP learner."""
+    """A kind added to config.AGENT_KINDS without its rule in agent_fields_read (or its builder in
+    build.AGENT_BUILDERS) is refused in one line, not run as a GP learner's fields or a GP learner.
+    The unknown kind is a name no agent will take (a newcomer's "circle" once failed here)."""
     from soarbench.config import AGENT_KINDS, ConfigError
 
     for kind in AGENT_KINDS:
         agent_fields_read(dataclasses.replace(AgentConfig(name=kind), kind=kind))
     with pytest.raises(ConfigError, match="agent_fields_read"):
-        agent_fields_read(AgentConfig(name="circle", kind="circle"))
+        agent_fields_read(AgentConfig(name="no_such_kind", kind="no_such_kind"))
     cfg = compose("agent=random", "experiment.max_steps=12")
-    odd = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, kind="circle"))
+    odd = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, kind="no_such_kind"))
     env = build.make_env(odd)
     with pytest.raises(ValueError, match="make_agent"):
         build.make_agent(odd, env.unwrapped.lookahead_model())
+
+
+def test_every_agent_kind_has_a_builder_but_the_deep_rl_ones():
+    """config.AGENT_KINDS (what validate admits) and build.AGENT_BUILDERS (what make_agent
+    builds) live in two layers that may not import each other upwards: held equal here."""
+    from soarbench.config import AGENT_KINDS, SB3_KINDS
+
+    step_kinds = set(AGENT_KINDS) - set(SB3_KINDS)
+    assert set(build.AGENT_BUILDERS) == step_kinds, (
+        f"kinds without a builder in soarbench.build.AGENT_BUILDERS: "
+        f"{sorted(step_kinds - set(build.AGENT_BUILDERS))}; builders of kinds missing from "
+        f"soarbench.config.AGENT_KINDS: {sorted(set(build.AGENT_BUILDERS) - step_kinds)}")
+
+
+def test_a_kind_without_a_builder_is_refused_before_anything_runs(monkeypatch, tmp_path):
+    """A kind with its rule but no builder once passed every check, was listed `new` and then
+    left a FAILED run with a traceback (exit 1); now train refuses it in one line, exit 2."""
+    from typer.testing import CliRunner
+
+    from soarbench.cli import app
+    from soarbench.config import ConfigError
+
+    monkeypatch.delitem(build.AGENT_BUILDERS, "random")
+    with pytest.raises(ConfigError, match=r"agent.kind='random' has no builder in "
+                                          r"soarbench.build.AGENT_BUILDERS"):
+        build.check(compose("agent=random", "experiment.max_steps=12"))
+    runs = tmp_path / "runs"
+    res = CliRunner().invoke(app, ["train", "agent=random", "experiment=quick",
+                                   f"runs_dir={runs}"])
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert res.exit_code == 2 and len(lines) == 1, res.output
+    assert lines[0].startswith("error: agent.kind='random' has no builder")
+    assert not runs.exists()
