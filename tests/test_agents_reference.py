@@ -137,3 +137,14 @@ def test_reference_agents_protocol_and_checkpoint():
         assert seq_a == seq_b
         if kind == "random":
             assert len(set(seq_a)) > 3  # it does draw, from its own restored stream
+
+
+def test_a_reference_class_without_its_own_kind_is_refused_when_defined():
+    """A subclass that inherits the base's kind wrote checkpoints of another kind than its
+    config's: its runs completed, then were BROKEN. It now fails where it is written."""
+    from soarbench.agents.reference import _ReferenceAgent
+
+    with pytest.raises(TypeError, match="CircleAgent must set its class attribute kind"):
+        type("CircleAgent", (_ReferenceAgent,), {"_act": lambda self, obs, info: 7})
+    ok = type("CircleAgent", (_ReferenceAgent,), {"kind": "circle", "_act": lambda s, o, i: 7})
+    assert ok(np.random.default_rng(0)).state_dict()[1]["kind"] == "circle"

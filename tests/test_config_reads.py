@@ -138,3 +138,29 @@ def test_a_kind_without_a_builder_is_refused_before_anything_runs(monkeypatch, t
     assert res.exit_code == 2 and len(lines) == 1, res.output
     assert lines[0].startswith("error: agent.kind='random' has no builder")
     assert not runs.exists()
+
+
+def test_every_built_agent_checkpoints_the_kind_of_its_config():
+    """The checked loader compares a checkpoint's kind with the run's agent.kind: an agent class
+    whose state_dict records another kind completes its runs and leaves them BROKEN. One preset
+    of each kind of build.AGENT_BUILDERS is built and asked."""
+    from pathlib import Path
+
+    from soarbench.config import CONF_DIR, ConfigError
+
+    built: dict[str, tuple[str, object]] = {}
+    for f in sorted((Path(CONF_DIR) / "agent").glob("*.yaml")):
+        cfg = compose(f"agent={f.stem}", "experiment.max_steps=12")
+        if cfg.agent.kind not in build.AGENT_BUILDERS or cfg.agent.kind in built:
+            continue
+        try:
+            cfg = build.check(cfg)
+        except ConfigError:  # a preset that needs a value on the command line (agent=constant)
+            continue
+        built[cfg.agent.kind] = (f.stem, build.make_env_and_agent(cfg)[1])
+    assert set(built) == set(build.AGENT_BUILDERS), (
+        f"kinds with no preset in conf/agent/: {sorted(set(build.AGENT_BUILDERS) - set(built))}")
+    for kind, (preset, agent) in built.items():
+        got = agent.state_dict()[1].get("kind")
+        assert got == kind, (f"agent={preset}: {type(agent).__name__}.state_dict() records kind "
+                             f"{got!r}, its config's agent.kind is {kind!r}")

@@ -27,10 +27,18 @@ from soarbench.physics.glider import N_ACTIONS
 
 
 class _ReferenceAgent:
-    """Protocol plumbing shared by the reference policies; subclasses implement ``_act``."""
+    """Protocol plumbing shared by the reference policies; subclasses implement ``_act`` and set
+    ``kind`` to their config's ``agent.kind`` (the checkpoint records it, and the checked loader
+    calls a run whose checkpoint names another kind BROKEN)."""
 
-    kind = "reference"
+    kind: str  # each subclass's own: its config's agent.kind
     bv_size = 0
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if not isinstance(cls.__dict__.get("kind"), str):  # else its runs end BROKEN
+            raise TypeError(f"{cls.__name__} must set its class attribute kind to its config's "
+                            "agent.kind (the kind its checkpoint records)")
 
     def __init__(self, rng: np.random.Generator):
         self.rng = rng
