@@ -212,6 +212,10 @@ SB3_KINDS = ("ppo", "dqn")  # deep-RL baselines: a step budget, their own loop (
 REFERENCE_KINDS = ("random", "expert", "constant")
 AGENT_KINDS = ("gp_sarsa", *REFERENCE_KINDS, *SB3_KINDS)  # a new kind: a rule in agent_fields_read
 # and a builder in build.AGENT_BUILDERS (build.check refuses a kind missing from either)
+# agent.* fields that only the kinds named take, None for every other (declared added_later with
+# neutral None, so no other run's hash moves): validate refuses them elsewhere, agent_fields_read
+# counts them read by their kinds; their ranges are validate's or build.check's
+KIND_ONLY_FIELDS: dict[str, tuple[str, ...]] = {"action": ("constant",), "sb3": SB3_KINDS}
 SELECTIONS = ("energy", "time", "epsilon")
 ROLLOUTS = ("full", "greedy", "none")
 GP_KINDS = ("exact", "sparse")
@@ -351,15 +355,11 @@ def agent_fields_read(a: AgentConfig) -> frozenset[str]:
     computes, only its config hash). The references read their own few; a learner reads its
     selection rule's and, when it looks ahead, the look-ahead's; ``agent.sb3`` is the deep-RL
     baselines' whole config."""
-    common = {"name", "kind"}
-    if a.kind == "random":
+    common = {"name", "kind"} | {f for f, kinds in KIND_ONLY_FIELDS.items() if a.kind in kinds}
+    if a.kind in ("random", "constant", *SB3_KINDS):  # their own fields (KIND_ONLY_FIELDS) only
         return frozenset(common)
     if a.kind == "expert":
         return frozenset(common | {"params"})
-    if a.kind == "constant":
-        return frozenset(common | {"action"})
-    if a.kind in SB3_KINDS:
-        return frozenset(common | {"sb3"})
     if a.kind != "gp_sarsa":  # a kind added to AGENT_KINDS without its rule here
         raise ConfigError(f"agent.kind={a.kind!r} has no rule in soarbench.config."
                           "agent_fields_read: add the agent.* fields its agent reads")
@@ -453,17 +453,15 @@ def validate(cfg: Any) -> RunConfig:
         _positive("agent.beta_tol", a.beta_tol)
     _one_of("agent.sparse_score", a.sparse_score, SPARSE_SCORES)
     _non_negative("agent.info_scale", a.info_scale)
-    if a.kind != "constant":  # the range of a constant's action is build.check's (N_ACTIONS)
-        _check(a.action is None, "agent.action", a.action,
-               "only agent.kind=constant takes an action (leave it unset)")
+    for name, kinds in KIND_ONLY_FIELDS.items():  # their ranges: below, or build.check's
+        if a.kind not in kinds:  # (a constant's action is checked against N_ACTIONS there)
+            _check(getattr(a, name) is None, f"agent.{name}", getattr(a, name),
+                   f"only agent.kind={'|'.join(kinds)} takes agent.{name} (leave it unset)")
     if a.kind in SB3_KINDS:
         if a.sb3 is None:
             raise ConfigError(f"agent.sb3=None is out of range: agent.kind={a.kind} needs its "
                               "sb3 node")
         _validate_sb3(c.seed, a.sb3)
-    else:
-        _check(a.sb3 is None, "agent.sb3", a.sb3,
-               "only agent.kind=" + "|".join(SB3_KINDS) + " takes an sb3 node (leave it unset)")
 
     g = c.gp
     _check(len(g.length_scales) == N_GP_INPUTS, "gp.length_scales", list(g.length_scales),

@@ -14,19 +14,19 @@ import numpy as np
 import pytest
 
 from soarbench import build
-from soarbench.config import AgentConfig, agent_fields_read, reads_gp
+from soarbench.config import KIND_ONLY_FIELDS, AgentConfig, agent_fields_read, reads_gp
 from tests._compose import compose
 
-# a value other than every preset's for each field the table can call unread (params, action
-# and sb3 are checked by validate: only their own kinds may set them)
+# a value other than every preset's for each field the table can call unread (the fields of
+# config.KIND_ONLY_FIELDS are refused by validate outside their own kinds)
 OTHER_VALUES = {
     "selection": "time", "rollout": "greedy", "gp_kind": "sparse", "alpha": 0.3, "gamma": 0.5,
     "lam": 0.3, "epsilon": 0.5, "tau_steps": 7.0, "time_clock": "trial", "gamma_r": 0.3,
     "gamma_thres": 0.05, "level_gain": "sum", "sparse_budget": 5, "beta_tol": 1e-3,
     "sparse_score": "eq22", "info_scale": 0.0,
 }
-# fields only their own kinds may set (validate refuses them elsewhere), and the labels
-NOT_CHANGED_HERE = {"name", "kind", "params", "action", "sb3"}
+# the labels, the expert's constants, and the fields only their own kinds may set
+NOT_CHANGED_HERE = {"name", "kind", "params", *KIND_ONLY_FIELDS}
 # (preset, overrides): the presets, and combinations no preset has (w_t without a look-ahead)
 CASES = [(p, ()) for p in ("egp_full", "igp_full", "egp_greedy", "sparse_egp", "epsilon_greedy",
                            "random", "expert", "constant_turn_up")] + [
@@ -38,7 +38,38 @@ def test_every_agent_field_has_a_value_to_change_it_to():
     """A field added to AgentConfig gets a row here (and in agent_fields_read), or the test
     below would never change it and the table could call it unread unchecked."""
     names = {f.name for f in dataclasses.fields(AgentConfig)}
-    assert names == set(OTHER_VALUES) | NOT_CHANGED_HERE
+    rowless = sorted(names - set(OTHER_VALUES) - NOT_CHANGED_HERE)
+    assert names == set(OTHER_VALUES) | NOT_CHANGED_HERE, (
+        f"AgentConfig fields with no row here: {rowless}"
+        " (a field some agent reads: a value in OTHER_VALUES; a field of one kind only: its entry "
+        "in soarbench.config.KIND_ONLY_FIELDS); rows of no field: "
+        f"{sorted(set(OTHER_VALUES) - names)}")
+
+
+@pytest.mark.parametrize("name", sorted(KIND_ONLY_FIELDS))
+def test_a_kind_only_field_is_read_by_its_kinds_and_refused_for_every_other(name):
+    """One entry in config.KIND_ONLY_FIELDS is the whole rule of such a field: its kinds read it,
+    validate refuses it (one line, naming it and its kinds) for every other kind."""
+    from pathlib import Path
+
+    from soarbench.config import AGENT_KINDS, CONF_DIR, ConfigError, validate
+
+    cfg = compose("agent=random")
+    values = [getattr(compose(f"agent={f.stem}").agent, name)
+              for f in sorted((Path(CONF_DIR) / "agent").glob("*.yaml"))]
+    value = next(v for v in values if v is not None)  # a preset of its kinds sets it
+    for kind in AGENT_KINDS:
+        a = dataclasses.replace(AgentConfig(name=kind), kind=kind)
+        assert (name in agent_fields_read(a)) == (kind in KIND_ONLY_FIELDS[name]), kind
+        if kind in KIND_ONLY_FIELDS[name]:
+            continue
+        odd = dataclasses.replace(cfg, agent=dataclasses.replace(
+            cfg.agent, kind=kind, **{name: value}))
+        with pytest.raises(ConfigError) as e:
+            validate(odd)
+        msg = str(e.value)
+        assert msg.startswith(f"agent.{name}=") and "\n" not in msg, msg
+        assert f"only agent.kind={'|'.join(KIND_ONLY_FIELDS[name])} takes agent.{name}" in msg
 
 
 def _flight(cfg, episodes: int = 2) -> tuple[list, list]:
