@@ -34,6 +34,15 @@ CASES = [(p, ()) for p in ("egp_full", "igp_full", "egp_greedy", "sparse_egp", "
     ("sparse_egp", ("agent.selection=epsilon",))]
 
 
+def test_the_cases_fly_every_kind_that_make_agent_builds():
+    """A new kind's preset goes in CASES (the oracle for the fields its rule calls unread); a kind
+    without one would have its rule trusted unchecked."""
+    kinds = {compose(f"agent={p}", *extra).agent.kind for p, extra in CASES}
+    assert kinds == set(build.AGENT_BUILDERS), (
+        f"kinds of build.AGENT_BUILDERS with no preset in CASES: "
+        f"{sorted(set(build.AGENT_BUILDERS) - kinds)}")
+
+
 def test_every_agent_field_has_a_value_to_change_it_to():
     """A field added to AgentConfig gets a row here (and in agent_fields_read), or the test
     below would never change it and the table could call it unread unchecked."""
