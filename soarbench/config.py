@@ -143,8 +143,8 @@ class AgentConfig:
     """A learner or reference policy (paper sections 2, 4-6; docs/design.md section 3)."""
 
     name: str = MISSING  # config name of the preset, conf/agent/NAME.yaml (e.g. egp_full)
-    kind: str = "gp_sarsa"  # "gp_sarsa" (Algorithm 1); "random", "expert", "constant" (references);
-    # "ppo", "dqn" (deep-RL baselines, stable-baselines3: their settings are agent.sb3)
+    kind: str = "gp_sarsa"  # one of AGENT_KINDS: "gp_sarsa" (Algorithm 1), REFERENCE_KINDS
+    # (not learning), SB3_KINDS (deep-RL baselines, stable-baselines3: their settings are agent.sb3)
     selection: str = "energy"  # "energy" (w_e, eqs. 17-19), "time" (w_t, eq. 15) or "epsilon"
     rollout: str = "full"  # "full" (eq. 12), "greedy" (eq. 20) or "none"
     gp_kind: str = "exact"  # "exact" or "sparse" (Csato-Opper, section 6.2)

@@ -1,4 +1,4 @@
-"""Agents: the GP-SARSA(lambda) learners of the paper and two reference policies.
+"""Agents: the GP-SARSA(lambda) learners of the paper and the reference policies.
 
 ### Agent protocol
 - ``begin_episode(obs, info) -> int``: the first action of an episode.
@@ -9,8 +9,9 @@
 - ``n_obs`` (state-actions visited, all episodes), ``bv_size`` (points kept).
 - ``state_dict() -> (arrays, meta)`` and ``load_state_dict(arrays, meta)``, bit for bit.
 
-Agents are built from a config by :mod:`soarbench.build`; the presets are the YAMLs under
-``soarbench/conf/agent/``, each holding only what differs from ``soarbench.config.AgentConfig``.
+Agents are built from a config by :mod:`soarbench.build` (``AGENT_BUILDERS``: one builder per
+``agent.kind``); the presets are the YAMLs under ``soarbench/conf/agent/``, each holding only what
+differs from ``soarbench.config.AgentConfig``. Adding one: the README's "Adding an agent".
 """
 
 from __future__ import annotations
