@@ -346,6 +346,22 @@ def test_reading_api_filters_runs_episodes_and_steps(tmp_path):
         st.load_steps(tmp_path, columns=["rewrd"])
 
 
+def test_a_filter_of_none_selects_the_null_values(tmp_path):
+    # agent.beta_tol is null (sigma_n^2) in one run and 5.0 in the other; error null in both
+    _fake_run(tmp_path, "s/0", "a", 0, 0.1)
+    h = _fake_run(tmp_path, "s/1", "a", 1, 0.1)
+    record = st.read_json(tmp_path / "s/1/run.json")
+    record["config"]["agent"]["beta_tol"] = 5.0
+    st.RunStore(tmp_path / "s/1").write_record(**record)
+    assert list(st.load_runs(tmp_path, agent__beta_tol=None).seed) == [0]
+    assert list(st.load_runs(tmp_path, agent__beta_tol=float("nan")).seed) == [0]
+    assert list(st.load_runs(tmp_path, agent__beta_tol=[None, 5.0]).seed) == [0, 1]
+    assert list(st.load_runs(tmp_path, agent__beta_tol=[5.0]).seed) == [1]
+    assert list(st.load_runs(tmp_path, error=None).seed) == [0, 1]
+    assert list(st.load_episodes(tmp_path, agent__beta_tol=None, episode=1).seed) == [0]
+    assert set(st.load_steps(tmp_path, agent__beta_tol=[5.0]).run_id) == {h[:12]}
+
+
 def test_an_incompatible_checkpoint_is_one_clear_error():
     from soarbench.build import restore_agent
     from soarbench.store import CheckpointError

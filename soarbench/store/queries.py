@@ -73,10 +73,16 @@ def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def _is_null(value: Any) -> bool:
+    return value is None or (isinstance(value, float) and np.isnan(value))
+
+
 def apply_filters(df: pd.DataFrame, filters: dict[str, Any]) -> pd.DataFrame:
     """key=value (==), key=list/tuple/set/range (isin) or key=callable(Series) -> bool mask.
 
     A double underscore in a key stands for a dot: ``agent__alpha=0.1`` filters ``agent.alpha``.
+    None (or NaN), alone or in a list, matches a null value: a config value left null
+    (``agent.beta_tol``, ``gp.box_lo``) or a record field never set (``error``).
     """
     for key, value in filters.items():
         col = key if key in df.columns else key.replace("__", ".")
@@ -85,7 +91,14 @@ def apply_filters(df: pd.DataFrame, filters: dict[str, Any]) -> pd.DataFrame:
         if callable(value):
             mask = value(df[col])
         elif isinstance(value, list | tuple | set | frozenset | range):
-            mask = df[col].isin(list(value))
+            values = list(value)
+            # a null reads back as NaN in a float column and None in an object one: neither
+            # == nor isin matches it in both, so nulls are selected by isna
+            mask = df[col].isin([v for v in values if not _is_null(v)])
+            if any(_is_null(v) for v in values):
+                mask |= df[col].isna()
+        elif _is_null(value):
+            mask = df[col].isna()
         else:
             mask = df[col] == value
         df = df[np.asarray(mask, dtype=bool)]
