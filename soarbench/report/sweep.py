@@ -40,9 +40,11 @@ def sweep_table(runs_dir: str, keys: list[str], first: int = 41, last: int = 50)
         successes=("termination", lambda t: int((t == "success").sum())),
         steps_per_episode=("steps", "mean"))
     runs = runs.join(per_run)
-    by = runs.groupby(keys)
+    # a null value is a setting too (agent.beta_tol's default, sigma_n^2): groupby and
+    # pivot_table would drop its runs from the table without a word
+    by = runs.groupby(keys, dropna=False)
     table = by.agg(objective=("objective", "mean"), runs=("objective", "size"),
                    successes=("successes", "sum"), steps_per_episode=("steps_per_episode", "mean"))
-    per_agent = runs.pivot_table(index=keys, columns="agent", values="objective", aggfunc="mean")
+    per_agent = runs.groupby([*keys, "agent"], dropna=False)["objective"].mean().unstack("agent")
     per_agent.columns = [f"objective_{a}" for a in per_agent.columns]
     return table.join(per_agent).sort_values("objective", ascending=False).reset_index()
