@@ -32,10 +32,11 @@ Ihat comes from the full (eq. 12, Fig. 1) or greedy (eq. 20) look-ahead, or is z
 - Traces restart at zero each episode (line 4).
 
 ### Reported per decision (``last_decision``)
-q_value (Qbar of the chosen action), info_value (raw I_total of it), omega (weight used),
-greedy_action (the arg-max of Qbar alone) and info_action (the arg-max of I_total alone), each -1
-when tied or undefined, so a log shows where the information term changed the choice; n_train
-(points in the GP at the decision), decision_ms, and its split sim_ms / kernel_ms / gain_ms.
+q_value (Qbar of the chosen action), info_value (raw I_total of it), omega (w_e or w_t, before
+info_scale), greedy_action (the arg-max of Qbar alone) and info_action (the arg-max of I_total
+alone), each -1 when tied or undefined, so a log shows where the information term changed the
+choice; n_train (points in the GP at the decision), decision_ms, and its split sim_ms / kernel_ms /
+gain_ms.
 """
 
 from __future__ import annotations
