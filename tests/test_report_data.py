@@ -9,6 +9,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import socket
+import time
 from pathlib import Path
 
 import numpy as np
@@ -150,23 +153,41 @@ def test_empty_runs_directory_is_one_line_error(tmp_path):
         load_runset(tmp_path / "nope")
 
 
+def _beating(path: Path) -> None:
+    """Give a RUNNING record the heartbeat of a job alive on this host (this process's parent:
+    the liveness rules count this process itself as the one starting the run)."""
+    record = json.loads((path / "run.json").read_text())
+    record.update(host=socket.gethostname(), pid=os.getppid(), heartbeat_unix=time.time())
+    (path / "run.json").write_text(json.dumps(record))
+
+
 def test_not_completed_runs_are_listed_and_left_out(tmp_path):
     write_runs(tmp_path, agents=(("egp_full", 3, 0.0),))
     write_run(tmp_path, "sweep_egp_full", 3, "egp_full", 3, status="FAILED")
-    write_run(tmp_path, "sweep_egp_full", 4, "egp_full", 4, status="RUNNING")
+    _beating(write_run(tmp_path, "sweep_egp_full", 4, "egp_full", 4, status="RUNNING"))
+    write_run(tmp_path, "sweep_egp_full", 5, "egp_full", 5, status="RUNNING")  # no heartbeat
     rs = load_runset(tmp_path)
     g = rs.groups[0]
     assert g.n_trials == 3 and 3 not in set(g.runs["seed"])
+    # the job of the last is gone: it waits for a train to resume it (as `runs` says), not
+    # for its job to end
     assert g.excluded == ["egp_full-sweep_egp_full-3 (FAILED)",
-                          "egp_full-sweep_egp_full-4 (RUNNING)"]
+                          "egp_full-sweep_egp_full-4 (RUNNING)",
+                          "egp_full-sweep_egp_full-5 (RUNNING (dead))"]
     (note,) = rs.notes
-    assert "left out 2 run(s)" in note and "3 trial(s) remain" in note and "\n" not in note
+    assert "left out 3 run(s)" in note and "3 trial(s) remain" in note and "\n" not in note
 
 
 def test_no_completed_run_at_all(tmp_path):
     write_run(tmp_path, "s", 0, "egp_full", 0, status="INTERRUPTED")
     with pytest.raises(ReportError, match=r"no COMPLETED runs .*1 INTERRUPTED"):
         load_runset(tmp_path)
+    write_run(tmp_path, "s", 1, "egp_full", 1, status="RUNNING")  # its job died: no heartbeat
+    _beating(write_run(tmp_path, "s", 2, "egp_full", 2, status="RUNNING"))
+    with pytest.raises(ReportError, match=r"no COMPLETED runs .*\(3 run\(s\): ") as err:
+        load_runset(tmp_path)
+    counts = str(err.value).split("(3 run(s): ")[1].removesuffix(")").split(", ")
+    assert sorted(counts) == ["1 INTERRUPTED", "1 RUNNING", "1 RUNNING (dead)"]
 
 
 def test_single_trial_is_said(tmp_path):

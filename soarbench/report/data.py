@@ -247,12 +247,13 @@ def load_runset(runs_dir: str | Path, skip_bad: bool = False,
     damaged_ids = {r.run_id: damaged[r.path] for r in records.itertuples() if r.path in damaged}
     all_episodes, bad = _read_episodes(runs_dir, records[records["status"] == "COMPLETED"],
                                        skip_bad, bulk=len(records) == n_records)
+    shown = _shown_status(records)
 
     groups: list[Group] = []
     budget_groups: list[Group] = []
     for ghash, recs in records.groupby("group_hash", sort=True):
         recs = recs.sort_values(["seed", "run_id"])
-        excluded = [f"{r.run_id} ({r.status})" for r in recs.itertuples()
+        excluded = [f"{r.run_id} ({shown[r.path]})" for r in recs.itertuples()
                     if r.status != "COMPLETED" and r.run_id not in damaged_ids]
         excluded += [f"{r} (damaged, skipped: {damaged_ids[r]})"
                      for r in recs["run_id"] if r in damaged_ids and r not in bad]
@@ -302,7 +303,7 @@ def load_runset(runs_dir: str | Path, skip_bad: bool = False,
             notes.append(f"{agent} [{ghash[:8]}]: a single trial: no interval")
 
     if not groups and not budget_groups:
-        status = records["status"].value_counts().to_dict()
+        status = pd.Series([shown[p] for p in records["path"]]).value_counts().to_dict()
         raise ReportError(
             f"no COMPLETED runs in {runs_dir} ({len(records)} run(s): "
             + ", ".join(f"{n} {s}" for s, n in status.items()) + ")"
@@ -314,6 +315,17 @@ def load_runset(runs_dir: str | Path, skip_bad: bool = False,
     groups.sort(key=lambda g: (g.reference, order.index(g.agent) if g.agent in order else 99,
                                g.agent, g.group_hash))
     return RunSet(runs_dir, records, groups, notes, budget_groups)
+
+
+def _shown_status(records: pd.DataFrame) -> dict[str, str]:
+    """Each record's status by its path, ``RUNNING (dead)`` for a RUNNING one whose job no
+    longer runs (the liveness rules, as ``soarbench runs`` shows it): that run waits for a
+    train to resume it, not for its job to end."""
+    shown = dict(zip(records["path"], records["status"].astype(str), strict=True))
+    for path in records.loc[records["status"] == store.RUNNING, "path"]:
+        if not store.is_alive(store.read_json(Path(path) / store.RECORD) or {}):
+            shown[path] = "RUNNING (dead)"
+    return shown
 
 
 def _label(groups: list[Group]) -> None:
