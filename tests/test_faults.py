@@ -761,7 +761,9 @@ def test_compare_names_damaged_and_one_sided_runs_without_a_traceback(trained, t
     assert res.exit_code == 1 and isinstance(res.exception, SystemExit | None), res.exception
     assert f"damaged in {runs}: {steps}: unreadable Parquet" in res.output
     rid = st.read_json(by_seed[0] / "run.json")["run_id"]
-    assert f"only in {trained}: run {rid}" in res.output
+    # the same run's COMPLETED copy in the other folder is said to have a damaged twin, not
+    # counted as a second, one-sided problem
+    assert f"only in {trained}: run {rid} (its copy in {runs} is damaged, above)" in res.output
     assert "1 of 1 shared run(s) equal" in res.output
 
 

@@ -272,12 +272,15 @@ def compare(
             fail(f"{d} is not a folder")
     problems = 0
     done: dict[Path, set[str]] = {}
+    damaged: dict[Path, set[str]] = {}
     for d in (runs_a, runs_b):  # damaged runs are named and left out of the comparison
-        done[d] = set()
+        done[d], damaged[d] = set(), set()
         for s in st.check_runs(d):
             if s.broken:
                 typer.echo(f"damaged in {d}: {s.reason()}")
                 problems += 1
+                if s.config_hash:
+                    damaged[d].add(s.config_hash)
             elif s.status == st.COMPLETED and s.config_hash:
                 done[d].add(s.config_hash)
     df = compare_run_dirs(runs_a, runs_b, rtol)
@@ -289,6 +292,9 @@ def compare(
         typer.echo(to_markdown(df, digits=0))
     for d, other in ((runs_a, runs_b), (runs_b, runs_a)):
         for h in sorted(done[d] - done[other]):
+            if h in damaged[other]:  # one problem, named above: not a second one here
+                typer.echo(f"only in {d}: run {h[:12]} (its copy in {other} is damaged, above)")
+                continue
             typer.echo(f"only in {d}: run {h[:12]}")
             problems += 1
     n_diff = int((~df["equal"]).sum()) if len(df) else 0
