@@ -51,6 +51,41 @@ def test_late_gain_breaks_only_exact_ties_in_successes():
     assert decide(succ[:1].repeat(2, 0), np.array([[1.0, 2, 3], [1.5, 1, 3]]), 0).chosen == 0
 
 
+def test_decision_rule_edge_cases_by_hand():
+    """The rule's edges, each outcome worked out by hand (SE = sd(d, ddof=1) / sqrt(n))."""
+    zeros = np.zeros((2, 2))
+    # one seed: no SE, refused rather than decided
+    with pytest.raises(ValueError, match="at least 2 seeds"):
+        decide(np.array([[0], [5]]), np.zeros((2, 1)), current=0)
+    # all differences equal: SE 0; +1 on every seed beats, -1 and 0 do not
+    assert decide(np.array([[1, 2, 3], [2, 3, 4]]), np.zeros((2, 3)), current=0).chosen == 1
+    assert decide(np.array([[2, 3, 4], [1, 2, 3]]), np.zeros((2, 3)), current=0).chosen == 0
+    # "more than" one SE: d = [0, 2] has mean 1, sd sqrt(2), SE sqrt(2) / sqrt(2) = 1: kept;
+    # d = [0, 0, 3]: mean 1, sd sqrt((1 + 1 + 4) / 2) = sqrt(3), SE 1: kept
+    assert decide(np.array([[3, 3], [3, 5]]), zeros, current=0).chosen == 0
+    assert decide(np.array([[1, 1, 1], [1, 1, 4]]), np.zeros((2, 3)), current=0).chosen == 0
+    # d = [1, 2]: mean 1.5, SE 0.5: beats; the current need not be row 0
+    assert decide(np.array([[4, 6], [3, 4]]), zeros, current=1).chosen == 0
+    # two winners of equal mean successes (+1, SE 0 both): the late gain's mean difference
+    # picks (+2 against +1); equal in both, the first listed
+    succ = np.array([[0, 0], [1, 1], [1, 1]])
+    assert decide(succ, np.array([[0.0, 0], [1, 1], [2, 2]]), current=0).chosen == 2
+    assert decide(succ, np.zeros((3, 2)), current=0).chosen == 1
+    # a winner in successes beats a larger late gain of a tied option
+    d = decide(np.array([[0, 0], [0, 0], [1, 1]]), np.array([[0.0, 0], [9, 9], [0, 0]]), 0)
+    assert d.chosen == 2 and "successes +1.00" in d.reason
+    # tied successes on every seed: gain d = [1, 3], mean 2, SE 1 -> beats; gain d = [0, 2]
+    # (mean 1 = SE 1) does not
+    tie = np.array([[2, 1], [2, 1]])
+    assert decide(tie, np.array([[0.0, 0], [1, 3]]), current=0).chosen == 1
+    assert decide(tie, np.array([[0.0, 0], [0, 2]]), current=0).chosen == 0
+    # equal mean successes but not seed by seed (d = [1, -1]) is no exact tie: the late gain,
+    # +10 on both seeds, is not consulted and the current stays
+    assert decide(np.array([[1, 2], [2, 1]]), np.array([[0.0, 0], [10, 10]]), 0).chosen == 0
+    # a NaN late gain (no finite window) never wins a tie
+    assert decide(tie, np.array([[0.0, 0], [np.nan, 5]]), current=0).chosen == 0
+
+
 def test_mean_ranks_by_hand():
     a = np.array([[2, 0], [5, 0], [1, 0]])  # ranks 2, 1, 3
     b = np.array([[3, 1], [3, 2], [0, 0]])  # equal successes: late gain decides: 2, 1, 3
