@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import numpy as np
 import pandas as pd
@@ -194,3 +195,84 @@ def test_a_tuning_option_that_switches_mode_drops_the_keys_it_no_longer_reads(tm
                                    f"runs_dir={tmp_path / 'runs'}",
                                    "--dry-run"])
     assert res.exit_code == 2 and "no agent of this command reads agent.level_gain" in res.output
+
+
+def _tune_processes(marker: str) -> list[int]:
+    """Pids of live processes whose command line holds ``marker`` (this test's runs_dir)."""
+    from pathlib import Path
+
+    pids = []
+    for p in Path("/proc").iterdir():
+        if p.name.isdigit() and int(p.name) != os.getpid():
+            try:
+                cmd = (p / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+                state = (p / "stat").read_text().rsplit(")", 1)[1].split()[0]
+            except OSError:
+                continue
+            if marker in cmd and state != "Z":
+                pids.append(int(p.name))
+    return pids
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("how", ["SIGTERM to tune", "Ctrl-C"])
+def test_an_interrupted_search_stops_its_trials_and_resumes(tmp_path, how):
+    """A SIGTERM to tune's pid (a scheduler, kill) and a Ctrl-C (SIGINT to the terminal's
+    process group) stop the train it runs: no trial trains on (before: the SIGTERM left the child
+    orphaned, training; the Ctrl-C SIGKILLed it 0.25 s later, its runs left RUNNING), the runs
+    record INTERRUPTED, tune exits 143 / 130; rerun, the search resumes and completes."""
+    import contextlib
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from soarbench import store as st
+
+    runs = tmp_path / "runs"
+    argv = [sys.executable, "-m", "soarbench", "tune", "agent=epsilon_greedy",
+            "experiment=quick", "experiment.episodes=300", "experiment.max_steps=4",
+            f"runs_dir={runs}", "--coord", "agent.alpha=0.15", "--seeds", "1000..1001",
+            "--episodes", "1..2", "--out", str(tmp_path / "log.md")]
+    err_file = (tmp_path / "stderr.txt").open("wb")  # a pipe would wait for an orphan too
+    proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=err_file,
+                            start_new_session=True,  # its own group: the test's Ctrl-C target
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:  # until a trial is under way
+            recs = [st.read_json(p) or {} for p in runs.glob(f"*/*/{st.RECORD}")]
+            if any(r.get("status") == "RUNNING" and r.get("episodes_done", 0) >= 1
+                   for r in recs):
+                break
+            time.sleep(0.2)
+        else:
+            pytest.fail("no trial started")
+        if how == "Ctrl-C":
+            os.killpg(proc.pid, signal.SIGINT)
+        else:
+            os.kill(proc.pid, signal.SIGTERM)
+        proc.wait(timeout=120)
+        err = (tmp_path / "stderr.txt").read_text()
+        left = _tune_processes(str(runs))  # at once: tune is gone only after its trials
+        assert not left, f"processes still running: {left}"
+        assert proc.returncode == (130 if how == "Ctrl-C" else 143), err[-2000:]
+        assert "interrupted" in err.splitlines()[-1]
+        states = [st.check_run(p.parent) for p in runs.glob(f"*/*/{st.RECORD}")]
+        status = {str((s.record or {}).get("status")) for s in states}
+        assert "INTERRUPTED" in status and status <= {"INTERRUPTED", "COMPLETED"}, status
+        assert not (tmp_path / "log.md").exists()  # the log is the finished search's
+    finally:
+        # what the old code left behind: the train and its workers, in tune's process group
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    res = subprocess.run(argv, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-2000:]
+    log = json.loads((tmp_path / "log.json").read_text())
+    eps = st.load_episodes(runs, status="COMPLETED")
+    (coord,) = log["coordinates"]
+    for ids, succ in zip(coord["run_ids"], coord["successes"], strict=True):
+        for rid, s in zip(ids, succ, strict=True):
+            mine = eps[eps["run_id"] == rid]
+            assert len(mine) == 300 and s == (mine["termination"] == "success").sum()

@@ -3,6 +3,7 @@ rule)."""
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from pathlib import Path
 from typing import Annotated, Any
@@ -64,6 +65,41 @@ def _without_unread(setting: list[str], option: list[str]) -> list[str]:
     return [o for o in setting if o in option or unread_override(cfg, o) is None]
 
 
+def _run_train(argv: list[str]) -> tuple[int, int | None]:
+    """Run one ``soarbench train`` command line: (its exit code, the signal tune got meanwhile).
+
+    A Ctrl-C or SIGTERM to tune is passed on to the train and its workers, and tune waits for
+    them to record INTERRUPTED and print their summary. The train gets its own process group so
+    that a terminal's Ctrl-C reaches it once, through tune, as it would reach a train started by
+    hand. (subprocess.call SIGKILLed the train 0.25 s after a Ctrl-C, leaving runs RUNNING, and a
+    SIGTERM to tune alone left the train training on, orphaned.)
+    """
+    import os
+    import signal
+    import subprocess
+
+    got: list[int] = []
+    child: list[subprocess.Popen] = []
+
+    def forward(signum: int, frame: Any) -> None:
+        got.append(signum)
+        if child:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(child[0].pid, signum)
+
+    old = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        child.append(subprocess.Popen(argv, process_group=0))
+        if got:  # a signal that came while the train was being started
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(child[0].pid, got[-1])
+        code = child[0].wait()
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+    return code, (got[0] if got else None)
+
+
 def _trial_hashes(overrides: list[str], seeds: list[int]) -> list[str]:
     """The config hash of each seed's trial of ``overrides`` (validated; UsageError if bad)."""
     jobs, _, _ = expand_jobs([*overrides, f"seed={','.join(map(str, seeds))}"])
@@ -95,7 +131,7 @@ def tune(
     docs/tuning/fair_test_plan.md picks the coordinate's value before the next one: successes
     per trial, kept unless beaten by more than one SE of the per-seed paired differences.
     """
-    import subprocess
+    import signal
 
     import numpy as np
     import pandas as pd
@@ -103,6 +139,7 @@ def tune(
     from soarbench import store as st
     from soarbench.report.tables import to_markdown
     from soarbench.report.tuning import decide, trial_objectives
+    from soarbench.runner import EXIT_SIGTERM
 
     try:
         a, b = (int(v) for v in seeds.split(".."))
@@ -174,7 +211,12 @@ def tune(
         for s in launches:  # trials already COMPLETED are skipped by train itself
             argv = [sys.executable, "-m", "soarbench", "train", *hydra_ov, *s,
                     f"seed={a}..{b}"]
-            code = subprocess.call(argv)
+            code, signum = _run_train(argv)
+            if signum is not None or code in (130, EXIT_SIGTERM):  # Ctrl-C, SIGTERM
+                typer.echo("interrupted; rerun tune to resume (finished trials are kept)",
+                           err=True)
+                raise typer.Exit(EXIT_SIGTERM if signum == signal.SIGTERM else
+                                 130 if signum is not None else code)
             if code != 0:
                 fail(f"soarbench train {' '.join(argv[4:])} exited {code}; rerun tune to "
                       "resume (finished trials are kept)")
