@@ -276,3 +276,34 @@ def test_an_interrupted_search_stops_its_trials_and_resumes(tmp_path, how):
         for rid, s in zip(ids, succ, strict=True):
             mine = eps[eps["run_id"] == rid]
             assert len(mine) == 300 and s == (mine["termination"] == "success").sum()
+
+
+@pytest.mark.parametrize("later, words", [
+    ("agent.gamma=2", "error: agent.gamma=2.0 is out of range: must lie in [0, 1]"),
+    ("agent.epsilon=0.2 | agent.nope=1", "error: unknown config key 'agent.nope'"),
+])
+def test_a_bad_option_of_a_later_coordinate_is_refused_before_any_trial(tmp_path, later, words):
+    """Before, coordinate 1's trials ran (and were written) before coordinate 2's bad value was
+    refused."""
+    res = CliRunner().invoke(app, ["tune", "agent=epsilon_greedy", "experiment=quick",
+                                   "experiment.episodes=2", "experiment.max_steps=5",
+                                   f"runs_dir={tmp_path / 'runs'}", "--coord", "agent.alpha=0.15",
+                                   "--coord", later, "--episodes", "1..2",
+                                   "--out", str(tmp_path / "log.md")])
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert res.exit_code == 2 and len(lines) == 1 and lines[0].startswith(words), res.output
+    assert not any(tmp_path.iterdir())
+
+
+def test_an_option_read_only_after_an_earlier_winner_is_not_refused_up_front():
+    """agent.gamma_r is read under agent.rollout=greedy, not under none: from the start alone it
+    is refused, after a coordinate that can choose greedy it is not."""
+    from soarbench.cli.tune import _refuse_bad_options
+
+    start = ["agent=egp_full", "agent.rollout=none"]
+    gamma_r = [["agent.gamma_r=0.5"]]
+    with pytest.raises(UsageError, match="agent.gamma_r"):
+        _refuse_bad_options(start, [gamma_r], 1000)
+    _refuse_bad_options(start, [[["agent.rollout=greedy"]], gamma_r], 1000)
+    with pytest.raises(UsageError, match="agent.gamma_r"):  # nothing earlier reads it either
+        _refuse_bad_options(start, [[["agent.alpha=0.3"]], gamma_r], 1000)

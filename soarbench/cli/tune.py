@@ -65,6 +65,50 @@ def _without_unread(setting: list[str], option: list[str]) -> list[str]:
     return [o for o in setting if o in option or unread_override(cfg, o) is None]
 
 
+MAX_REACHABLE = 64  # settings an option refused from the start is tried on (_refuse_bad_options)
+
+
+def _reachable(start: list[str], earlier: list[list[list[str]]]):
+    """The settings the search can stand at after the coordinates ``earlier``: the start first
+    (then each combination of one option or none per earlier coordinate), made lazily."""
+    import itertools
+
+    for picks in itertools.product(*[[None, *options] for options in earlier]):
+        setting = start
+        try:
+            for opt in picks:
+                if opt is not None:
+                    setting = _without_unread(_with(setting, opt), opt)
+        except UsageError:  # a combination the search cannot reach
+            continue
+        yield setting
+
+
+def _refuse_bad_options(start: list[str], coords: list[list[list[str]]], seed: int) -> None:
+    """UsageError for an option no setting the search can reach accepts (an unknown key, a bad
+    or out-of-range value), before any trial runs: a later coordinate's typo would otherwise
+    stop the search only after the earlier coordinates' trials had run. Each option is tried
+    from the start; one refused there is tried from the settings the earlier coordinates can
+    lead to (a key read only after an earlier winner, agent.gamma_r after agent.rollout=greedy),
+    at most MAX_REACHABLE of them (beyond, it is checked when the search gets there)."""
+    for k, options in enumerate(coords):
+        for opt in options:
+            refused: UsageError | None = None
+            for n, setting in enumerate(_reachable(start, coords[:k])):
+                if n == MAX_REACHABLE:
+                    refused = None
+                    break
+                try:
+                    _trial_hashes(_without_unread(_with(setting, opt), opt), [seed])
+                except UsageError as exc:
+                    refused = refused or exc
+                else:
+                    refused = None
+                    break
+            if refused is not None:
+                raise refused
+
+
 def _run_train(argv: list[str]) -> tuple[int, int | None]:
     """Run one ``soarbench train`` command line: (its exit code, the signal tune got meanwhile).
 
@@ -170,6 +214,7 @@ def tune(
             raise UsageError(f"{' '.join(current)}: sweeps a value ({len(jobs)} jobs); tune "
                              "searches from one config (one agent, one value per key): the "
                              "values to try go in --coord")
+        _refuse_bad_options(current, coords, a)
     except UsageError as exc:
         fail(str(exc))
     n_episodes = jobs[0].cfg.experiment.episodes
