@@ -225,7 +225,8 @@ def tune(
     log: list[dict[str, Any]] = []
     lines = [f"# Coordinate search: {' '.join(current)}", "",
              f"Seeds {seeds}; objective: successes per trial ({jobs[0].cfg.experiment.episodes} "
-             f"episodes), ties broken by the mean energy gain per step over episodes {episodes}; "
+             "episodes), ties on every seed broken by the mean energy gain per step over "
+             f"episodes {episodes}; "
              "an option replaces the current one only if it beats it by more than one SE of "
              "the per-seed paired differences.", "",
              "Command: `soarbench tune " + " ".join(

@@ -4,7 +4,8 @@ objective of a trial, the decision rule of one coordinate, and the shared consta
 Pure functions over arrays; ``soarbench tune`` (the CLI) runs the trials and calls them.
 
 - **Objective of a trial**: its successes over all its episodes; the mean energy gain per step
-  over late episodes (41-50 of 50) is reported beside it and breaks exact ties.
+  over late episodes (41-50 of 50) is reported beside it and breaks exact ties (equal successes
+  on every seed; equal means over different per-seed counts are no tie).
 - **Decision rule**: a coordinate keeps its current option unless another beats it by more than
   one standard error of the per-seed paired differences (SE = sd(d, ddof=1) / sqrt(n)).
 """
