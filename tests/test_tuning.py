@@ -160,6 +160,9 @@ def test_tune_refuses_the_report_seeds(tmp_path):
 @pytest.mark.parametrize("flags, words", [
     (["--seeds", "1001..1000"], ["--seeds 1001..1000", "empty range"]),
     (["--episodes", "3..2"], ["--episodes 3..2", "empty range"]),
+    # the line names the one flag that is not a..b (it named both)
+    (["--seeds", "1000"], ["error: --seeds '1000': write a..b with integers"]),
+    (["--episodes", "1..x"], ["error: --episodes '1..x': write a..b with integers"]),
     # the default window 41..50 beyond trials of 3 episodes: refused before any trial runs
     ([], ["--episodes 41..50", "1..3", "experiment.episodes"]),
 ])
@@ -171,6 +174,8 @@ def test_tune_refuses_an_empty_or_unreachable_window_before_running(tmp_path, fl
     assert res.exit_code == 2 and len(lines) == 1, res.output
     for w in words:
         assert w in lines[0], lines[0]
+    other = "--episodes" if "--seeds" in flags else "--seeds"
+    assert other not in lines[0]
     assert not any(tmp_path.iterdir())
 
 

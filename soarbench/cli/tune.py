@@ -185,11 +185,15 @@ def tune(
     from soarbench.report.tuning import decide, trial_objectives
     from soarbench.runner import EXIT_SIGTERM
 
-    try:
-        a, b = (int(v) for v in seeds.split(".."))
-        first, last = (int(v) for v in episodes.split(".."))
-    except ValueError:
-        fail(f"--seeds {seeds!r} / --episodes {episodes!r}: write a..b with integers")
+    def span(flag: str, text: str) -> tuple[int, int]:
+        try:
+            lo, hi = (int(v) for v in text.split(".."))
+        except ValueError:  # the line names the flag that is wrong, not both
+            fail(f"{flag} {text!r}: write a..b with integers")
+        return lo, hi
+
+    a, b = span("--seeds", seeds)
+    first, last = span("--episodes", episodes)
     for flag, (lo, hi) in (("--seeds", (a, b)), ("--episodes", (first, last))):
         if lo > hi:
             fail(f"{flag} {lo}..{hi}: empty range; a..b needs a <= b")
