@@ -312,3 +312,27 @@ def test_an_option_read_only_after_an_earlier_winner_is_not_refused_up_front():
     _refuse_bad_options(start, [[["agent.rollout=greedy"]], gamma_r], 1000)
     with pytest.raises(UsageError, match="agent.gamma_r"):  # nothing earlier reads it either
         _refuse_bad_options(start, [[["agent.alpha=0.3"]], gamma_r], 1000)
+
+
+@pytest.mark.slow
+def test_a_one_key_coordinate_that_drops_a_carried_over_key_runs_the_trials_it_decides_on(
+        tmp_path):
+    """``agent.selection=epsilon,energy`` from ``agent.epsilon=0.2``: the energy option reads no
+    epsilon, so its trial is the one without it. Before, the coordinate was launched as one
+    sweep, which sets agent.epsilon=0.2 for every job (another run id), and the search stopped:
+    "trial ... has no COMPLETED run", after training the wrong trials."""
+    from soarbench import store as st
+    from soarbench.cli.tune import _trial_hashes
+
+    runs = tmp_path / "runs"
+    start = ["agent=epsilon_greedy", "agent.epsilon=0.2", "experiment=quick",
+             "experiment.episodes=2", "experiment.max_steps=5", f"runs_dir={runs}"]
+    res = CliRunner().invoke(app, ["tune", *start, "--coord", "agent.selection=epsilon,energy",
+                                   "--seeds", "1000..1001", "--episodes", "1..2",
+                                   "--out", str(tmp_path / "log.md")])
+    assert res.exit_code == 0, res.output
+    (coord,) = json.loads((tmp_path / "log.json").read_text())["coordinates"]
+    energy = [o for o in start if o != "agent.epsilon=0.2"] + ["agent.selection=energy"]
+    assert coord["settings"][-1] == energy
+    assert coord["run_ids"][-1] == [h[:12] for h in _trial_hashes(energy, [1000, 1001])]
+    assert set(st.load_runs(runs)["status"]) == {"COMPLETED"}

@@ -245,6 +245,7 @@ def tune(
                 hashes.append(_trial_hashes(s, seed_list))
         except UsageError as exc:
             fail(str(exc))
+        as_is = all(s == _with(current, o) for s, o in zip(settings[1:], options, strict=True))
         uniq = [i for i, h in enumerate(hashes) if h not in hashes[:i]]
         settings, hashes = [settings[i] for i in uniq], [hashes[i] for i in uniq]
         typer.echo(f"coordinate {number}: {len(settings)} setting(s) x {len(seed_list)} seeds "
@@ -252,7 +253,10 @@ def tune(
         if dry_run:
             continue
         keys = {ov.split("=", 1)[0] for opt in options for ov in opt}
-        if len(keys) == 1 and all(len(opt) == 1 for opt in options):  # one sweep of one key
+        # one sweep of one key, unless an option dropped a carried-over key it does not read
+        # (as_is false): a sweep sets every key for every job (as train documents), so that
+        # trial would get another run id than the one decided on
+        if len(keys) == 1 and all(len(opt) == 1 for opt in options) and as_is:
             key = keys.pop()
             values = ",".join(opt[0].split("=", 1)[1] for opt in options)
             launches = [_with(current, [f"{key}={values}"]), current]  # current: if not swept
