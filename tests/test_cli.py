@@ -561,3 +561,23 @@ def test_a_thermal_kind_registered_but_not_built_stops_train_before_any_run(tmp_
     lines = [ln for ln in res.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("error: thermal.kind='ridge' has no branch")
     assert not runs.exists()
+
+
+@pytest.mark.slow
+def test_fit_hypers_is_deterministic_and_its_header_is_the_whole_command(tmp_path):
+    """The same inputs print the same bytes; the header's command gives them back (it left a
+    --name out, so rerunning it gave another label)."""
+    import yaml
+
+    runs = tmp_path / "runs"
+    res = runner.invoke(app, ["train", "agent=epsilon_greedy", "seed=1000", "experiment=quick",
+                              f"runs_dir={runs}"])
+    assert res.exit_code == 0, res.output
+    (run,) = [p.parent for p in runs.glob(f"*/*/{st.RECORD}")]
+    args = ["fit-hypers", str(run), "--name", "my set", "--n-starts", "2", "--seed", "3"]
+    first, second = runner.invoke(app, args), runner.invoke(app, args)
+    assert first.exit_code == 0, first.output
+    assert first.output == second.output
+    assert first.output.splitlines()[0] == (
+        f"# Fitted by: soarbench fit-hypers {run} --name 'my set' --n-starts 2 --seed 3")
+    assert yaml.safe_load(first.output)["name"] == "my set"

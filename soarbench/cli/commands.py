@@ -320,6 +320,8 @@ def fit_hypers(
 
     Several runs are pooled as independent GPs sharing the hyperparameters (summed NLML).
     """
+    import shlex
+
     import numpy as np
     import yaml
 
@@ -377,7 +379,9 @@ def fit_hypers(
             "signal_var": float(hp.signal_var), "noise_var": float(hp.noise_var),
             "periodic": periodic}
     paths = " ".join(str(p) for p in run_paths)
-    text = (f"# Fitted by: soarbench fit-hypers {paths} --n-starts {n_starts} --seed {seed}\n"
+    named = f" --name {shlex.quote(name)}" if name is not None else ""  # the command, whole
+    text = (f"# Fitted by: soarbench fit-hypers {paths}{named} --n-starts {n_starts} "
+            f"--seed {seed}\n"
             + "\n".join(lines) + f"\n# NLML {float(nlml):.6g} (summed over "
             f"{len(sets)} training set(s), {sum(len(y) for _, y in sets)} points)\n"
             + yaml.safe_dump(data, sort_keys=False))
