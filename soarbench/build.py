@@ -65,15 +65,21 @@ def check(cfg: Any) -> RunConfig:
     if a.kind not in SB3_KINDS and a.kind not in AGENT_BUILDERS:  # else the run FAILS at start
         raise ConfigError(_no_builder(a.kind))
     if a.kind == "gp_sarsa" and a.rollout != "none":
-        from soarbench.agents.rollout import MAX_DEPTH, rollout_depth
+        from soarbench.agents.rollout import MAX_DEPTH, MAX_FULL_DEPTH, rollout_depth
 
+        # eq. 12's depth; the full look-ahead's is capped lower (rollout.py: its memory)
+        deepest = MAX_FULL_DEPTH if a.rollout == "full" else MAX_DEPTH
         try:
-            rollout_depth(a.gamma_r, a.gamma_thres)
+            depth = rollout_depth(a.gamma_r, a.gamma_thres)
         except ValueError:
+            depth = MAX_DEPTH + 1
+        if depth > deepest:
             raise ConfigError(
-                f"agent.gamma_thres={a.gamma_thres!r} is out of range: must not give a look-ahead "
-                f"deeper than {MAX_DEPTH} levels with agent.gamma_r={a.gamma_r} (raise it)"
-            ) from None
+                f"agent.gamma_thres={a.gamma_thres!r} is out of range: must not give a "
+                f"{'full ' if a.rollout == 'full' else ''}look-ahead deeper than {deepest} levels "
+                f"with agent.gamma_r={a.gamma_r} (raise it, or lower agent.gamma_r"
+                + ("; a full look-ahead of depth 4 needs more than 24 GB a decision)"
+                   if a.rollout == "full" else ")"))
     if a.kind == "gp_sarsa":
         _check_gp_box(c)
         _check_gp_images(c)

@@ -40,7 +40,13 @@ def test_expand_ranges():
     (["experiment.episodes=0"], ["experiment.episodes=0", ">= 1"]),
     (["gp.length_scales=[25,0.8,-3,0.8,0.8]"], ["gp.length_scales", "> 0"]),
     (["seed=0,1", "experiment.episodes=1,0"], ["experiment.episodes=0"]),  # a later job's value
-    (["agent.gamma_r=0.9", "agent.gamma_thres=0.01"], ["agent.gamma_thres", "deeper than 4"]),
+    (["agent.gamma_r=0.9", "agent.gamma_thres=0.01"], ["agent.gamma_thres", "deeper than 3"]),
+    # depth 4: refused for the full look-ahead (it was OOM-killed on a 24 GB machine), not for
+    # the greedy one (below)
+    (["agent.gamma_r=0.7"], ["agent.gamma_thres=0.2", "full look-ahead deeper than 3 levels",
+                             "more than 24 GB"]),
+    (["agent=egp_greedy", "agent.gamma_r=0.9", "agent.gamma_thres=0.01"],
+     ["agent.gamma_thres", "look-ahead deeper than 4 levels"]),
     (["env.substep_s=0.3"], ["env.substep_s", "whole number of RK4 substeps"]),
     (["experiment.max_steps=10000000"], ["experiment.max_steps", "[1, 1000000]"]),
     (["agent=expert", "+agent.params.nope=1"], ["agent.params", "capture_radius_m"]),

@@ -301,6 +301,28 @@ def test_agent_checks_of_build_name_the_key(compose_cfg, override, key):
     assert msg.startswith(f"{key}=") and "\n" not in msg and "must" in msg
 
 
+def test_a_full_look_ahead_of_depth_4_is_refused_and_a_greedy_one_is_not(compose_cfg):
+    """gamma_r = 0.7 at gamma_thres = 0.2 gives eq. 12's depth 4 (0.7^4 = 0.24 > 0.2 >= 0.7^5):
+    a full look-ahead that deep was killed for memory on a 24 GB machine (it passed every check),
+    so it is refused before any run, and by the agent itself; the greedy look-ahead (9 candidates
+    a level) keeps depth 4, and depth 3 (gamma_r = 0.6: 0.216 > 0.2) stays allowed."""
+    from soarbench.agents.rollout import check_full_depth, rollout_depth
+    from soarbench.build import check, make_env_and_agent
+
+    assert rollout_depth(0.7, 0.2) == 4 and rollout_depth(0.6, 0.2) == 3
+    with pytest.raises(ConfigError, match="full look-ahead deeper than 3 levels"):
+        check(compose_cfg("agent=egp_full", "agent.gamma_r=0.7"))
+    with pytest.raises(ValueError, match="depth 4 is above 3"):
+        check_full_depth(4)
+    greedy = check(compose_cfg("agent=egp_greedy", "agent.gamma_r=0.7"))
+    assert make_env_and_agent(greedy)[1].depth == 4
+    full_3 = check(compose_cfg("agent=egp_full", "agent.gamma_r=0.6"))
+    assert make_env_and_agent(full_3)[1].depth == 3
+    full_4 = dataclasses.replace(full_3, agent=dataclasses.replace(full_3.agent, gamma_r=0.7))
+    with pytest.raises(ValueError, match="depth 4 is above 3"):  # the agent, built unchecked
+        make_env_and_agent(full_4)
+
+
 def test_option_lists_of_the_config_are_the_ones_the_agents_accept():
     """The schema's allowed values (checked before a run) and the agents' own checks (at build
     time) are written in two layers that may not import each other: held equal here, so a value

@@ -180,11 +180,11 @@ def test_tune_refuses_an_empty_or_unreachable_window_before_running(tmp_path, fl
 
 
 def test_a_tuning_option_that_switches_mode_drops_the_keys_it_no_longer_reads(tmp_path):
-    """From agent.gamma_r=0.7, the option agent.rollout=none reads no gamma_r: the carried-over
+    """From agent.gamma_r=0.6, the option agent.rollout=none reads no gamma_r: the carried-over
     key is dropped (it would be refused on the command line); the option's own keys stay."""
     from soarbench.cli.tune import _with, _without_unread
 
-    current = ["agent=egp_full", "agent.gamma_r=0.7"]
+    current = ["agent=egp_full", "agent.gamma_r=0.6"]
     none, greedy = ["agent.rollout=none"], ["agent.rollout=greedy"]
     assert _without_unread(_with(current, none), none) == ["agent=egp_full", "agent.rollout=none"]
     assert _without_unread(_with(current, greedy), greedy) == [*current, "agent.rollout=greedy"]

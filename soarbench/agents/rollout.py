@@ -38,6 +38,19 @@ from soarbench.agents.selection import argmax_random_ties, objective
 from soarbench.physics.glider import N_ACTIONS
 
 MAX_DEPTH = 4  # 9^5 = 59049 candidates at the last level: beyond this the tree is not affordable
+# The full look-ahead one level less: at depth 4 a set of the last level holds 9^4 = 6561
+# candidates, and eq. 10's 6561 x 6561 systems of its nine sets took more than 24 GB (a job on a
+# 24 GB machine was killed for memory at its second decision, the first had taken 95 s); depth 3
+# (729 candidates a set) took 0.9 GB and 0.4 s a decision near the start of a run. The greedy
+# look-ahead (9 candidates a level) keeps MAX_DEPTH.
+MAX_FULL_DEPTH = 3
+
+
+def check_full_depth(depth: int) -> None:
+    """ValueError if a full look-ahead of ``depth`` levels is deeper than ``MAX_FULL_DEPTH``."""
+    if depth > MAX_FULL_DEPTH:
+        raise ValueError(f"a full look-ahead of depth {depth} is above {MAX_FULL_DEPTH}: its "
+                         f"last level's sets of 9^{depth} candidates need more than 24 GB")
 
 
 def rollout_depth(gamma_r: float, gamma_thres: float) -> int:

@@ -46,6 +46,7 @@ import time
 import numpy as np
 
 from soarbench.agents.rollout import (
+    check_full_depth,
     full_information_values,
     gp_inputs,
     greedy_information_values,
@@ -133,6 +134,8 @@ class GPSarsaAgent:
         self.epsilon, self.tau_steps, self.time_clock = float(epsilon), float(tau_steps), time_clock
         self.gamma_r, self.level_gain = float(gamma_r), level_gain
         self.depth = rollout_depth(gamma_r, gamma_thres) if rollout != "none" else 0
+        if rollout == "full":
+            check_full_depth(self.depth)
         # The GP models y - m0 (zero mean), Qbar adds m0 back; m0 = 0 (the paper) skips both.
         self.prior_mean = float(prior_mean)
         self.info_scale = float(info_scale)  # 0: the zero-information twin (J = Qhat)
