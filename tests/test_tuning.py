@@ -336,3 +336,50 @@ def test_a_one_key_coordinate_that_drops_a_carried_over_key_runs_the_trials_it_d
     assert coord["settings"][-1] == energy
     assert coord["run_ids"][-1] == [h[:12] for h in _trial_hashes(energy, [1000, 1001])]
     assert set(st.load_runs(runs)["status"]) == {"COMPLETED"}
+
+
+def test_the_mean_reading_of_a_tie_lets_the_late_gain_decide_equal_means():
+    """Option 1 (successes 0 0 2) ties the current 0 1 1 in the mean, not on every seed; its late
+    gain is +3 on every seed (SE 0). Under the fair test's reading the current option stays,
+    under the mean reading option 1 wins; an option better in successes wins under both."""
+    succ = np.array([[0, 1, 1], [0, 0, 2]])
+    gain = np.array([[0.0, 0.0, 0.0], [3.0, 3.0, 3.0]])
+    assert decide(succ, gain, current=0).chosen == 0
+    d = decide(succ, gain, current=0, ties="mean")
+    assert d.chosen == 1 and "tied in the mean" in d.reason and "+3.00" in d.reason
+    better = np.array([[0, 1, 1], [2, 3, 3]])  # +2 on every seed
+    assert decide(better, -gain, 0).chosen == decide(better, -gain, 0, ties="mean").chosen == 1
+    with pytest.raises(ValueError, match="ties must be one of"):
+        decide(succ, gain, current=0, ties="median")
+    res = CliRunner().invoke(app, ["tune", "agent=epsilon_greedy", "--coord", "agent.alpha=0.5",
+                                   "--ties", "median", "--dry-run"])
+    assert res.exit_code == 2 and res.output.strip().splitlines() == [
+        "error: --ties 'median': choose one of every_seed, mean"]
+
+
+def test_the_committed_searches_under_both_readings_of_a_tie():
+    """docs/tuning/fair_test.md section 10: re-deciding every coordinate of the five committed
+    searches, the two readings differ only at egp_full's coordinate 1 (alpha 0.8, 0 0 2 against
+    0 1 1, late gain +2.59 against an SE of 2.43); the searches chose by the every-seed reading,
+    and the search continued from alpha 0.8 decides alike under both."""
+    from pathlib import Path
+
+    tuning = Path(__file__).resolve().parents[1] / "docs" / "tuning"
+    differ = []
+    for log in sorted(tuning.glob("fair_*.json")):
+        for c in json.loads(log.read_text())["coordinates"]:
+            succ, gain = np.array(c["successes"]), np.array(c["late_gain"])
+            seeds, mean = decide(succ, gain, 0).chosen, decide(succ, gain, 0, "mean").chosen
+            assert seeds == c["chosen"], (log.name, c["coordinate"])
+            if mean != seeds:
+                differ.append((log.stem, c["coordinate"], seeds, mean))
+    assert differ == [("fair_egp_full", 1, 0, 2)]
+    mean, se = paired_difference(gain_of("fair_egp_full", 1, tuning)[2],
+                                 gain_of("fair_egp_full", 1, tuning)[0])
+    assert round(mean, 2) == 2.59 and round(se, 2) == 2.43
+
+
+def gain_of(stem: str, coordinate: int, tuning) -> np.ndarray:
+    """(options, seeds) late gains of one coordinate of a committed search log."""
+    log = json.loads((tuning / f"{stem}.json").read_text())
+    return np.array(log["coordinates"][coordinate - 1]["late_gain"])

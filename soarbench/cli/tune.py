@@ -167,6 +167,9 @@ def tune(
         help="Write the search's log here (Markdown; the same as JSON beside it).")] = None,
     dry_run: Annotated[bool, typer.Option(
         "--dry-run", help="Print each coordinate's trials, run nothing.")] = False,
+    ties: Annotated[str, typer.Option(
+        help="What ties in successes, so the late gain decides: every_seed (equal on every "
+             "seed, the fair test's) or mean (equal means).")] = "every_seed",
 ) -> None:
     """Coordinate search on tuning seeds: OVERRIDES fix the starting config (one learner).
 
@@ -182,8 +185,11 @@ def tune(
 
     from soarbench import store as st
     from soarbench.report.tables import to_markdown
-    from soarbench.report.tuning import decide, trial_objectives
+    from soarbench.report.tuning import TIES, decide, trial_objectives
     from soarbench.runner import EXIT_SIGTERM
+
+    if ties not in TIES:
+        fail(f"--ties {ties!r}: choose one of {', '.join(TIES)}")
 
     def span(flag: str, text: str) -> tuple[int, int]:
         try:
@@ -229,13 +235,14 @@ def tune(
     log: list[dict[str, Any]] = []
     lines = [f"# Coordinate search: {' '.join(current)}", "",
              f"Seeds {seeds}; objective: successes per trial ({jobs[0].cfg.experiment.episodes} "
-             "episodes), ties on every seed broken by the mean energy gain per step over "
-             f"episodes {episodes}; "
+             f"episodes), ties {'in the mean' if ties == 'mean' else 'on every seed'} "
+             f"broken by the mean energy gain per step over episodes {episodes}; "
              "an option replaces the current one only if it beats it by more than one SE of "
              "the per-seed paired differences.", "",
              "Command: `soarbench tune " + " ".join(
                  [*args, *(f"--coord '{c}'" for c in coord), f"--seeds {seeds}",
-                  f"--episodes {episodes}"]) + "`", ""]
+                  f"--episodes {episodes}", *([f"--ties {ties}"] if ties != "every_seed"
+                                              else [])]) + "`", ""]
     for number, options in enumerate(coords, 1):
         settings, hashes = [current], []
         try:
@@ -285,7 +292,7 @@ def tune(
             gain = np.array([[obj.loc[h[:12], "late_gain"] for h in hs] for hs in hashes])
         except KeyError as exc:
             fail(f"trial {exc.args[0]} has no COMPLETED run under {runs_dir}")
-        decision = decide(succ, gain, current=0)
+        decision = decide(succ, gain, current=0, ties=ties)
         rows = []
         for i, s in enumerate(settings):
             changed = [ov for ov in s if ov not in current] or ["(current)"]

@@ -61,14 +61,22 @@ class Decision:
     reason: str
 
 
-def decide(successes: np.ndarray, late_gain: np.ndarray, current: int) -> Decision:
+TIES = ("every_seed", "mean")  # readings of the plan's "exact tie" in successes (decide)
+
+
+def decide(successes: np.ndarray, late_gain: np.ndarray, current: int,
+           ties: str = "every_seed") -> Decision:
     """The coordinate's winner under the decision rule.
 
     ``successes``, ``late_gain``: shape (n_options, n_seeds), row ``current`` the current option.
     An option that beats the current one in successes wins (of several, the largest mean
-    difference); an option whose successes tie the current one's on every seed wins if it beats
-    it in late energy gain. Otherwise the current option stays.
+    difference); an option whose successes tie the current one's wins if it beats it in late
+    energy gain. Otherwise the current option stays. ``ties``: what ties in successes, equal
+    successes on every seed (``"every_seed"``, the fair test's searches) or equal mean successes
+    (``"mean"``, the plan's other reading: docs/tuning/fair_test.md section 10).
     """
+    if ties not in TIES:
+        raise ValueError(f"ties must be one of {TIES}, got {ties!r}")
     s = np.asarray(successes, dtype=float)
     g = np.asarray(late_gain, dtype=float)
     if s.shape != g.shape or s.ndim != 2:
@@ -80,11 +88,18 @@ def decide(successes: np.ndarray, late_gain: np.ndarray, current: int) -> Decisi
                                               paired_difference(g[i], g[current])[0]))
         mean, se = paired_difference(s[best], s[current])
         return Decision(best, f"successes +{mean:.2f} per trial > 1 SE ({se:.2f})")
-    tied = [i for i in others if np.array_equal(s[i], s[current]) and beats(g[i], g[current])]
+
+    def tie(i: int) -> bool:
+        if ties == "mean":  # successes are whole numbers: their sums are exact
+            return bool(s[i].sum() == s[current].sum())
+        return bool(np.array_equal(s[i], s[current]))
+
+    tied = [i for i in others if tie(i) and beats(g[i], g[current])]
     if tied:
         best = max(tied, key=lambda i: paired_difference(g[i], g[current])[0])
         mean, se = paired_difference(g[best], g[current])
-        return Decision(best, f"successes tied on every seed; late gain +{mean:.2f} J/kg per "
+        how = "in the mean" if ties == "mean" else "on every seed"
+        return Decision(best, f"successes tied {how}; late gain +{mean:.2f} J/kg per "
                               f"step > 1 SE ({se:.2f})")
     return Decision(current, "no option beats the current one by more than 1 SE")
 
