@@ -358,22 +358,24 @@ def test_the_mean_reading_of_a_tie_lets_the_late_gain_decide_equal_means():
 
 
 def test_the_committed_searches_under_both_readings_of_a_tie():
-    """docs/tuning/fair_test.md section 10: re-deciding every coordinate of the five committed
-    searches, the two readings differ only at egp_full's coordinate 1 (alpha 0.8, 0 0 2 against
-    0 1 1, late gain +2.59 against an SE of 2.43); the searches chose by the every-seed reading,
-    and the search continued from alpha 0.8 decides alike under both."""
+    """docs/tuning/fair_test.md section 10: re-deciding every coordinate of the five searches of
+    section 2 (made under the every-seed reading), the two readings differ only at egp_full's
+    coordinate 1 (alpha 0.8, 0 0 2 against 0 1 1, late gain +2.59 against an SE of 2.43); the
+    search rerun with --ties mean took the other branch there and decides alike under both
+    readings after it."""
     from pathlib import Path
 
     tuning = Path(__file__).resolve().parents[1] / "docs" / "tuning"
     differ = []
     for log in sorted(tuning.glob("fair_*.json")):
+        reading = "mean" if log.stem.endswith("_mean_ties") else "every_seed"
         for c in json.loads(log.read_text())["coordinates"]:
             succ, gain = np.array(c["successes"]), np.array(c["late_gain"])
-            seeds, mean = decide(succ, gain, 0).chosen, decide(succ, gain, 0, "mean").chosen
-            assert seeds == c["chosen"], (log.name, c["coordinate"])
-            if mean != seeds:
-                differ.append((log.stem, c["coordinate"], seeds, mean))
-    assert differ == [("fair_egp_full", 1, 0, 2)]
+            chosen = {r: decide(succ, gain, 0, r).chosen for r in ("every_seed", "mean")}
+            assert chosen[reading] == c["chosen"], (log.name, c["coordinate"])
+            if chosen["mean"] != chosen["every_seed"]:
+                differ.append((log.stem, c["coordinate"], chosen["every_seed"], chosen["mean"]))
+    assert differ == [("fair_egp_full", 1, 0, 2), ("fair_egp_full_mean_ties", 1, 0, 2)]
     mean, se = paired_difference(gain_of("fair_egp_full", 1, tuning)[2],
                                  gain_of("fair_egp_full", 1, tuning)[0])
     assert round(mean, 2) == 2.59 and round(se, 2) == 2.43
