@@ -47,6 +47,16 @@ def raise_if_interrupted() -> None:
         raise _pending[0]
 
 
+def _forget(exc: BaseException | None) -> None:
+    """``exc`` and the exceptions it was raised while handling are no longer pending: it has
+    left a context (propagated, not dropped), so whoever catches it has handled it."""
+    seen: set[int] = set()
+    while exc is not None and id(exc) not in seen:
+        seen.add(id(exc))
+        _pending[:] = [p for p in _pending if p is not exc]
+        exc = exc.__context__
+
+
 @contextlib.contextmanager
 def sigterm_as_exception() -> Iterator[None]:
     """SIGTERM raises :class:`Interrupted` in the main thread while inside (else nothing), and
@@ -54,7 +64,8 @@ def sigterm_as_exception() -> Iterator[None]:
 
     One dropped inside a finaliser after the body's last check is raised when the body ends
     (where an undropped one would already have been); what is pending is kept until the
-    outermost context is left, so a nested one cannot lose it."""
+    outermost context is left, so a nested one cannot lose it. One that leaves a context (it
+    propagated, or was raised again) is no longer pending: whoever catches it has handled it."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -85,6 +96,9 @@ def sigterm_as_exception() -> Iterator[None]:
     try:
         yield
         raise_if_interrupted()
+    except BaseException as exc:  # it propagated: an outer check must not raise it again
+        _forget(exc)
+        raise
     finally:
         signal.signal(signal.SIGTERM, old)
         if old_int is signal.default_int_handler:

@@ -631,6 +631,30 @@ def test_nested_contexts_keep_a_sigterm_a_finaliser_dropped(monkeypatch):
     raise_if_interrupted()
 
 
+@pytest.mark.parametrize(("signal_name", "raised"), [
+    ("SIGTERM", rn.Interrupted), ("SIGINT", KeyboardInterrupt)], ids=["sigterm", "ctrl_c"])
+def test_a_signal_that_propagated_out_of_a_nested_context_is_not_raised_again(signal_name,
+                                                                              raised):
+    """Not dropped: it left the inner context as an exception and the outer body caught it.
+    It stayed pending in the outer context (cleared only at the outermost's exit), so the next
+    check and the outer context's end raised the handled signal a second time."""
+    from soarbench.signals import raise_if_interrupted
+
+    caught: list[BaseException] = []
+    with rn.sigterm_as_exception():  # train's, around the launcher
+        try:
+            with rn.sigterm_as_exception():  # a run's
+                os.kill(os.getpid(), getattr(signal, signal_name))
+                for _ in range(100):
+                    pass
+                pytest.fail("the signal did not raise")
+        except raised as exc:
+            caught.append(exc)
+        assert len(caught) == 1
+        raise_if_interrupted()  # handled: nothing pending
+    raise_if_interrupted()
+
+
 def test_a_sigterm_a_finaliser_dropped_after_the_last_step_interrupts_the_run(tmp_path,
                                                                               monkeypatch):
     """Dropped while the run compacts its logs (after the last step's check, inside the run's
