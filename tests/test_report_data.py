@@ -178,6 +178,35 @@ def test_not_completed_runs_are_listed_and_left_out(tmp_path):
     assert "left out 3 run(s)" in note and "3 trial(s) remain" in note and "\n" not in note
 
 
+def test_a_running_run_that_ends_while_the_report_reads_is_not_called_dead(tmp_path,
+                                                                         monkeypatch):
+    """The records are read first, the COMPLETED runs' episodes next (minutes on a large
+    database); a RUNNING run that finished meanwhile (its record COMPLETED now), or whose
+    folder was removed, was named 'RUNNING (dead)' from its record read again: its job was
+    never seen dead. It stays what the records said, RUNNING."""
+    import shutil
+
+    from soarbench.report import data
+
+    write_runs(tmp_path, agents=(("egp_full", 3, 0.0),))
+    finished = write_run(tmp_path, "sweep_egp_full", 3, "egp_full", 3, status="RUNNING")
+    removed = write_run(tmp_path, "sweep_egp_full", 4, "egp_full", 4, status="RUNNING")
+    _beating(finished)
+    _beating(removed)
+    read = data._read_episodes
+
+    def meanwhile(*args, **kwargs):
+        record = json.loads((finished / "run.json").read_text())
+        (finished / "run.json").write_text(json.dumps({**record, "status": "COMPLETED"}))
+        shutil.rmtree(removed)
+        return read(*args, **kwargs)
+
+    monkeypatch.setattr(data, "_read_episodes", meanwhile)
+    g = load_runset(tmp_path).groups[0]
+    assert g.excluded == ["egp_full-sweep_egp_full-3 (RUNNING)",
+                          "egp_full-sweep_egp_full-4 (RUNNING)"]
+
+
 def test_no_completed_run_at_all(tmp_path):
     write_run(tmp_path, "s", 0, "egp_full", 0, status="INTERRUPTED")
     with pytest.raises(ReportError, match=r"no COMPLETED runs .*1 INTERRUPTED"):

@@ -320,10 +320,13 @@ def load_runset(runs_dir: str | Path, skip_bad: bool = False,
 def _shown_status(records: pd.DataFrame) -> dict[str, str]:
     """Each record's status by its path, ``RUNNING (dead)`` for a RUNNING one whose job no
     longer runs (the liveness rules, as ``soarbench runs`` shows it): that run waits for a
-    train to resume it, not for its job to end."""
+    train to resume it, not for its job to end. Only a record read again RUNNING is judged:
+    one that ended meanwhile, or whose folder is gone, stays RUNNING (its job was never seen
+    dead)."""
     shown = dict(zip(records["path"], records["status"].astype(str), strict=True))
     for path in records.loc[records["status"] == store.RUNNING, "path"]:
-        if not store.is_alive(store.read_json(Path(path) / store.RECORD) or {}):
+        record = store.read_json(Path(path) / store.RECORD) or {}
+        if record.get("status") == store.RUNNING and not store.is_alive(record):
             shown[path] = "RUNNING (dead)"
     return shown
 
