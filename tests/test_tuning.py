@@ -219,6 +219,51 @@ def _tune_processes(marker: str) -> list[int]:
     return pids
 
 
+@pytest.mark.parametrize("when", ["while starting", "just started"])
+def test_a_signal_as_the_train_starts_reaches_it_once(monkeypatch, when):
+    """A SIGTERM that comes while the train is being started is sent once the train is there;
+    one that comes right after it started (its handler runs between the Popen's return and the
+    check for one that came while starting) was sent twice: by the handler, and again by that
+    check (got was not empty). A train takes a second signal as a second Ctrl-C (it then skips
+    recording its dead jobs). The handler is called where the signal would be handled."""
+    import signal
+    import subprocess
+    import sys
+
+    from soarbench.cli import tune as tune_cli
+
+    sent: list[tuple[int, int]] = []
+
+    class Train:
+        pid = 4242
+
+        def __init__(self, argv, process_group=None):
+            assert process_group == 0
+            if when == "while starting":
+                signal.getsignal(signal.SIGTERM)(signal.SIGTERM, None)
+
+        def wait(self):
+            return 143
+
+    def profile(frame, event, arg):  # the handler runs right after child.append(Train(...))
+        if (when == "just started" and event == "c_return" and not sent
+                and frame.f_code.co_name == "_run_train"
+                and getattr(arg, "__name__", "") == "append"
+                and isinstance(getattr(arg, "__self__", None), list)
+                and any(isinstance(x, Train) for x in arg.__self__)):
+            signal.getsignal(signal.SIGTERM)(signal.SIGTERM, None)
+
+    monkeypatch.setattr(subprocess, "Popen", Train)
+    monkeypatch.setattr(os, "killpg", lambda pid, signum: sent.append((pid, signum)))
+    sys.setprofile(profile)
+    try:
+        got = tune_cli._run_train(["train"])
+    finally:
+        sys.setprofile(None)
+    assert got == (143, signal.SIGTERM)
+    assert sent == [(4242, signal.SIGTERM)]
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("how", ["SIGTERM to tune", "Ctrl-C"])
 def test_an_interrupted_search_stops_its_trials_and_resumes(tmp_path, how):

@@ -123,20 +123,25 @@ def _run_train(argv: list[str]) -> tuple[int, int | None]:
     import subprocess
 
     got: list[int] = []
+    unsent: list[int] = []  # got while the train was being started: no group to send to yet
     child: list[subprocess.Popen] = []
+
+    def send(signum: int) -> None:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(child[0].pid, signum)
 
     def forward(signum: int, frame: Any) -> None:
         got.append(signum)
         if child:
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(child[0].pid, signum)
+            send(signum)
+        else:
+            unsent.append(signum)
 
     old = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         child.append(subprocess.Popen(argv, process_group=0))
-        if got:  # a signal that came while the train was being started
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(child[0].pid, got[-1])
+        while unsent:  # each once: one that comes from here on is sent by forward itself
+            send(unsent.pop(0))
         code = child[0].wait()
     finally:
         for s, handler in old.items():
