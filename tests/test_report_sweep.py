@@ -21,14 +21,16 @@ def test_objective_is_the_window_mean_and_unfinished_runs_have_none():
     assert np.isclose(got["a"], 5.0)
 
 
-def _run(root, sub: str, seed: int, beta_tol: float | None, gain: float) -> None:
-    """A COMPLETED sparse_egp run of two episodes, each with energy gain ``gain`` per step."""
+def _run(root, sub: str, seed: int, beta_tol: float | None, gain: float,
+         agent: str = "sparse_egp") -> None:
+    """A COMPLETED sparse run of two episodes (agent ``agent``), each with energy gain ``gain``
+    per step."""
     cfg = RunConfig(seed=seed)
-    cfg.agent.name, cfg.agent.gp_kind, cfg.agent.beta_tol = "sparse_egp", "sparse", beta_tol
+    cfg.agent.name, cfg.agent.gp_kind, cfg.agent.beta_tol = agent, "sparse", beta_tol
     h = st.config_hash(cfg)
     (root / sub).mkdir(parents=True)
     s = st.RunStore(root / sub)
-    s.write_record(run_id=h[:12], status=st.COMPLETED, agent="sparse_egp", seed=seed,
+    s.write_record(run_id=h[:12], status=st.COMPLETED, agent=agent, seed=seed,
                    config_hash=h, group_hash=st.group_hash(cfg), episodes_done=2,
                    episodes_total=2, config=st.config_dict(cfg), wall_s=1.0)
     for k in (1, 2):
@@ -47,3 +49,16 @@ def test_a_null_setting_is_a_row_of_the_sweep_table(tmp_path):
     assert np.isnan(got["agent.beta_tol"][0]) and got["agent.beta_tol"][1] == 5.0
     assert np.allclose(got["objective"], [2.0, -4.0])  # (1 + 3) / 2, then the one run's
     assert np.allclose(got["objective_sparse_egp"], [2.0, -4.0])
+
+
+def test_a_sweep_table_by_agent_ranks_the_agents(tmp_path):
+    # --by agent: the per-agent columns grouped by agent twice (groupby raised "The name agent
+    # occurs multiple times", a traceback; pivot_table before it "Grouper for 'agent' not
+    # 1-dimensional"); each row is one agent, its objective the mean of its runs'
+    _run(tmp_path, "s/0", 0, None, 1.0)
+    _run(tmp_path, "s/1", 1, None, 3.0)
+    _run(tmp_path, "s/2", 0, None, -4.0, agent="other")
+    got = sweep_table(str(tmp_path), ["agent"], first=1, last=2)
+    assert list(got["agent"]) == ["sparse_egp", "other"]
+    assert list(got["runs"]) == [2, 1]
+    assert np.allclose(got["objective"], [2.0, -4.0])  # (1 + 3) / 2, then the one run's

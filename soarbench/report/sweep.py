@@ -45,6 +45,9 @@ def sweep_table(runs_dir: str, keys: list[str], first: int = 41, last: int = 50)
     by = runs.groupby(keys, dropna=False)
     table = by.agg(objective=("objective", "mean"), runs=("objective", "size"),
                    successes=("successes", "sum"), steps_per_episode=("steps_per_episode", "mean"))
-    per_agent = runs.groupby([*keys, "agent"], dropna=False)["objective"].mean().unstack("agent")
-    per_agent.columns = [f"objective_{a}" for a in per_agent.columns]
-    return table.join(per_agent).sort_values("objective", ascending=False).reset_index()
+    if "agent" not in keys:  # by agent, its rows are the per-agent objectives already
+        per_agent = runs.groupby([*keys, "agent"], dropna=False)["objective"].mean()
+        per_agent = per_agent.unstack("agent")
+        per_agent.columns = [f"objective_{a}" for a in per_agent.columns]
+        table = table.join(per_agent)
+    return table.sort_values("objective", ascending=False).reset_index()
