@@ -264,6 +264,35 @@ def test_a_signal_as_the_train_starts_reaches_it_once(monkeypatch, when):
     assert sent == [(4242, signal.SIGTERM)]
 
 
+def test_a_hangup_of_tune_stops_its_train_as_a_sigterm(monkeypatch):
+    """The train runs in its own process group, so a terminal's hangup reaches tune alone: it
+    ended tune and left the train training on, orphaned. It is passed on as a SIGTERM (the runs
+    record INTERRUPTED), and tune's handlers are restored after."""
+    import signal
+    import subprocess
+
+    from soarbench.cli import tune as tune_cli
+
+    sent: list[tuple[int, int]] = []
+
+    class Train:
+        pid = 4343
+
+        def __init__(self, argv, process_group=None):
+            assert process_group == 0
+
+        def wait(self):
+            signal.getsignal(signal.SIGHUP)(signal.SIGHUP, None)  # the terminal closes
+            return 143
+
+    monkeypatch.setattr(subprocess, "Popen", Train)
+    monkeypatch.setattr(os, "killpg", lambda pid, signum: sent.append((pid, signum)))
+    before = signal.getsignal(signal.SIGHUP)
+    assert tune_cli._run_train(["train"]) == (143, signal.SIGHUP)
+    assert sent == [(4343, signal.SIGTERM)]
+    assert signal.getsignal(signal.SIGHUP) == before
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("how", ["SIGTERM to tune", "Ctrl-C"])
 def test_an_interrupted_search_stops_its_trials_and_resumes(tmp_path, how):

@@ -112,11 +112,12 @@ def _refuse_bad_options(start: list[str], coords: list[list[list[str]]], seed: i
 def _run_train(argv: list[str]) -> tuple[int, int | None]:
     """Run one ``soarbench train`` command line: (its exit code, the signal tune got meanwhile).
 
-    A Ctrl-C or SIGTERM to tune is passed on to the train and its workers, and tune waits for
-    them to record INTERRUPTED and print their summary. The train gets its own process group so
-    that a terminal's Ctrl-C reaches it once, through tune, as it would reach a train started by
-    hand. (subprocess.call SIGKILLed the train 0.25 s after a Ctrl-C, leaving runs RUNNING, and a
-    SIGTERM to tune alone left the train training on, orphaned.)
+    A Ctrl-C or SIGTERM to tune is passed on to the train and its workers (a hangup as a
+    SIGTERM), and tune waits for them to record INTERRUPTED and print their summary. The train
+    gets its own process group so that a terminal's Ctrl-C reaches it once, through tune, as it
+    would reach a train started by hand. (subprocess.call SIGKILLed the train 0.25 s after a
+    Ctrl-C, leaving runs RUNNING, and a SIGTERM to tune alone left the train training on,
+    orphaned.)
     """
     import os
     import signal
@@ -132,12 +133,15 @@ def _run_train(argv: list[str]) -> tuple[int, int | None]:
 
     def forward(signum: int, frame: Any) -> None:
         got.append(signum)
+        # a hangup (the terminal closed) reaches tune alone, the train being in its own group:
+        # it is passed on as a SIGTERM, so the runs record INTERRUPTED (not left training on)
+        signum = signal.SIGTERM if signum == signal.SIGHUP else signum
         if child:
             send(signum)
         else:
             unsent.append(signum)
 
-    old = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
+    old = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     try:
         child.append(subprocess.Popen(argv, process_group=0))
         while unsent:  # each once: one that comes from here on is sent by forward itself
@@ -278,10 +282,11 @@ def tune(
             argv = [sys.executable, "-m", "soarbench", "train", *hydra_ov, *s,
                     f"seed={a}..{b}"]
             code, signum = _run_train(argv)
-            if signum is not None or code in (130, EXIT_SIGTERM):  # Ctrl-C, SIGTERM
+            if signum is not None or code in (130, EXIT_SIGTERM):  # Ctrl-C, SIGTERM, hangup
                 typer.echo("interrupted; rerun tune to resume (finished trials are kept)",
                            err=True)
                 raise typer.Exit(EXIT_SIGTERM if signum == signal.SIGTERM else
+                                 128 + signal.SIGHUP if signum == signal.SIGHUP else
                                  130 if signum is not None else code)
             if code != 0:
                 fail(f"soarbench train {' '.join(argv[4:])} exited {code}; rerun tune to "
