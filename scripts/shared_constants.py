@@ -6,7 +6,10 @@ today's default.
         docs/tuning/fair_epsilon_greedy.json
 
 Each JSON is a ``soarbench tune --out`` log; the shared coordinates are those whose options set
-the same single key in every log (the first four: alpha, gamma, lambda, the noise).
+the same single key in every log (the first four: alpha, gamma, lambda, the noise). A search
+started from explicit values equal to the defaults of the others (``tune agent.alpha=0.5
+agent.gamma=0.9 ...``, docs/tuning/fair_test.md section 10) names them after ``--as-default``
+(``--as-default agent.alpha=0.5,agent.gamma=0.9``), so that they count as those defaults.
 """
 
 from __future__ import annotations
@@ -19,8 +22,11 @@ import numpy as np
 from soarbench.report.tuning import mean_ranks
 
 
-def main(paths: list[str]) -> None:
+def main(paths: list[str], as_default: frozenset[str] = frozenset()) -> None:
     logs = [json.load(open(p)) for p in paths]
+    for log in logs:  # explicit start values that are the others' defaults
+        for c in log["coordinates"]:
+            c["settings"] = [[ov for ov in st if ov not in as_default] for st in c["settings"]]
     for number in range(4):  # the shared coordinates
         coords = [log["coordinates"][number] for log in logs]
         keys = {ov.split("=")[0] for c in coords for s in c["settings"][1:] for ov in s
@@ -48,4 +54,8 @@ def main(paths: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    args = sys.argv[1:]
+    defaults: frozenset[str] = frozenset()
+    if args[:1] == ["--as-default"]:
+        defaults, args = frozenset(args[1].split(",")), args[2:]
+    main(args, defaults)

@@ -459,3 +459,34 @@ def gain_of(stem: str, coordinate: int, tuning) -> np.ndarray:
     """(options, seeds) late gains of one coordinate of a committed search log."""
     log = json.loads((tuning / f"{stem}.json").read_text())
     return np.array(log["coordinates"][coordinate - 1]["late_gain"])
+
+
+def test_protocol_a_shared_constants_under_both_readings_of_a_tie(capsys):
+    """docs/tuning/fair_test.md sections 2b and 10: the shared constants over the five searches
+    are alpha 0.8, gamma 0.97, today's lambda (a tie of 0.8 and 0.95 at mean rank 1.6) and ten
+    times the fitted noise; with egp_full's search under the mean reading in place of its own
+    (its explicit start values read as the defaults they were), lambda 0.95 wins (1.4 to 1.6)."""
+    import importlib.util
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("shared_constants",
+                                                  root / "scripts" / "shared_constants.py")
+    assert spec is not None and spec.loader is not None
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    tuning = root / "docs" / "tuning"
+    others = [str(tuning / f"fair_{a}.json")
+              for a in ("egp_greedy", "epsilon_greedy", "igp_full", "sparse_egp")]
+
+    def chosen() -> dict[str, str]:
+        lines = capsys.readouterr().out.strip().splitlines()
+        return {ln.split(":")[0]: ln.rsplit("-> ", 1)[1] for ln in lines}
+
+    script.main([str(tuning / "fair_egp_full.json"), *others])
+    assert chosen() == {"agent.alpha": "0.8", "agent.gamma": "0.97",
+                        "agent.lam": "default (tie)", "gp.noise_var": "2930.1585969019425"}
+    script.main([str(tuning / "fair_egp_full_mean_ties.json"), *others],
+                frozenset({"agent.alpha=0.5", "agent.gamma=0.9"}))
+    assert chosen() == {"agent.alpha": "0.8", "agent.gamma": "0.97", "agent.lam": "0.95",
+                        "gp.noise_var": "2930.1585969019425"}
