@@ -70,13 +70,8 @@ def sigterm_as_exception() -> Iterator[None]:
         yield
         return
 
-    def handler(signum: int, frame: Any) -> None:
-        exc = Interrupted(f"signal {signum}")
-        _pending.append(exc)
-        raise exc
-
-    def int_handler(signum: int, frame: Any) -> None:
-        exc = KeyboardInterrupt()
+    def handler(signum: int, frame: Any) -> None:  # SIGTERM, and SIGINT as Python's own does
+        exc = KeyboardInterrupt() if signum == signal.SIGINT else Interrupted(f"signal {signum}")
         _pending.append(exc)
         raise exc
 
@@ -91,7 +86,7 @@ def sigterm_as_exception() -> Iterator[None]:
     old = signal.signal(signal.SIGTERM, handler)
     old_int = signal.getsignal(signal.SIGINT)
     if old_int is signal.default_int_handler:
-        signal.signal(signal.SIGINT, int_handler)
+        signal.signal(signal.SIGINT, handler)
     sys.unraisablehook = unraisable
     try:
         yield
