@@ -74,12 +74,12 @@ def check(cfg: Any) -> RunConfig:
         except ValueError:
             depth = MAX_DEPTH + 1
         if depth > deepest:
+            full = a.rollout == "full"
+            memory = "; a full look-ahead of depth 4 needs more than 24 GB" if full else ""
             raise ConfigError(
                 f"agent.gamma_thres={a.gamma_thres!r} is out of range: must not give a "
-                f"{'full ' if a.rollout == 'full' else ''}look-ahead deeper than {deepest} levels "
-                f"with agent.gamma_r={a.gamma_r} (raise it, or lower agent.gamma_r"
-                + ("; a full look-ahead of depth 4 needs more than 24 GB a decision)"
-                   if a.rollout == "full" else ")"))
+                f"{'full ' if full else ''}look-ahead deeper than {deepest} levels with "
+                f"agent.gamma_r={a.gamma_r} (raise it, or lower agent.gamma_r{memory})")
     if a.kind == "gp_sarsa":
         _check_gp_box(c)
         _check_gp_images(c)
