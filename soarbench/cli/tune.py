@@ -244,7 +244,7 @@ def tune(
     log: list[dict[str, Any]] = []
     lines = [f"# Coordinate search: {' '.join(current)}", "",
              f"Seeds {seeds}; objective: successes per trial ({jobs[0].cfg.experiment.episodes} "
-             f"episodes), ties {'in the mean' if ties == 'mean' else 'on every seed'} "
+             f"episodes), ties {TIES[ties]} "
              f"broken by the mean energy gain per step over episodes {episodes}; "
              "an option replaces the current one only if it beats it by more than one SE of "
              "the per-seed paired differences.", "",

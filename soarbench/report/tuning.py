@@ -61,7 +61,8 @@ class Decision:
     reason: str
 
 
-TIES = ("every_seed", "mean")  # readings of the plan's "exact tie" in successes (decide)
+# readings of the plan's "exact tie" in successes (decide), each with the words the logs use
+TIES = {"every_seed": "on every seed", "mean": "in the mean"}
 
 
 def decide(successes: np.ndarray, late_gain: np.ndarray, current: int,
@@ -76,7 +77,7 @@ def decide(successes: np.ndarray, late_gain: np.ndarray, current: int,
     (``"mean"``, the plan's other reading: docs/tuning/fair_test.md section 10).
     """
     if ties not in TIES:
-        raise ValueError(f"ties must be one of {TIES}, got {ties!r}")
+        raise ValueError(f"ties must be one of {tuple(TIES)}, got {ties!r}")
     s = np.asarray(successes, dtype=float)
     g = np.asarray(late_gain, dtype=float)
     if s.shape != g.shape or s.ndim != 2:
@@ -98,8 +99,7 @@ def decide(successes: np.ndarray, late_gain: np.ndarray, current: int,
     if tied:
         best = max(tied, key=lambda i: paired_difference(g[i], g[current])[0])
         mean, se = paired_difference(g[best], g[current])
-        how = "in the mean" if ties == "mean" else "on every seed"
-        return Decision(best, f"successes tied {how}; late gain +{mean:.2f} J/kg per "
+        return Decision(best, f"successes tied {TIES[ties]}; late gain +{mean:.2f} J/kg per "
                               f"step > 1 SE ({se:.2f})")
     return Decision(current, "no option beats the current one by more than 1 SE")
 
