@@ -93,6 +93,40 @@ def test_a_writer_killed_before_the_rename_leaves_the_old_file_intact(tmp_path):
     assert len(leftovers) == 1 and leftovers[0].startswith(".")  # hidden: readers skip it
 
 
+def test_a_failed_atomic_write_removes_its_temporary_file(tmp_path, monkeypatch):
+    """A write that fails after its temporary file exists (here the rename: a full disk or a
+    signal alike) leaves the old file and nothing else; it used to leave the hidden file."""
+    target = tmp_path / "f.bin"
+    st.atomic_write_bytes(target, b"old")
+
+    def refuse(a, b):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "replace", refuse)
+    with pytest.raises(OSError, match="No space"):
+        st.atomic_write_bytes(target, b"new")
+    assert [p.name for p in tmp_path.iterdir()] == ["f.bin"] and target.read_bytes() == b"old"
+
+
+def test_an_output_into_a_pipe_is_written_through_not_replaced(tmp_path):
+    """``--out /dev/stdout`` (or a FIFO, /dev/null): a rename would put a regular file in the
+    device's place (as root, /dev/null itself); the bytes go into the pipe, which stays one."""
+    import stat
+    import threading
+
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    got: list[bytes] = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_bytes()), daemon=True)
+    reader.start()
+    st.write_output(fifo, b"table\n")
+    reader.join(timeout=30)
+    assert got == [b"table\n"] and stat.S_ISFIFO(os.stat(fifo).st_mode)
+    assert [p.name for p in tmp_path.iterdir()] == ["pipe"]
+    st.write_output(tmp_path / "t.md", b"x")  # a regular file: atomically, as before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pipe", "t.md"]
+
+
 def test_run_store_logs_truncate_and_compact(tmp_path):
     s = st.RunStore(tmp_path)
     for k in (1, 2, 3):

@@ -239,7 +239,7 @@ def sweep_table(
     text = to_markdown(df, digits=2)
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
-        st.atomic_write_bytes(out, (text + "\n").encode())  # a kill leaves the old file or the new
+        st.write_output(out, (text + "\n").encode())  # a kill leaves the old file or the new
     typer.echo(text)
 
 
@@ -387,5 +387,5 @@ def fit_hypers(
             + yaml.safe_dump(data, sort_keys=False))
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
-        st.atomic_write_bytes(out, text.encode())  # a config file: never half-written
+        st.write_output(out, text.encode())  # a config file: never half-written
     typer.echo(text, nl=False)

@@ -3,6 +3,7 @@ write."""
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -150,6 +151,10 @@ def check_out_file(out: Path | None) -> None:
         return
     if out.is_dir():
         raise UsageError(f"--out {out}: is a folder; give a file name")
+    if out.exists() and not out.is_file():  # a device or a pipe (/dev/stdout): written into
+        if not os.access(out, os.W_OK):
+            raise UsageError(f"--out {out}: is not writable; give a file you can write")
+        return
     under = next((p for p in out.parents if p.exists()), None)
     if under is not None and not under.is_dir():
         raise UsageError(f"--out {out}: lies under the file {under}; give a file in a folder")

@@ -31,6 +31,7 @@ from soarbench.store.atomic import (
     checksum_ok,
     read_json,
     rows_sha256,
+    write_output,
     write_parquet,
 )
 from soarbench.store.check import (
@@ -123,8 +124,8 @@ __all__ = [
     "STALE_S", "STATUSES", "STEPS_DIR", "STEPS_FILE", "STEP_COLUMNS", "STEP_SCHEMA",
     "TIMING_COLUMNS", "Action", "CheckpointError", "Heartbeat", "Plan", "RunStore", "apply_filters",
     "atomic_write_bytes", "atomic_write_json", "config_dict", "config_hash", "find_run",
-    "git_commit", "git_commit_text", "group_hash", "pid_exists", "ended_on_this_host",
-    "index_runs", "is_alive", "iter_run_dirs",
+    "write_output", "git_commit", "git_commit_text", "group_hash", "pid_exists",
+    "ended_on_this_host", "index_runs", "is_alive", "iter_run_dirs",
     "load_config", "load_episodes", "load_evals", "load_runs", "load_steps", "package_versions",
     "plan", "read_json", "run_id_of", "schema_mismatch", "scheduler_job_id",
     "rows_sha256", "UNREADABLE", "DuplicateRunError", "chosen_copies", "copied", "differ_message",

@@ -25,14 +25,31 @@ def tmp_path(path: Path) -> Path:
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:
-    """Write ``data`` to a hidden temporary file beside ``path``, then ``os.replace`` it."""
+    """Write ``data`` to a hidden temporary file beside ``path``, then ``os.replace`` it; a write
+    that fails (a full disk, a signal, ``path`` a directory) removes its temporary file."""
     path = Path(path)
     tmp = tmp_path(path)
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_output(path: str | Path, data: bytes) -> None:
+    """A file the user named (a command's ``--out``): atomically (:func:`atomic_write_bytes`)
+    when it is a regular file or not there yet; written straight into it when it is a device or
+    a pipe (``/dev/stdout``, ``/dev/null``, a FIFO), which a rename would replace with a file."""
+    path = Path(path)
+    if path.exists() and not path.is_file() and not path.is_dir():
+        with open(path, "wb") as f:
+            f.write(data)
+        return
+    atomic_write_bytes(path, data)
 
 
 def atomic_write_json(path: str | Path, obj: Any) -> None:
