@@ -587,3 +587,50 @@ def test_fit_hypers_is_deterministic_and_its_header_is_the_whole_command(tmp_pat
     assert first.output.splitlines()[0] == (
         f"# Fitted by: soarbench fit-hypers {run} --name 'my set' --n-starts 2 --seed 3")
     assert yaml.safe_load(first.output)["name"] == "my set"
+
+
+def test_a_ctrl_c_no_command_handles_exits_130_and_an_out_pipe_is_written_into(tmp_path,
+                                                                                monkeypatch):
+    """Ctrl-C inside any command (here while `runs` reads the database) ends it with exit code
+    130, the code the README gives for it: Typer 0.2x maps it to 130 itself; older Typer (the
+    pin allows 0.12) turned it into Click's Abort, which printed "Aborted!" and exited 1, a
+    failure's code; both are checked. `sweep-table --out` into a pipe (as `/dev/stdout`) writes
+    the table into it and leaves the pipe in place (the atomic rename put a regular file
+    there)."""
+    import stat
+    import threading
+
+    from soarbench import store as st
+
+    runs = tmp_path / "runs"
+    assert runner.invoke(app, ["train", "agent=random", "experiment=quick",
+                               "experiment.episodes=1", "experiment.max_steps=5",
+                               f"runs_dir={runs}"]).exit_code == 0
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    got: list[bytes] = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_bytes()), daemon=True)
+    reader.start()
+    res = runner.invoke(app, ["sweep-table", str(runs), "--by", "agent", "--episodes", "1..1",
+                              "--out", str(fifo)])
+    reader.join(timeout=30)
+    assert res.exit_code == 0, res.output
+    assert got and got[0].decode().strip() in res.output and "random" in got[0].decode()
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode)
+
+    import typer
+
+    def ctrl_c(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    def older_typers_ctrl_c(*args, **kwargs):  # what Typer < 0.2x raised for a Ctrl-C
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise typer.Abort() from exc
+
+    monkeypatch.setattr(st, "check_runs", ctrl_c)
+    assert runner.invoke(app, ["runs", str(runs)]).exit_code == 130
+    monkeypatch.setattr(st, "check_runs", older_typers_ctrl_c)
+    res = runner.invoke(app, ["runs", str(runs)])
+    assert res.exit_code == 130 and res.output.strip().splitlines()[-1] == "interrupted"

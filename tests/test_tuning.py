@@ -150,6 +150,47 @@ def test_tune_runs_each_option_on_each_seed_and_logs_the_rule(tmp_path):
     assert {p: p.stat().st_mtime_ns for p in before} == before
 
 
+def test_a_dry_run_goes_on_from_the_decisions_its_finished_trials_allow(tmp_path, monkeypatch):
+    """A dry run decides each coordinate whose trials are all COMPLETED and goes on from its
+    winner, as the search did (it used to list every coordinate from the start setting); it
+    stops at the first coordinate with trials to run. A Ctrl-C between trains (here while the
+    episodes load) ends tune with 130 and its resume hint, not Click's "Aborted!" and 1."""
+    from soarbench import store as st
+    from soarbench.config import AgentConfig
+
+    runs = tmp_path / "runs"
+    base = ["tune", "agent=epsilon_greedy", "experiment=quick", "experiment.episodes=3",
+            "experiment.max_steps=12", f"runs_dir={runs}", "--seeds", "1000..1001",
+            "--episodes", "2..3"]
+    coords = ["--coord", f"agent.alpha=0.15,{AgentConfig.alpha}",
+              "--coord", "agent.epsilon=0.2 | agent.lam=0.4"]
+    res = CliRunner().invoke(app, [*base, *coords, "--dry-run"])
+    assert res.exit_code == 0, res.output
+    assert "coordinate 1: 2 setting(s)" in res.output and "4 of 4 trial(s) to run" in res.output
+    assert "coordinate 2" not in res.output and not runs.exists()  # nothing run, nothing made
+    res = CliRunner().invoke(app, [*base, *coords, "--out", str(tmp_path / "log.md")])
+    assert res.exit_code == 0, res.output
+    searched = [ln for ln in res.output.splitlines() if ln.startswith("  -> ")]
+    assert len(searched) == 2
+    res = CliRunner().invoke(app, [*base, *coords, "--dry-run"])
+    assert res.exit_code == 0, res.output
+    assert [ln for ln in res.output.splitlines() if ln.startswith("  -> ")] == searched
+    # a third coordinate never run: from the final setting (its trials are there), then the stop
+    res = CliRunner().invoke(app, [*base, *coords, "--coord", "agent.lam=0.6,0.7", "--dry-run"])
+    assert res.exit_code == 0, res.output
+    assert res.output.splitlines()[-2].startswith("coordinate 3: 3 setting(s)")
+    assert res.output.splitlines()[-1].startswith("  4 of 6 trial(s) to run")
+
+    def ctrl_c(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(st, "load_episodes", ctrl_c)
+    res = CliRunner().invoke(app, [*base, *coords])
+    assert res.exit_code == 130, res.output
+    assert res.output.strip().splitlines()[-1] == (
+        "interrupted; rerun tune to resume (finished trials are kept)")
+
+
 def test_tune_refuses_the_report_seeds(tmp_path):
     res = CliRunner().invoke(app, ["tune", "agent=epsilon_greedy", "--coord", "agent.alpha=0.1",
                                    "--seeds", "0..2", f"runs_dir={tmp_path}"])

@@ -13,7 +13,8 @@ from typer.core import TyperGroup
 class _OneLineErrors(TyperGroup):
     """Click's own usage errors (a bad option value, a missing argument, an unknown option) as
     one ``error:`` line and exit code 2, as every error of soarbench's own checks, instead of
-    Typer's multi-line panel; everything else (help, exit codes, Ctrl-C) as Typer does it."""
+    Typer's multi-line panel; a Ctrl-C that no command handles as "interrupted" and exit code
+    130 (Click's "Aborted!" and 1 would read as a failure); the rest as Typer does it."""
 
     # click's base of its usage errors: the one Typer's public BadParameter derives from (Typer
     # 0.2x ships its own copy of click, older ones use click's)
@@ -35,7 +36,10 @@ class _OneLineErrors(TyperGroup):
             else:
                 typer.echo(f"error: {message}", err=True)
             sys.exit(exc.exit_code)  # type: ignore[attr-defined]
-        except typer.Abort:
+        except typer.Abort as exc:
+            if isinstance(exc.__cause__ or exc.__context__, KeyboardInterrupt):  # Ctrl-C: as train
+                typer.echo("interrupted", err=True)
+                sys.exit(130)
             typer.echo("Aborted!", err=True)
             sys.exit(1)
         # typer.Exit(k) comes back as k; a command's own return value is never an exit code

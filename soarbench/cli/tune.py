@@ -187,15 +187,8 @@ def tune(
     docs/tuning/fair_test_plan.md picks the coordinate's value before the next one: successes
     per trial, kept unless beaten by more than one SE of the per-seed paired differences.
     """
-    import signal
-
-    import numpy as np
-    import pandas as pd
-
     from soarbench import store as st
-    from soarbench.report.tables import to_markdown
-    from soarbench.report.tuning import TIES, decide, trial_objectives
-    from soarbench.runner import EXIT_SIGTERM
+    from soarbench.report.tuning import TIES
 
     if ties not in TIES:
         fail(f"--ties {ties!r}: choose one of {', '.join(TIES)}")
@@ -252,6 +245,41 @@ def tune(
                  [*args, *(f"--coord '{c}'" for c in coord), f"--seeds {seeds}",
                   f"--episodes {episodes}", *([f"--ties {ties}"] if ties != "every_seed"
                                               else [])]) + "`", ""]
+    try:
+        current = _search(coords, current, hydra_ov, seed_list, (a, b), (first, last), runs_dir,
+                          ties, dry_run, lines, log)
+    except KeyboardInterrupt:  # between two trains (a train passes its own Ctrl-C on)
+        typer.echo("interrupted; rerun tune to resume (finished trials are kept)", err=True)
+        raise typer.Exit(130) from None
+    if dry_run:
+        raise typer.Exit(0)
+    lines += ["## Result", "", f"`{' '.join(current)}`", ""]
+    text = "\n".join(lines)
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        st.write_output(out, text.encode())
+        st.atomic_write_json(out.with_suffix(".json"), {"final": current, "coordinates": log})
+    typer.echo(text)
+
+
+def _search(coords, current: list[str], hydra_ov: list[str], seed_list: list[int],
+            seeds: tuple[int, int], window: tuple[int, int], runs_dir: Path, ties: str,
+            dry_run: bool, lines: list[str], log: list[dict[str, Any]]) -> list[str]:
+    """The coordinates in order from ``current``: each one's trials run (unless ``dry_run``),
+    decided, its table added to ``lines`` and its record to ``log``; the final setting.
+
+    A dry run decides a coordinate whose trials are all COMPLETED already (a search resumed)
+    and goes on from its decision; it stops at the first coordinate with trials still to run,
+    since the settings after it depend on its decision."""
+    import numpy as np
+    import pandas as pd
+
+    from soarbench import store as st
+    from soarbench.report.tables import to_markdown
+    from soarbench.report.tuning import decide, trial_objectives
+
+    a, b = seeds
+    first, last = window
     for number, options in enumerate(coords, 1):
         settings, hashes = [current], []
         try:
@@ -266,42 +294,24 @@ def tune(
         settings, hashes = [settings[i] for i in uniq], [hashes[i] for i in uniq]
         typer.echo(f"coordinate {number}: {len(settings)} setting(s) x {len(seed_list)} seeds "
                    f"({' | '.join(' '.join(o) for o in options)})")
-        if dry_run:
-            continue
-        keys = {ov.split("=", 1)[0] for opt in options for ov in opt}
-        # one sweep of one key, unless an option dropped a carried-over key it does not read
-        # (as_is false): a sweep sets every key for every job (as train documents), so that
-        # trial would get another run id than the one decided on
-        if len(keys) == 1 and all(len(opt) == 1 for opt in options) and as_is:
-            key = keys.pop()
-            values = ",".join(opt[0].split("=", 1)[1] for opt in options)
-            launches = [_with(current, [f"{key}={values}"]), current]  # current: if not swept
-        else:
-            launches = settings
-        for s in launches:  # trials already COMPLETED are skipped by train itself
-            argv = [sys.executable, "-m", "soarbench", "train", *hydra_ov, *s,
-                    f"seed={a}..{b}"]
-            code, signum = _run_train(argv)
-            if signum is not None or code in (130, EXIT_SIGTERM):  # Ctrl-C, SIGTERM, hangup
-                typer.echo("interrupted; rerun tune to resume (finished trials are kept)",
-                           err=True)
-                raise typer.Exit(EXIT_SIGTERM if signum == signal.SIGTERM else
-                                 128 + signal.SIGHUP if signum == signal.SIGHUP else
-                                 130 if signum is not None else code)
-            if code != 0:
-                fail(f"soarbench train {' '.join(argv[4:])} exited {code}; rerun tune to "
-                      "resume (finished trials are kept)")
+        if not dry_run:
+            _launch_trials(options, settings, current, hydra_ov, as_is, a, b)
         ids = {h[:12] for hs in hashes for h in hs}
         try:
-            eps = st.load_episodes(runs_dir, status="COMPLETED")
+            eps = st.load_episodes(runs_dir, status="COMPLETED") if runs_dir.exists() else None
         except st.DuplicateRunError as exc:  # a run in two folders whose logs differ
             fail(str(exc))
-        obj = trial_objectives(eps[eps["run_id"].isin(ids)], first, last)
-        try:
-            succ = np.array([[obj.loc[h[:12], "successes"] for h in hs] for hs in hashes])
-            gain = np.array([[obj.loc[h[:12], "late_gain"] for h in hs] for hs in hashes])
-        except KeyError as exc:
-            fail(f"trial {exc.args[0]} has no COMPLETED run under {runs_dir}")
+        obj = (trial_objectives(eps[eps["run_id"].isin(ids)], first, last) if eps is not None
+               and not eps.empty else pd.DataFrame(columns=["successes", "late_gain"]))
+        missing = [h[:12] for hs in hashes for h in hs if h[:12] not in obj.index]
+        if missing and dry_run:
+            typer.echo(f"  {len(missing)} of {len(ids)} trial(s) to run; the coordinates after "
+                       "this one start from its decision")
+            break
+        if missing:
+            fail(f"trial {missing[0]} has no COMPLETED run under {runs_dir}")
+        succ = np.array([[obj.loc[h[:12], "successes"] for h in hs] for hs in hashes])
+        gain = np.array([[obj.loc[h[:12], "late_gain"] for h in hs] for hs in hashes])
         decision = decide(succ, gain, current=0, ties=ties)
         rows = []
         for i, s in enumerate(settings):
@@ -318,12 +328,36 @@ def tune(
                     "chosen": decision.chosen, "reason": decision.reason})
         current = settings[decision.chosen]
         typer.echo(f"  -> {' '.join(current)} ({decision.reason})")
-    if dry_run:
-        raise typer.Exit(0)
-    lines += ["## Result", "", f"`{' '.join(current)}`", ""]
-    text = "\n".join(lines)
-    if out is not None:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        st.atomic_write_bytes(out, text.encode())
-        st.atomic_write_json(out.with_suffix(".json"), {"final": current, "coordinates": log})
-    typer.echo(text)
+    return current
+
+
+def _launch_trials(options, settings, current, hydra_ov, as_is: bool, a: int, b: int) -> None:
+    """Run one coordinate's trials (``soarbench train``, seeds a..b); trials already COMPLETED
+    are skipped by train itself. Exits as tune on a signal or a failed train."""
+    import signal
+
+    from soarbench.runner import EXIT_SIGTERM
+
+    keys = {ov.split("=", 1)[0] for opt in options for ov in opt}
+    # one sweep of one key, unless an option dropped a carried-over key it does not read
+    # (as_is false): a sweep sets every key for every job (as train documents), so that
+    # trial would get another run id than the one decided on
+    if len(keys) == 1 and all(len(opt) == 1 for opt in options) and as_is:
+        key = keys.pop()
+        values = ",".join(opt[0].split("=", 1)[1] for opt in options)
+        launches = [_with(current, [f"{key}={values}"]), current]  # current: if not swept
+    else:
+        launches = settings
+    for s in launches:  # trials already COMPLETED are skipped by train itself
+        argv = [sys.executable, "-m", "soarbench", "train", *hydra_ov, *s,
+                f"seed={a}..{b}"]
+        code, signum = _run_train(argv)
+        if signum is not None or code in (130, EXIT_SIGTERM):  # Ctrl-C, SIGTERM, hangup
+            typer.echo("interrupted; rerun tune to resume (finished trials are kept)",
+                       err=True)
+            raise typer.Exit(EXIT_SIGTERM if signum == signal.SIGTERM else
+                             128 + signal.SIGHUP if signum == signal.SIGHUP else
+                             130 if signum is not None else code)
+        if code != 0:
+            fail(f"soarbench train {' '.join(argv[4:])} exited {code}; rerun tune to "
+                  "resume (finished trials are kept)")
