@@ -139,12 +139,18 @@ def test_reference_agents_protocol_and_checkpoint():
             assert len(set(seq_a)) > 3  # it does draw, from its own restored stream
 
 
-def test_a_reference_class_without_its_own_kind_is_refused_when_defined():
+def test_a_reference_class_without_its_own_kind_is_refused_when_defined(monkeypatch):
     """A subclass that inherits the base's kind wrote checkpoints of another kind than its
-    config's: its runs completed, then were BROKEN. It now fails where it is written."""
+    config's: its runs completed, then were BROKEN. It now fails where it is written. So does
+    one whose kind is missing from config.REFERENCE_KINDS: the report drew it as a learner
+    (solid, in the claims), and nothing failed."""
+    from soarbench import config
     from soarbench.agents.reference import _ReferenceAgent
 
     with pytest.raises(TypeError, match="CircleAgent must set its class attribute kind"):
         type("CircleAgent", (_ReferenceAgent,), {"_act": lambda self, obs, info: 7})
+    with pytest.raises(TypeError, match="'circle' is not in soarbench.config.REFERENCE_KINDS"):
+        type("CircleAgent", (_ReferenceAgent,), {"kind": "circle", "_act": lambda s, o, i: 7})
+    monkeypatch.setattr(config, "REFERENCE_KINDS", (*config.REFERENCE_KINDS, "circle"))
     ok = type("CircleAgent", (_ReferenceAgent,), {"kind": "circle", "_act": lambda s, o, i: 7})
     assert ok(np.random.default_rng(0)).state_dict()[1]["kind"] == "circle"

@@ -22,6 +22,7 @@ import time
 
 import numpy as np
 
+from soarbench import config
 from soarbench.agents import NAN, empty_decision
 from soarbench.physics.glider import N_ACTIONS
 
@@ -36,9 +37,14 @@ class _ReferenceAgent:
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
-        if not isinstance(cls.__dict__.get("kind"), str):  # else its runs end BROKEN
+        kind = cls.__dict__.get("kind")
+        if not isinstance(kind, str):  # else its runs end BROKEN
             raise TypeError(f"{cls.__name__} must set its class attribute kind to its config's "
                             "agent.kind (the kind its checkpoint records)")
+        if kind not in config.REFERENCE_KINDS:  # else the report calls it a learner
+            raise TypeError(f"{cls.__name__}.kind {kind!r} is not in "
+                            "soarbench.config.REFERENCE_KINDS: add it there (the report shows "
+                            "reference policies apart from the learners, not learning)")
 
     def __init__(self, rng: np.random.Generator):
         self.rng = rng
