@@ -533,6 +533,12 @@ def validate(cfg: Any) -> RunConfig:
                "must lie in [0, env.box_m]")
         _check(_finite(hi) and lo <= hi <= e.box_m, f"env.{hi_key}", hi,
                f"must lie in [env.{lo_key}, env.box_m]")
+    # no wing holds level flight below its 1-g stall at CL_max: a stall speed under it (a heavier
+    # airframe that kept the SBXC's 9.54 m/s) would let the stall penalty and guard miss stalls
+    v_stall_min = math.sqrt(2 * f.mass_kg * e.g_mps2 / (e.rho_kgpm3 * f.wing_area_m2 * f.cl_max))
+    _check(f.stall_speed_mps >= v_stall_min, "airframe.stall_speed_mps", f.stall_speed_mps,
+           f"must be at least the 1-g stall at airframe.cl_max, sqrt(2 m g / (rho S CL_max)) = "
+           f"{v_stall_min:.2f} m/s for this mass, wing area, air density and gravity")
     _check(f.stall_speed_mps <= e.start_airspeed_mps <= f.max_airspeed_mps,
            "env.start_airspeed_mps", e.start_airspeed_mps,
            "must lie in [airframe.stall_speed_mps, airframe.max_airspeed_mps]")

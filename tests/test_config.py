@@ -213,6 +213,8 @@ def test_unknown_keys_and_wrong_types_fail_at_composition(compose_cfg, override)
     ("env.substep_s=2.0", "env.substep_s"),
     ("env.start_alt_max_m=400", "env.start_alt_max_m"),
     ("airframe.stall_speed_mps=40", "airframe.stall_speed_mps"),
+    ("airframe.stall_speed_mps=8.7", "airframe.stall_speed_mps"),  # below the CL_max stall, 8.71
+    ("airframe.mass_kg=10", "airframe.stall_speed_mps"),  # its CL_max stall is 11.81 m/s
     ("env.start_airspeed_mps=5", "env.start_airspeed_mps"),  # below the stall speed
     ("env.start_airspeed_mps=40", "env.start_airspeed_mps"),  # above the maximum airspeed
     ("seed=9223372036854775808", "seed"),  # 2^63: beyond the logs' int64
@@ -227,6 +229,18 @@ def test_range_checks_name_the_key_and_what_is_allowed(compose_cfg, override, ke
     msg = str(e.value)
     assert msg.startswith(f"{key}=") and "\n" not in msg
     assert any(w in msg for w in ("must", "choose one of"))
+
+
+@pytest.mark.slow  # composes every option of every group (about 3 s)
+def test_the_stall_speed_check_is_the_cl_max_stall_by_hand(compose_cfg):
+    """SBXC (Appendix table): sqrt(2 x 5.44 x 9.81 / (1.225 x 0.95677 x 1.2)) = 8.711 m/s, under
+    the table's 9.54 (its 1-g stall at CL = 1.0); at 10 kg, 11.81 m/s. Both ends by hand."""
+    validate(compose_cfg("airframe.stall_speed_mps=8.72", "env.start_airspeed_mps=15"))
+    with pytest.raises(ConfigError, match=r"= 8\.71 m/s"):
+        validate(compose_cfg("airframe.stall_speed_mps=8.71"))
+    with pytest.raises(ConfigError, match=r"= 11\.81 m/s"):
+        validate(compose_cfg("airframe.mass_kg=10"))
+    validate(compose_cfg("airframe.mass_kg=10", "airframe.stall_speed_mps=11.82"))
 
 
 @pytest.mark.slow  # composes every option of every group (about 3 s)
