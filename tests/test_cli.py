@@ -617,6 +617,11 @@ def test_a_ctrl_c_no_command_handles_exits_130_and_an_out_pipe_is_written_into(t
     assert res.exit_code == 0, res.output
     assert got and got[0].decode().strip() in res.output and "random" in got[0].decode()
     assert stat.S_ISFIFO(os.stat(fifo).st_mode)
+    # tune writes its JSON beside its --out: not beside a device (/dev/stdout.json, as root)
+    res = runner.invoke(app, ["tune", "agent=random", "experiment=quick", f"runs_dir={runs}",
+                              "--coord", "agent.alpha=0.1,0.2", "--out", str(fifo)])
+    assert res.exit_code == 2 and "the .json file goes beside it" in _one_error_line(res)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["pipe", "runs"]
 
     import typer
 

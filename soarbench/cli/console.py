@@ -144,13 +144,18 @@ def check_writable(path: Path, what: str) -> None:
             return
 
 
-def check_out_file(out: Path | None) -> None:
+def check_out_file(out: Path | None, beside: str | None = None) -> None:
     """Bad input (UsageError) when ``out`` cannot be written as a file: checked before any
-    work, so a long search or table is never lost to a bad path at the end."""
+    work, so a long search or table is never lost to a bad path at the end. A device or a pipe
+    (``/dev/stdout``) is taken, unless the command also writes a file ``beside`` it (a
+    suffix): that one would be made in the device's folder."""
     if out is None:
         return
     if out.is_dir():
         raise UsageError(f"--out {out}: is a folder; give a file name")
+    if out.exists() and not out.is_file() and beside is not None:
+        raise UsageError(f"--out {out}: is not a regular file, and the {beside} file goes "
+                         "beside it; give a file name")
     if out.exists() and not out.is_file():  # a device or a pipe (/dev/stdout): written into
         if not os.access(out, os.W_OK):
             raise UsageError(f"--out {out}: is not writable; give a file you can write")

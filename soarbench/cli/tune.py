@@ -206,7 +206,7 @@ def tune(
         if lo > hi:
             fail(f"{flag} {lo}..{hi}: empty range; a..b needs a <= b")
     try:
-        check_out_file(out)
+        check_out_file(out, beside=".json")
     except UsageError as exc:
         fail(str(exc))
     seed_list = list(range(a, b + 1))
@@ -257,7 +257,7 @@ def tune(
     text = "\n".join(lines)
     if out is not None:
         out.parent.mkdir(parents=True, exist_ok=True)
-        st.write_output(out, text.encode())
+        st.atomic_write_bytes(out, text.encode())
         st.atomic_write_json(out.with_suffix(".json"), {"final": current, "coordinates": log})
     typer.echo(text)
 
