@@ -5,11 +5,12 @@ today's default.
     python scripts/shared_constants.py docs/tuning/fair_egp_full.json \
         docs/tuning/fair_epsilon_greedy.json
 
-Each JSON is a ``soarbench tune --out`` log; the shared coordinates are those whose options set
-the same single key in every log (the first four: alpha, gamma, lambda, the noise). A search
-started from explicit values equal to the defaults of the others (``tune agent.alpha=0.5
-agent.gamma=0.9 ...``, docs/tuning/fair_test.md section 10) names them after ``--as-default``
-(``--as-default agent.alpha=0.5,agent.gamma=0.9``), so that they count as those defaults.
+Each JSON is a ``soarbench tune --out`` log, one per learner (two of one agent are refused); the
+shared coordinates are those whose options set the same single key in every log (the first four:
+alpha, gamma, lambda, the noise). A search started from explicit values equal to the defaults of
+the others (``tune agent.alpha=0.5 agent.gamma=0.9 ...``, docs/tuning/fair_test.md section 10)
+names them after ``--as-default`` (``--as-default agent.alpha=0.5,agent.gamma=0.9``), so that
+they count as those defaults.
 """
 
 from __future__ import annotations
@@ -24,6 +25,14 @@ from soarbench.report.tuning import mean_ranks
 
 def main(paths: list[str], as_default: frozenset[str] = frozenset()) -> None:
     logs = [json.load(open(p)) for p in paths]
+    seen: dict[str, str] = {}  # the mean rank is over the learners: one search each
+    for path, log in zip(paths, logs, strict=True):
+        agent = next((ov.split("=", 1)[1] for ov in log["coordinates"][0]["settings"][0]
+                      if ov.startswith("agent=")), "the default agent")
+        if agent in seen:
+            sys.exit(f"error: two searches of {agent} ({seen[agent]}, {path}); the shared "
+                     "constants rank one search per learner")
+        seen[agent] = path
     for log in logs:  # explicit start values that are the others' defaults
         for c in log["coordinates"]:
             c["settings"] = [[ov for ov in st if ov not in as_default] for st in c["settings"]]

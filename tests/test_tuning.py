@@ -531,3 +531,22 @@ def test_protocol_a_shared_constants_under_both_readings_of_a_tie(capsys):
                 frozenset({"agent.alpha=0.5", "agent.gamma=0.9"}))
     assert chosen() == {"agent.alpha": "0.8", "agent.gamma": "0.97", "agent.lam": "0.95",
                         "gp.noise_var": "2930.1585969019425"}
+
+
+def test_protocol_a_refuses_two_searches_of_one_learner():
+    """The shared constants are a mean rank over the learners, one search each: the glob
+    docs/tuning/fair_*.json also takes egp_full's second search (fair_egp_full_mean_ties.json),
+    which would count egp_full twice, so two logs of one agent are refused in one line."""
+    import importlib.util
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("shared_constants",
+                                                  root / "scripts" / "shared_constants.py")
+    assert spec is not None and spec.loader is not None
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    logs = sorted(str(p) for p in (root / "docs" / "tuning").glob("fair_*.json"))
+    assert any(p.endswith("fair_egp_full_mean_ties.json") for p in logs)
+    with pytest.raises(SystemExit, match="two searches of egp_full"):
+        script.main(logs)
