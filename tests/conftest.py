@@ -1,4 +1,5 @@
-"""Fixtures shared by every test: one BLAS thread, and configs composed from the shipped YAML.
+"""Fixtures shared by every test: one BLAS thread, Python's Ctrl-C handler, and configs composed
+from the shipped YAML.
 
 Tiers: ``make test-fast`` runs ``pytest -m "not slow"`` (every edit, about 30 s on an idle
 2-core machine); ``make test`` runs everything. Mark a test ``@pytest.mark.slow`` when it, or
@@ -7,6 +8,8 @@ a fixture only it and other slow tests use, costs more than about a second
 """
 
 from __future__ import annotations
+
+import signal
 
 import pytest
 from threadpoolctl import threadpool_limits
@@ -24,6 +27,20 @@ def one_blas_thread():
     """
     with threadpool_limits(limits=1):
         yield
+
+
+@pytest.fixture(autouse=True)
+def python_ctrl_c_handler():
+    """Python's own SIGINT handler in every test, as in a terminal. A shell without job control
+    starts a background job (``nohup make test &``) with SIGINT ignored, which Python keeps; the
+    tests of Ctrl-C inside a run then failed there alone (the product leaves an ignored SIGINT
+    ignored, as a launcher's choice)."""
+    old = signal.getsignal(signal.SIGINT)
+    if old is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    if old is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, old)
 
 
 @pytest.fixture()
