@@ -386,8 +386,9 @@ def reads_gp(a: AgentConfig) -> bool:
 def unread_override(cfg: RunConfig, override: str) -> str | None:
     """The line saying that run ``cfg`` does not read the key ``override`` sets
     (``agent.alpha=0.3`` with ``agent=random``, ``gp=round4`` with ``agent=expert``,
-    ``thermal.k=50`` with ``thermal=none``), or None when it reads it (or the key is not an
-    ``agent.*``, ``gp``, ``thermal.*`` or ``blas_threads`` one)."""
+    ``thermal.k=50`` with ``thermal=none``, ``experiment.episodes=10`` with ``agent=ppo``), or
+    None when it reads it (or the key is not an ``agent.*``, ``gp``, ``thermal.*``,
+    ``blas_threads`` or ``experiment.episodes`` one)."""
     a = cfg.agent
     key = override.split("=", 1)[0].lstrip("+~")
     parts = key.split(".")
@@ -401,11 +402,17 @@ def unread_override(cfg: RunConfig, override: str) -> str | None:
         field_name = f"agent.{parts[1]}"
     elif parts[0] == "gp" and not reads_gp(a):
         field_name = "gp"
-    elif key == "blas_threads" and a.kind in REFERENCE_KINDS:
-        field_name = "blas_threads"  # a reference policy does no BLAS work
+    elif key == "blas_threads" and a.kind in (*REFERENCE_KINDS, *SB3_KINDS):
+        # a reference policy does no BLAS work; a deep-RL run's products are torch's, on one
+        # thread whatever blas_threads says (sb3_runner)
+        field_name = "blas_threads"
+    elif key == "experiment.episodes" and a.kind in SB3_KINDS:
+        field_name = "experiment.episodes"  # a step budget (agent.sb3.total_steps) instead
     else:
         return None
     why = f"agent.kind={a.kind}"
+    if field_name == "experiment.episodes":
+        why += ", trained for agent.sb3.total_steps env steps"
     if a.kind == "gp_sarsa":
         why += f", agent.selection={a.selection}, agent.rollout={a.rollout}, " \
                f"agent.gp_kind={a.gp_kind}"

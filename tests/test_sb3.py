@@ -195,6 +195,44 @@ def test_a_one_value_sweep_is_handed_to_hydra_only_where_its_jobs_get_the_planne
     assert {c.agent.sb3.hyperparams["tensorboard_log"] for c in launched} == {"a b"}
 
 
+def test_a_deep_rl_run_reads_neither_the_episode_count_nor_blas_threads():
+    """A deep-RL run trains for agent.sb3.total_steps (no episode count) and its products are
+    torch's on one thread: experiment.episodes=7 and blas_threads=2 gave the same logs in every
+    column as the defaults under another run id; they are refused as unread, as agent.alpha is
+    for agent=random. A GP learner still reads both."""
+    from soarbench.config import unread_override, validate
+
+    for kind in ("ppo", "dqn"):
+        c = validate(compose_cfg(f"agent={kind}"))
+        for override in ("experiment.episodes=7", "blas_threads=2"):
+            line = unread_override(c, override)
+            assert line and f"no agent of this command reads {override.split('=')[0]} (" in line
+        assert "agent.sb3.total_steps" in unread_override(c, "experiment.episodes=7")
+        assert unread_override(c, "experiment.max_steps=30") is None  # the env's step cap
+    gp = validate(compose_cfg("agent=egp_full"))
+    assert unread_override(gp, "experiment.episodes=7") is None
+    assert unread_override(gp, "blas_threads=2") is None
+
+
+@needs_rl  # the command's check builds the deep-RL config
+@pytest.mark.parametrize("args, key", [
+    (["agent=ppo", "experiment.episodes=7"], "experiment.episodes"),
+    (["agent=dqn", "blas_threads=2"], "blas_threads"),
+    (["agent=ppo,dqn", "experiment.episodes=7", "seed=0..1"], "experiment.episodes"),
+])
+def test_an_override_no_deep_rl_run_reads_stops_the_command(tmp_path, args, key):
+    from typer.testing import CliRunner
+
+    from soarbench.cli import app
+
+    runs = tmp_path / "r"
+    res = CliRunner().invoke(app, ["train", *args, f"runs_dir={runs}", "--dry-run"])
+    assert res.exit_code == 2, res.output
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1 and f"no agent of this command reads {key} (" in lines[0], res.output
+    assert not runs.exists()
+
+
 def test_gp_agents_do_not_hash_the_sb3_node_and_ppo_dqn_differ():
     gp = hashed_dict(compose_cfg("agent=egp_full"))
     assert "sb3" not in gp["agent"]
