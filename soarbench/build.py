@@ -226,28 +226,57 @@ def _check_sb3_hyperparams(kind: str, hyperparams: dict[str, Any]) -> None:
                 f"sets {', '.join(SB3_RUNNER_KWARGS)})")
 
 
+def sb3_vec_env(c: RunConfig, env: Any) -> tuple[Any, Any]:
+    """The vectorised env a deep-RL run of ``c`` trains on: ``env`` in a ``DummyVecEnv`` and,
+    under ``agent.sb3.normalize``, SB3's ``VecNormalize`` at its defaults with the algorithm's
+    gamma. Returns (the env to train on, the VecNormalize or None)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    b = c.agent.sb3
+    assert b is not None  # validate has made sure
+    venv = DummyVecEnv([lambda: env])
+    if not b.normalize:
+        return venv, None
+    normalizer = VecNormalize(venv, gamma=b.hyperparams.get("gamma", 0.99))
+    return normalizer, normalizer
+
+
 def _check_sb3_values(c: RunConfig, kind: str, hyperparams: dict[str, Any]) -> None:
-    """The values of ``agent.sb3.hyperparams`` as SB3's constructor checks them (``batch_size``
-    > 1, ``n_steps`` > 1, a policy_kwargs it can read, ...): a throwaway model is built on the
-    run's env, so a value SB3 refuses fails here in one line, before any run is written (not as a
-    FAILED run with a traceback). Empty hyperparams are SB3's defaults: nothing to check. The
-    generators it draws from (torch's, for the policy's weights) are put back as they were."""
+    """The values of ``agent.sb3.hyperparams`` as SB3 checks them: a throwaway model is built
+    on the run's env, wrapped as the run wraps it (:func:`sb3_vec_env`), and takes its first
+    training step, so a value SB3's constructor refuses (``batch_size`` > 1, ``n_steps`` > 1, a
+    policy_kwargs it can read, ...) or one refused as learning starts (DQN's ``train_freq=0``, a
+    ``gamma`` VecNormalize cannot multiply by) fails here in one line, before any run is written
+    (not as a FAILED run with a traceback). The step writes nothing (``tensorboard_log`` is
+    left out of it). Empty hyperparams are SB3's defaults: nothing to check. The generators it
+    draws from (torch's, for the policy's weights and its first action) are put back as they
+    were."""
     if not hyperparams:
         return
     import random
 
     import torch
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class FirstStepOnly(BaseCallback):
+        def _on_step(self) -> bool:
+            return False  # SB3 stops its loop after this step
 
     algo = sb3_algorithm(kind)
     torch_state, np_state, py_state = torch.get_rng_state(), np.random.get_state(), \
         random.getstate()
+    given = ", ".join(f"{k}={v!r}" for k, v in hyperparams.items())
+    when = ""
     try:
-        algo("MlpPolicy", make_env(c), device="cpu", verbose=0, **hyperparams)
+        venv, _ = sb3_vec_env(c, make_env(c))
+        model = algo("MlpPolicy", venv, device="cpu", verbose=0, **hyperparams)
+        when = " at its first training step"
+        model.tensorboard_log = None  # learn() would make its folder
+        model.learn(total_timesteps=1, callback=FirstStepOnly())
     except Exception as exc:  # SB3 asserts, or raises ValueError / TypeError, as it goes
         why = " ".join(str(exc).split()) or type(exc).__name__
-        given = ", ".join(f"{k}={v!r}" for k, v in hyperparams.items())
         raise ConfigError(f"agent.sb3.hyperparams ({given}) are refused by stable-baselines3's "
-                          f"{algo.__name__}: {why}") from None
+                          f"{algo.__name__}{when}: {why}") from None
     finally:
         torch.set_rng_state(torch_state)
         np.random.set_state(np_state)

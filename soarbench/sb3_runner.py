@@ -373,17 +373,12 @@ def train(cfg: RunConfig, run_id: str, store: st.RunStore, ckpt, label: str) -> 
     if why:
         raise RuntimeError(why)
     import torch
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     torch.set_num_threads(1)  # one thread: reproducible, and one core per job as every run
     a, b = cfg.agent, cfg.agent.sb3
     assert b is not None  # config.validate has made sure
     logged = LoggedEnv(build.make_env(cfg), run_id, cfg.seed, cfg.experiment.max_steps)
-    venv: Any = DummyVecEnv([lambda: logged])
-    normalizer = VecNormalize(venv, gamma=b.hyperparams.get("gamma", 0.99)) if b.normalize \
-        else None
-    if normalizer is not None:
-        venv = normalizer
+    venv, normalizer = build.sb3_vec_env(cfg, logged)
     algo = build.sb3_algorithm(a.kind)
     steps_done = int(ckpt[2]["steps_done"]) if ckpt else 0
     if ckpt is None:

@@ -120,6 +120,35 @@ def test_a_hyperparameter_value_sb3_refuses_is_one_line_before_any_run(kind, ove
     assert random.getstate() == py_before
 
 
+@needs_rl
+@pytest.mark.parametrize("kind, override, why", [
+    ("dqn", "+agent.sb3.hyperparams.train_freq=0", r"Should at least collect one step"),
+    ("ppo", "+agent.sb3.hyperparams.gamma=abc", r"multiply"),  # VecNormalize's returns
+])
+def test_a_hyperparameter_value_sb3_refuses_as_learning_starts_is_one_line(tmp_path, kind,
+                                                                          override, why):
+    """SB3's constructor takes these; its first training step does not. They passed the check
+    and the run FAILED at once (exit 1, a traceback in its record, the run folder written); the
+    check's throwaway model now takes that first step, on the env wrapped as the run wraps it,
+    and the command stops in one line, exit 2, nothing written."""
+    from typer.testing import CliRunner
+
+    from soarbench.cli import app
+
+    with pytest.raises(ConfigError, match=rf"^agent\.sb3\.hyperparams \(.*\) are refused by "
+                                          rf"stable-baselines3's {kind.upper()} at its first "
+                                          rf"training step: .*{why}"):
+        build.check(compose_cfg(f"agent={kind}", override))
+    runs = tmp_path / "r"
+    res = CliRunner().invoke(app, ["train", f"agent={kind}", override, "experiment=quick",
+                                   "agent.sb3.total_steps=200", "agent.sb3.eval_starts=2",
+                                   "agent.sb3.final_eval_starts=2", "hydra/launcher=basic",
+                                   f"runs_dir={runs}"])
+    assert res.exit_code == 2, res.output
+    assert len(res.output.strip().splitlines()) == 1, res.output
+    assert not runs.exists()
+
+
 def test_runs_shows_a_deep_rl_runs_steps_so_a_killed_one_never_reads_whole():
     """A deep-RL record counts its episodes done as the total: the runs table showed a run
     killed at step 512 of 3000 as "15/15"; it shows the steps of the budget."""
