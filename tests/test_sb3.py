@@ -473,6 +473,60 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path, kind):
 
 
 @needs_rl
+@pytest.mark.slow  # a short PPO training, stopped at its second checkpoint and resumed
+@pytest.mark.parametrize("where", ["after the commit", "between the swap's renames"])
+def test_a_run_stopped_before_its_record_counts_the_checkpoint_resumes_from_it(
+        ppo_run, tmp_path, monkeypatch, where):
+    """The record counts a checkpoint only after its commit (PPO's second, at step 384, holds
+    episodes the first, at 192, does not). A SIGTERM or SIGKILL in between (or between the
+    swap's two renames, checkpoint/ gone, the whole new one in .checkpoint.tmp) left a record
+    several episodes behind the checkpoint, which the checked loader took for damage: BROKEN,
+    train refused it (exit 2) and only --force-run, recomputing it all, got it going. It resumes
+    from the checkpoint and equals the uninterrupted run."""
+    import os as _os
+
+    from soarbench.store import rundir
+    from soarbench.store.check import checkpoint_dir
+
+    run = tmp_path / "run"
+    calls: list[int] = []
+    if where == "after the commit":
+        real_save = st.RunStore.save_checkpoint
+
+        def save_then_stop(self, *args, **kwargs):
+            real_save(self, *args, **kwargs)
+            calls.append(1)
+            if len(calls) == 2:
+                raise KeyboardInterrupt  # as SIGTERM's Interrupted, before the record is written
+
+        monkeypatch.setattr(st.RunStore, "save_checkpoint", save_then_stop)
+    else:
+        real_rename = _os.rename
+
+        def rename_then_stop(src, dst, *args, **kwargs):
+            real_rename(src, dst, *args, **kwargs)
+            if Path(src).name == st.CHECKPOINT and Path(dst).name == ".checkpoint.old":
+                calls.append(1)
+                if len(calls) == 1:  # the first checkpoint had none to move aside
+                    raise KeyboardInterrupt
+
+        monkeypatch.setattr(rundir.os, "rename", rename_then_stop)
+    with pytest.raises(KeyboardInterrupt):
+        rn.run(compose_cfg(*tiny("ppo", seed=3)), run)
+    monkeypatch.undo()
+    rec = st.read_json(run / st.RECORD)
+    progress = st.read_json(checkpoint_dir(run) / "progress.json")
+    assert rec["status"] == st.INTERRUPTED and progress["steps_done"] == 384
+    assert rec["episodes_done"] < progress["episodes_done"] - 1  # the record one checkpoint behind
+    state = st.check_run(run)
+    assert not state.broken, state.reason()
+    assert state.episodes_done == progress["episodes_done"]
+    assert rn.run(compose_cfg(*tiny("ppo", seed=3)), run) == st.COMPLETED
+    assert_same_logs(ppo_run, run)
+    assert not st.check_run(run, deep=True).broken
+
+
+@needs_rl
 @pytest.mark.slow  # imports torch and builds both models (about 3 s)
 @pytest.mark.parametrize("kind", ["ppo", "dqn"])
 def test_an_evaluation_draws_from_no_generator(kind):

@@ -26,8 +26,9 @@ What a whole run holds, with k the episodes done:
   steps.
 - ``checkpoint/progress.json``: this run's ``run_id`` and ``seed`` and k; ``agent.json`` of the
   run's agent kind; ``agent.npz`` and each large array's ``.npy`` of the recorded size. The
-  record is written after the checkpoint, so an unfinished run's record may say k - 1: the
-  checkpoint's k is what counts.
+  record is written after the checkpoint, so an unfinished run's record may say k - 1 (a
+  deep-RL run's, checkpointed every ``agent.sb3.checkpoint_every`` steps, any number below k):
+  the checkpoint's k is what counts.
 - ``.hydra/config.yaml`` (read in the deep check), where present: the config whose hash the
   record holds (``load_config`` reads it).
 - the SHA-256 of the logs, where recorded (runs written before they were are checked without):
@@ -508,7 +509,12 @@ def check_run(path: str | Path, deep: bool = False, now: float | None = None,
         if k is None and recorded and not any("progress.json" in p for p in state.problems):
             state.problems.append(f"{path / CHECKPOINT}: missing, the record says {recorded} "
                                   "episode(s) done")
-        if k is not None and recorded not in (k, k - 1):
+        # the record counts a checkpoint after its commit, so a kill in between (or between
+        # the swap's two renames) leaves it one checkpoint behind: one episode for an agent
+        # checkpointed after every episode, any number for a deep-RL run (checkpointed every
+        # agent.sb3.checkpoint_every steps)
+        behind = k - recorded if k is not None else 0
+        if k is not None and not 0 <= behind <= (k if agent_kind(rec) in SB3_KINDS else 1):
             state.problems.append(f"{checkpoint_dir(path) or path / CHECKPOINT}/{PROGRESS_FILE}: "
                                   f"checkpoint after episode {k}, the record says {recorded}")
         done = k or 0
