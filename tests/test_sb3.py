@@ -86,6 +86,30 @@ def test_bad_budget_or_eval_seed_is_one_line(override, key):
         build.check(compose_cfg("agent=ppo", "seed=0", override))
 
 
+@needs_rl  # the command's check builds the deep-RL config
+@pytest.mark.parametrize("args, seed, held_out", [
+    (["agent=ppo", "seed=1000000"], 1000000, 1000000),  # the default held-out trial
+    (["agent=dqn", "seed=999999..1000000"], 1000000, 1000000),
+    (["agent=ppo", "seed=0..3", "agent.sb3.eval_trial_seed=2"], 2, 2),
+])
+def test_a_seed_that_is_the_held_out_trial_stops_the_command_in_one_line(tmp_path, args, seed,
+                                                                         held_out):
+    """The jobs of a seed sweep share one config checked at its default seed (0): a job whose
+    seed is the held-out trial's passed the command's check, was launched, and failed with a
+    traceback (exit 1, its folder written). Each seed is checked with the config now."""
+    from typer.testing import CliRunner
+
+    from soarbench.cli import app
+
+    runs = tmp_path / "r"
+    res = CliRunner().invoke(app, ["train", *args, f"runs_dir={runs}", "--dry-run"])
+    assert res.exit_code == 2, res.output
+    (line,) = res.output.strip().splitlines()
+    assert line == (f"error: agent.sb3.eval_trial_seed={held_out} is out of range: must be an "
+                    f"integer >= 0 other than seed={seed} (held-out starts)"), line
+    assert not runs.exists()
+
+
 @needs_rl
 def test_hyperparams_must_be_keywords_of_the_algorithm_that_a_run_may_set():
     with pytest.raises(ConfigError, match=r"^agent\.sb3\.hyperparams\.n_stpes is not a keyword "

@@ -143,7 +143,7 @@ def expand_jobs(overrides: list[str]) -> tuple[list[Job], list[str], list[str]]:
     from hydra.core.override_parser.types import ValueType
 
     from soarbench import store as st
-    from soarbench.config import CONF_DIR, SEED_MAX, register_configs
+    from soarbench.config import CONF_DIR, ConfigError, register_configs, validate
 
     register_configs()
     try:
@@ -185,10 +185,11 @@ def expand_jobs(overrides: list[str]) -> tuple[list[Job], list[str], list[str]]:
             jobs.append(Job(num, list(job_ov), cfg, st.config_hash(cfg)))
         for rest, members in seeded.items():
             base = composed_and_checked(compose, [*hydra_ov, *rest])
-            for _, _ov, seed in members:
-                if not 0 <= seed <= SEED_MAX:
-                    raise UsageError(f"seed={seed} is out of range: must be an integer in "
-                                     f"[0, {SEED_MAX}] (it is stored as a 64-bit integer)")
+            for _, _ov, seed in members:  # the checks that read the seed, with each one: its
+                try:  # range, a deep-RL run's held-out trial seed other than it (25 us a seed)
+                    validate(dataclasses.replace(base, seed=seed))
+                except ConfigError as exc:
+                    raise UsageError(explain(exc)) from exc
             hashes = st.seed_hashes(base, [seed for _, _, seed in members])
             for (num, ov, seed), h in zip(members, hashes, strict=True):
                 jobs.append(Job(num, list(ov), dataclasses.replace(base, seed=seed), h))
