@@ -110,6 +110,21 @@ def test_a_seed_that_is_the_held_out_trial_stops_the_command_in_one_line(tmp_pat
     assert not runs.exists()
 
 
+@needs_rl  # the command's check builds the deep-RL config
+@pytest.mark.parametrize("args", [["agent=ppo", "seed=1", "agent.sb3.eval_trial_seed=0"],
+                                  ["agent=dqn", "seed=3..4", "agent.sb3.eval_trial_seed=0"]])
+def test_a_held_out_trial_seed_of_0_is_taken_beside_other_seeds(tmp_path, args):
+    """Held-out trial 0 beside training seeds other than 0 is a config validate accepts; the
+    command refused it, checking the seeds' shared config at seed 0."""
+    from typer.testing import CliRunner
+
+    from soarbench.cli import app
+
+    res = CliRunner().invoke(app, ["train", *args, f"runs_dir={tmp_path / 'r'}", "--dry-run"])
+    assert res.exit_code == 0, res.output
+    assert "new" in res.output
+
+
 @needs_rl
 def test_hyperparams_must_be_keywords_of_the_algorithm_that_a_run_may_set():
     with pytest.raises(ConfigError, match=r"^agent\.sb3\.hyperparams\.n_stpes is not a keyword "

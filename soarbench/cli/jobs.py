@@ -183,8 +183,9 @@ def expand_jobs(overrides: list[str]) -> tuple[list[Job], list[str], list[str]]:
                 continue
             cfg = composed_and_checked(compose, [*hydra_ov, *job_ov])
             jobs.append(Job(num, list(job_ov), cfg, st.config_hash(cfg)))
-        for rest, members in seeded.items():
-            base = composed_and_checked(compose, [*hydra_ov, *rest])
+        for rest, members in seeded.items():  # checked with a seed of its own (not seed 0,
+            # which a deep-RL held-out trial seed may be), then with each seed
+            base = composed_and_checked(compose, [*hydra_ov, *rest, f"seed={members[0][2]}"])
             for _, _ov, seed in members:  # the checks that read the seed, with each one: its
                 try:  # range, a deep-RL run's held-out trial seed other than it (25 us a seed)
                     validate(dataclasses.replace(base, seed=seed))
