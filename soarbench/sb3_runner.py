@@ -15,8 +15,10 @@ rewards at its defaults. The budget is ``agent.sb3.total_steps`` env steps.
 The same run record, step log and episode table as every other agent (docs/design.md section 4):
 training episode k is episode k of trial ``seed`` of the env (the same start states the GP
 agents see), its step rows carry NaN for the GP's decision columns and ``n_obs`` counts the
-training steps so far; ``bv_size`` is the DQN replay buffer's fill (PPO keeps no points: 0). The
-episode under way when the budget runs out is not logged. Besides, the evaluation table
+training steps so far; ``bv_size`` is the DQN replay buffer's fill as the loop last read it
+(in the callback of the step before the episode's last, before SB3 stores that step: ``n_obs - 2``
+until the buffer is full; PPO keeps no points: 0). The episode under way when the budget runs
+out is not logged. Besides, the evaluation table
 (``evals.parquet``, ``store.EVAL_SCHEMA``): the deterministic policy on held-out starts at step
 0, every ``agent.sb3.eval_every`` steps and after the last step (``final_eval_starts`` of them).
 

@@ -468,6 +468,8 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path, kind):
     both the resume and that one config and seed give one computation."""
     ref = tmp_path / "ref"
     assert rn.run(compose_cfg(*tiny(kind)), ref) == st.COMPLETED
+    eps = pd.read_parquet(ref / st.EPISODES_FILE)  # the replay fill, as the README says it
+    assert list(eps.bv_size) == (list(eps.n_obs - 2) if kind == "dqn" else [0] * len(eps))
     killed = tmp_path / "killed"
     marker = tmp_path / "hung"
     # killed in its second checkpoint, after the logs up to it were written: PPO's checkpoints
