@@ -514,6 +514,42 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path, kind):
 
 
 @needs_rl
+@pytest.mark.slow  # a short PPO training, stopped before its second checkpoint
+def test_an_evaluation_table_ahead_of_its_checkpoint_is_held_to_the_rows_it_marked_done(
+        tmp_path, monkeypatch):
+    """A kill after the logs, before the checkpoint, leaves evaluations past the checkpoint (the
+    usual deep-RL kill). Those the checkpoint covers are kept by the resume; a value changed in
+    one of them went unseen (verify found nothing, the resume kept it, the run COMPLETED with
+    it). They are held to the rows' SHA-256 the checkpoint records, as the episode table's."""
+    run = tmp_path / "run"
+    calls: list[int] = []
+    real_save = st.RunStore.save_checkpoint
+
+    def stop_before_second(self, *args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # its logs are written, the checkpoint is not
+        return real_save(self, *args, **kwargs)
+
+    monkeypatch.setattr(st.RunStore, "save_checkpoint", stop_before_second)
+    with pytest.raises(KeyboardInterrupt):
+        rn.run(compose_cfg(*tiny("ppo", seed=3)), run)
+    monkeypatch.undo()
+    done = st.read_json(run / "checkpoint" / "progress.json")["steps_done"]
+    ev = pd.read_parquet(run / st.EVALS_FILE)
+    assert done == 192 and ev.steps.max() > done  # ahead of its checkpoint
+    assert not st.check_run(run).broken  # as the kill left it: resumable
+    ev.loc[0, "total_reward"] += 1.0  # the evaluation at step 0, which the checkpoint covers
+    st.write_parquet(pa.Table.from_pandas(ev, preserve_index=False, schema=st.EVAL_SCHEMA),
+                     run / st.EVALS_FILE)
+    found = st.check_run(run)
+    assert any("evals.parquet: garbled or replaced" in p and "first 8 rows" in p
+               for p in found.problems), found.problems
+    with pytest.raises(st.RunDamaged, match="evals.parquet"):
+        rn.run(compose_cfg(*tiny("ppo", seed=3)), run)
+
+
+@needs_rl
 @pytest.mark.slow  # a short PPO training, stopped at its second checkpoint and resumed
 @pytest.mark.parametrize("where", ["after the commit", "between the swap's renames"])
 def test_a_run_stopped_before_its_record_counts_the_checkpoint_resumes_from_it(

@@ -562,7 +562,8 @@ def _check_evals(path: Path, rec: dict[str, Any], progress: dict[str, Any],
                  problems: list[str]) -> None:
     """A deep-RL run's evaluation table: readable, of this run only, and the bytes its SHA-256
     records (run.json's once COMPLETED, else the checkpoint's when the table is the one the
-    checkpoint marked done: a kill after its rewrite, before the checkpoint, leaves it ahead)."""
+    checkpoint marked done; a kill after its rewrite, before the checkpoint, leaves it ahead:
+    then the rows of the steps the checkpoint covers, as it records them)."""
     f = path / EVALS_FILE
     completed = rec["status"] == COMPLETED
     want = rec.get("evals_sha256") if completed else progress.get("evals_sha256")
@@ -576,13 +577,20 @@ def _check_evals(path: Path, rec: dict[str, Any], progress: dict[str, Any],
         _sha_differs(f, want, RECORD, problems)
         return
     try:
-        last_step = max(read_parquet(f, columns=["steps"]).column("steps").to_pylist(),
-                        default=0)
+        table = read_parquet(f)
+        steps = table.column("steps").to_pylist()
+        final = table.column("final").to_pylist()
     except Exception as exc:  # noqa: BLE001 -- pyarrow raises several types for a torn file
         problems.append(f"{f}: unreadable Parquet ({type(exc).__name__})")
         return
-    if last_step <= int(progress.get("steps_done") or 0):
+    done = int(progress.get("steps_done") or 0)
+    if max(steps, default=0) <= done:
         _checkpoint_table_differs(f, progress, "evals", EVAL_SCHEMA, problems)
+        return
+    # ahead of its checkpoint: the rows the checkpoint marked done (those a resume keeps,
+    # store.RunStore.truncate_evals) must be the ones it recorded
+    kept = [s <= done and not e for s, e in zip(steps, final, strict=True)]
+    _first_rows_differ(f, table.filter(kept), progress, "evals", EVAL_SCHEMA, problems)
 
 
 def unwritable(run_dir: str | Path) -> Path | None:
