@@ -241,6 +241,18 @@ def sb3_vec_env(c: RunConfig, env: Any) -> tuple[Any, Any]:
     return normalizer, normalizer
 
 
+def sb3_quiet(model: Any) -> None:
+    """Give an SB3 model a logger with no outputs and no folder, unless it logs to tensorboard
+    (``agent.sb3.hyperparams.tensorboard_log``, where asked). At ``verbose=0`` SB3 writes
+    nothing but, configuring its own at each ``learn``, makes an empty ``SB3-<date>`` folder in
+    the system's temporary directory: a file outside the run folder for every attempt. (The
+    logger is not saved with the model: set it again after a load.)"""
+    from stable_baselines3.common.logger import Logger
+
+    if model.tensorboard_log is None:
+        model.set_logger(Logger(folder=None, output_formats=[]))
+
+
 def _check_sb3_values(c: RunConfig, kind: str, hyperparams: dict[str, Any]) -> None:
     """The values of ``agent.sb3.hyperparams`` as SB3 checks them: a throwaway model is built
     on the run's env, wrapped as the run wraps it (:func:`sb3_vec_env`), and takes its first
@@ -272,6 +284,7 @@ def _check_sb3_values(c: RunConfig, kind: str, hyperparams: dict[str, Any]) -> N
         model = algo("MlpPolicy", venv, device="cpu", verbose=0, **hyperparams)
         when = " at its first training step"
         model.tensorboard_log = None  # learn() would make its folder
+        sb3_quiet(model)
         model.learn(total_timesteps=1, callback=FirstStepOnly())
     except Exception as exc:  # SB3 asserts, or raises ValueError / TypeError, as it goes
         why = " ".join(str(exc).split()) or type(exc).__name__

@@ -409,6 +409,7 @@ def train(cfg: RunConfig, run_id: str, store: st.RunStore, ckpt, label: str) -> 
         log.info("%s: resuming at step %d of %d", label, steps_done, b.total_steps)
     store.write_record(episodes_total=int(ckpt[2]["episodes_done"]) if ckpt else 0,
                        steps_total=b.total_steps, steps_done=steps_done)
+    build.sb3_quiet(model)  # no SB3-<date> folder outside the run folder
     loop = _Loop(cfg, run_id, store, logged, label, steps_done,
                  float(store.record.get("wall_s") or 0.0))
     loop.model, loop.normalizer = model, normalizer

@@ -631,6 +631,27 @@ def test_an_evaluation_draws_from_no_generator(kind):
 
 
 @needs_rl
+@pytest.mark.parametrize("kind", ["ppo", "dqn"])
+def test_a_deep_rl_run_and_its_check_write_nothing_outside_the_run_folder(tmp_path, monkeypatch,
+                                                                          kind):
+    """SB3 configures its own logger at each learn() and, at verbose=0, makes an empty
+    SB3-<date> folder in the system's temporary directory: every run attempt left one, and the
+    hyperparameter check's first step one per check. Both use a logger without a folder."""
+    import tempfile
+
+    tmp = tmp_path / "systmp"
+    tmp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp))
+    monkeypatch.delenv("SB3_LOGDIR", raising=False)
+    cfg = compose_cfg(*TINY[kind], "experiment=quick", "agent.sb3.total_steps=100",
+                      "agent.sb3.eval_starts=2", "agent.sb3.final_eval_starts=2")
+    build.check(cfg)  # its hyperparameters make the check take a training step
+    assert rn.run(cfg, tmp_path / "run") == st.COMPLETED
+    # (torch makes its own compiler cache there once, at an import: not a run's)
+    assert [p.name for p in tmp.iterdir() if p.name.startswith("SB3-")] == []
+
+
+@needs_rl
 def test_a_deep_rl_run_whose_lock_was_taken_over_writes_nothing_more(tmp_path, monkeypatch):
     """As for the GP agents (tests/test_runner.py): the lock changes hands right after the first
     episode rows are written, before that write's evaluations (evals.parquet); the run stops, and
