@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -502,20 +503,25 @@ def gain_of(stem: str, coordinate: int, tuning) -> np.ndarray:
     return np.array(log["coordinates"][coordinate - 1]["late_gain"])
 
 
+def _shared_constants_script():
+    """scripts/shared_constants.py loaded as a module (scripts/ is not a package)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "shared_constants.py"
+    spec = importlib.util.spec_from_file_location("shared_constants", path)
+    assert spec is not None and spec.loader is not None
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    return script
+
+
 def test_protocol_a_shared_constants_under_both_readings_of_a_tie(capsys):
     """docs/tuning/fair_test.md sections 2b and 10: the shared constants over the five searches
     are alpha 0.8, gamma 0.97, today's lambda (a tie of 0.8 and 0.95 at mean rank 1.6) and ten
     times the fitted noise; with egp_full's search under the mean reading in place of its own
     (its explicit start values read as the defaults they were), lambda 0.95 wins (1.4 to 1.6)."""
-    import importlib.util
-    from pathlib import Path
-
     root = Path(__file__).resolve().parents[1]
-    spec = importlib.util.spec_from_file_location("shared_constants",
-                                                  root / "scripts" / "shared_constants.py")
-    assert spec is not None and spec.loader is not None
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = _shared_constants_script()
     tuning = root / "docs" / "tuning"
     others = [str(tuning / f"fair_{a}.json")
               for a in ("egp_greedy", "epsilon_greedy", "igp_full", "sparse_egp")]
@@ -537,15 +543,8 @@ def test_protocol_a_refuses_two_searches_of_one_learner():
     """The shared constants are a mean rank over the learners, one search each: the glob
     docs/tuning/fair_*.json also takes egp_full's second search (fair_egp_full_mean_ties.json),
     which would count egp_full twice, so two logs of one agent are refused in one line."""
-    import importlib.util
-    from pathlib import Path
-
     root = Path(__file__).resolve().parents[1]
-    spec = importlib.util.spec_from_file_location("shared_constants",
-                                                  root / "scripts" / "shared_constants.py")
-    assert spec is not None and spec.loader is not None
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = _shared_constants_script()
     logs = sorted(str(p) for p in (root / "docs" / "tuning").glob("fair_*.json"))
     assert any(p.endswith("fair_egp_full_mean_ties.json") for p in logs)
     with pytest.raises(SystemExit, match="two searches of egp_full"):
