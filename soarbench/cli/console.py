@@ -153,10 +153,10 @@ def check_out_file(out: Path | None, beside: str | None = None) -> None:
         return
     if out.is_dir():
         raise UsageError(f"--out {out}: is a folder; give a file name")
-    if out.exists() and not out.is_file() and beside is not None:
-        raise UsageError(f"--out {out}: is not a regular file, and the {beside} file goes "
-                         "beside it; give a file name")
     if out.exists() and not out.is_file():  # a device or a pipe (/dev/stdout): written into
+        if beside is not None:
+            raise UsageError(f"--out {out}: is not a regular file, and the {beside} file goes "
+                             "beside it; give a file name")
         if not os.access(out, os.W_OK):
             raise UsageError(f"--out {out}: is not writable; give a file you can write")
         return
