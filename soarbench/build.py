@@ -35,6 +35,7 @@ from soarbench.config import (
     RunConfig,
     ThermalConfig,
     agent_fields_read,
+    hashed_dict,
     validate,
 )
 from soarbench.store import CheckpointError
@@ -107,6 +108,12 @@ def check(cfg: Any) -> RunConfig:
 SB3_EXTRA = "pip install -e '.[rl]' (or: make install-rl)"
 # keyword arguments of the SB3 constructor that the deep-RL runner sets itself (sb3_runner.train)
 SB3_RUNNER_KWARGS = ("policy", "env", "seed", "device", "verbose")
+# keyword arguments a run may not set, and why (one line each)
+SB3_REFUSED_KWARGS = {
+    "tensorboard_log": "SB3's TensorBoard files would go outside the run folder, and their "
+                       "folder into the run's identity (a new run id for the same values); a "
+                       "run's logs are its own tables (steps, episodes, evals.parquet)",
+}
 
 
 def _check_thermal(c: RunConfig) -> None:
@@ -219,6 +226,9 @@ def _check_sb3_hyperparams(kind: str, hyperparams: dict[str, Any]) -> None:
     allowed = sorted(k for k in inspect.signature(algo.__init__).parameters
                      if k not in ("self", *SB3_RUNNER_KWARGS) and not k.startswith("_"))
     for key in hyperparams:
+        if key in SB3_REFUSED_KWARGS:
+            raise ConfigError(f"agent.sb3.hyperparams.{key} is not taken: "
+                              f"{SB3_REFUSED_KWARGS[key]}")
         if key not in allowed:
             raise ConfigError(
                 f"agent.sb3.hyperparams.{key} is not a keyword argument of stable-baselines3's "
@@ -242,38 +252,41 @@ def sb3_vec_env(c: RunConfig, env: Any) -> tuple[Any, Any]:
 
 
 def sb3_quiet(model: Any) -> None:
-    """Give an SB3 model a logger with no outputs and no folder, unless it logs to tensorboard
-    (``agent.sb3.hyperparams.tensorboard_log``, where asked). At ``verbose=0`` SB3 writes
+    """Give an SB3 model a logger with no outputs and no folder. At ``verbose=0`` SB3 writes
     nothing but, configuring its own at each ``learn``, makes an empty ``SB3-<date>`` folder in
     the system's temporary directory: a file outside the run folder for every attempt. (The
     logger is not saved with the model: set it again after a load.)"""
     from stable_baselines3.common.logger import Logger
 
-    if model.tensorboard_log is None:
-        model.set_logger(Logger(folder=None, output_formats=[]))
+    model.set_logger(Logger(folder=None, output_formats=[]))
 
 
 def _check_sb3_values(c: RunConfig, kind: str, hyperparams: dict[str, Any]) -> None:
     """The values of ``agent.sb3.hyperparams`` as SB3 checks them: a throwaway model is built
-    on the run's env, wrapped as the run wraps it (:func:`sb3_vec_env`), and takes its first
-    training step, so a value SB3's constructor refuses (``batch_size`` > 1, ``n_steps`` > 1, a
-    policy_kwargs it can read, ...) or one refused as learning starts (DQN's ``train_freq=0``, a
-    ``gamma`` VecNormalize cannot multiply by) fails here in one line, before any run is written
-    (not as a FAILED run with a traceback). The step writes nothing (``tensorboard_log`` is
-    left out of it). Empty hyperparams are SB3's defaults: nothing to check. The generators it
-    draws from (torch's, for the policy's weights and its first action) are put back as they
-    were."""
+    on the run's env, wrapped as the run wraps it (:func:`sb3_vec_env`), and runs SB3's own loop
+    up to and including its first update, so a value SB3's constructor refuses (``batch_size``
+    > 1, ``n_steps`` > 1, a policy_kwargs it can read, ...), one refused as learning starts
+    (DQN's ``train_freq=0``, a ``gamma`` VecNormalize cannot multiply by) or one refused only by
+    the update (PPO's ``ent_coef`` or ``n_epochs``, DQN's ``batch_size`` or ``max_grad_norm``
+    of a type it cannot use) fails here in one line, before any run is written (not as a FAILED
+    run with a traceback, a rollout into training). That is PPO's first rollout of ``n_steps``
+    and its ``train()``; DQN's rollouts until the first past ``learning_starts``, and its
+    update, or the run's whole budget if that is shorter (a run that never updates is checked
+    as far as it goes). It writes nothing. Empty hyperparams are SB3's defaults: nothing to
+    check. Each configuration is checked once per process (:data:`_SB3_CHECKED`). The
+    generators it draws from (torch's, for the policy's weights and its actions) are put back as
+    they were."""
     if not hyperparams:
         return
+    import json
     import random
 
     import torch
-    from stable_baselines3.common.callbacks import BaseCallback
 
-    class FirstStepOnly(BaseCallback):
-        def _on_step(self) -> bool:
-            return False  # SB3 stops its loop after this step
-
+    key = json.dumps({k: v for k, v in hashed_dict(c).items() if k != "seed"}, sort_keys=True,
+                     default=repr)  # what the check reads: the run's config but its seed
+    if key in _SB3_CHECKED:
+        return
     algo = sb3_algorithm(kind)
     torch_state, np_state, py_state = torch.get_rng_state(), np.random.get_state(), \
         random.getstate()
@@ -282,10 +295,13 @@ def _check_sb3_values(c: RunConfig, kind: str, hyperparams: dict[str, Any]) -> N
     try:
         venv, _ = sb3_vec_env(c, make_env(c))
         model = algo("MlpPolicy", venv, device="cpu", verbose=0, **hyperparams)
-        when = " at its first training step"
-        model.tensorboard_log = None  # learn() would make its folder
+        when = " in its first rollout or update"
         sb3_quiet(model)
-        model.learn(total_timesteps=1, callback=FirstStepOnly())
+        # PPO collects a whole rollout whatever the budget, then trains once; DQN trains after
+        # the first rollout that ends past learning_starts
+        assert c.agent.sb3 is not None  # validate has made sure
+        steps = 1 if kind == "ppo" else min(c.agent.sb3.total_steps, model.learning_starts + 1)
+        model.learn(total_timesteps=steps)
     except Exception as exc:  # SB3 asserts, or raises ValueError / TypeError, as it goes
         why = " ".join(str(exc).split()) or type(exc).__name__
         raise ConfigError(f"agent.sb3.hyperparams ({given}) are refused by stable-baselines3's "
@@ -294,6 +310,11 @@ def _check_sb3_values(c: RunConfig, kind: str, hyperparams: dict[str, Any]) -> N
         torch.set_rng_state(torch_state)
         np.random.set_state(np_state)
         random.setstate(py_state)
+    _SB3_CHECKED.add(key)
+
+
+# the configurations _check_sb3_values has passed in this process (a sweep's seeds share one)
+_SB3_CHECKED: set[str] = set()
 
 
 def sb3_missing_reason() -> str | None:

@@ -134,6 +134,12 @@ def test_hyperparams_must_be_keywords_of_the_algorithm_that_a_run_may_set():
         build.check(compose_cfg("agent=dqn", "+agent.sb3.hyperparams.seed=3"))
     ok = build.check(compose_cfg("agent=ppo", "+agent.sb3.hyperparams.n_steps=512"))
     assert ok.agent.sb3 is not None and ok.agent.sb3.hyperparams["n_steps"] == 512
+    # a keyword SB3 takes that would write outside the run folder (and, a path in the config,
+    # give the same values another run id): the check let it through, the run wrote there
+    for kind in ("ppo", "dqn"):
+        with pytest.raises(ConfigError, match=r"^agent\.sb3\.hyperparams\.tensorboard_log is "
+                                              r"not taken: .*outside the run folder"):
+            build.check(compose_cfg(f"agent={kind}", "+agent.sb3.hyperparams.tensorboard_log=tb"))
 
 
 @needs_rl
@@ -163,20 +169,25 @@ def test_a_hyperparameter_value_sb3_refuses_is_one_line_before_any_run(kind, ove
 @pytest.mark.parametrize("kind, override, why", [
     ("dqn", "+agent.sb3.hyperparams.train_freq=0", r"Should at least collect one step"),
     ("ppo", "+agent.sb3.hyperparams.gamma=abc", r"multiply"),  # VecNormalize's returns
+    # taken by the constructor and the first step, refused by the first update: the run FAILED
+    # a rollout (PPO) or learning_starts (DQN) into training
+    ("ppo", "+agent.sb3.hyperparams.n_epochs=2.5", r"'float' object cannot be interpreted"),
+    ("ppo", "+agent.sb3.hyperparams.ent_coef=abc", r"only integer tensors"),
+    ("dqn", "+agent.sb3.hyperparams.max_grad_norm=abc", r"could not convert string"),
 ])
 def test_a_hyperparameter_value_sb3_refuses_as_learning_starts_is_one_line(tmp_path, kind,
                                                                           override, why):
-    """SB3's constructor takes these; its first training step does not. They passed the check
-    and the run FAILED at once (exit 1, a traceback in its record, the run folder written); the
-    check's throwaway model now takes that first step, on the env wrapped as the run wraps it,
-    and the command stops in one line, exit 2, nothing written."""
+    """SB3's constructor takes these; its first step or its first update does not. They passed
+    the check and the run FAILED (exit 1, a traceback in its record, the run folder written);
+    the check's throwaway model now runs SB3's loop through its first update, on the env
+    wrapped as the run wraps it, and the command stops in one line, exit 2, nothing written."""
     from typer.testing import CliRunner
 
     from soarbench.cli import app
 
     with pytest.raises(ConfigError, match=rf"^agent\.sb3\.hyperparams \(.*\) are refused by "
-                                          rf"stable-baselines3's {kind.upper()} at its first "
-                                          rf"training step: .*{why}"):
+                                          rf"stable-baselines3's {kind.upper()} in its first "
+                                          rf"rollout or update: .*({why})"):
         build.check(compose_cfg(f"agent={kind}", override))
     runs = tmp_path / "r"
     res = CliRunner().invoke(app, ["train", f"agent={kind}", override, "experiment=quick",
@@ -236,7 +247,7 @@ def test_a_deep_rl_sweep_with_an_sb3_override_runs_the_runs_of_one_agent_per_com
     ("'a b'", "choice('a b')"),  # a string either way: handed over
 ])
 def test_a_one_value_sweep_is_handed_to_hydra_only_where_its_jobs_get_the_planned_value(
-        tmp_path, value, handed):
+        tmp_path, monkeypatch, value, handed):
     """The fixed overrides that fail on Hydra's base config go to the launch as key=choice(v);
     where that changes the value the jobs get (or does not parse), the command is refused in one
     line, as before the one-value sweeps, instead of launching other runs than those planned."""
@@ -245,6 +256,9 @@ def test_a_one_value_sweep_is_handed_to_hydra_only_where_its_jobs_get_the_planne
 
     from soarbench.cli import UsageError, expand_jobs
 
+    # tensorboard_log is the one keyword of both algorithms that takes a string; a run may not
+    # set it (its own test), but how a one-value sweep carries a string is what is tested here
+    monkeypatch.setattr(build, "SB3_REFUSED_KWARGS", {})
     ov = f"+agent.sb3.hyperparams.tensorboard_log={value}"
     args = ["agent=ppo,dqn", "agent.sb3.total_steps=300", ov, f"runs_dir={tmp_path}"]
     if handed is None:
@@ -598,9 +612,51 @@ def test_a_run_stopped_before_its_record_counts_the_checkpoint_resumes_from_it(
     state = st.check_run(run)
     assert not state.broken, state.reason()
     assert state.episodes_done == progress["episodes_done"]
+    # the plan train prints: where the run resumes (it said "resume after episode k")
+    assert str(st.plan_run(state, False)) == (
+        f"resume at step 384 ({progress['episodes_done']} episode(s) done)")
     assert rn.run(compose_cfg(*tiny("ppo", seed=3)), run) == st.COMPLETED
     assert_same_logs(ppo_run, run)
     assert not st.check_run(run, deep=True).broken
+
+
+@needs_rl
+@pytest.mark.slow  # two short PPO trainings and a stopped one (about 5 s)
+def test_a_checkpoint_before_the_first_episodes_end_is_resumed_not_restarted(tmp_path,
+                                                                             monkeypatch):
+    """PPO rollouts of 8 steps put the first checkpoint at step 8, inside episode 1. The plan
+    counted episodes alone: "restart", and the run began again at step 0 (the same logs, all
+    recomputed). It resumes at the checkpoint's step, says so, and equals an uninterrupted run."""
+    cfg = ["agent=ppo", "+agent.sb3.hyperparams.n_steps=8", "+agent.sb3.hyperparams.batch_size=8",
+           *BUDGET, "agent.sb3.checkpoint_every=1", "seed=0"]
+    run, ref = tmp_path / "run", tmp_path / "ref"
+    real_save = st.RunStore.save_checkpoint
+
+    def save_then_stop(self, *args, **kwargs):
+        real_save(self, *args, **kwargs)
+        raise KeyboardInterrupt  # as SIGTERM's Interrupted, after the first checkpoint
+
+    monkeypatch.setattr(st.RunStore, "save_checkpoint", save_then_stop)
+    with pytest.raises(KeyboardInterrupt):
+        rn.run(compose_cfg(*cfg), run)
+    monkeypatch.undo()
+    state = st.check_run(run)
+    assert not state.broken and state.episodes_done == 0
+    assert str(st.plan_run(state, False)) == "resume at step 8 (0 episode(s) done)"
+    loaded: list[int] = []
+    real_load = st.RunStore.load_checkpoint
+
+    def load(self, *args, **kwargs):
+        out = real_load(self, *args, **kwargs)
+        loaded.append(int(out[2]["steps_done"]))
+        return out
+
+    monkeypatch.setattr(st.RunStore, "load_checkpoint", load)
+    assert rn.run(compose_cfg(*cfg), run) == st.COMPLETED
+    assert loaded == [8]  # resumed from the checkpoint, not from step 0
+    monkeypatch.undo()
+    assert rn.run(compose_cfg(*cfg), ref) == st.COMPLETED
+    assert_same_logs(ref, run)
 
 
 @needs_rl

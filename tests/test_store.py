@@ -431,6 +431,15 @@ def test_plan_is_the_one_rule_for_an_existing_run(tmp_path):
     for rec, force, action, text in cases:
         p = st.plan(rec, force, tmp_path)
         assert (p.action, str(p)) == (action, text), (rec, force)
+    # a deep-RL run resumes at its checkpoint's step, mid-episode, even before its first
+    # episode's end (it restarted from step 0 then, and said "resume after episode 3" for a
+    # checkpoint at step 1,530 in episode 4)
+    for steps, done_k, action, text in [
+            (1530, 3, st.Action.RESUME, "resume at step 1530 (3 episode(s) done)"),
+            (64, 0, st.Action.RESUME, "resume at step 64 (0 episode(s) done)"),
+            (0, 0, st.Action.RESTART, "restart")]:
+        p = st.plan(dead | {"episodes_done": done_k}, False, tmp_path, steps_done=steps)
+        assert (p.action, str(p), p.computes) == (action, text, True), steps
     refused = st.plan(old_schema, False, tmp_path)
     assert refused.action is st.Action.REFUSE and not refused.computes
     assert "schema 1" in refused.reason and str(tmp_path) in refused.reason

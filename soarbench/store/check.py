@@ -114,6 +114,7 @@ class RunState:
     path: Path
     record: dict[str, Any] | None  # None: run.json unreadable
     episodes_done: int = 0  # the checkpoint's count for an unfinished run
+    steps_done: int | None = None  # an unfinished deep-RL run's checkpoint step (else None)
     problems: list[str] = field(default_factory=list)  # one line each, naming the file
     leftovers: list[Path] = field(default_factory=list)  # temporary files of killed writers
     alive: bool = False  # a RUNNING record whose job still runs (not judged)
@@ -518,6 +519,8 @@ def check_run(path: str | Path, deep: bool = False, now: float | None = None,
             state.problems.append(f"{checkpoint_dir(path) or path / CHECKPOINT}/{PROGRESS_FILE}: "
                                   f"checkpoint after episode {k}, the record says {recorded}")
         done = k or 0
+        if k is not None and agent_kind(rec) in SB3_KINDS:
+            state.steps_done = _int(progress.get("steps_done"))
     state.episodes_done = done
     if deep:  # the record's identity is its config's (load_runs reads the config from it)
         _check_identity(path, rec, state.problems)

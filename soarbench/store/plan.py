@@ -13,7 +13,12 @@ train`` to print the job list, so the printed plan is what happens.
 | ``completed (skip)`` | COMPLETED | nothing |
 | ``refuse`` | it cannot resume under this code (another step-log schema) | stops, one line |
 | ``resume after episode k`` | unfinished, k episodes done | continues at k + 1 |
-| ``restart`` | unfinished, no episode done | starts at episode 1 |
+| ``resume at step s`` | a deep-RL run's checkpoint at env step s > 0 | continues at step s |
+| ``restart`` | unfinished, nothing done | starts at episode 1 |
+
+A deep-RL run (``ppo``, ``dqn``) checkpoints every ``agent.sb3.checkpoint_every`` env steps, mid-
+episode as a rule, and resumes at its checkpoint's step: its plan names that step and the
+episodes finished before it, and a checkpoint before the first episode's end is resumed too.
 """
 
 from __future__ import annotations
@@ -49,6 +54,7 @@ class Plan:
     action: Action
     episodes_done: int = 0
     reason: str = ""
+    steps_done: int | None = None  # a deep-RL run's checkpoint: env steps done (else None)
 
     @property
     def computes(self) -> bool:
@@ -59,7 +65,8 @@ class Plan:
         return {NEW: "new", ELSEWHERE: "running elsewhere (left alone)",
                 RECOMPUTE: f"recompute ({self.reason or '--force'})", SKIP: "completed (skip)",
                 REFUSE: f"refused: {self.reason}",
-                RESUME: f"resume after episode {self.episodes_done}",
+                RESUME: f"resume after episode {self.episodes_done}" if self.steps_done is None
+                else f"resume at step {self.steps_done} ({self.episodes_done} episode(s) done)",
                 RESTART: "restart"}[self.action]
 
 
@@ -80,12 +87,14 @@ def schema_mismatch(run_dir: str | Path | None, record: dict[str, Any]) -> str |
 
 def plan(record: dict[str, Any] | None, force: bool, run_dir: str | Path | None = None,
          damage: list[str] | tuple[str, ...] = (), episodes_done: int | None = None,
-         force_run: bool = False, run_id: str | None = None) -> Plan:
+         force_run: bool = False, run_id: str | None = None,
+         steps_done: int | None = None) -> Plan:
     """The plan for a run whose record is ``record`` (None or {} when there is none yet).
 
     ``damage``: the checked loader's problems (a damaged run is refused, never replanned as new);
     ``episodes_done``: the episodes really done (the checkpoint's; default the record's);
-    ``force_run``: this run alone is to be recomputed, damaged or not.
+    ``force_run``: this run alone is to be recomputed, damaged or not; ``steps_done``: a
+    deep-RL run's checkpoint step (None for the agents that checkpoint after every episode).
     """
     if not record and not damage:
         return Plan(NEW)
@@ -106,6 +115,8 @@ def plan(record: dict[str, Any] | None, force: bool, run_dir: str | Path | None 
     if record.get("status") == COMPLETED:
         return Plan(SKIP, int(record.get("episodes_done") or 0))
     done = int(record.get("episodes_done") or 0) if episodes_done is None else episodes_done
+    if steps_done is not None:  # a deep-RL run resumes at its checkpoint's step
+        return Plan(RESUME, done, steps_done=steps_done) if steps_done > 0 else Plan(RESTART)
     return Plan(RESUME, done) if done else Plan(RESTART)
 
 
@@ -114,4 +125,5 @@ def plan_run(state: RunState | None, force: bool, force_run: bool = False) -> Pl
     if state is None:
         return plan(None, force, force_run=force_run)
     return plan(state.record, force, state.path, damage=state.problems,
-                episodes_done=state.episodes_done, force_run=force_run, run_id=state.run_id)
+                episodes_done=state.episodes_done, force_run=force_run, run_id=state.run_id,
+                steps_done=state.steps_done)
