@@ -83,7 +83,7 @@ fair-headline: install
 # untuned SB3 defaults) x 10 seeds and the three constant policies on the protocol's starts,
 # beside the protocol's runs in the same runs dir (found by config hash: run make reproduce first
 # for the GP curves), then the report with its baselines section into docs/results/baselines.
-# Sized to about 45-50 min on 2 free cores (README, Deep-RL baselines).
+# 25 min on 2 idle cores of an AMD EPYC (README, Deep-RL baselines, "Sizing").
 BASELINES_OUT ?= docs/results/baselines
 CONSTANTS     ?= constant_straight,constant_straight_up,constant_turn_up
 baselines: install-rl
