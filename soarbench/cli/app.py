@@ -47,7 +47,10 @@ class _OneLineErrors(TyperGroup):
         sys.exit(code if isinstance(code, int) and not isinstance(code, bool) else 0)
 
 
+# markdown: a docstring's paragraphs are reflowed to the terminal (rich mode kept their source
+# line breaks, so --help broke sentences mid-line); the help texts use no markdown syntax
 app = typer.Typer(add_completion=False, no_args_is_help=True, cls=_OneLineErrors,
+                  rich_markup_mode="markdown",
                   help="soarbench: resource-constrained RL for soaring gliders (IJRR 2015 repro).")
 
 
