@@ -434,11 +434,11 @@ def test_no_arguments_print_the_help_and_no_error_line():
 def test_help_reflows_a_commands_description_to_the_terminal():
     """The docstring's source line breaks are not the help's: rich markup mode kept them, so at
     any width `train --help` broke "sweeps the integers a to b" from its "(seed=0..9)"."""
-    wide = CliRunner(env={"COLUMNS": "140", "TERMINAL_WIDTH": "140"})
+    wide = CliRunner(env={"COLUMNS": "140"})  # (TERMINAL_WIDTH is read once, at import)
     res = wide.invoke(app, ["train", "--help"])
     assert res.exit_code == 0
     assert "sweeps the integers a to b (seed=0..9). Example: soarbench train" in res.output
-    narrow = CliRunner(env={"COLUMNS": "60", "TERMINAL_WIDTH": "60"}).invoke(
+    narrow = CliRunner(env={"COLUMNS": "60"}).invoke(
         app, ["train", "--help"])
     assert max(len(line) for line in narrow.output.splitlines()) <= 60
 
