@@ -270,12 +270,11 @@ def _check_sb3_values(c: RunConfig, kind: str, hyperparams: dict[str, Any]) -> N
     the update (PPO's ``ent_coef`` or ``n_epochs``, DQN's ``batch_size`` or ``max_grad_norm``
     of a type it cannot use) fails here in one line, before any run is written (not as a FAILED
     run with a traceback, a rollout into training). That is PPO's first rollout of ``n_steps``
-    and its ``train()``; DQN's rollouts until the first past ``learning_starts``, and its
-    update, or the run's whole budget if that is shorter (a run that never updates is checked
-    as far as it goes). It writes nothing. Empty hyperparams are SB3's defaults: nothing to
-    check. Each configuration is checked once per process (:data:`_SB3_CHECKED`). The
-    generators it draws from (torch's, for the policy's weights and its actions) are put back as
-    they were."""
+    and its ``train()``; DQN's first rollout and its update, if the run's budget reaches one
+    (:func:`_dqn_first_update`; a run that never updates is checked as far as it goes). It
+    writes nothing. Empty hyperparams are SB3's defaults: nothing to check. Each configuration
+    is checked once per process (:data:`_SB3_CHECKED`). The generators it draws from (torch's,
+    for the policy's weights and its actions) are put back as they were."""
     if not hyperparams:
         return
     import json
@@ -297,10 +296,10 @@ def _check_sb3_values(c: RunConfig, kind: str, hyperparams: dict[str, Any]) -> N
         model = algo("MlpPolicy", venv, device="cpu", verbose=0, **hyperparams)
         when = " in its first rollout or update"
         sb3_quiet(model)
-        # PPO collects a whole rollout whatever the budget, then trains once; DQN trains after
-        # the first rollout that ends past learning_starts
         assert c.agent.sb3 is not None  # validate has made sure
-        steps = 1 if kind == "ppo" else min(c.agent.sb3.total_steps, model.learning_starts + 1)
+        steps = 1  # PPO collects a whole rollout whatever the budget, then trains once
+        if kind == "dqn":
+            steps = _dqn_first_update(model, c.agent.sb3.total_steps)
         model.learn(total_timesteps=steps)
     except Exception as exc:  # SB3 asserts, or raises ValueError / TypeError, as it goes
         why = " ".join(str(exc).split()) or type(exc).__name__
@@ -315,6 +314,23 @@ def _check_sb3_values(c: RunConfig, kind: str, hyperparams: dict[str, Any]) -> N
 
 # the configurations _check_sb3_values has passed in this process (a sweep's seeds share one)
 _SB3_CHECKED: set[str] = set()
+
+
+def _dqn_first_update(model: Any, total_steps: int) -> int:
+    """The budget that takes a throwaway DQN ``model`` through the run's first update, and no
+    further. SB3's loop updates after the first rollout of ``train_freq`` steps that ends past
+    ``learning_starts``, if the budget reaches that rollout; where it does, the model's
+    ``learning_starts`` is set to 0, so the update follows its first rollout (not thousands of
+    steps later: the update's values are what is checked, not the steps before it)."""
+    from stable_baselines3.common.type_aliases import TrainFrequencyUnit
+
+    freq, starts = model.train_freq, model.learning_starts
+    if freq.unit != TrainFrequencyUnit.STEP or not freq.frequency > 0:
+        # rollouts of whole episodes, or none (SB3 refuses it as it collects): the whole way
+        return min(total_steps, starts + 1)
+    if (starts // freq.frequency) * freq.frequency < total_steps:  # the run updates
+        model.learning_starts = 0
+    return 1
 
 
 def sb3_missing_reason() -> str | None:

@@ -188,9 +188,10 @@ def run(cfg: Any, run_dir: str | Path, overrides: list[str] | tuple[str, ...] = 
     The run's lock is taken before anything is written (a live holder: RUNNING is returned and
     the run left alone), the folder is read through the store's checked loader, and the store's
     ``plan`` decides: skip a COMPLETED run (unless ``cfg.force``), refuse a damaged one
-    (:class:`store.RunDamaged`, nothing changed), else resume from the last finished episode (or
-    start afresh). A failure is recorded as FAILED with its traceback and re-raised; SIGTERM and
-    Ctrl-C are recorded as INTERRUPTED and re-raised.
+    (:class:`store.RunDamaged`, nothing changed), else resume from the last finished episode (a
+    deep-RL run from its checkpoint's step) or start afresh. A failure is recorded as FAILED
+    with its traceback and re-raised; SIGTERM and Ctrl-C are recorded as INTERRUPTED and
+    re-raised.
     """
     c = build.check(cfg)
     run_dir = Path(run_dir)
@@ -252,23 +253,25 @@ def _run_locked(c: RunConfig, run_dir: Path, lock: st.RunLock, overrides: list[s
     except (st.CheckpointError, st.LockLost):
         raise
     except Exception:
-        store.start(c, h, g, overrides, done)  # (a lost lock raises LockLost here: nothing written)
+        # (a lost lock raises LockLost here: nothing written)
+        store.start(c, h, g, overrides, done, resumed=ckpt is not None)
         _finish_if_ours(store, st.FAILED)
         raise
     if todo.action is st.Action.RECOMPUTE:
         store.wipe()
     (run_dir / st.STEPS_FILE).unlink(missing_ok=True)  # rebuilt from steps/ at the end
     store.truncate(done)
-    rec = store.start(c, h, g, overrides, done)
+    rec = store.start(c, h, g, overrides, done, resumed=ckpt is not None)
     history = rec.get("code_history") or []
-    if done and len(history) > 1 and history[-1]["from_episode"] == done + 1:
+    if ckpt is not None and len(history) > 1 and history[-1]["from_episode"] == done + 1:
         before, now = history[-2], history[-1]
-        log.warning("%s: resumed under other code than episodes %d..%d (commit %s%s, now %s%s, "
-                    "or other package versions): its record keeps both (code_history); "
-                    "soarbench compare against a fresh run tells whether they agree", label,
-                    before["from_episode"], done, str(before["git_commit"])[:10],
-                    "+dirty" if before["git_dirty"] else "", str(now["git_commit"])[:10],
-                    "+dirty" if now["git_dirty"] else "")
+        made = (f"the steps before step {ckpt[2].get('steps_done')}" if c.agent.kind in SB3_KINDS
+                else f"episodes {before['from_episode']}..{done}")
+        log.warning("%s: resumed under other code than %s (commit %s%s, now %s%s, or other "
+                    "package versions): its record keeps both (code_history); soarbench compare "
+                    "against a fresh run tells whether they agree", label, made,
+                    str(before["git_commit"])[:10], "+dirty" if before["git_dirty"] else "",
+                    str(now["git_commit"])[:10], "+dirty" if now["git_dirty"] else "")
     if done and c.agent.kind not in SB3_KINDS:  # a deep-RL run counts steps (sb3_runner says)
         log.info("%s: resuming after episode %d of %d", label, done, c.experiment.episodes)
 

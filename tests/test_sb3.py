@@ -626,23 +626,44 @@ def test_a_checkpoint_before_the_first_episodes_end_is_resumed_not_restarted(tmp
                                                                              monkeypatch):
     """PPO rollouts of 8 steps put the first checkpoint at step 8, inside episode 1. The plan
     counted episodes alone: "restart", and the run began again at step 0 (the same logs, all
-    recomputed). It resumes at the checkpoint's step, says so, and equals an uninterrupted run."""
+    recomputed). It resumes at the checkpoint's step, says so, and equals an uninterrupted run;
+    its record keeps the first attempt's wall time and code (the steps it made are kept)."""
+    from soarbench import sb3_runner
+    from soarbench.store import rundir
+
     cfg = ["agent=ppo", "+agent.sb3.hyperparams.n_steps=8", "+agent.sb3.hyperparams.batch_size=8",
            *BUDGET, "agent.sb3.checkpoint_every=1", "seed=0"]
     run, ref = tmp_path / "run", tmp_path / "ref"
-    real_save = st.RunStore.save_checkpoint
+    real_checkpoint = sb3_runner._Loop.checkpoint
 
-    def save_then_stop(self, *args, **kwargs):
-        real_save(self, *args, **kwargs)
+    def checkpoint_then_stop(self):
+        real_checkpoint(self)  # the checkpoint, then the record counting it
         raise KeyboardInterrupt  # as SIGTERM's Interrupted, after the first checkpoint
 
-    monkeypatch.setattr(st.RunStore, "save_checkpoint", save_then_stop)
+    monkeypatch.setattr(sb3_runner._Loop, "checkpoint", checkpoint_then_stop)
+    monkeypatch.setattr(rundir, "git_commit", lambda: ("a" * 40, False))
     with pytest.raises(KeyboardInterrupt):
         rn.run(compose_cfg(*cfg), run)
     monkeypatch.undo()
+    first_wall_s = st.read_json(run / st.RECORD)["wall_s"]
+    assert first_wall_s > 0
     state = st.check_run(run)
     assert not state.broken and state.episodes_done == 0
     assert str(st.plan_run(state, False)) == "resume at step 8 (0 episode(s) done)"
+    # a copy whose checkpoint lost its step (an edit with its checksum redone) is damaged: it
+    # cannot say where to resume (it was planned by episodes, and its resume FAILED)
+    import shutil
+
+    from soarbench.store.check import checkpoint_dir
+
+    edited = tmp_path / "edited"
+    shutil.copytree(run, edited)
+    f = checkpoint_dir(edited) / "progress.json"
+    st.atomic_write_checked_json(f, {k: v for k, v in st.read_json(f).items()
+                                     if k != "steps_done"})
+    problems = st.check_run(edited).problems
+    assert any(p.endswith("no steps_done (a deep-RL checkpoint records the step it resumes at)")
+               for p in problems), problems
     loaded: list[int] = []
     real_load = st.RunStore.load_checkpoint
 
@@ -651,10 +672,22 @@ def test_a_checkpoint_before_the_first_episodes_end_is_resumed_not_restarted(tmp
         loaded.append(int(out[2]["steps_done"]))
         return out
 
+    real_start = st.RunStore.start
+    started: list[dict] = []
+
+    def start(self, *args, **kwargs):
+        started.append(dict(real_start(self, *args, **kwargs)))
+        return started[-1]
+
     monkeypatch.setattr(st.RunStore, "load_checkpoint", load)
+    monkeypatch.setattr(st.RunStore, "start", start)
+    monkeypatch.setattr(rundir, "git_commit", lambda: ("b" * 40, False))
     assert rn.run(compose_cfg(*cfg), run) == st.COMPLETED
     assert loaded == [8]  # resumed from the checkpoint, not from step 0
     monkeypatch.undo()
+    assert started[0]["wall_s"] == first_wall_s  # the resume starts from the first attempt's
+    history = st.read_json(run / st.RECORD)["code_history"]
+    assert [h["git_commit"][0] for h in history] == ["a", "b"]  # both attempts' code
     assert rn.run(compose_cfg(*cfg), ref) == st.COMPLETED
     assert_same_logs(ref, run)
 

@@ -61,7 +61,8 @@ def train(
 
     key=value sets a value; key=a,b,c sweeps it; key=a..b sweeps the integers a to b
     (seed=0..9). Example: soarbench train agent=egp_full,random seed=0..9 experiment=quick.
-    COMPLETED runs are skipped, the others resume from their last finished episode; a damaged
+    COMPLETED runs are skipped, the others resume from their last checkpoint (a GP agent's
+    last finished episode, a deep-RL run's last checkpoint step); a damaged
     run stops the command before anything starts (--force-run RUN_ID recomputes it).
     """
     from soarbench import store as st

@@ -519,8 +519,11 @@ def check_run(path: str | Path, deep: bool = False, now: float | None = None,
             state.problems.append(f"{checkpoint_dir(path) or path / CHECKPOINT}/{PROGRESS_FILE}: "
                                   f"checkpoint after episode {k}, the record says {recorded}")
         done = k or 0
-        if k is not None and agent_kind(rec) in SB3_KINDS:
+        if k is not None and agent_kind(rec) in SB3_KINDS:  # it resumes at this step
             state.steps_done = _int(progress.get("steps_done"))
+            if state.steps_done is None or state.steps_done < 0:
+                state.problems.append(f"{checkpoint_dir(path)}/{PROGRESS_FILE}: no steps_done (a "
+                                      "deep-RL checkpoint records the step it resumes at)")
     state.episodes_done = done
     if deep:  # the record's identity is its config's (load_runs reads the config from it)
         _check_identity(path, rec, state.problems)

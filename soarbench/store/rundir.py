@@ -44,7 +44,7 @@ from typing import Any
 import numpy as np
 import pyarrow as pa
 
-from soarbench.config import RunConfig
+from soarbench.config import SB3_KINDS, RunConfig
 from soarbench.store.arrays import read_arrays, write_arrays
 from soarbench.store.atomic import (
     SELF_SHA256,
@@ -129,8 +129,19 @@ class RunStore:
         self.write_record()
 
     def start(self, cfg: RunConfig, cfg_hash: str, grp_hash: str, overrides: list[str],
-              episodes_done: int) -> dict[str, Any]:
-        """Mark the run RUNNING (a new attempt), keeping the creation time of earlier attempts."""
+              episodes_done: int, resumed: bool | None = None) -> dict[str, Any]:
+        """Mark the run RUNNING (a new attempt), keeping the creation time of earlier attempts.
+
+        ``resumed``: whether this attempt continues from a checkpoint (default: whether episodes
+        are done), so it keeps the earlier attempts' wall time, checkpoint time and code. A
+        deep-RL run's checkpoint falls mid-episode, before its first episode's end too; the
+        attempts whose code made the steps of the episode under way are kept with it.
+        """
+        if resumed is None:
+            resumed = bool(episodes_done)
+        # the attempts that made what is kept: those from episodes up to the one under way for
+        # a deep-RL run (resumed at a step within it), up to the last kept one for the others
+        upto = episodes_done + (1 if cfg.agent.kind in SB3_KINDS else 0)
         commit, dirty = git_commit()
         rec = self.record
         for key in _LOG_SHA_KEYS:  # a COMPLETED run's, until it ends again
@@ -142,9 +153,9 @@ class RunStore:
         kept = rec.get("code_history")  # checked by check_run; a list of dicts with ints
         history = [h for h in kept if isinstance(h, dict)
                    and isinstance(h.get("from_episode"), int)
-                   and h["from_episode"] <= episodes_done] if (
-            episodes_done and isinstance(kept, list)) else []
-        if episodes_done and not history and rec.get("git_commit") is not None:
+                   and h["from_episode"] <= upto] if (
+            resumed and isinstance(kept, list)) else []
+        if resumed and not history and rec.get("git_commit") is not None:
             # a run started before code_history was kept: its first attempts' code, as recorded
             history = [{"from_episode": 1, "git_commit": rec.get("git_commit"),
                         "git_dirty": rec.get("git_dirty"), "versions": rec.get("versions")}]
@@ -162,9 +173,9 @@ class RunStore:
             git_commit=commit, git_dirty=dirty,
             versions=code["versions"], code_history=history, error=None,
             overrides=list(overrides),
-            config=config_dict(cfg), wall_s=float(rec.get("wall_s", 0.0)) if episodes_done else 0.0,
+            config=config_dict(cfg), wall_s=float(rec.get("wall_s", 0.0)) if resumed else 0.0,
             # a run resumed from before checkpoint_s was recorded keeps None: its sum is unknown
-            checkpoint_s=rec.get("checkpoint_s") if episodes_done else 0.0,
+            checkpoint_s=rec.get("checkpoint_s") if resumed else 0.0,
         )
 
     def finish(self, status: str, error: str | None = None) -> dict[str, Any]:
