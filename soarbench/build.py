@@ -35,10 +35,9 @@ from soarbench.config import (
     RunConfig,
     ThermalConfig,
     agent_fields_read,
-    hashed_dict,
     validate,
 )
-from soarbench.store import CheckpointError
+from soarbench.store import CheckpointError, group_hash
 
 # The agent's generator: SeedSequence(seed, spawn_key=(7,)). The spawn key keeps it apart from
 # every start-state stream default_rng([seed, episode]) of the env (an entropy-only sequence).
@@ -277,13 +276,11 @@ def _check_sb3_values(c: RunConfig, kind: str, hyperparams: dict[str, Any]) -> N
     for the policy's weights and its actions) are put back as they were."""
     if not hyperparams:
         return
-    import json
     import random
 
     import torch
 
-    key = json.dumps({k: v for k, v in hashed_dict(c).items() if k != "seed"}, sort_keys=True,
-                     default=repr)  # what the check reads: the run's config but its seed
+    key = group_hash(c)  # what the check reads: the run's config but its seed
     if key in _SB3_CHECKED:
         return
     algo = sb3_algorithm(kind)
