@@ -5,7 +5,7 @@ import pytest
 from scipy.special import erf
 
 from soarbench.gp import SquaredExponential, w_cross
-from soarbench.gp.relayout import relayout, segments
+from soarbench.gp.relayout import relayout, row_products, segments
 from soarbench.gp.tables import box_factor_table, k_and_w, mul_box_factor
 
 
@@ -83,6 +83,34 @@ def test_relayout_rejects_a_move_that_is_not_an_insertion_or_deletion():
         relayout(M, 7, np.array([-1, -1, 0, 5, 6]))  # row 0 moves down, rows 5, 6 up
     with pytest.raises(ValueError, match="C-contiguous"):
         relayout(np.zeros((8, 8), order="F"), 4, np.array([0, 1, 2, 3, -1]))
+
+
+@pytest.mark.parametrize("r, n", [(2, 9), (3, 7), (4, 8), (3, 1)])
+def test_row_products_are_the_sequential_sums_over_the_rows(r, n):
+    """v @ M[:n, :n] inside a wider buffer, entry by entry the sum acc + v[q, i] M[i, j] over
+    i = 0, 1, ... (a plain loop, bit for bit; n not a multiple of the pass's four rows), and
+    within rounding of the exact sum (math.fsum of the products)."""
+    import math
+    rng = np.random.default_rng(5)
+    buf = rng.standard_normal((n + 3, n + 3))  # spare capacity around the n x n block
+    v = rng.standard_normal((r, n))
+    out = row_products(v, buf, n)
+    loop = np.zeros((r, n))
+    for q in range(r):
+        for j in range(n):
+            acc = 0.0
+            for i in range(n):
+                acc = acc + v[q, i] * buf[i, j]
+            loop[q, j] = acc
+    np.testing.assert_array_equal(out, loop)
+    exact = np.array([[math.fsum(v[q, i] * buf[i, j] for i in range(n)) for j in range(n)]
+                      for q in range(r)])
+    scale = np.abs(v) @ np.abs(buf[:n, :n])
+    assert np.all(np.abs(out - exact) <= 4 * n * np.finfo(float).eps * scale)
+    with pytest.raises(ValueError, match="C-contiguous"):
+        row_products(v, np.asfortranarray(buf), n)
+    with pytest.raises(ValueError, match=r"\(r, n"):
+        row_products(v[:, :-1], buf, n)
 
 
 def test_segments_are_the_runs_of_consecutive_sources():

@@ -62,11 +62,12 @@ import scipy.linalg as sla
 from . import factored
 from .infogain import box_measure, joint_gains_from_blocks, w_cross, w_elementwise
 from .kernel import SquaredExponential
-from .relayout import one_pass, relayout
+from .relayout import one_pass, relayout, row_products
 from .tables import k_and_w
 
 _PREDICT_CHUNK = 1 << 21  # entries of one (m, N) kernel block in predict, bounds memory
 _FUSED_RANK = 4  # low-rank terms up to this rank are added inside the relayout pass
+_ONE_PASS_ROWS = 4  # K_y^-1 products of 2 to this many rows: one pass over Ki (row_products)
 
 
 def _add_lowrank(M: np.ndarray, L: np.ndarray, R: np.ndarray, rows: int = 256) -> None:
@@ -341,7 +342,12 @@ class ExactGP:
         """(VT Ki_0 over the folded columns, VT K_y^-1) for ext-order rows VT (r, n)."""
         n, n0, m = self._n, self._n0, self._m
         out = np.zeros(VT.shape)
-        folded = VT[:, :n0] @ self._Ki[:n0, :n0] if n0 else np.zeros((VT.shape[0], 0))
+        if not n0:
+            folded = np.zeros((VT.shape[0], 0))
+        elif 2 <= VT.shape[0] <= _ONE_PASS_ROWS:  # a learning step's k, v, W: one read of Ki_0
+            folded = row_products(VT[:, :n0], self._Ki, n0)
+        else:  # one row: a GEMV; many (predict): a GEMM
+            folded = VT[:, :n0] @ self._Ki[:n0, :n0]
         out[:, :n0] = folded
         if m:
             U = self._U[:n, :m]
