@@ -406,6 +406,12 @@ def test_the_printed_plan_is_what_the_runner_does(tmp_path):
     assert res.exit_code == 0
     assert st.read_json(rec_file)["attempts"] == 1  # skipped, as printed
     assert len(st.load_runs(runs)) == 3
+    # the runtime key force=true is --force: the plan says so and the runner does it
+    res = runner.invoke(app, [*args[:2], "seed=0", *args[3:], "force=true", "--dry-run"])
+    assert res.exit_code == 0 and "recompute (--force)" in res.output, res.output
+    res = runner.invoke(app, [*args[:2], "seed=0", *args[3:], "force=true"])
+    assert res.exit_code == 0
+    assert st.read_json(rec_file)["attempts"] == 2  # recomputed, as printed
 
 
 @pytest.mark.parametrize("args, words", [

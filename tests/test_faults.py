@@ -145,6 +145,35 @@ def test_a_damaged_file_is_found_and_nothing_is_destroyed(templates, tmp_path, s
     assert _snapshot(run) == before  # no log deleted, no record rewritten, lock released
 
 
+@pytest.mark.parametrize("fault", ["truncate", "swap", "no record"])
+def test_sweep_table_and_tune_refuse_a_damaged_run_in_one_line(templates, tmp_path, fault):
+    """The readers of COMPLETED runs behind sweep-table and tune go through the checked loader,
+    as the report does: a damaged run is one line and exit 2, never a traceback, a table that
+    counts another run's rows, or a run left out without a word. Nothing is written."""
+    db = tmp_path / "db"
+    for seed in (0, 1):
+        shutil.copytree(templates["done", seed], db / str(seed))
+    ok = cli.invoke(app, ["sweep-table", str(db), "--by", "agent.name", "--episodes", "1..3"])
+    assert ok.exit_code == 0 and "| 2 |" in ok.output.replace("  ", " "), ok.output
+    if fault == "no record":
+        (db / "0" / "run.json").unlink()
+    else:
+        _damage(db / "0" / "episodes.parquet", fault, db / "1" / "episodes.parquet")
+    before = _snapshot(db)
+    res = cli.invoke(app, ["sweep-table", str(db), "--by", "agent.name", "--episodes", "1..3",
+                           "--out", str(tmp_path / "table.md")])
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert res.exit_code == 2 and len(lines) == 1, res.output
+    assert lines[0].startswith("error: 1 damaged run(s) under ") and str(db / "0") in lines[0]
+    assert not (tmp_path / "table.md").exists()
+    res = cli.invoke(app, ["tune", *ARGS, f"runs_dir={db}", "--coord", "agent.alpha=0.15",
+                           "--seeds", "1000..1001", "--episodes", "2..3", "--dry-run"])
+    assert res.exit_code == 2 and "Traceback" not in res.output, res.output
+    (last,) = [ln for ln in res.output.splitlines() if ln.startswith("error:")]
+    assert last.startswith("error: 1 damaged run(s) under ") and str(db / "0") in last
+    assert _snapshot(db) == before
+
+
 PARQUET = [(state, name) for state, names in FILES.items() for name in names
            if name.endswith(".parquet")]
 

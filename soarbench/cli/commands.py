@@ -225,10 +225,11 @@ def sweep_table(
     except UsageError as exc:
         fail(str(exc))
     from soarbench import store as st
+    from soarbench.report.data import ReportError
 
     try:
         df = table_of(str(runs_dir), keys, first, last)
-    except st.DuplicateRunError as exc:  # a run in two folders whose logs differ
+    except (st.DuplicateRunError, ReportError) as exc:  # copies that differ; a damaged run
         fail(str(exc))
     except KeyError as exc:  # no such config column: or no run to have one
         if st.load_runs(str(runs_dir), status=st.COMPLETED).empty:

@@ -33,29 +33,32 @@ def _fmt_wall(s: Any) -> str:
     return f"{h}h{m:02d}m{sec:02d}s" if h else f"{m}m{sec:02d}s" if m else f"{s:.1f}s"
 
 
-def job_states(jobs: list[Job], runs_dir: Path, sweep_dir: Path, resume: bool = False) -> list:
+def job_states(jobs: list[Job], runs_dir: Path, sweep_dir: Path,
+               resume: bool | list[bool] = False) -> list:
     """The checked state of each job's existing run (None: no run yet).
 
     A run is found by its config hash anywhere under runs_dir (its record's, or for an unreadable
     record its .hydra config's), else in the job's own Hydra folder ``sweep_dir/<num>``.
     ``resume``: read the arrays of the checkpoints a resume would build on (the plan, before
-    launch: ``store.check_run(resume=True)``); the summary after the runs does not.
+    launch: ``store.check_run(resume=True)``), for every job or per job (a forced job does not
+    resume); the summary after the runs does not.
     """
     from soarbench import store as st
 
     where = st.locate_runs(runs_dir)
     out = []
-    for j in jobs:
+    per_job = resume if isinstance(resume, list) else [resume] * len(jobs)
+    for j, reads in zip(jobs, per_job, strict=True):
         path = where.get(j.config_hash)
         own = sweep_dir / str(j.num)
         if path is None and (own / st.RECORD).exists():
-            state = st.check_run(own, resume=resume)
+            state = st.check_run(own, resume=reads)
             if state.config_hash in (None, j.config_hash):
                 state.config_hash = j.config_hash
                 found: st.RunState | None = state
                 out.append(found)
                 continue
-        out.append(st.check_run(path, resume=resume) if path is not None else None)
+        out.append(st.check_run(path, resume=reads) if path is not None else None)
     return out
 
 

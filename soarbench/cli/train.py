@@ -103,9 +103,12 @@ def train(
         extra.append("hydra/launcher=basic")  # one job: in this process, with a progress bar
     if force:
         extra.append("force=true")
-    states = job_states(jobs, runs_dir, sweep_dir, resume=not force)
-    plans = [st.plan_run(s, force, force_run=j.run_id in (force_run or ()))
-             for j, s in zip(jobs, states, strict=True)]
+    # the runtime key force=true (an override, even a swept one) is --force for its jobs: the
+    # runner plans with the job's own config, so the printed plan must too
+    forced = [force or bool(j.cfg.force) for j in jobs]
+    states = job_states(jobs, runs_dir, sweep_dir, resume=[not f for f in forced])
+    plans = [st.plan_run(s, f, force_run=j.run_id in (force_run or ()))
+             for j, s, f in zip(jobs, states, forced, strict=True)]
     refused = [p.reason for p in plans if p.action is st.Action.REFUSE]
     for s, p in zip(states, plans, strict=True):  # a run to compute in a folder it cannot write
         if p.computes and s is not None and (f := st.unwritable(s.path)) is not None:

@@ -297,6 +297,10 @@ def _search(coords, current: list[str], hydra_ov: list[str], seed_list: list[int
         if not dry_run:
             _launch_trials(options, settings, current, hydra_ov, as_is, a, b)
         ids = {h[:12] for hs in hashes for h in hs}
+        damaged = st.damaged_runs(runs_dir)  # read through the checked loader, as report does
+        if damaged:
+            fail(f"{len(damaged)} damaged run(s) under {runs_dir}: {'; '.join(damaged.values())}"
+                 " (soarbench verify lists them; a trial's objective is not read past them)")
         try:
             eps = st.load_episodes(runs_dir, status="COMPLETED") if runs_dir.exists() else None
         except st.DuplicateRunError as exc:  # a run in two folders whose logs differ

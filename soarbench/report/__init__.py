@@ -145,8 +145,7 @@ def build_report(runs_dir="runs", out_dir="report", ci: str = "t", skip_bad: boo
     # the runs it would read: COMPLETED records, and records too damaged to tell (an unfinished
     # run is left out whole or not); logs=True: a COMPLETED run's step log, which the report
     # reads, checked by its SHA-256 too
-    damaged = {str(s.path): s.reason() for s in store.check_runs(runs_dir, logs=True)
-               if s.broken and (s.record is None or s.record.get("status") == store.COMPLETED)}
+    damaged = store.damaged_runs(runs_dir, logs=True)
     if damaged and not skip_bad:
         raise ReportError(f"{len(damaged)} corrupt or damaged run(s) under {runs_dir}: "
                           + "; ".join(damaged.values())

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import pandas as pd
 
-from soarbench.store import chosen_copies, load_episodes, load_runs
+from soarbench.report.data import ReportError
+from soarbench.store import chosen_copies, damaged_runs, load_episodes, load_runs
 
 
 def run_objectives(episodes: pd.DataFrame, first: int, last: int) -> pd.Series:
@@ -26,7 +27,15 @@ def run_objectives(episodes: pd.DataFrame, first: int, last: int) -> pd.Series:
 
 def sweep_table(runs_dir: str, keys: list[str], first: int = 41, last: int = 50) -> pd.DataFrame:
     """One row per setting of ``keys`` (dotted config names): objective overall and per agent,
-    runs counted, successes and mean steps per episode over all episodes, best first."""
+    runs counted, successes and mean steps per episode over all episodes, best first.
+
+    A damaged run (the store's checked loader) stops it with a ReportError: the table would
+    leave it out, or count the rows of another run, without a word."""
+    damaged = damaged_runs(runs_dir)
+    if damaged:
+        raise ReportError(f"{len(damaged)} damaged run(s) under {runs_dir}: "
+                          + "; ".join(damaged.values())
+                          + " (soarbench verify lists them; the table is not made without them)")
     runs = chosen_copies(load_runs(runs_dir, status="COMPLETED"))  # a run in two folders: once
     missing = [k for k in keys if k not in runs.columns]
     if missing:

@@ -42,6 +42,7 @@ from soarbench.store.check import (
     check_run,
     check_runs,
     clean_leftovers,
+    damaged_runs,
     locate_runs,
     remove_leftovers,
     unwritable,
@@ -116,6 +117,7 @@ from soarbench.store.schemas import (
 __all__ = [
     "BROKEN", "LOCK_FILE", "LockLost", "RunDamaged", "RunLock", "RunState", "check_run",
     "check_runs",
+    "damaged_runs",
     "locate_runs", "seed_hashes", "locked_elsewhere", "atomic_write_checked_json", "checksum_ok",
     "plan_run", "clean_leftovers", "remove_leftovers", "unwritable", "way_out",
     "CHECKPOINT", "COMPLETED", "EPISODES_FILE", "EVALS_FILE", "EPISODE_COLUMNS", "EPISODE_SCHEMA",

@@ -620,6 +620,15 @@ def check_runs(runs_dir: str | Path, deep: bool = False, logs: bool = False) -> 
     return [check_run(d, deep, now, logs=logs) for d in iter_run_dirs(runs_dir)]
 
 
+def damaged_runs(runs_dir: str | Path, logs: bool = False) -> dict[str, str]:
+    """{run folder: what is wrong} of the damaged runs a reader of COMPLETED runs would
+    otherwise miscount: COMPLETED runs with a damaged file, and runs whose record is too damaged
+    to tell their status (an unfinished run is left out whole by such readers anyway).
+    ``logs``: a COMPLETED run's step log checked by its SHA-256 too (the report reads it)."""
+    return {str(s.path): s.reason() for s in check_runs(runs_dir, logs=logs)
+            if s.broken and (s.record is None or s.record.get("status") == COMPLETED)}
+
+
 def remove_leftovers(state: RunState) -> list[Path]:
     """Delete the leftover temporary files of a run that is not alive; the paths removed."""
     if state.alive:
