@@ -479,7 +479,8 @@ def test_output_paths_are_checked_before_any_work(tmp_path):
     (run / st.RECORD).write_text("{}")
     for out in (run, run / "sub"):
         res = runner.invoke(app, ["report", str(runs), "--out", str(out)])
-        assert "lies inside a run folder" in _one_error_line(res)
+        # the run folder named, not the database
+        assert f"lies inside the run folder {run.resolve()} of {runs}" in _one_error_line(res)
     assert sorted(p.name for p in runs.rglob("*")) == ["0", st.RECORD, "sweep"]
     res = runner.invoke(app, ["report", str(f)])
     assert "is a file, not a folder" in _one_error_line(res)

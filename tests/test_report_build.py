@@ -437,3 +437,16 @@ def test_bad_arguments(runs, tmp_path):
                                           "function for Figure 7"):
         build_report(runs, tmp_path / "o", figure7_run=random_id)
     assert not (tmp_path / "o").exists()
+
+
+def test_curve_figure_ticks_whole_episodes_on_a_short_run():
+    """Episodes are counted: two of them get ticks 1 and 2 (matplotlib's default put ticks at
+    1.2, 1.4, ...)."""
+    curves = pd.DataFrame({"algorithm": "egp_full", "role": "learner", "episode": [1, 2],
+                           "centre": [0.5, 1.5], "show_interval": False, "ci_lo": np.nan,
+                           "ci_hi": np.nan, "statistic": "mean", "interval": "t"})
+    fig = figures.curve_figure(curves, "reward", "Figure 4")
+    lo, hi = fig.axes[0].get_xlim()
+    ticks = [t for t in fig.axes[0].get_xticks() if lo <= t <= hi]
+    assert ticks and all(float(t).is_integer() for t in ticks), ticks
+    assert {1.0, 2.0} <= set(ticks)

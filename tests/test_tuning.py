@@ -549,3 +549,18 @@ def test_protocol_a_refuses_two_searches_of_one_learner():
     assert any(p.endswith("fair_egp_full_mean_ties.json") for p in logs)
     with pytest.raises(SystemExit, match="two searches of egp_full"):
         script.main(logs)
+
+
+def test_tune_dry_run_names_every_setting_it_counts(tmp_path):
+    """The count and the list agree: the current setting is one of the settings run."""
+    from soarbench.config import AgentConfig
+
+    other = 0.15 if AgentConfig.alpha != 0.15 else 0.5
+    res = CliRunner().invoke(app, ["tune", "agent=epsilon_greedy", "experiment=quick",
+                                   "experiment.episodes=3", f"runs_dir={tmp_path / 'runs'}",
+                                   "--coord", f"agent.alpha={other},{AgentConfig.alpha}",
+                                   "--seeds", "1000..1001", "--episodes", "2..3", "--dry-run"])
+    assert res.exit_code == 0, res.output
+    (line,) = [ln for ln in res.output.splitlines() if ln.startswith("coordinate 1:")]
+    assert line == (f"coordinate 1: 2 setting(s) x 2 seeds ((current) | agent.alpha={other})")
+    assert not (tmp_path / "runs").exists() or not any((tmp_path / "runs").iterdir())

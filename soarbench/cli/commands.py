@@ -182,9 +182,11 @@ def report(
 
             root, dest = runs_dir.resolve(), out.resolve()
             inside = [d for d in (dest, *dest.parents) if d == root or root in d.parents]
-            if dest == root or any((d / st.RECORD).exists() for d in inside):
-                where = "is the run database" if dest == root else "lies inside a run folder"
-                raise UsageError(f"--out {out}: {where} ({runs_dir}); give a folder of its own "
+            run_dirs = [d for d in inside if (d / st.RECORD).exists()]
+            if dest == root or run_dirs:
+                where = (f"is the run database ({runs_dir})" if dest == root else
+                         f"lies inside the run folder {run_dirs[0]} of {runs_dir}")
+                raise UsageError(f"--out {out}: {where}; give a folder of its own "
                                  "(the report is not a run)")
     except UsageError as exc:
         fail(str(exc))
@@ -258,7 +260,8 @@ def compare(
     Every COMPLETED run of RUNS_A is compared with the COMPLETED run of RUNS_B that has its config
     hash, in every step and episode column but the timing ones. Runs COMPLETED on one side only,
     and damaged runs, are listed. Exit 1 if any differs, is one-sided or is damaged; a differing
-    run is shown with the column, episode, step and the two values.
+    run is shown with the column, episode, step and the two values. Exit 2 when no COMPLETED
+    run of RUNS_A has a counterpart in RUNS_B (most likely the wrong pair of folders).
     """
     import math
 

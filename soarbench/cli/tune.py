@@ -292,8 +292,9 @@ def _search(coords, current: list[str], hydra_ov: list[str], seed_list: list[int
         as_is = all(s == _with(current, o) for s, o in zip(settings[1:], options, strict=True))
         uniq = [i for i, h in enumerate(hashes) if h not in hashes[:i]]
         settings, hashes = [settings[i] for i in uniq], [hashes[i] for i in uniq]
+        named = [" ".join(ov for ov in s if ov not in current) or "(current)" for s in settings]
         typer.echo(f"coordinate {number}: {len(settings)} setting(s) x {len(seed_list)} seeds "
-                   f"({' | '.join(' '.join(o) for o in options)})")
+                   f"({' | '.join(named)})")
         if not dry_run:
             _launch_trials(options, settings, current, hydra_ov, as_is, a, b)
         ids = {h[:12] for hs in hashes for h in hs}
@@ -362,6 +363,9 @@ def _launch_trials(options, settings, current, hydra_ov, as_is: bool, a: int, b:
             raise typer.Exit(EXIT_SIGTERM if signum == signal.SIGTERM else
                              128 + signal.SIGHUP if signum == signal.SIGHUP else
                              130 if signum is not None else code)
+        if code == 2:  # train refused (bad input or a damaged trial): a rerun alone won't do
+            fail(f"soarbench train {' '.join(argv[4:])} refused to run (exit 2, its line above): "
+                 "mend what it names, then rerun tune (finished trials are kept)")
         if code != 0:
             fail(f"soarbench train {' '.join(argv[4:])} exited {code}; rerun tune to "
                   "resume (finished trials are kept)")

@@ -27,6 +27,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from soarbench.config import THERMAL_FIELDS_READ  # noqa: E402
 
@@ -52,6 +53,9 @@ def curve_figure(curves: pd.DataFrame, ylabel: str, title: str) -> Figure:
     names = {"t": "95 % Student-t", "bootstrap": "95 % bootstrap (BCa)"}
     interval = names[curves["interval"].iloc[0]]
     ax.set_xlabel("episode")
+    # whole episodes only (no tick at 1.2 on a 2-episode run); otherwise matplotlib's default
+    # locator (AutoLocator's nbins and steps), so the 50-episode figures keep their ticks
+    ax.xaxis.set_major_locator(MaxNLocator(nbins="auto", steps=[1, 2, 2.5, 5, 10], integer=True))
     ax.set_ylabel(ylabel)
     ax.set_title(f"{title}\n{stat} over trials, {interval} intervals", fontsize=10)
     ax.grid(alpha=0.3)
