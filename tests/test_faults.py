@@ -172,6 +172,12 @@ def test_sweep_table_and_tune_refuse_a_damaged_run_in_one_line(templates, tmp_pa
     (last,) = [ln for ln in res.output.splitlines() if ln.startswith("error:")]
     assert last.startswith("error: 1 damaged run(s) under ") and str(db / "0") in last
     assert _snapshot(db) == before
+    # and before any trial runs: none is trained (nothing written) ahead of the refusal
+    res = cli.invoke(app, ["tune", *ARGS, f"runs_dir={db}", "--coord", "agent.alpha=0.15",
+                           "--seeds", "1000..1001", "--episodes", "2..3",
+                           "--out", str(tmp_path / "log.md")])
+    assert res.exit_code == 2 and "damaged run(s)" in res.output, res.output
+    assert _snapshot(db) == before and not (tmp_path / "log.md").exists()
 
 
 PARQUET = [(state, name) for state, names in FILES.items() for name in names

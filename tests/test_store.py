@@ -676,3 +676,29 @@ def test_chosen_copies_reads_each_run_from_its_best_copy():
                     ignore_index=True)
     assert list(st.copied(odd)) == [True] * 5 + [False] + [True] * 2 + [False] * 2
     assert list(st.chosen_copies(odd)["path"]) == ["r/2", "r/0", "r/5", "r/6", "r/8", "r/9"]
+
+
+def test_damaged_runs_names_a_record_too_damaged_to_tell_its_status(tmp_path):
+    """A COMPLETED run whose record lost its status, or whose status was edited (its checksum
+    then differs), is named: the readers of COMPLETED runs would leave it out without a word.
+    A run whose intact record says it is unfinished is not (such readers leave it out whole)."""
+    db = tmp_path / "db"
+    for name, status in (("lost", None), ("edited", st.INTERRUPTED), ("dead", st.RUNNING)):
+        run = db / name
+        run.mkdir(parents=True)
+        rec = {"run_id": name, "config_hash": name * 4, "status": st.COMPLETED, "seed": 0,
+               "episodes_done": 0, "episodes_total": 0}
+        if name == "dead":  # intact: written with its status, and a log it lacks
+            rec.update(status=status, episodes_done=1, episodes_total=2)
+            st.atomic_write_checked_json(run / st.RECORD, rec)
+            continue
+        st.atomic_write_checked_json(run / st.RECORD, rec)
+        rec = json.loads((run / st.RECORD).read_text())
+        if status is None:
+            del rec["status"]
+        else:
+            rec["status"] = status
+        (run / st.RECORD).write_text(json.dumps(rec))
+    states = {s.path.name: s for s in st.check_runs(db)}
+    assert all(s.broken for s in states.values()), {n: s.reason() for n, s in states.items()}
+    assert sorted(p.rsplit(os.sep, 1)[-1] for p in st.damaged_runs(db)) == ["edited", "lost"]

@@ -261,7 +261,8 @@ def compare(
     hash, in every step and episode column but the timing ones. Runs COMPLETED on one side only,
     and damaged runs, are listed. Exit 1 if any differs, is one-sided or is damaged; a differing
     run is shown with the column, episode, step and the two values. Exit 2 when no COMPLETED
-    run of RUNS_A has a counterpart in RUNS_B (most likely the wrong pair of folders).
+    run of RUNS_A has a counterpart in RUNS_B and none is damaged (most likely the wrong pair
+    of folders).
     """
     import math
 

@@ -280,6 +280,10 @@ def _search(coords, current: list[str], hydra_ov: list[str], seed_list: list[int
 
     a, b = seeds
     first, last = window
+    damaged = st.damaged_runs(runs_dir)  # before any trial runs, not a coordinate later
+    if damaged:
+        fail(f"{len(damaged)} damaged run(s) under {runs_dir}: {'; '.join(damaged.values())}"
+             " (soarbench verify lists them; a trial's objective is not read past them)")
     for number, options in enumerate(coords, 1):
         settings, hashes = [current], []
         try:

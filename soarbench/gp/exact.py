@@ -346,7 +346,7 @@ class ExactGP:
             folded = np.zeros((VT.shape[0], 0))
         elif 2 <= VT.shape[0] <= _ONE_PASS_ROWS:  # a learning step's k, v, W: one read of Ki_0
             folded = row_products(VT[:, :n0], self._Ki, n0)
-        else:  # one row: a GEMV; many (predict): a GEMM
+        else:  # one row: a GEMV; more (predict's chunks of queries): a GEMM
             folded = VT[:, :n0] @ self._Ki[:n0, :n0]
         out[:, :n0] = folded
         if m:

@@ -624,9 +624,16 @@ def damaged_runs(runs_dir: str | Path, logs: bool = False) -> dict[str, str]:
     """{run folder: what is wrong} of the damaged runs a reader of COMPLETED runs would
     otherwise miscount: COMPLETED runs with a damaged file, and runs whose record is too damaged
     to tell their status (an unfinished run is left out whole by such readers anyway).
-    ``logs``: a COMPLETED run's step log checked by its SHA-256 too (the report reads it)."""
+    ``logs``: a COMPLETED run's step log checked by its SHA-256 too (the report reads it).
+    A record is too damaged to tell when it is unreadable, lacks or has an unknown status, or
+    differs from its own checksum (its status may be the edit: a COMPLETED run that such a
+    reader would leave out without a word)."""
+    def named(rec: dict[str, Any] | None) -> bool:
+        return (rec is None or rec.get("status") not in STATUSES or not checksum_ok(rec)
+                or rec.get("status") == COMPLETED)
+
     return {str(s.path): s.reason() for s in check_runs(runs_dir, logs=logs)
-            if s.broken and (s.record is None or s.record.get("status") == COMPLETED)}
+            if s.broken and named(s.record)}
 
 
 def remove_leftovers(state: RunState) -> list[Path]:
