@@ -1,5 +1,7 @@
 """The tuning objective and the sweep table, on hand-built episode tables."""
 
+import shutil
+
 import numpy as np
 import pandas as pd
 
@@ -36,6 +38,10 @@ def _run(root, sub: str, seed: int, beta_tol: float | None, gain: float,
     for k in (1, 2):
         s.write_episode_steps(k, _steps_table(k, run_id=h[:12]))
         s.append_episode(_episode_row(k, run_id=h[:12]) | {"mean_energy_gain_per_step": gain})
+    s.compact()  # a run's end, as the runner's: steps.parquet joined, then the record
+    s.finish(st.COMPLETED)
+    shutil.rmtree(root / sub / "steps")
+    assert st.check_run(root / sub).problems == []  # a whole run: the table's checks pass it
 
 
 def test_a_null_setting_is_a_row_of_the_sweep_table(tmp_path):

@@ -166,7 +166,7 @@ def row_products(v: np.ndarray, M: np.ndarray, n: int) -> np.ndarray:
     if v.ndim != 2 or v.shape[1] != n:
         raise ValueError(f"v must be (r, n = {n}), got shape {v.shape}")
     if M.shape[0] < n or M.shape[1] < n or not M.flags.c_contiguous:
-        raise ValueError("M must be a C-contiguous square buffer of at least n rows")
+        raise ValueError("M must be a C-contiguous buffer of at least n rows and n columns")
     out = np.zeros(v.shape)
     _row_products(v, M, int(n), out)
     return out
