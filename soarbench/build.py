@@ -223,7 +223,8 @@ def _check_sb3_hyperparams(kind: str, hyperparams: dict[str, Any]) -> None:
 
     algo = sb3_algorithm(kind)
     allowed = sorted(k for k in inspect.signature(algo.__init__).parameters
-                     if k not in ("self", *SB3_RUNNER_KWARGS) and not k.startswith("_"))
+                     if k not in ("self", *SB3_RUNNER_KWARGS, *SB3_REFUSED_KWARGS)
+                     and not k.startswith("_"))
     for key in hyperparams:
         if key in SB3_REFUSED_KWARGS:
             raise ConfigError(f"agent.sb3.hyperparams.{key} is not taken: "

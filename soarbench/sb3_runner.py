@@ -309,7 +309,10 @@ class _Loop:
         """Finished episodes (steps file, episode rows) and evaluations, each file atomically."""
         done = self.env.finished
         self.env.finished = []
-        if done:
+        # the episode table from the first checkpoint on, empty while no episode has ended: a
+        # budget that ends inside the first episode is a COMPLETED run of 0 episodes, not one
+        # whose episode table is missing (damage)
+        if done or not (self.store.path / st.EPISODES_FILE).exists():
             for table, row in done:  # one step file per episode, as for every run
                 self.store.write_episode_steps(int(row["episode"]), table)
             self.store.append_episodes([r for _, r in done])

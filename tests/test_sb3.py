@@ -140,6 +140,11 @@ def test_hyperparams_must_be_keywords_of_the_algorithm_that_a_run_may_set():
         with pytest.raises(ConfigError, match=r"^agent\.sb3\.hyperparams\.tensorboard_log is "
                                               r"not taken: .*outside the run folder"):
             build.check(compose_cfg(f"agent={kind}", "+agent.sb3.hyperparams.tensorboard_log=tb"))
+        # and the list of what is allowed does not offer it
+        with pytest.raises(ConfigError, match="allowed: ") as err:
+            build.check(compose_cfg(f"agent={kind}", "+agent.sb3.hyperparams.foo=1"))
+        allowed = str(err.value).split("allowed: ")[1].split(" (the runner")[0].split(", ")
+        assert "learning_rate" in allowed and "tensorboard_log" not in allowed, allowed
 
 
 @needs_rl
@@ -826,3 +831,43 @@ def test_a_run_killed_after_its_final_checkpoint_resumes_without_redoing_it(ppo_
     assert evaluated == [] and (run / st.EVALS_FILE).read_bytes() == evals_before
     assert not st.check_run(run, deep=True).broken
     assert_same_logs(ppo_run, run)
+
+
+@needs_rl
+def test_a_budget_that_ends_inside_the_first_episode_is_a_whole_run_of_no_episodes(tmp_path):
+    """total_steps=1 (a valid budget) ends inside episode 1: the run is COMPLETED with 0
+    episodes and an empty episode table, and the checked loader passes it (the table was never
+    written, so the COMPLETED run read as damaged, and --force-run made it again)."""
+    cfg = compose_cfg("agent=dqn", "agent.sb3.total_steps=1", "agent.sb3.eval_starts=2",
+                      "agent.sb3.final_eval_starts=2", "seed=0")
+    assert rn.run(cfg, tmp_path / "run") == st.COMPLETED
+    state = st.check_run(tmp_path / "run", deep=True)
+    assert state.problems == [] and state.record["episodes_done"] == 0, state.problems
+    assert len(pd.read_parquet(tmp_path / "run" / st.EPISODES_FILE)) == 0
+    assert len(pd.read_parquet(tmp_path / "run" / st.EVALS_FILE)) > 0  # its evaluations stand
+    # fit-hypers on a deep-RL run: one line, exit 2 (it was a traceback from load_agent)
+    from typer.testing import CliRunner
+
+    from soarbench.cli import app
+
+    res = CliRunner().invoke(app, ["fit-hypers", str(tmp_path / "run")])
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert res.exit_code == 2 and len(lines) == 1, res.output
+    assert "a deep-RL run (dqn) holds no GP training set" in lines[0]
+
+
+def test_a_deep_rl_record_has_no_episode_total_from_its_start(tmp_path):
+    """A deep-RL run killed before its first checkpoint showed 0/50 episodes (the experiment's
+    count, which a step budget does not read): from the first write its record counts the
+    episodes done as both, as the README says."""
+    cfg = compose_cfg("agent=ppo", "seed=0")
+    rec = st.RunStore(tmp_path).start(cfg, st.config_hash(cfg), st.group_hash(cfg), [], 0)
+    assert rec["episodes_total"] == rec["episodes_done"] == 0
+    assert (rec["steps_done"], rec["steps_total"]) == (0, cfg.agent.sb3.total_steps)
+    from soarbench.cli.console import episodes_text
+
+    assert episodes_text(rec) == f"0 (0/{cfg.agent.sb3.total_steps} steps)"  # never "0/0"
+    gp = compose_cfg("agent=random", "seed=0")  # an episode budget keeps its total
+    (tmp_path / "gp").mkdir()
+    rec = st.RunStore(tmp_path / "gp").start(gp, st.config_hash(gp), st.group_hash(gp), [], 0)
+    assert rec["episodes_total"] == gp.experiment.episodes

@@ -332,6 +332,7 @@ def fit_hypers(
 
     from soarbench import store as st
     from soarbench.build import load_agent
+    from soarbench.config import SB3_KINDS
     from soarbench.gp import fit_pooled
 
     if n_starts < 1:
@@ -354,6 +355,10 @@ def fit_hypers(
         if rid in seen:  # pooled twice, its points would count twice in the summed NLML
             fail(f"{run_path}: run {rid} is given twice ({seen[rid]}); give each run once")
         seen[rid] = run_path
+        kind = ((state.record or {}).get("config") or {}).get("agent", {}).get("kind")
+        if kind in SB3_KINDS:  # no GP to restore: one line, as for a reference policy
+            fail(f"{run_path}: a deep-RL run ({kind}) holds no GP training set to fit; give "
+                 "GP-SARSA runs")
         if state.status != st.COMPLETED:  # its checkpoint: the set after its last episode
             typer.echo(f"note: {run_path} is {state.status} ({state.episodes_done} episode(s) "
                        "done): its training set is the one after its last finished episode",
