@@ -355,7 +355,7 @@ def fit_hypers(
         if rid in seen:  # pooled twice, its points would count twice in the summed NLML
             fail(f"{run_path}: run {rid} is given twice ({seen[rid]}); give each run once")
         seen[rid] = run_path
-        kind = ((state.record or {}).get("config") or {}).get("agent", {}).get("kind")
+        kind = st.load_config(run_path).agent.kind
         if kind in SB3_KINDS:  # no GP to restore: one line, as for a reference policy
             fail(f"{run_path}: a deep-RL run ({kind}) holds no GP training set to fit; give "
                  "GP-SARSA runs")

@@ -262,6 +262,17 @@ def tune(
     typer.echo(text)
 
 
+def _refuse_damaged(runs_dir: Path) -> None:
+    """One line and exit 2 when a run under ``runs_dir`` is damaged (``store.damaged_runs``):
+    the trials' objectives would miss it or count another run's rows."""
+    from soarbench import store as st
+
+    damaged = st.damaged_runs(runs_dir)
+    if damaged:
+        fail(f"{len(damaged)} damaged run(s) under {runs_dir}: {'; '.join(damaged.values())}"
+             " (soarbench verify lists them; a trial's objective is not read past them)")
+
+
 def _search(coords, current: list[str], hydra_ov: list[str], seed_list: list[int],
             seeds: tuple[int, int], window: tuple[int, int], runs_dir: Path, ties: str,
             dry_run: bool, lines: list[str], log: list[dict[str, Any]]) -> list[str]:
@@ -280,10 +291,7 @@ def _search(coords, current: list[str], hydra_ov: list[str], seed_list: list[int
 
     a, b = seeds
     first, last = window
-    damaged = st.damaged_runs(runs_dir)  # before any trial runs, not a coordinate later
-    if damaged:
-        fail(f"{len(damaged)} damaged run(s) under {runs_dir}: {'; '.join(damaged.values())}"
-             " (soarbench verify lists them; a trial's objective is not read past them)")
+    _refuse_damaged(runs_dir)  # before any trial runs, not a coordinate later
     for number, options in enumerate(coords, 1):
         settings, hashes = [current], []
         try:
@@ -302,10 +310,8 @@ def _search(coords, current: list[str], hydra_ov: list[str], seed_list: list[int
         if not dry_run:
             _launch_trials(options, settings, current, hydra_ov, as_is, a, b)
         ids = {h[:12] for hs in hashes for h in hs}
-        damaged = st.damaged_runs(runs_dir)  # read through the checked loader, as report does
-        if damaged:
-            fail(f"{len(damaged)} damaged run(s) under {runs_dir}: {'; '.join(damaged.values())}"
-                 " (soarbench verify lists them; a trial's objective is not read past them)")
+        if not dry_run:  # the trials just run, read through the checked loader as report does
+            _refuse_damaged(runs_dir)
         try:
             eps = st.load_episodes(runs_dir, status="COMPLETED") if runs_dir.exists() else None
         except st.DuplicateRunError as exc:  # a run in two folders whose logs differ

@@ -157,9 +157,10 @@ def _row_products(v, M, n, out):
 def row_products(v: np.ndarray, M: np.ndarray, n: int) -> np.ndarray:
     """``v @ M[:n, :n]`` for a few vectors v (r, n), in one pass over the rows of M.
 
-    A GEMM of so few rows packs M first and r GEMVs read it r times: at r = 3 either takes
-    2.4-3x the time of this pass (N = 1000 and 3000; the rows of a learning step's K_y^-1
-    product, exact.py). ``M`` is a C-contiguous buffer at least n wide (the GP's, with spare
+    A GEMM of so few rows packs M first: at r = 3 it took 2.7x the time of this pass at
+    N = 1000 and 2.3x at N = 3000 (the rows of a learning step's K_y^-1 product, exact.py);
+    r GEMVs read M r times (2.0x at N = 3000, the same as this pass at 1000, where M sits in
+    the cache). ``M`` is a C-contiguous buffer at least n wide (the GP's, with spare
     capacity); each entry of the result is the sum over the rows in order, i = 0, 1, ...
     """
     v = np.ascontiguousarray(v, dtype=np.float64)

@@ -163,18 +163,17 @@ class RunStore:
         if last is None or any(last.get(k) != code[k] for k in ("git_commit", "git_dirty",
                                                                "versions")):
             history.append(code)
+        totals: dict[str, Any] = {"episodes_total": cfg.experiment.episodes}
+        if cfg.agent.kind in SB3_KINDS and cfg.agent.sb3 is not None:
+            # a step budget has no episode total: a deep-RL record counts the episodes done as
+            # both from the start (sb3_runner keeps it so), and its steps of the budget, so a
+            # run killed before its first checkpoint reads 0 of them, never "0/50"
+            totals = {"episodes_total": episodes_done, "steps_total": cfg.agent.sb3.total_steps,
+                      "steps_done": int(rec.get("steps_done") or 0) if resumed else 0}
         return self.write_record(
             schema_version=SCHEMA_VERSION, run_id=run_id_of(cfg_hash), status=RUNNING,
             agent=cfg.agent.name, seed=cfg.seed, experiment=cfg.experiment.name,
-            config_hash=cfg_hash, group_hash=grp_hash,
-            # a step budget has no episode total: a deep-RL record counts the episodes done as
-            # both from the start (sb3_runner keeps it so), not experiment.episodes, and its
-            # steps of the budget, so a run killed before its first checkpoint reads 0 of them
-            episodes_total=(episodes_done if cfg.agent.kind in SB3_KINDS
-                            else cfg.experiment.episodes),
-            **({"steps_total": cfg.agent.sb3.total_steps,
-                "steps_done": int(rec.get("steps_done") or 0) if resumed else 0}
-               if cfg.agent.kind in SB3_KINDS and cfg.agent.sb3 is not None else {}),
+            config_hash=cfg_hash, group_hash=grp_hash, **totals,
             episodes_done=episodes_done, created_at=rec.get("created_at", now_text()),
             started_at=now_text(), finished_at=None, attempts=int(rec.get("attempts", 0)) + 1,
             host=socket.gethostname(), pid=os.getpid(), scheduler_job_id=scheduler_job_id(),
